@@ -1,0 +1,174 @@
+"""Batched forward kinematics and Jacobians of serial revolute chains, in numpy.
+
+The hot paths of celltool (IK restarts, the collision checker, VP-STO populations) need the kinematics
+of thousands of configurations at once. A :class:`SerialChain` is built once from a pinocchio model and
+evaluates a whole batch ``Q`` of shape (B, nq) with a handful of vectorized numpy operations per joint,
+instead of one pinocchio call per configuration.
+
+Supported models: a serial chain of single-coordinate revolute joints (joint i's parent is joint i-1;
+types RX, RY, RZ and RevoluteUnaligned), which is what celltool builds from module compositions and what
+``load_urdf_robot`` produces. Joint frames follow pinocchio: the world placement of joint i is
+``T_i = T_{i-1} * jointPlacement_i * Rot(axis_i, q_i)``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+_AXES = {
+    "JointModelRX": (1.0, 0.0, 0.0),
+    "JointModelRY": (0.0, 1.0, 0.0),
+    "JointModelRZ": (0.0, 0.0, 1.0),
+}
+
+
+def _skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _joint_axis(joint: Any) -> np.ndarray:
+    name = joint.shortname()
+    if name in _AXES:
+        return np.array(_AXES[name])
+    if name == "JointModelRevoluteUnaligned":
+        axis = np.asarray(joint.extract().axis, dtype=float).reshape(3)
+        return axis / np.linalg.norm(axis)
+    raise ValueError(f"joint type {name} is not a single-coordinate revolute joint")
+
+
+class SerialChain:
+    """Vectorized kinematics of a serial revolute chain built from a pinocchio model.
+
+    Args:
+        model: pinocchio Model of a serial chain of 1-coordinate revolute joints (nq == nv).
+        tip_frame_id: index of the frame whose pose :meth:`tip` returns (the TCP), or None for the
+            last joint's frame.
+
+    Attributes:
+        nq: number of joints.
+        axes: (nq, 3) joint axes in their joint frames.
+    """
+
+    def __init__(self, model: Any, tip_frame_id: int | None = None) -> None:
+        nj = model.njoints - 1
+        if model.nq != nj or model.nv != nj:
+            raise ValueError(
+                f"expected nq == nv == number of joints, got nq={model.nq} nv={model.nv} joints={nj}"
+            )
+        for i in range(1, model.njoints):
+            if model.parents[i] != i - 1:
+                raise ValueError("the model is not a serial chain (joint parents must be 0, 1, 2, ...)")
+            if model.joints[i].idx_q != i - 1:
+                raise ValueError("joint coordinates are not in chain order")
+        self.nq = nj
+        self.axes = np.array([_joint_axis(model.joints[i]) for i in range(1, model.njoints)]).reshape(nj, 3)
+        # Constant parts of A_i(q) = Rp_i Rot(axis_i, q) = Rp_i + sin(q) Rp_i K_i + (1 - cos(q)) Rp_i K_i^2.
+        self._Rp = np.empty((nj, 3, 3))
+        self._pp = np.empty((nj, 3))
+        self._M1 = np.empty((nj, 3, 3))
+        self._M2 = np.empty((nj, 3, 3))
+        for i in range(nj):
+            placement = model.jointPlacements[i + 1]
+            Rp = np.array(placement.rotation)
+            K = _skew(self.axes[i])
+            self._Rp[i] = Rp
+            self._pp[i] = np.array(placement.translation)
+            self._M1[i] = Rp @ K
+            self._M2[i] = Rp @ K @ K
+        if tip_frame_id is None:
+            self.tip_joint = nj
+            self._tip_R = np.eye(3)
+            self._tip_p = np.zeros(3)
+        else:
+            frame = model.frames[int(tip_frame_id)]
+            self.tip_joint = int(frame.parentJoint)
+            self._tip_R = np.array(frame.placement.rotation)
+            self._tip_p = np.array(frame.placement.translation)
+
+    def _as_batch(self, Q: Any) -> np.ndarray:
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim == 1:
+            Q = Q[None, :]
+        if Q.ndim != 2 or Q.shape[1] != self.nq:
+            raise ValueError(f"expected configurations of shape (B, {self.nq}), got {Q.shape}")
+        return Q
+
+    def joint_frames(self, Q: Any) -> tuple[np.ndarray, np.ndarray]:
+        """World placements of the base and of every joint frame.
+
+        Args:
+            Q: (B, nq) joint angles [rad] (or (nq,)).
+
+        Returns:
+            R: (B, nq + 1, 3, 3) rotations, index 0 the base (identity), index i joint i.
+            p: (B, nq + 1, 3) positions [m].
+        """
+        Q = self._as_batch(Q)
+        B = Q.shape[0]
+        R = np.empty((B, self.nq + 1, 3, 3))
+        p = np.empty((B, self.nq + 1, 3))
+        R[:, 0] = np.eye(3)
+        p[:, 0] = 0.0
+        s = np.sin(Q)
+        c1 = 1.0 - np.cos(Q)
+        for i in range(self.nq):
+            A = self._Rp[i] + s[:, i, None, None] * self._M1[i] + c1[:, i, None, None] * self._M2[i]
+            Rprev = R[:, i]
+            p[:, i + 1] = p[:, i] + Rprev @ self._pp[i]
+            R[:, i + 1] = Rprev @ A
+        return R, p
+
+    def points(self, Q: Any, joint: Any, local: Any) -> np.ndarray:
+        """World positions of points fixed in joint frames.
+
+        Args:
+            Q: (B, nq) joint angles [rad].
+            joint: (m,) joint index of each point (0 = fixed to the base).
+            local: (m, 3) point coordinates in their joint frame [m].
+
+        Returns:
+            (B, m, 3) world positions [m].
+        """
+        R, p = self.joint_frames(Q)
+        joint = np.asarray(joint, dtype=int)
+        local = np.asarray(local, dtype=float).reshape(-1, 3)
+        return np.einsum("bmij,mj->bmi", R[:, joint], local) + p[:, joint]
+
+    def tip(self, Q: Any) -> tuple[np.ndarray, np.ndarray]:
+        """World pose of the tip frame: R (B, 3, 3) and p (B, 3) [m]."""
+        R, p = self.joint_frames(Q)
+        return self._tip_from(R, p)
+
+    def _tip_from(self, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Rj = R[:, self.tip_joint]
+        return Rj @ self._tip_R, p[:, self.tip_joint] + Rj @ self._tip_p
+
+    def tip_pose(self, Q: Any) -> np.ndarray:
+        """World pose of the tip frame as (B, 4, 4) homogeneous matrices."""
+        R, p = self.tip(Q)
+        T = np.zeros((R.shape[0], 4, 4))
+        T[:, :3, :3] = R
+        T[:, :3, 3] = p
+        T[:, 3, 3] = 1.0
+        return T
+
+    def tip_jacobian(self, Q: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Tip pose and geometric Jacobian in world-aligned axes at the tip origin.
+
+        Returns:
+            R: (B, 3, 3) tip rotation; p: (B, 3) tip position [m];
+            J: (B, 6, nq) with rows [v; w]: the linear velocity of the tip origin [m/s] and the angular
+            velocity [rad/s] per unit joint velocity. Joints after the tip frame's joint have zero columns.
+        """
+        R, p = self.joint_frames(Q)
+        Rt, pt = self._tip_from(R, p)
+        w = np.einsum("bnij,nj->bni", R[:, 1:], self.axes)  # (B, nq, 3) world joint axes
+        r = pt[:, None, :] - p[:, 1:]
+        J = np.zeros((Q.shape[0] if np.ndim(Q) == 2 else 1, 6, self.nq))
+        J[:, :3, :] = np.cross(w, r).transpose(0, 2, 1)
+        J[:, 3:, :] = w.transpose(0, 2, 1)
+        if self.tip_joint < self.nq:
+            J[:, :, self.tip_joint :] = 0.0
+        return Rt, pt, J
