@@ -95,6 +95,29 @@ class SerialChain:
             raise ValueError(f"expected configurations of shape (B, {self.nq}), got {Q.shape}")
         return Q
 
+    def frames_soa(self, Q: Any) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """World placements of the base and every joint in structure-of-arrays layout (the fast path).
+
+        Args:
+            Q: (B, nq) joint angles [rad] (or (nq,)).
+
+        Returns:
+            R: list of nq + 1 arrays (3, 3, B), index 0 the base (identity), index i joint i.
+            p: list of nq + 1 arrays (3, B) [m].
+        """
+        Q = self._as_batch(Q)
+        B = Q.shape[0]
+        s = np.sin(Q).T  # (nq, B)
+        c1 = 1.0 - np.cos(Q).T
+        R = [np.broadcast_to(np.eye(3)[:, :, None], (3, 3, B))]
+        p = [np.zeros((3, B))]
+        for i in range(self.nq):
+            A = self._Rp[i][:, :, None] + self._M1[i][:, :, None] * s[i] + self._M2[i][:, :, None] * c1[i]
+            Rprev = R[i]
+            p.append(p[i] + (Rprev * self._pp[i][None, :, None]).sum(1))
+            R.append((Rprev[:, :, None, :] * A[None, :, :, :]).sum(1))
+        return R, p
+
     def joint_frames(self, Q: Any) -> tuple[np.ndarray, np.ndarray]:
         """World placements of the base and of every joint frame.
 
@@ -105,20 +128,27 @@ class SerialChain:
             R: (B, nq + 1, 3, 3) rotations, index 0 the base (identity), index i joint i.
             p: (B, nq + 1, 3) positions [m].
         """
-        Q = self._as_batch(Q)
-        B = Q.shape[0]
-        R = np.empty((B, self.nq + 1, 3, 3))
-        p = np.empty((B, self.nq + 1, 3))
-        R[:, 0] = np.eye(3)
-        p[:, 0] = 0.0
-        s = np.sin(Q)
-        c1 = 1.0 - np.cos(Q)
-        for i in range(self.nq):
-            A = self._Rp[i] + s[:, i, None, None] * self._M1[i] + c1[:, i, None, None] * self._M2[i]
-            Rprev = R[:, i]
-            p[:, i + 1] = p[:, i] + Rprev @ self._pp[i]
-            R[:, i + 1] = Rprev @ A
-        return R, p
+        R, p = self.frames_soa(Q)
+        return np.stack(R).transpose(3, 0, 1, 2), np.stack(p).transpose(2, 0, 1)
+
+    def points_soa(self, Q: Any, joint: Any, local: Any) -> np.ndarray:
+        """World positions of points fixed in joint frames, as a (3, m, B) array (the fast path).
+
+        Args:
+            Q: (B, nq) joint angles [rad].
+            joint: (m,) joint index of each point (0 = fixed to the base).
+            local: (m, 3) point coordinates in their joint frame [m].
+        """
+        R, p = self.frames_soa(Q)
+        joint = np.asarray(joint, dtype=int).reshape(-1)
+        local = np.asarray(local, dtype=float).reshape(-1, 3)
+        B = p[0].shape[1]
+        out = np.empty((3, joint.size, B))
+        for j in np.unique(joint):
+            idx = np.flatnonzero(joint == j)
+            # (3, 3, B) x (k, 3) -> (3, k, B)
+            out[:, idx, :] = np.einsum("ilb,kl->ikb", R[j], local[idx], optimize=False) + p[j][:, None, :]
+        return out
 
     def points(self, Q: Any, joint: Any, local: Any) -> np.ndarray:
         """World positions of points fixed in joint frames.
@@ -131,10 +161,7 @@ class SerialChain:
         Returns:
             (B, m, 3) world positions [m].
         """
-        R, p = self.joint_frames(Q)
-        joint = np.asarray(joint, dtype=int)
-        local = np.asarray(local, dtype=float).reshape(-1, 3)
-        return np.einsum("bmij,mj->bmi", R[:, joint], local) + p[:, joint]
+        return self.points_soa(Q, joint, local).transpose(2, 1, 0)
 
     def tip(self, Q: Any) -> tuple[np.ndarray, np.ndarray]:
         """World pose of the tip frame: R (B, 3, 3) and p (B, 3) [m]."""
