@@ -1,0 +1,487 @@
+"""Batched collision, torque and position-limit checks of robot configurations.
+
+The planners ask one question thousands of times: which of these configurations (one row per
+trajectory sample, a whole CMA-ES population at once) are invalid? :class:`BatchChecker` answers it for
+a matrix ``Q`` of shape (B, nq) with vectorized numpy geometry and one batched pinocchio call:
+
+* **robot self collision**: sphere pairs ``robot.self_pairs`` (sphere-sphere distance);
+* **robot vs obstacles**: every sphere on a moving body against every obstacle box (exact
+  sphere-oriented-box distance). Spheres fixed to the base (joint 0) are never tested against
+  obstacles: both are static, so such a pair would always give the same answer (a base standing on
+  the floor would always touch it);
+* **carried box vs obstacles**: the payload box hanging below the TCP against every obstacle box
+  (exact separating-axis test on the 15 axes);
+* **carried box vs robot**: the payload box against the robot spheres, except the spheres of the body
+  that holds it (the TCP's joint: gripper and flange touch the box by design);
+* **torques**: inverse dynamics (RNEA with the payload's inertia at the TCP, ``pin.rneaInParallel``)
+  against ``robot.tau_max``;
+* **position limits**: joints with finite limits.
+
+A two-level broad phase (bounding spheres of each body against the obstacles' bounding boxes, of the
+payload against the obstacles) skips far pairs, so the exact tests only run on candidate pairs.
+
+``margin`` [m] is a safety distance: two things collide when they are closer than ``margin``. For the
+box-box test the carried box is grown by ``margin`` on every side (a slightly conservative rounding of
+the exact offset surface).
+
+:meth:`BatchChecker.reference_collisions` answers the same collision question one configuration at a
+time with pinocchio and coal on :meth:`BatchChecker.geometry_model` (the same objects and exactly the
+same pairs); it is the independent reference the tests and the dense validator use.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from celltool.errors import UsageError
+from celltool.geometry import Box, Payload
+from celltool.motion.kinematics import SerialChain
+
+#: Configurations processed per vectorized chunk (keeps the temporaries in cache).
+CHUNK = 512
+
+
+def _as_batch(Q: Any, nq: int, what: str = "Q") -> np.ndarray:
+    Q = np.asarray(Q, dtype=float)
+    if Q.ndim == 1:
+        Q = Q[None, :]
+    if Q.ndim != 2 or Q.shape[1] != nq:
+        raise UsageError(f"{what} must have shape (B, {nq}), got {Q.shape}")
+    return Q
+
+
+def _box_arrays(boxes: list[Box]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rotations (n, 3, 3), centres (n, 3) and half extents (n, 3) of ``boxes``."""
+    n = len(boxes)
+    R = np.empty((n, 3, 3))
+    p = np.empty((n, 3))
+    h = np.empty((n, 3))
+    for k, box in enumerate(boxes):
+        pose = np.asarray(box.pose, dtype=float).reshape(4, 4)
+        R[k] = pose[:3, :3]
+        p[k] = pose[:3, 3]
+        h[k] = box.half_extents
+        if np.any(h[k] <= 0.0) or not np.all(np.isfinite(pose)):
+            raise UsageError(f"obstacle {box.name!r} needs positive finite sizes and a finite pose")
+    return R, p, h
+
+
+class BatchChecker:
+    """Batched validity checks of configurations of one robot in one static environment.
+
+    Args:
+        robot: a :class:`celltool.robot.model.RobotModel` (or an object with the same attributes:
+            ``model``, ``tcp_frame_id``, ``sphere_joint``, ``sphere_center``, ``sphere_radius``,
+            ``self_pairs``, ``tau_max``, ``q_lower``, ``q_upper``, ``payload_model``).
+        obstacles: static obstacle boxes in the world frame.
+        payload: the carried box (hanging at ``payload.pose_in_tcp`` below the TCP), or None.
+        n_threads: threads for pinocchio's batched calls (RNEA, reference collisions).
+        margin: safety distance [m] (>= 0); see the module docstring.
+
+    The checker is picklable (caches are rebuilt on demand), so AIT* worker processes can use it.
+    """
+
+    def __init__(
+        self,
+        robot: Any,
+        obstacles: list[Box],
+        payload: Payload | None = None,
+        *,
+        n_threads: int = 1,
+        margin: float = 0.0,
+    ) -> None:
+        if not np.isfinite(margin) or margin < 0.0:
+            raise UsageError(f"checker margin must be a finite distance >= 0 m, got {margin}")
+        if int(n_threads) < 1:
+            raise UsageError(f"n_threads must be >= 1, got {n_threads}")
+        self.robot = robot
+        self.obstacles = list(obstacles)
+        self.payload = payload
+        self.n_threads = int(n_threads)
+        self.margin = float(margin)
+        self._setup()
+
+    # ------------------------------------------------------------------ set-up and pickling
+
+    def _setup(self) -> None:
+        robot = self.robot
+        model = robot.model
+        self.nq = int(model.nq)
+        self.chain = SerialChain(model, robot.tcp_frame_id)
+        tcp = model.frames[int(robot.tcp_frame_id)]
+        self.tcp_joint = int(tcp.parentJoint)
+
+        sj = np.asarray(robot.sphere_joint, dtype=int).reshape(-1)
+        sc = np.asarray(robot.sphere_center, dtype=float).reshape(-1, 3)
+        sr = np.asarray(robot.sphere_radius, dtype=float).reshape(-1)
+        if not (len(sj) == len(sc) == len(sr)):
+            raise UsageError("robot sphere_joint, sphere_center and sphere_radius differ in length")
+        self.sphere_joint, self.sphere_center, self.sphere_radius = sj, sc, sr
+        self.self_pairs = np.asarray(robot.self_pairs, dtype=int).reshape(-1, 2)
+        m = self.margin
+        a, b = self.self_pairs.T
+        self._self_r2 = (sr[a] + sr[b] + m) ** 2
+
+        # Spheres grouped by joint: centres of group j are R_j @ local + p_j.
+        self._groups = []
+        for j in range(self.nq + 1):
+            idx = np.flatnonzero(sj == j)
+            if len(idx):
+                self._groups.append((j, idx, np.ascontiguousarray(sc[idx].T)))
+
+        self.tau_max = np.asarray(robot.tau_max, dtype=float).reshape(self.nq)
+        ql = np.asarray(robot.q_lower, dtype=float).reshape(self.nq)
+        qu = np.asarray(robot.q_upper, dtype=float).reshape(self.nq)
+        self._limited = np.flatnonzero(np.isfinite(ql) | np.isfinite(qu))
+        self._q_lower, self._q_upper = ql, qu
+
+        # Obstacles.
+        self._oR, self._op, self._oh = _box_arrays(self.obstacles)
+        # World axis-aligned half extents of each obstacle (for the broad phase).
+        self._o_aabb = np.einsum("oij,oj->oi", np.abs(self._oR), self._oh)
+
+        # Moving spheres vs obstacles, with a per-body bounding sphere for the broad phase.
+        self._bodies = []  # (joint, sphere indices, local centres (k,3), radii (k,), bound centre, bound r)
+        for j in range(1, self.nq + 1):
+            idx = np.flatnonzero(sj == j)
+            if not len(idx):
+                continue
+            local = sc[idx]
+            centre = 0.5 * (local.min(axis=0) + local.max(axis=0))
+            bound = float(np.max(np.linalg.norm(local - centre, axis=1) + sr[idx]))
+            self._bodies.append((j, idx, local, sr[idx] + m, centre, bound + m))
+
+        # Payload.
+        self._has_payload = self.payload is not None
+        if self._has_payload:
+            P = np.asarray(tcp.placement.homogeneous) @ np.asarray(self.payload.pose_in_tcp, dtype=float)
+            self._pl_R = P[:3, :3].copy()  # payload frame in the TCP joint's frame
+            self._pl_p = P[:3, 3].copy()
+            self._pl_h = np.asarray(self.payload.size, dtype=float) * 0.5
+            if np.any(self._pl_h <= 0.0):
+                raise UsageError("payload size must be positive")
+            self._pl_h_grown = self._pl_h + m
+            self._pl_spheres = np.flatnonzero(sj != self.tcp_joint)
+        self._pool: Any = None
+        self._tau_pool: Any = None
+        self._geom: Any = None
+        self._geom_data: Any = None
+        self._pin_model: Any = None
+        self._pin_data: Any = None
+        self._payload_model: Any = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {
+            "robot": self.robot,
+            "obstacles": self.obstacles,
+            "payload": self.payload,
+            "n_threads": self.n_threads,
+            "margin": self.margin,
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._setup()
+
+    def describe(self) -> dict[str, Any]:
+        """Canonical description of the environment (for cache keys): obstacles, payload, margin."""
+        return {
+            "obstacles": [b.to_dict() for b in self.obstacles],
+            "payload": None if self.payload is None else self.payload.to_dict(),
+            "margin": self.margin,
+        }
+
+    # ------------------------------------------------------------------ batched numpy checks
+
+    def sphere_centres(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """World centres (B, m, 3) [m] of the robot spheres from joint frames ``R`` (B, nj, 3, 3), ``p``."""
+        B = R.shape[0]
+        C = np.empty((B, len(self.sphere_joint), 3))
+        for j, idx, localT in self._groups:
+            C[:, idx] = (R[:, j] @ localT).transpose(0, 2, 1) + p[:, j, None, :]
+        return C
+
+    def collisions(self, Q: Any) -> np.ndarray:
+        """Which configurations collide (self, obstacles, carried box).
+
+        Args:
+            Q: (B, nq) joint angles [rad].
+
+        Returns:
+            (B,) bool, True where the configuration is in collision.
+        """
+        Q = _as_batch(Q, self.nq)
+        out = np.zeros(len(Q), dtype=bool)
+        for s in range(0, len(Q), CHUNK):
+            out[s : s + CHUNK] = self._collisions_chunk(Q[s : s + CHUNK])
+        return out
+
+    def _collisions_chunk(self, Q: np.ndarray) -> np.ndarray:
+        R, p = self.chain.joint_frames(Q)
+        C = self.sphere_centres(R, p)
+        hit = np.zeros(len(Q), dtype=bool)
+        if len(self.self_pairs):
+            d = C[:, self.self_pairs[:, 0]] - C[:, self.self_pairs[:, 1]]
+            hit |= np.any(np.einsum("bki,bki->bk", d, d) < self._self_r2, axis=1)
+        if len(self.obstacles):
+            hit |= self._spheres_vs_obstacles(R, p, C)
+        if self._has_payload:
+            Rb = R[:, self.tcp_joint]
+            PR = Rb @ self._pl_R
+            Pp = p[:, self.tcp_joint] + Rb @ self._pl_p
+            if len(self.obstacles):
+                hit |= self._payload_vs_obstacles(PR, Pp)
+            if len(self._pl_spheres):
+                hit |= self._payload_vs_spheres(PR, Pp, C)
+        return hit
+
+    def _spheres_vs_obstacles(self, R: np.ndarray, p: np.ndarray, C: np.ndarray) -> np.ndarray:
+        B = len(R)
+        hit = np.zeros(B, dtype=bool)
+        for j, idx, _local, radius, centre, bound in self._bodies:
+            # Broad phase: the body's bounding sphere against each obstacle's world AABB.
+            bc = R[:, j] @ centre + p[:, j]  # (B, 3)
+            near = np.all(np.abs(bc[:, None, :] - self._op) <= self._o_aabb + bound, axis=2)  # (B, n_o)
+            bi, oi = np.nonzero(near & ~hit[:, None])
+            if not len(bi):
+                continue
+            # Narrow phase: every sphere of the body against the candidate obstacle, in its frame.
+            X = C[bi[:, None], idx[None, :]] - self._op[oi][:, None, :]  # (n, k, 3)
+            L = np.einsum("nki,nij->nkj", X, self._oR[oi])
+            e = np.maximum(np.abs(L) - self._oh[oi][:, None, :], 0.0)
+            d2 = np.einsum("nki,nki->nk", e, e)
+            pair_hit = np.any(d2 < radius * radius, axis=1)
+            hit[bi[pair_hit]] = True
+        return hit
+
+    def _payload_vs_obstacles(self, PR: np.ndarray, Pp: np.ndarray) -> np.ndarray:
+        hA = self._pl_h_grown
+        bound = float(np.linalg.norm(hA))
+        near = np.all(np.abs(Pp[:, None, :] - self._op) <= self._o_aabb + bound, axis=2)
+        bi, oi = np.nonzero(near)
+        hit = np.zeros(len(PR), dtype=bool)
+        if not len(bi):
+            return hit
+        overlap = boxes_overlap(PR[bi], Pp[bi], hA, self._oR[oi], self._op[oi], self._oh[oi])
+        hit[bi[overlap]] = True
+        return hit
+
+    def _payload_vs_spheres(self, PR: np.ndarray, Pp: np.ndarray, C: np.ndarray) -> np.ndarray:
+        idx = self._pl_spheres
+        X = C[:, idx] - Pp[:, None, :]  # (B, k, 3) world offsets
+        L = np.einsum("bki,bij->bkj", X, PR)  # in the payload frame
+        e = np.maximum(np.abs(L) - self._pl_h, 0.0)
+        r = self.sphere_radius[idx] + self.margin
+        return np.any(np.einsum("bki,bki->bk", e, e) < r * r, axis=1)
+
+    def torques(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
+        """Inverse-dynamics joint torques (B, nq) [N m] with the payload (RNEA, ``pin.rneaInParallel``).
+
+        Args:
+            Q, Qd, Qdd: (B, nq) joint angles [rad], velocities [rad/s], accelerations [rad/s^2].
+        """
+        import pinocchio as pin
+
+        Q = _as_batch(Q, self.nq)
+        Qd = _as_batch(Qd, self.nq, "Qd")
+        Qdd = _as_batch(Qdd, self.nq, "Qdd")
+        if not (Q.shape == Qd.shape == Qdd.shape):
+            raise UsageError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
+        if self._tau_pool is None:
+            self._tau_pool = pin.ModelPool(self.payload_model(), self.n_threads)
+        # pinocchio wants (nq, B) column batches: the transpose of a C-ordered (B, nq) is F-ordered.
+        tau = pin.rneaInParallel(
+            self.n_threads,
+            self._tau_pool,
+            np.ascontiguousarray(Q).T,
+            np.ascontiguousarray(Qd).T,
+            np.ascontiguousarray(Qdd).T,
+        )
+        return np.asarray(tau).T
+
+    def torque_violations(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
+        """Which configurations need more than ``robot.tau_max`` on some joint: (B,) bool."""
+        tau = self.torques(Q, Qd, Qdd)
+        return np.any(np.abs(tau) > self.tau_max, axis=1)
+
+    def position_violations(self, Q: Any) -> np.ndarray:
+        """Which configurations leave the position limits of a finite-limit joint: (B,) bool."""
+        Q = _as_batch(Q, self.nq)
+        if not len(self._limited):
+            return np.zeros(len(Q), dtype=bool)
+        q = Q[:, self._limited]
+        return np.any((q < self._q_lower[self._limited]) | (q > self._q_upper[self._limited]), axis=1)
+
+    def violations(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
+        """Which configurations collide, exceed a torque limit or a position limit: (B,) bool.
+
+        This is the cost function's question in VP-STO (one call per population).
+        """
+        return self.position_violations(Q) | self.collisions(Q) | self.torque_violations(Q, Qd, Qdd)
+
+    def payload_model(self) -> Any:
+        """The pinocchio model with the payload's inertia at the TCP (the robot's model without one)."""
+        if self._payload_model is None:
+            self._payload_model = self.robot.payload_model(self.payload)
+        return self._payload_model
+
+    # ------------------------------------------------------------------ pinocchio/coal reference
+
+    def geometry_model(self) -> Any:
+        """The combined pinocchio GeometryModel the reference checks use.
+
+        Objects: the robot spheres (``sphere_k``, coal.Sphere on their joints), the obstacles (coal.Box on
+        joint 0 at their pose) and, with a payload, the carried box (``payload``, coal.Box on the TCP's
+        joint at the TCP placement times ``payload.pose_in_tcp``; against obstacles a copy grown by
+        ``margin``, ``payload_grown``). Collision pairs are exactly those of the numpy checks; the
+        security margin of each pair is set in :meth:`geometry_data`.
+        """
+        if self._geom is None:
+            self._geom, self._pair_margins = self._build_geometry()
+        return self._geom
+
+    def _build_geometry(self) -> tuple[Any, np.ndarray]:
+        import coal
+        import pinocchio as pin
+
+        geom = pin.GeometryModel()
+        model = self.robot.model
+        ns = len(self.sphere_joint)
+        for k in range(ns):
+            placement = pin.SE3(np.eye(3), self.sphere_center[k].copy())
+            geom.addGeometryObject(
+                pin.GeometryObject(
+                    f"sphere_{k}",
+                    int(self.sphere_joint[k]),
+                    placement,
+                    coal.Sphere(float(self.sphere_radius[k])),
+                )
+            )
+        obstacle_ids = []
+        for box in self.obstacles:
+            pose = np.asarray(box.pose, dtype=float)
+            placement = pin.SE3(pose[:3, :3].copy(), pose[:3, 3].copy())
+            size = [float(v) for v in box.size]
+            obstacle_ids.append(
+                geom.addGeometryObject(
+                    pin.GeometryObject(f"obstacle_{box.name}", 0, placement, coal.Box(*size))
+                )
+            )
+        pairs: list[tuple[int, int, float]] = [(int(a), int(b), self.margin) for a, b in self.self_pairs]
+        moving = [k for k in range(ns) if self.sphere_joint[k] != 0]
+        pairs += [(k, o, self.margin) for k in moving for o in obstacle_ids]
+        if self._has_payload:
+            tcp = model.frames[int(self.robot.tcp_frame_id)]
+            P = pin.SE3(self._pl_R.copy(), self._pl_p.copy())
+            payload_id = geom.addGeometryObject(
+                pin.GeometryObject("payload", self.tcp_joint, P, coal.Box(*(2.0 * self._pl_h)))
+            )
+            grown_id = payload_id
+            if self.margin > 0.0:
+                grown_id = geom.addGeometryObject(
+                    pin.GeometryObject(
+                        "payload_grown", self.tcp_joint, P, coal.Box(*(2.0 * self._pl_h_grown))
+                    )
+                )
+            pairs += [(grown_id, o, 0.0) for o in obstacle_ids]
+            pairs += [(int(k), payload_id, self.margin) for k in self._pl_spheres]
+            del tcp
+        for a, b, _ in pairs:
+            geom.addCollisionPair(pin.CollisionPair(a, b))
+        return geom, np.array([mg for _, _, mg in pairs], dtype=float)
+
+    def geometry_data(self) -> Any:
+        """A fresh GeometryData of :meth:`geometry_model` with the pairs' security margins set."""
+        geom = self.geometry_model()
+        data = geom.createData()
+        self._apply_margins(data)
+        return data
+
+    def _apply_margins(self, data: Any) -> None:
+        for k, mg in enumerate(self._pair_margins):
+            data.collisionRequests[k].security_margin = float(mg)
+
+    def reference_collisions(self, Q: Any) -> np.ndarray:
+        """The collision question answered one configuration at a time with ``pin.computeCollisions``.
+
+        Args:
+            Q: (B, nq) joint angles [rad].
+
+        Returns:
+            (B,) bool, True where some pair of :meth:`geometry_model` collides.
+        """
+        import pinocchio as pin
+
+        Q = _as_batch(Q, self.nq)
+        geom = self.geometry_model()
+        if self._geom_data is None:
+            self._geom_data = self.geometry_data()
+            self._pin_model = self.robot.model
+            self._pin_data = self._pin_model.createData()
+        model, data, gdata = self._pin_model, self._pin_data, self._geom_data
+        out = np.zeros(len(Q), dtype=bool)
+        for i, q in enumerate(Q):
+            out[i] = pin.computeCollisions(model, data, geom, gdata, q, True)
+        return out
+
+    def reference_collisions_parallel(self, Q: Any) -> np.ndarray:
+        """The reference collision question for a batch with ``pin.computeCollisionsInParallel``.
+
+        Args:
+            Q: (B, nq) joint angles [rad].
+
+        Returns:
+            (B,) bool.
+        """
+        import pinocchio as pin
+
+        Q = _as_batch(Q, self.nq)
+        if self._pool is None:
+            self._pool = pin.GeometryPool(self.robot.model, self.geometry_model(), self.n_threads)
+            for gd in self._pool.getGeometryDatas():
+                self._apply_margins(gd)
+        res = pin.computeCollisionsInParallel(
+            self.n_threads, self._pool, np.ascontiguousarray(Q).T, True, False
+        )
+        return np.asarray(res, dtype=bool).reshape(len(Q))
+
+
+def boxes_overlap(
+    RA: np.ndarray, pA: np.ndarray, hA: np.ndarray, RB: np.ndarray, pB: np.ndarray, hB: np.ndarray
+) -> np.ndarray:
+    """Exact overlap test of oriented box pairs (separating-axis theorem, all 15 axes), vectorized.
+
+    Args:
+        RA: (n, 3, 3) rotations of boxes A (columns: box axes in the world frame).
+        pA: (n, 3) centres of boxes A [m].
+        hA: (3,) or (n, 3) half extents of boxes A [m].
+        RB, pB, hB: the same for boxes B.
+
+    Returns:
+        (n,) bool, True where the boxes overlap (touching counts as separated).
+    """
+    hA = np.broadcast_to(hA, pA.shape)
+    hB = np.broadcast_to(hB, pB.shape)
+    Rm = np.einsum("nji,njk->nik", RA, RB)  # B's axes in A's frame
+    t = np.einsum("nji,nj->ni", RA, pB - pA)  # B's centre in A's frame
+    absR = np.abs(Rm) + 1e-12  # guards the edge-edge axes of (nearly) parallel edges
+    sep = np.zeros(len(pA), dtype=bool)
+    # Face axes of A: L = a_i.
+    rB = np.einsum("nij,nj->ni", absR, hB)
+    sep |= np.any(np.abs(t) > hA + rB, axis=1)
+    # Face axes of B: L = b_j.
+    rA = np.einsum("nij,ni->nj", absR, hA)
+    tB = np.einsum("nij,ni->nj", Rm, t)
+    sep |= np.any(np.abs(tB) > rA + hB, axis=1)
+    # Edge-edge axes: L = a_i x b_j.
+    for i in range(3):
+        i1, i2 = (i + 1) % 3, (i + 2) % 3
+        for j in range(3):
+            j1, j2 = (j + 1) % 3, (j + 2) % 3
+            ra = hA[:, i1] * absR[:, i2, j] + hA[:, i2] * absR[:, i1, j]
+            rb = hB[:, j1] * absR[:, i, j2] + hB[:, j2] * absR[:, i, j1]
+            tl = np.abs(t[:, i2] * Rm[:, i1, j] - t[:, i1] * Rm[:, i2, j])
+            sep |= tl > ra + rb
+    return ~sep
