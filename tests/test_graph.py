@@ -1,0 +1,193 @@
+"""Layered IK-graph searches on synthetic edge costs: Dijkstra and A* against brute force."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from celltool.errors import UsageError
+from celltool.motion.graph import (
+    backward_heuristic,
+    edge_ways,
+    greedy_search,
+    joint_distances,
+    layer_lower_bounds,
+    search,
+)
+
+
+def _random_graph(rng: np.random.Generator, sizes: list[int], p_inf: float = 0.2):
+    costs = []
+    for a, b in itertools.pairwise(sizes):
+        c = rng.uniform(0.5, 3.0, size=(a, b))
+        c[rng.random((a, b)) < p_inf] = math.inf
+        costs.append(c)
+    return costs
+
+
+def _brute_force(costs: list[np.ndarray], sizes: list[int]) -> float:
+    best = math.inf
+    for path in itertools.product(*[range(n) for n in sizes]):
+        total = sum(costs[i][path[i], path[i + 1]] for i in range(len(costs)))
+        best = min(best, total)
+    return best
+
+
+def _callback(costs, calls):
+    def edge_cost(layer, tail, head, limit):
+        calls.append((layer, tail, head))
+        return float(costs[layer][tail, head])
+
+    return edge_cost
+
+
+@pytest.mark.parametrize("graph_seed", range(8))
+def test_dijkstra_matches_brute_force(graph_seed: int) -> None:
+    rng = np.random.default_rng(graph_seed)
+    sizes = [int(n) for n in rng.integers(1, 5, size=4)]
+    costs = _random_graph(rng, sizes)
+    calls: list = []
+    res = search(sizes, _callback(costs, calls))
+    expected = _brute_force(costs, sizes)
+    if math.isinf(expected):
+        assert res.path is None and math.isinf(res.cost)
+        return
+    assert res.cost == pytest.approx(expected, abs=1e-12)
+    assert len(res.path) == len(sizes)
+    # The per-edge costs are those of the returned path and sum to the cost.
+    along = [costs[i][res.path[i], res.path[i + 1]] for i in range(len(costs))]
+    assert res.edge_costs == pytest.approx(along)
+    assert sum(res.edge_costs) == pytest.approx(res.cost)
+    # Every edge is evaluated at most once (lazy evaluation, memo-free).
+    assert len(calls) == len(set(calls)) == res.evaluated_edges
+
+
+@pytest.mark.parametrize("graph_seed", range(8))
+def test_astar_same_cost_fewer_or_equal_evaluations(graph_seed: int) -> None:
+    rng = np.random.default_rng(100 + graph_seed)
+    sizes = [int(n) for n in rng.integers(2, 6, size=5)]
+    costs = _random_graph(rng, sizes, p_inf=0.1)
+    # Lower bounds: a random fraction of each finite cost (admissible), zero under inf costs.
+    lbs = [np.where(np.isfinite(c), c * rng.uniform(0.3, 1.0, size=c.shape), 0.0) for c in costs]
+    H = backward_heuristic(lbs)
+    dij_calls: list = []
+    ast_calls: list = []
+    dij = search(sizes, _callback(costs, dij_calls))
+    ast = search(sizes, _callback(costs, ast_calls), heuristic=H)
+    assert ast.cost == pytest.approx(dij.cost, abs=1e-12)
+    assert ast.evaluated_edges <= dij.evaluated_edges
+    assert ast.visited_nodes <= dij.visited_nodes
+
+
+def test_astar_with_exact_heuristic_follows_the_optimal_path_only() -> None:
+    rng = np.random.default_rng(7)
+    sizes = [4, 4, 4, 4]
+    costs = _random_graph(rng, sizes, p_inf=0.0)
+    H = backward_heuristic(costs)  # the exact cost-to-go
+    res = search(sizes, _callback(costs, []), heuristic=H)
+    assert res.cost == pytest.approx(_brute_force(costs, sizes))
+    # Ties aside, A* with the exact cost-to-go settles one node per layer.
+    assert res.visited_nodes == len(sizes)
+    assert res.evaluated_edges == 4 * (len(sizes) - 1)
+
+
+def test_limit_pruned_callback_gives_the_same_result() -> None:
+    """Returning inf for edges that cannot improve their head changes nothing."""
+    rng = np.random.default_rng(3)
+    sizes = [3, 5, 4, 5, 2]
+    costs = _random_graph(rng, sizes, p_inf=0.15)
+    full = search(sizes, _callback(costs, []))
+    pruned_limits: list[float] = []
+
+    def pruned(layer, tail, head, limit):
+        pruned_limits.append(limit)
+        c = float(costs[layer][tail, head])
+        return math.inf if c >= limit else c
+
+    res = search(sizes, pruned)
+    assert res.cost == full.cost
+    assert res.path == full.path
+    assert any(math.isfinite(x) for x in pruned_limits)
+
+
+def test_empty_layer_means_no_path() -> None:
+    res = search([2, 0, 3], lambda *a: 1.0)
+    assert res.path is None and math.isinf(res.cost) and res.evaluated_edges == 0
+
+
+def test_backward_heuristic_values() -> None:
+    lb = [np.array([[1.0, 2.0], [3.0, 0.5]]), np.array([[2.0], [0.25]])]
+    H = backward_heuristic(lb)
+    np.testing.assert_allclose(H[2], [0.0])
+    np.testing.assert_allclose(H[1], [2.0, 0.25])
+    np.testing.assert_allclose(H[0], [min(1 + 2, 2 + 0.25), min(3 + 2, 0.5 + 0.25)])
+    with pytest.raises(UsageError):
+        backward_heuristic([np.zeros((2, 3)), np.zeros((2, 1))])
+
+
+def test_layer_lower_bounds_velocity_and_min_time() -> None:
+    v = np.array([2.0, 2.0, 2.5, 3.0, 3.0, 3.0])
+    a = np.array([5.0, 5.0, 6.0, 8.0, 8.0, 8.0])
+    qa = np.zeros((1, 6))
+    qb = np.array(
+        [[1.0, -2.0, 0.5, 3.0, -0.2, 2.5], [1.0 + 2 * np.pi, -2.0, 0.5, 3.0 - 2 * np.pi, -0.2, 2.5]]
+    )
+    endless = np.ones(6, dtype=bool)
+    T = layer_lower_bounds(qa, qb, v, a, endless, "min-time")
+    assert T.shape == (1, 2)
+    # The reference check value of the exact bound (joint 2 limits it) is 1.400 s; both rows are equal
+    # modulo 2 pi, so both give it.
+    np.testing.assert_allclose(T[0], [1.4, 1.4], atol=1e-9)
+    h = layer_lower_bounds(qa, qb, v, a, endless, "velocity")
+    # max |wrap(dq)| / v: joint 3 wraps 3.0 -> 3.0 (< pi), 3/3 = 1.0; joint 1: 2/2 = 1.0.
+    np.testing.assert_allclose(h[0], [1.0, 1.0], atol=1e-12)
+    assert np.all(h <= T + 1e-12)
+    # A limited joint cannot wrap: its full distance counts.
+    limited = endless.copy()
+    limited[0] = False
+    T2 = layer_lower_bounds(qa, qb, v, a, limited, "min-time")
+    assert T2[0, 1] > T2[0, 0]
+    with pytest.raises(UsageError):
+        layer_lower_bounds(qa, qb, v, a, endless, "bogus")
+
+
+def test_joint_distances_shape_and_wrap() -> None:
+    qa = np.array([[3.0, 0.0]])
+    qb = np.array([[-3.0, 0.5], [0.0, -0.5]])
+    D = joint_distances(qa, qb, np.array([True, False]))
+    assert D.shape == (1, 2, 2)
+    np.testing.assert_allclose(D[0, 0], [2 * np.pi - 6.0, 0.5])
+    np.testing.assert_allclose(D[0, 1], [3.0, 0.5])
+
+
+def test_edge_ways_endless_and_limited() -> None:
+    qs = np.array([0.1, 0.2, 0.3])
+    qe = np.array([1.0, -1.0, 0.3])
+    inf = np.full(3, np.inf)
+    ends, idx = edge_ways(qs, qe, -inf, inf)
+    # Joint 2 does not move, so 2 x 2 ways remain.
+    assert ends.shape == (4, 3) and list(idx) == sorted(idx)
+    np.testing.assert_allclose(np.mod(ends - qe + np.pi, 2 * np.pi) - np.pi, 0.0, atol=1e-12)
+    lo = np.array([-np.inf, -np.pi, -np.inf])
+    hi = np.array([np.inf, np.pi, np.inf])
+    ends_l, _ = edge_ways(qs, qe, lo, hi)
+    assert ends_l.shape == (2, 3)
+    np.testing.assert_allclose(ends_l[:, 1], -1.0)
+
+
+def test_greedy_search_takes_first_connecting_candidate() -> None:
+    taken: list = []
+    steps, ok = greedy_search(
+        3,
+        candidates=lambda k: [10 * k + j for j in range(4)],
+        connect=lambda k, c: c if c % 10 == (k + 1) % 4 else None,
+        advance=lambda k, c, v: taken.append(v),
+    )
+    assert ok
+    assert taken == [1, 12, 23]
+    assert [s.tried for s in steps] == [2, 3, 4]
+    steps, ok = greedy_search(2, lambda k: [1, 2], lambda k, c: None, lambda *a: None)
+    assert not ok and steps[-1].candidate == -1 and steps[-1].tried == 2
