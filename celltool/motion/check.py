@@ -40,7 +40,7 @@ from celltool.geometry import Box, Payload
 from celltool.motion.kinematics import SerialChain
 
 #: Configurations processed per vectorized chunk (keeps the temporaries in cache).
-CHUNK = 512
+CHUNK = 1024
 
 
 def _as_batch(Q: Any, nq: int, what: str = "Q") -> np.ndarray:
@@ -164,6 +164,10 @@ class BatchChecker:
                 raise UsageError("payload size must be positive")
             self._pl_h_grown = self._pl_h + m
             self._pl_spheres = np.flatnonzero(sj != self.tcp_joint)
+        # Broad-phase reach: obstacle world AABB half extents grown by each body's bounding radius.
+        self._o_reach = {j: (self._o_aabb + bound).T[:, :, None] for j, _i, _l, _r, _c, bound in self._bodies}
+        if self._has_payload:
+            self._o_reach_payload = (self._o_aabb + float(np.linalg.norm(self._pl_h_grown))).T[:, :, None]
         self._pool: Any = None
         self._tau_pool: Any = None
         self._geom: Any = None
@@ -195,12 +199,20 @@ class BatchChecker:
 
     # ------------------------------------------------------------------ batched numpy checks
 
-    def sphere_centres(self, R: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """World centres (B, m, 3) [m] of the robot spheres from joint frames ``R`` (B, nj, 3, 3), ``p``."""
-        B = R.shape[0]
-        C = np.empty((B, len(self.sphere_joint), 3))
+    def sphere_centres(self, Rs: list[np.ndarray], ps: list[np.ndarray]) -> np.ndarray:
+        """World centres of the robot spheres in structure-of-arrays layout.
+
+        Args:
+            Rs: nq + 1 joint rotations (3, 3, B) (from :meth:`SerialChain.frames_soa`).
+            ps: nq + 1 joint positions (3, B) [m].
+
+        Returns:
+            (3, m, B) sphere centres [m].
+        """
+        B = ps[0].shape[1]
+        C = np.empty((3, len(self.sphere_joint), B))
         for j, idx, localT in self._groups:
-            C[:, idx] = (R[:, j] @ localT).transpose(0, 2, 1) + p[:, j, None, :]
+            C[:, idx, :] = np.einsum("ilb,lk->ikb", Rs[j], localT, optimize=False) + ps[j][:, None, :]
         return C
 
     def collisions(self, Q: Any) -> np.ndarray:
@@ -219,62 +231,70 @@ class BatchChecker:
         return out
 
     def _collisions_chunk(self, Q: np.ndarray) -> np.ndarray:
-        R, p = self.chain.joint_frames(Q)
-        C = self.sphere_centres(R, p)
+        Rs, ps = self.chain.frames_soa(Q)
+        C = self.sphere_centres(Rs, ps)
         hit = np.zeros(len(Q), dtype=bool)
         if len(self.self_pairs):
-            d = C[:, self.self_pairs[:, 0]] - C[:, self.self_pairs[:, 1]]
-            hit |= np.any(np.einsum("bki,bki->bk", d, d) < self._self_r2, axis=1)
+            d = C[:, self.self_pairs[:, 0]] - C[:, self.self_pairs[:, 1]]  # (3, k, B)
+            d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
+            hit |= np.any(d2 < self._self_r2[:, None], axis=0)
         if len(self.obstacles):
-            hit |= self._spheres_vs_obstacles(R, p, C)
+            self._spheres_vs_obstacles(Rs, ps, C, hit)
         if self._has_payload:
-            Rb = R[:, self.tcp_joint]
-            PR = Rb @ self._pl_R
-            Pp = p[:, self.tcp_joint] + Rb @ self._pl_p
+            Rt, pt = Rs[self.tcp_joint], ps[self.tcp_joint]
+            PR = np.einsum("ilb,lj->ijb", Rt, self._pl_R, optimize=False)  # (3, 3, B)
+            Pp = pt + np.einsum("ilb,l->ib", Rt, self._pl_p, optimize=False)  # (3, B)
             if len(self.obstacles):
-                hit |= self._payload_vs_obstacles(PR, Pp)
+                self._payload_vs_obstacles(PR, Pp, hit)
             if len(self._pl_spheres):
                 hit |= self._payload_vs_spheres(PR, Pp, C)
         return hit
 
-    def _spheres_vs_obstacles(self, R: np.ndarray, p: np.ndarray, C: np.ndarray) -> np.ndarray:
-        B = len(R)
-        hit = np.zeros(B, dtype=bool)
+    def _spheres_vs_obstacles(
+        self, Rs: list[np.ndarray], ps: list[np.ndarray], C: np.ndarray, hit: np.ndarray
+    ) -> None:
+        op = self._op.T[:, :, None]  # (3, n_o, 1)
         for j, idx, _local, radius, centre, bound in self._bodies:
             # Broad phase: the body's bounding sphere against each obstacle's world AABB.
-            bc = R[:, j] @ centre + p[:, j]  # (B, 3)
-            near = np.all(np.abs(bc[:, None, :] - self._op) <= self._o_aabb + bound, axis=2)  # (B, n_o)
-            bi, oi = np.nonzero(near & ~hit[:, None])
+            bc = np.einsum("ilb,l->ib", Rs[j], centre, optimize=False) + ps[j]  # (3, B)
+            near = np.all(np.abs(bc[:, None, :] - op) <= self._o_reach[j], axis=0)  # (n_o, B)
+            near &= ~hit
+            oi, bi = np.nonzero(near)
             if not len(bi):
                 continue
             # Narrow phase: every sphere of the body against the candidate obstacle, in its frame.
-            X = C[bi[:, None], idx[None, :]] - self._op[oi][:, None, :]  # (n, k, 3)
-            L = np.einsum("nki,nij->nkj", X, self._oR[oi])
-            e = np.maximum(np.abs(L) - self._oh[oi][:, None, :], 0.0)
-            d2 = np.einsum("nki,nki->nk", e, e)
-            pair_hit = np.any(d2 < radius * radius, axis=1)
+            X = C[:, idx[:, None], bi[None, :]] - self._op.T[:, None, oi]  # (3, k, n)
+            Ro = self._oR[oi]  # (n, 3, 3)
+            h = self._oh[oi]
+            d2 = np.zeros(X.shape[1:])
+            for a in range(3):
+                La = X[0] * Ro[:, 0, a] + X[1] * Ro[:, 1, a] + X[2] * Ro[:, 2, a]
+                e = np.maximum(np.abs(La) - h[:, a], 0.0)
+                d2 += e * e
+            pair_hit = np.any(d2 < (radius * radius)[:, None], axis=0)
             hit[bi[pair_hit]] = True
-        return hit
 
-    def _payload_vs_obstacles(self, PR: np.ndarray, Pp: np.ndarray) -> np.ndarray:
+    def _payload_vs_obstacles(self, PR: np.ndarray, Pp: np.ndarray, hit: np.ndarray) -> None:
         hA = self._pl_h_grown
-        bound = float(np.linalg.norm(hA))
-        near = np.all(np.abs(Pp[:, None, :] - self._op) <= self._o_aabb + bound, axis=2)
-        bi, oi = np.nonzero(near)
-        hit = np.zeros(len(PR), dtype=bool)
+        near = np.all(np.abs(Pp[:, None, :] - self._op.T[:, :, None]) <= self._o_reach_payload, axis=0)
+        near &= ~hit
+        oi, bi = np.nonzero(near)
         if not len(bi):
-            return hit
-        overlap = boxes_overlap(PR[bi], Pp[bi], hA, self._oR[oi], self._op[oi], self._oh[oi])
+            return
+        RA = np.ascontiguousarray(PR[:, :, bi].transpose(2, 0, 1))
+        overlap = boxes_overlap(RA, Pp[:, bi].T, hA, self._oR[oi], self._op[oi], self._oh[oi])
         hit[bi[overlap]] = True
-        return hit
 
     def _payload_vs_spheres(self, PR: np.ndarray, Pp: np.ndarray, C: np.ndarray) -> np.ndarray:
         idx = self._pl_spheres
-        X = C[:, idx] - Pp[:, None, :]  # (B, k, 3) world offsets
-        L = np.einsum("bki,bij->bkj", X, PR)  # in the payload frame
-        e = np.maximum(np.abs(L) - self._pl_h, 0.0)
+        X = C[:, idx] - Pp[:, None, :]  # (3, k, B) world offsets from the box centre
+        d2 = np.zeros(X.shape[1:])
+        for a in range(3):
+            La = X[0] * PR[0, a] + X[1] * PR[1, a] + X[2] * PR[2, a]  # coordinate along box axis a
+            e = np.maximum(np.abs(La) - self._pl_h[a], 0.0)
+            d2 += e * e
         r = self.sphere_radius[idx] + self.margin
-        return np.any(np.einsum("bki,bki->bk", e, e) < r * r, axis=1)
+        return np.any(d2 < (r * r)[:, None], axis=0)
 
     def torques(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
         """Inverse-dynamics joint torques (B, nq) [N m] with the payload (RNEA, ``pin.rneaInParallel``).
