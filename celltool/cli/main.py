@@ -1,0 +1,232 @@
+"""The ``celltool`` command line: the root application and the one error boundary.
+
+:func:`main` is the console script. It builds the application (the global options, the commands of
+:data:`COMMAND_MODULES`, then commands added by plugins through ``celltool_register_commands``),
+runs it, and turns every failure into one line on stderr and an exit code
+(:class:`celltool.errors.ExitCode`):
+
+- a :class:`~celltool.errors.CelltoolError`: ``celltool: error: <message>`` and its exit code;
+- a bad command line (unknown option, missing argument): one line, ``ExitCode.USAGE``;
+- Ctrl-C: ``ExitCode.INTERRUPTED``;
+- anything else (a bug): ``celltool: internal error: <type>: <message>``, ``ExitCode.FAILURE``.
+
+``CELLTOOL_DEBUG=1`` prints the traceback too. Warnings are printed as
+``celltool: warning: <message>`` lines on stderr.
+
+``app`` (the ``typer.Typer`` application, built on first access) is importable for tests:
+``from celltool.cli.main import app``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import sys
+import traceback
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+try:  # typer >= 0.26 vendors click
+    from typer._click import exceptions as click_exceptions
+except ImportError:  # pragma: no cover - older typer on top of click
+    from click import exceptions as click_exceptions  # type: ignore[no-redef]
+
+from celltool import __version__
+from celltool.cli.common import AppState, get_pm
+from celltool.errors import CelltoolError, ExitCode, UsageError
+from celltool.plugins import is_missing_module
+
+#: Command modules under ``celltool.cli``; each defines ``register(app: typer.Typer) -> None``.
+COMMAND_MODULES: tuple[str, ...] = (
+    "plugins",
+    "cache",
+    "modules",
+    "compositions",
+    "export",
+    "scenario",
+    "plan",
+    "show",
+    "render",
+)
+
+ENV_DEBUG = "CELLTOOL_DEBUG"
+
+HELP = (
+    "Design robot work cells by bilevel optimization.\n\n"
+    "A high-level optimizer proposes module compositions of a modular robot with endlessly rotating joints; "
+    "a motion-level planner computes the time-optimal motion of each design through a task "
+    "(a palletization: boxes from a conveyor to a pallet) and returns its duration."
+)
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        typer.echo(f"celltool {__version__}")
+        raise typer.Exit()
+
+
+def _root(
+    ctx: typer.Context,
+    cache_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--cache-dir",
+            envvar="CELLTOOL_CACHE_DIR",
+            file_okay=False,
+            help="Cache directory (default: the user cache directory, e.g. ~/.cache/celltool).",
+        ),
+    ] = None,
+    no_cache: Annotated[
+        bool, typer.Option("--no-cache", help="Compute everything; read and store nothing.")
+    ] = False,
+    refresh: Annotated[
+        bool, typer.Option("--refresh", help="Recompute everything and overwrite the cached values.")
+    ] = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="No progress display or messages on stderr.")
+    ] = False,
+    progress: Annotated[
+        bool,
+        typer.Option(
+            "--progress",
+            envvar="CELLTOOL_PROGRESS",
+            help="Show progress on stderr even when it is not a terminal.",
+        ),
+    ] = False,
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version_callback, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    if no_cache and refresh:
+        raise UsageError("--no-cache and --refresh exclude each other (--refresh recomputes and stores)")
+    ctx.obj = AppState(
+        cache_dir=cache_dir, no_cache=no_cache, refresh=refresh, quiet=quiet, progress=progress
+    )
+
+
+def build_app() -> typer.Typer:
+    """A new application with the global options, the command modules and the plugins' commands.
+
+    Raises:
+        PluginError: a plugin fails to load or to add its commands.
+    """
+    application = typer.Typer(
+        name="celltool",
+        help=HELP,
+        no_args_is_help=True,
+        add_completion=False,
+        pretty_exceptions_enable=False,
+        context_settings={"help_option_names": ["-h", "--help"]},
+    )
+    application.callback()(_root)
+    for name in COMMAND_MODULES:
+        module_name = f"celltool.cli.{name}"
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            if is_missing_module(exc, module_name):
+                continue
+            raise
+        module.register(application)
+    get_pm().register_commands(application)
+    return application
+
+
+_APP: typer.Typer | None = None
+
+
+def get_app() -> typer.Typer:
+    """The application, built once per process."""
+    global _APP
+    if _APP is None:
+        _APP = build_app()
+    return _APP
+
+
+def __getattr__(name: str) -> Any:
+    if name == "app":
+        return get_app()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def _error(message: str) -> None:
+    sys.stderr.write(f"celltool: error: {_one_line(message)}\n")
+    sys.stderr.flush()
+
+
+def _show_warning(
+    message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: Any = None
+) -> None:
+    sys.stderr.write(f"celltool: warning: {_one_line(str(message))}\n")
+
+
+def _debug() -> bool:
+    return os.environ.get(ENV_DEBUG, "").strip() not in ("", "0", "false", "no")
+
+
+def run(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``) and return the exit code."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    debug = _debug()
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            command = typer.main.get_command(get_app())
+            rv = command.main(args=args, prog_name="celltool", standalone_mode=False)
+            return int(rv) if isinstance(rv, int) and not isinstance(rv, bool) else int(ExitCode.OK)
+        except CelltoolError as exc:
+            if debug:
+                traceback.print_exc()
+            _error(exc.message)
+            return int(exc.exit_code)
+        except click_exceptions.NoArgsIsHelpError as exc:
+            sys.stderr.write(exc.format_message() + "\n")
+            return int(ExitCode.USAGE)
+        except click_exceptions.UsageError as exc:
+            if debug:
+                traceback.print_exc()
+            hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
+            _error(exc.format_message() + hint)
+            return int(ExitCode.USAGE)
+        except click_exceptions.ClickException as exc:
+            if debug:
+                traceback.print_exc()
+            _error(exc.format_message())
+            return int(exc.exit_code) or int(ExitCode.FAILURE)
+        except (KeyboardInterrupt, typer.Abort):
+            if debug:
+                traceback.print_exc()
+            sys.stderr.write("celltool: interrupted\n")
+            return int(ExitCode.INTERRUPTED)
+        except BrokenPipeError:
+            # stdout closed early (e.g. piped into head): nothing more to say
+            try:
+                sys.stdout = open(os.devnull, "w")  # noqa: SIM115
+            except OSError:
+                pass
+            return int(ExitCode.FAILURE)
+        except Exception as exc:
+            if debug:
+                traceback.print_exc()
+            text = _one_line(str(exc))
+            sys.stderr.write(
+                f"celltool: internal error: {type(exc).__name__}{': ' + text if text else ''}"
+                f"{'' if debug else ' (set CELLTOOL_DEBUG=1 for the traceback)'}\n"
+            )
+            return int(ExitCode.FAILURE)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The console script (its wrapper exits with the returned code); see :func:`run`."""
+    return run(argv)

@@ -1,0 +1,438 @@
+"""HDF5 result files: a writer that keeps every finished record on disk, and a reader.
+
+Layout (schema version :data:`SCHEMA_VERSION`; units SI: s, rad, rad/s, rad/s^2)::
+
+    /                         attrs: format="celltool-results", schema_version, celltool_version,
+                                     command (the command line), request (JSON), plugins (JSON list of
+                                     {kind, name, version, origin, plugin}), created (ISO 8601, UTC)
+    /inputs/scene             scalar string dataset: the scene JSON
+    /inputs/robot             scalar string dataset: the robot description JSON
+    /plans/0000, /plans/0001  one group per plan, attrs: planner, planner_version, options (JSON),
+                                     seed (int, -1 when none), status, cost [s], wall_time_s [s],
+                                     stats (JSON), message, complete (True, written last)
+        segments              (n_seg,) segment durations [s]
+        waypoints             (n_p, nq) joint values at the task poses [rad] (absent when none)
+        trajectory/t          (n,) sample times [s], from 0
+        trajectory/q          (n, nq) joint angles [rad]
+        trajectory/qd         (n, nq) joint velocities [rad/s]
+        trajectory/qdd        (n, nq) joint accelerations [rad/s^2]
+        trajectory/segment_start  (n_seg,) index into t of each segment's first sample
+
+Durability: the writer opens, writes and closes the file for every call, and ``add_plan`` returns
+only after the record is complete and the file closed. A process killed later (even with SIGKILL)
+leaves a readable file with every record added before; a record being written at the moment of the
+kill lacks its ``complete`` flag and is skipped by the reader (listed in ``ResultFile.incomplete``).
+
+An existing file is never overwritten unless ``overwrite=True``, so no results are lost by accident.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shlex
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from celltool.errors import ResultFileError, UsageError
+from celltool.hashing import canonical_json
+
+#: The result file schema version written; the reader accepts this version only.
+SCHEMA_VERSION = 1
+
+#: The ``format`` root attribute that marks a celltool result file.
+FORMAT_NAME = "celltool-results"
+
+_TRAJECTORY_FIELDS = ("t", "q", "qd", "qdd", "segment_start")
+
+
+@dataclass
+class PlanRecord:
+    """One plan as stored in a result file.
+
+    Attributes:
+        planner: planner name.
+        planner_version: planner version.
+        options: the planner options (JSON-able dict).
+        seed: the seed the plan was made with, or None.
+        status: a :class:`celltool.api.Status` value (``"ok"``, ``"no solution"``).
+        cost: total motion duration [s] (inf without a motion).
+        wall_time_s: planning wall time [s].
+        stats: planner figures (JSON-able dict).
+        message: why no motion was found, or "".
+        segments: (n_seg,) segment durations [s].
+        waypoints: (n_p, nq) joint values at the task poses [rad], or None.
+        t: (n,) sample times [s], or None without a trajectory.
+        q: (n, nq) joint angles [rad], or None.
+        qd: (n, nq) joint velocities [rad/s], or None.
+        qdd: (n, nq) joint accelerations [rad/s^2], or None.
+        segment_start: (n_seg,) index into ``t`` of each segment's first sample, or None.
+        name: the group name in the file (``"0003"``), set by the writer and the reader.
+    """
+
+    planner: str
+    planner_version: str
+    options: dict[str, Any] = field(default_factory=dict)
+    seed: int | None = None
+    status: str = "ok"
+    cost: float = math.inf
+    wall_time_s: float = 0.0
+    stats: dict[str, Any] = field(default_factory=dict)
+    message: str = ""
+    segments: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    waypoints: np.ndarray | None = None
+    t: np.ndarray | None = None
+    q: np.ndarray | None = None
+    qd: np.ndarray | None = None
+    qdd: np.ndarray | None = None
+    segment_start: np.ndarray | None = None
+    name: str = ""
+
+    @property
+    def has_trajectory(self) -> bool:
+        return self.t is not None
+
+    @classmethod
+    def from_result(
+        cls,
+        result: Any,
+        *,
+        planner: str,
+        planner_version: str,
+        options: Any = None,
+        seed: int | None = None,
+        wall_time_s: float = 0.0,
+        dt: float = 0.01,
+    ) -> PlanRecord:
+        """A record of a :class:`celltool.api.MotionResult`, its trajectory sampled every <= ``dt``.
+
+        Args:
+            result: the planner's MotionResult.
+            planner: planner name.
+            planner_version: planner version.
+            options: the planner options (an Options model or a dict).
+            seed: the seed of the plan.
+            wall_time_s: planning wall time [s].
+            dt: largest sampling step of the trajectory [s].
+        """
+        status = getattr(result.status, "value", result.status)
+        segments = np.asarray(result.segments, dtype=float).reshape(-1)
+        record = cls(
+            planner=planner,
+            planner_version=planner_version,
+            options=json.loads(canonical_json(options if options is not None else {})),
+            seed=seed,
+            status=str(status),
+            cost=float(result.cost),
+            wall_time_s=float(wall_time_s),
+            stats=json.loads(canonical_json(result.stats or {})),
+            message=str(result.message or ""),
+            segments=segments,
+            waypoints=None if result.waypoints is None else np.asarray(result.waypoints, dtype=float),
+        )
+        if result.trajectory is not None:
+            record.t, record.q, record.qd, record.qdd, record.segment_start = sample_trajectory(
+                result.trajectory, segments, dt=dt
+            )
+        return record
+
+
+def sample_trajectory(
+    trajectory: Any, segments: Sequence[float] | np.ndarray, *, dt: float = 0.01
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Sample a trajectory on a grid that starts every segment exactly at its start time.
+
+    Args:
+        trajectory: an object with ``duration`` [s] and ``sample(t) -> (q, qd, qdd)``, each
+            (len(t), nq).
+        segments: (n_seg,) segment durations [s]; their sum should equal the duration. Empty means
+            one segment spanning the whole trajectory.
+        dt: largest step between samples [s] (> 0).
+
+    Returns:
+        ``t`` (n,), ``q``, ``qd``, ``qdd`` (n, nq), and ``segment_start`` (n_seg,) indices into t.
+    """
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0, got {dt}")
+    duration = float(trajectory.duration)
+    durations = np.asarray(segments, dtype=float).reshape(-1)
+    if durations.size == 0 or not np.all(np.isfinite(durations)):
+        durations = np.array([duration])
+    bounds = np.concatenate([[0.0], np.cumsum(durations)])
+    bounds[-1] = duration
+    pieces = []
+    starts = []
+    count = 0
+    for k in range(durations.size):
+        t0, t1 = bounds[k], max(bounds[k + 1], bounds[k])
+        n = max(1, int(math.ceil((t1 - t0) / dt)))
+        pieces.append(t0 + (t1 - t0) * np.arange(n) / n)
+        starts.append(count)
+        count += n
+    pieces.append(np.array([duration]))
+    t = np.concatenate(pieces)
+    q, qd, qdd = (np.asarray(a, dtype=float) for a in trajectory.sample(t))
+    return t, q, qd, qdd, np.asarray(starts, dtype=np.int64)
+
+
+@dataclass
+class ResultFile:
+    """The contents of a result file.
+
+    Attributes:
+        path: the file.
+        attrs: the root attributes (``request`` and ``plugins`` decoded from JSON).
+        inputs: ``{"scene": dict, "robot": dict}`` (each present when written).
+        plans: the complete plan records, in order.
+        incomplete: names of plan groups whose writing was interrupted (skipped).
+    """
+
+    path: Path
+    attrs: dict[str, Any]
+    inputs: dict[str, Any]
+    plans: list[PlanRecord]
+    incomplete: list[str] = field(default_factory=list)
+
+    @property
+    def schema_version(self) -> int:
+        return int(self.attrs["schema_version"])
+
+
+def _h5py() -> Any:
+    import h5py
+
+    return h5py
+
+
+class ResultWriter:
+    """Writes a result file record by record; use it as a context manager.
+
+    Args:
+        path: the HDF5 file to create.
+        command: the command line (a string, or argv as a list that is shell-quoted).
+        request: the resolved request (JSON-able dict) the results answer.
+        plugins: component provenance (e.g. ``pm.provenance()``), stored as JSON.
+        overwrite: replace an existing file; without it an existing file is an error.
+
+    Raises:
+        UsageError: ``path`` exists and ``overwrite`` is False.
+        ResultFileError: the file cannot be created.
+
+    Example::
+
+        with ResultWriter("run.h5", command=sys.argv, request=req) as out:
+            out.write_inputs(scene=scene.to_dict(), robot=robot.description)
+            out.add_plan(PlanRecord.from_result(result, planner="spline", planner_version="1"))
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        command: str | Sequence[str],
+        request: Mapping[str, Any],
+        plugins: Sequence[Mapping[str, Any]] | None = None,
+        overwrite: bool = False,
+    ) -> None:
+        self.path = Path(path)
+        self.command = command if isinstance(command, str) else shlex.join(str(c) for c in command)
+        self.request_json = canonical_json(dict(request))
+        self.plugins_json = canonical_json([dict(p) for p in plugins or []])
+        self.overwrite = overwrite
+        self._count = 0
+        self._created = False
+
+    def __enter__(self) -> ResultWriter:
+        self.create()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def create(self) -> None:
+        """Create the file with its root attributes (done by ``with``; idempotent)."""
+        if self._created:
+            return
+        if self.path.exists() and not self.overwrite:
+            raise UsageError(f"result file {self.path} exists; choose another name or allow overwriting")
+        from celltool import __version__
+
+        h5py = _h5py()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with h5py.File(self.path, "w" if self.overwrite else "w-") as f:
+                f.attrs["format"] = FORMAT_NAME
+                f.attrs["schema_version"] = SCHEMA_VERSION
+                f.attrs["celltool_version"] = __version__
+                f.attrs["command"] = self.command
+                f.attrs["request"] = self.request_json
+                f.attrs["plugins"] = self.plugins_json
+                f.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")
+                f.create_group("inputs")
+                f.create_group("plans")
+        except FileExistsError:
+            raise UsageError(
+                f"result file {self.path} exists; choose another name or allow overwriting"
+            ) from None
+        except OSError as exc:
+            raise ResultFileError(f"cannot create result file {self.path}: {exc}") from None
+        self._created = True
+
+    def _open(self) -> Any:
+        self.create()
+        try:
+            return _h5py().File(self.path, "a")
+        except OSError as exc:
+            raise ResultFileError(f"cannot write result file {self.path}: {exc}") from None
+
+    def write_inputs(
+        self, *, scene: Mapping[str, Any] | None = None, robot: Mapping[str, Any] | None = None
+    ) -> None:
+        """Store the scene and robot descriptions (JSON-able dicts) under ``/inputs``."""
+        with self._open() as f:
+            inputs = f.require_group("inputs")
+            for key, value in (("scene", scene), ("robot", robot)):
+                if value is None:
+                    continue
+                if key in inputs:
+                    del inputs[key]
+                inputs.create_dataset(key, data=canonical_json(dict(value)))
+
+    def add_plan(self, record: PlanRecord) -> str:
+        """Append one plan record; it is complete on disk when this returns.
+
+        Returns:
+            The group name (``"0000"``, ``"0001"``...).
+        """
+        with self._open() as f:
+            plans = f.require_group("plans")
+            index = len(plans)
+            while f"{index:04d}" in plans:
+                index += 1
+            name = f"{index:04d}"
+            g = plans.create_group(name)
+            _write_record(g, record)
+            g.attrs["complete"] = True
+            f.flush()
+        record.name = name
+        self._count += 1
+        return name
+
+
+def _write_record(g: Any, r: PlanRecord) -> None:
+    g.attrs["planner"] = r.planner
+    g.attrs["planner_version"] = r.planner_version
+    g.attrs["options"] = canonical_json(r.options)
+    g.attrs["seed"] = -1 if r.seed is None else int(r.seed)
+    g.attrs["status"] = str(r.status)
+    g.attrs["cost"] = float(r.cost)
+    g.attrs["wall_time_s"] = float(r.wall_time_s)
+    g.attrs["stats"] = canonical_json(r.stats)
+    g.attrs["message"] = r.message
+    g.create_dataset("segments", data=np.asarray(r.segments, dtype=float).reshape(-1))
+    if r.waypoints is not None:
+        g.create_dataset("waypoints", data=np.asarray(r.waypoints, dtype=float))
+    if r.t is not None:
+        traj = g.create_group("trajectory")
+        n = len(r.t)
+        for key in ("t", "q", "qd", "qdd"):
+            value = getattr(r, key)
+            if value is None:
+                raise ValueError(f"plan record has t but no {key}")
+            arr = np.asarray(value, dtype=float)
+            if arr.shape[0] != n:
+                raise ValueError(f"trajectory/{key} has {arr.shape[0]} samples, t has {n}")
+            traj.create_dataset(key, data=arr, compression="gzip" if arr.size > 1024 else None)
+        starts = r.segment_start if r.segment_start is not None else np.zeros(1, dtype=np.int64)
+        traj.create_dataset("segment_start", data=np.asarray(starts, dtype=np.int64))
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    if isinstance(value, np.ndarray) and value.shape == ():
+        return _text(value[()])
+    return str(value)
+
+
+def _read_record(name: str, g: Any) -> PlanRecord:
+    a = g.attrs
+    seed = int(a["seed"])
+    record = PlanRecord(
+        planner=_text(a["planner"]),
+        planner_version=_text(a["planner_version"]),
+        options=json.loads(_text(a["options"])),
+        seed=None if seed < 0 else seed,
+        status=_text(a["status"]),
+        cost=float(a["cost"]),
+        wall_time_s=float(a["wall_time_s"]),
+        stats=json.loads(_text(a["stats"])),
+        message=_text(a["message"]),
+        segments=np.asarray(g["segments"][()], dtype=float),
+        waypoints=np.asarray(g["waypoints"][()], dtype=float) if "waypoints" in g else None,
+        name=name,
+    )
+    if "trajectory" in g:
+        traj = g["trajectory"]
+        for key in _TRAJECTORY_FIELDS:
+            setattr(record, key, np.asarray(traj[key][()]))
+    return record
+
+
+def read_results(path: str | os.PathLike[str]) -> ResultFile:
+    """Read a result file written by :class:`ResultWriter`.
+
+    Raises:
+        ResultFileError: the file is missing, unreadable, corrupt, not a celltool result file, or of
+            an unknown schema version (one line naming the file).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ResultFileError(f"result file {path} does not exist")
+    h5py = _h5py()
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise ResultFileError(f"cannot read result file {path}: not a readable HDF5 file ({exc})") from None
+    try:
+        with f:
+            if _text(f.attrs.get("format", "")) != FORMAT_NAME:
+                raise ResultFileError(
+                    f"{path} is not a celltool result file (no format={FORMAT_NAME!r} attribute)"
+                )
+            version = int(f.attrs.get("schema_version", -1))
+            if version != SCHEMA_VERSION:
+                raise ResultFileError(
+                    f"result file {path} has schema version {version}; this celltool reads version {SCHEMA_VERSION}"
+                )
+            attrs: dict[str, Any] = {}
+            for key, value in f.attrs.items():
+                attrs[key] = value.item() if isinstance(value, np.generic) else value
+                if isinstance(attrs[key], bytes):
+                    attrs[key] = attrs[key].decode("utf-8")
+            for key in ("request", "plugins"):
+                if key in attrs:
+                    attrs[key] = json.loads(_text(attrs[key]))
+            inputs = {}
+            if "inputs" in f:
+                for key in f["inputs"]:
+                    inputs[key] = json.loads(_text(f["inputs"][key][()]))
+            plans: list[PlanRecord] = []
+            incomplete: list[str] = []
+            for name in sorted(f.get("plans", {})):
+                g = f["plans"][name]
+                if not bool(g.attrs.get("complete", False)):
+                    incomplete.append(name)
+                    continue
+                plans.append(_read_record(name, g))
+    except ResultFileError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise ResultFileError(f"result file {path} is corrupt: {type(exc).__name__}: {exc}") from None
+    return ResultFile(path=path, attrs=attrs, inputs=inputs, plans=plans, incomplete=incomplete)
