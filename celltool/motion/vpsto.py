@@ -1,0 +1,519 @@
+"""VP-STO: via-point-based stochastic trajectory optimization, batched in numpy.
+
+This module rebuilds VP-STO from its paper: J. Jankowski, L. Brudermüller, N. Hawes, S. Calinon,
+"VP-STO: Via-point-based Stochastic Trajectory Optimization for Reactive Robot Behavior", ICRA 2023
+(arXiv 2210.04067). It follows the paper's description; no code of the reference implementation is used.
+
+Representation. A rest-to-rest motion from ``q0`` to ``qT`` is a clamped cubic spline through ``N + 1``
+equally spaced nodes ``y_0 = q0, y_1 .. y_{N-1}, y_N = qT`` in the phase ``s = t / T`` in [0, 1], with
+end slopes ``m_0 = T qd0`` and ``m_N = T qdT`` (zero here). The spline, its first and its second
+derivative at fixed phases are linear in ``w = (y_0 .. y_N, m_0, m_N)``; the maps are precomputed once per
+``(N, n_eval)`` (:func:`spline_maps`), so a whole population is evaluated by three matrix products:
+``q = x(s)``, ``qd = x'(s) / T``, ``qdd = x''(s) / T^2``.
+
+Duration. For a rest-to-rest spline the shape ``x`` does not depend on ``T``, and the smallest ``T``
+that keeps every joint within its velocity and acceleration limits has a closed form
+(:func:`exact_duration`): ``x''`` is piecewise linear, so its extrema are at the nodes; ``x'`` is
+piecewise quadratic, so its extrema are at the nodes or where ``x''`` changes sign inside a segment.
+Hence ``T = max_j max(max|x'_j| / v_j, sqrt(max|x''_j| / a_j))``, exact, at every time (not only at the
+evaluation points), including both ends. Every trajectory VP-STO returns therefore lasts at least the
+exact lower bound :func:`celltool.motion.bounds.min_time` and respects the velocity and acceleration
+limits everywhere.
+
+Search. The interior via-points ``p`` are searched by CMA-ES (pycma, ``cma.CMAEvolutionStrategy``) in
+whitened coordinates ``p = mu + L x`` of the smoothness prior: ``mu`` is the minimum-acceleration path
+between the ends and ``L L^T = (Phi''_p^T Phi''_p / n_eval)^-1`` (the same for every joint). The search
+starts at ``x = 0`` (the prior mean) or at a warm start with step size ``sigma_init``. Each candidate costs
+``T + 100 n_c``, where ``n_c`` counts the evaluation points (``n_eval`` phases, ends included) at which the
+supplied ``violations`` function reports a violation (collision, torque or position limit). The whole
+population is checked in one call of ``violations`` with ``pop_size * n_eval`` rows.
+
+Feasibility. A candidate with ``n_c = 0`` on the coarse grid may still pass through a thin obstacle
+between two evaluation points. The best coarse-feasible candidate of an iteration is therefore re-checked
+at ``dense_factor * n_eval`` phases before it becomes the best feasible one; when the dense check fails,
+its cost gets the penalty of its dense violations (scaled to the coarse grid), so the search moves away.
+
+Step size. The default ``sigma_init = 0.5`` spreads the via-points by only a few hundredths of a radian
+(the prior standard deviation is 0.02-0.07 rad): a local refinement, right for free space and warm
+starts. To get around obstacles at the one-radian scale, use ``sigma_init`` of about 10-30.
+
+Speed tip. The per-iteration matrices are tiny; multi-threaded BLAS only adds overhead. Set
+``OPENBLAS_NUM_THREADS=1`` (or ``OMP_NUM_THREADS=1``) in the environment of worker processes before
+numpy is imported; celltool never changes it for you.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Any
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from celltool.api import Options
+from celltool.errors import UsageError
+from celltool.motion.trajectory import SplineTrajectory, Trajectory
+
+T_FLOOR = 1e-3  #: the shortest duration VP-STO returns [s] (a move of (nearly) zero length)
+
+Violations = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+"""``violations(Q, Qd, Qdd) -> (B,) bool``: True where a configuration is invalid. Q, Qd, Qdd are (B, nq)
+positions [rad], velocities [rad/s] and accelerations [rad/s^2]."""
+
+
+class VPSTOOptions(Options):
+    """Settings of one VP-STO run.
+
+    Attributes:
+        n_via: number of spline segments N; the free via-points are the N - 1 interior nodes.
+        n_eval: evaluation points per candidate (phases ``linspace(0, 1, n_eval)``, ends included) at
+            which constraint violations are counted.
+        pop_size: CMA-ES population size (candidates per iteration).
+        max_iter: the most CMA-ES iterations.
+        sigma_init: initial CMA-ES step size in whitened coordinates. 0.5 is a local search (via-points
+            move by a few hundredths of a radian); use 10-30 near obstacles.
+        tolfun: CMA-ES stops when the cost values of recent iterations differ by less than this [s].
+        cma_active: use active covariance adaptation (negative updates from the worst candidates).
+        stop_at_first_feasible: stop as soon as a candidate passes the dense check (feasibility runs).
+        dense_factor: the dense re-check uses ``dense_factor * n_eval`` phases.
+        violation_weight: cost per violating evaluation point [s] (the paper's 100).
+    """
+
+    n_via: int = Field(5, ge=2, le=64)
+    n_eval: int = Field(100, ge=2, le=100_000)
+    pop_size: int = Field(25, ge=2, le=10_000)
+    max_iter: int = Field(1000, ge=1)
+    sigma_init: float = Field(0.5, gt=0.0)
+    tolfun: float = Field(1e-6, ge=0.0)
+    cma_active: bool = True
+    stop_at_first_feasible: bool = False
+    dense_factor: int = Field(10, ge=1, le=1000)
+    violation_weight: float = Field(100.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _enough_points(self) -> VPSTOOptions:
+        if self.n_eval < self.n_via + 1:
+            raise ValueError(f"n_eval ({self.n_eval}) must be at least n_via + 1 ({self.n_via + 1})")
+        return self
+
+
+@dataclass(frozen=True)
+class SplineMaps:
+    """Linear maps of the clamped cubic spline with ``n_via`` equal segments on s in [0, 1].
+
+    All maps act on ``w = (y_0 .. y_N, m_0, m_N)`` (length N + 3), column form: for ``W`` of shape
+    (..., N + 3, nq), ``phi @ W`` is (..., n_eval, nq).
+
+    Attributes:
+        n_via: N, the number of segments.
+        n_eval: number of phases.
+        s: (n_eval,) phases ``linspace(0, 1, n_eval)``.
+        phi: (n_eval, N + 3) map to x(s).
+        dphi: (n_eval, N + 3) map to x'(s) (derivative in s).
+        ddphi: (n_eval, N + 3) map to x''(s).
+        moments: (N + 1, N + 3) map to the node second derivatives ``M_n = x''(s_n)``.
+        seg_slopes: (N, N + 3) map to ``b_n = x'(s_n^+)``, the slope at the start of segment n.
+        node_slopes: (N + 1, N + 3) map to ``x'(s_n)`` at every node.
+        prior_mean: (N - 1, 4) map from ``(y_0, y_N, m_0, m_N)`` to the minimum-acceleration interior
+            nodes (the prior mean over ``n_eval`` phases).
+        prior_chol: (N - 1, N - 1) lower Cholesky factor L of the prior covariance
+            ``(Phi''_p^T Phi''_p / n_eval)^-1`` of the interior nodes.
+    """
+
+    n_via: int
+    n_eval: int
+    s: np.ndarray
+    phi: np.ndarray
+    dphi: np.ndarray
+    ddphi: np.ndarray
+    moments: np.ndarray
+    seg_slopes: np.ndarray
+    node_slopes: np.ndarray
+    prior_mean: np.ndarray
+    prior_chol: np.ndarray
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.ascontiguousarray(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@lru_cache(maxsize=64)
+def _node_maps(N: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Node maps of N equal segments: (E (N+1, N+3), M (N+1, N+3), b (N, N+3), x' at nodes (N+1, N+3))."""
+    h = 1.0 / N
+    nw = N + 3
+    iy = np.arange(N + 1)
+    im0, imN = N + 1, N + 2
+    # Moment equations A M = B w of the clamped spline.
+    A = np.zeros((N + 1, N + 1))
+    B = np.zeros((N + 1, nw))
+    A[0, 0], A[0, 1] = 2.0, 1.0
+    B[0, 0], B[0, 1], B[0, im0] = -6.0 / h**2, 6.0 / h**2, -6.0 / h
+    for n in range(1, N):
+        A[n, n - 1 : n + 2] = (1.0, 4.0, 1.0)
+        B[n, n - 1 : n + 2] = np.array([1.0, -2.0, 1.0]) * 6.0 / h**2
+    A[N, N - 1], A[N, N] = 1.0, 2.0
+    B[N, N - 1], B[N, N], B[N, imN] = 6.0 / h**2, -6.0 / h**2, 6.0 / h
+    Gm = np.linalg.solve(A, B)
+    E = np.zeros((N + 1, nw))
+    E[iy, iy] = 1.0
+    Gb = (E[1:] - E[:-1]) / h - h * (2.0 * Gm[:-1] + Gm[1:]) / 6.0
+    Gd = np.vstack([Gb, Gb[-1] + 0.5 * h * (Gm[-2] + Gm[-1])])
+    return _readonly(E), _readonly(Gm), _readonly(Gb), _readonly(Gd)
+
+
+@lru_cache(maxsize=64)
+def spline_maps(n_via: int, n_eval: int) -> SplineMaps:
+    """The precomputed linear maps of the VP-STO spline (cached per ``(n_via, n_eval)``).
+
+    Args:
+        n_via: number of segments N >= 1.
+        n_eval: number of phases, at least N + 1 (so that the prior is defined).
+
+    Returns:
+        The :class:`SplineMaps` (read-only arrays).
+    """
+    N = int(n_via)
+    K = int(n_eval)
+    if N < 1 or K < N + 1:
+        raise UsageError(f"spline maps need n_via >= 1 and n_eval >= n_via + 1, got {n_via}, {n_eval}")
+    h = 1.0 / N
+    im0, imN = N + 1, N + 2
+    E, Gm, Gb, Gd = _node_maps(N)
+
+    s = np.linspace(0.0, 1.0, K)
+    seg = np.minimum((s / h).astype(np.intp), N - 1)
+    u = (s - seg * h)[:, None]
+    dM = Gm[seg + 1] - Gm[seg]
+    phi = E[seg] + u * Gb[seg] + 0.5 * u**2 * Gm[seg] + u**3 / (6.0 * h) * dM
+    dphi = Gb[seg] + u * Gm[seg] + u**2 / (2.0 * h) * dM
+    ddphi = Gm[seg] + (u / h) * dM
+
+    if N >= 2:
+        inner = np.arange(1, N)
+        bound = np.array([0, N, im0, imN])
+        P = ddphi[:, inner]
+        PtP = P.T @ P
+        prior_mean = -np.linalg.solve(PtP, P.T @ ddphi[:, bound])
+        cov = np.linalg.inv(PtP / K)
+        prior_chol = np.linalg.cholesky(0.5 * (cov + cov.T))
+    else:
+        prior_mean = np.zeros((0, 4))
+        prior_chol = np.zeros((0, 0))
+    return SplineMaps(
+        n_via=N,
+        n_eval=K,
+        s=_readonly(s),
+        phi=_readonly(phi),
+        dphi=_readonly(dphi),
+        ddphi=_readonly(ddphi),
+        moments=Gm,
+        seg_slopes=Gb,
+        node_slopes=Gd,
+        prior_mean=_readonly(prior_mean),
+        prior_chol=_readonly(prior_chol),
+    )
+
+
+def exact_duration(
+    W: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, *, floor: float = T_FLOOR
+) -> np.ndarray:
+    """The smallest duration that keeps rest-to-rest splines within velocity and acceleration limits.
+
+    Exact over the whole spline (not only at sample points): acceleration extrema are at the nodes,
+    velocity extrema at the nodes or at the sign changes of the second derivative inside a segment.
+
+    Args:
+        W: (P, N + 3, nq) spline coefficients ``(y_0 .. y_N, m_0, m_N)`` per candidate and joint, with
+            ``m_0 = m_N = 0`` (rest to rest).
+        v_max: (nq,) velocity limits [rad/s] (inf allowed).
+        a_max: (nq,) acceleration limits [rad/s^2] (inf allowed).
+        floor: the shortest duration returned [s].
+
+    Returns:
+        (P,) durations T [s].
+    """
+    W = np.asarray(W, dtype=float)
+    N = W.shape[-2] - 3
+    _, Gm, Gb, Gd = _node_maps(N)
+    h = 1.0 / N
+    M = Gm @ W  # (P, N+1, nq)
+    b = Gb @ W  # (P, N, nq)
+    slopes = Gd @ W  # (P, N+1, nq)
+    M0, M1 = M[:, :-1], M[:, 1:]
+    cross = M0 * M1 < 0.0
+    denom = np.where(cross, M0 - M1, 1.0)
+    us = np.where(cross, h * M0 / denom, 0.0)
+    peak = np.where(cross, np.abs(b + M0 * us + (M1 - M0) * us**2 / (2.0 * h)), 0.0)
+    vel = np.maximum(np.abs(slopes).max(axis=1), peak.max(axis=1))  # (P, nq)
+    acc = np.abs(M).max(axis=1)
+    v = np.asarray(v_max, dtype=float)
+    a = np.asarray(a_max, dtype=float)
+    t_vel = np.where(np.isfinite(v), vel / np.where(np.isfinite(v), v, 1.0), 0.0)
+    t_acc = np.where(np.isfinite(a), np.sqrt(acc / np.where(np.isfinite(a), a, 1.0)), 0.0)
+    return np.maximum(np.maximum(t_vel, t_acc).max(axis=1), floor)
+
+
+@dataclass
+class VPSTOResult:
+    """The outcome of one VP-STO run.
+
+    Attributes:
+        T: duration [s] of the returned trajectory.
+        cost: its cost ``T + violation_weight * n_c`` [s].
+        n_c: number of violating evaluation points of the returned trajectory (0 when valid).
+        valid: True when a candidate with ``n_c == 0`` that also passed the dense re-check was found;
+            the returned trajectory is then the shortest such candidate.
+        trajectory: the best trajectory (the best valid one when ``valid``, else the lowest-cost one).
+        via_points: (n_via - 1, nq) its interior nodes [rad].
+        iterations: CMA-ES iterations run.
+        evaluations: candidates evaluated (the initial mean included).
+        dense_checks: dense re-checks run.
+        stop_reason: why the run ended (``max_iter``, ``feasible``, or pycma's termination criteria).
+    """
+
+    T: float
+    cost: float
+    n_c: int
+    valid: bool
+    trajectory: SplineTrajectory
+    via_points: np.ndarray
+    iterations: int
+    evaluations: int
+    dense_checks: int = 0
+    stop_reason: str = ""
+
+
+def _vector(x: Any, nq: int | None, what: str) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim != 1 or (nq is not None and arr.shape[0] != nq):
+        want = f"({nq},)" if nq is not None else "(nq,)"
+        raise UsageError(f"{what} must have shape {want}, got {arr.shape}")
+    return arr
+
+
+class _Problem:
+    """Evaluation of whole populations of interior via-points (internal)."""
+
+    def __init__(
+        self,
+        q0: np.ndarray,
+        qT: np.ndarray,
+        v: np.ndarray,
+        a: np.ndarray,
+        violations: Violations,
+        opts: VPSTOOptions,
+    ) -> None:
+        self.q0, self.qT, self.v, self.a = q0, qT, v, a
+        self.violations = violations
+        self.opts = opts
+        self.nq = q0.shape[0]
+        self.N = opts.n_via
+        self.maps = spline_maps(opts.n_via, opts.n_eval)
+        self.dense = spline_maps(opts.n_via, opts.n_eval * opts.dense_factor)
+        wb = np.zeros((4, self.nq))
+        wb[0], wb[1] = q0, qT
+        self.mu = self.maps.prior_mean @ wb  # (N-1, nq)
+        self.L = np.asarray(self.maps.prior_chol)
+
+    def via(self, X: np.ndarray) -> np.ndarray:
+        """(P, dim) whitened coordinates -> (P, N-1, nq) interior nodes."""
+        Xr = X.reshape(X.shape[0], self.N - 1, self.nq)
+        return self.mu[None] + np.matmul(self.L, Xr)
+
+    def whiten(self, p: np.ndarray) -> np.ndarray:
+        """(N-1, nq) interior nodes -> (dim,) whitened coordinates."""
+        from scipy.linalg import solve_triangular
+
+        return solve_triangular(self.L, p - self.mu, lower=True).reshape(-1)
+
+    def coefficients(self, p: np.ndarray) -> np.ndarray:
+        """(P, N-1, nq) interior nodes -> (P, N+3, nq) spline coefficients, rest to rest."""
+        W = np.zeros((p.shape[0], self.N + 3, self.nq))
+        W[:, 0] = self.q0
+        W[:, 1 : self.N] = p
+        W[:, self.N] = self.qT
+        return W
+
+    def count(self, W: np.ndarray, T: np.ndarray, maps: SplineMaps) -> np.ndarray:
+        """Violating points per candidate at the phases of ``maps``: one ``violations`` call."""
+        P, K = W.shape[0], maps.n_eval
+        inv_t = (1.0 / T)[:, None, None]
+        Q = np.matmul(maps.phi, W)
+        Qd = np.matmul(maps.dphi, W) * inv_t
+        Qdd = np.matmul(maps.ddphi, W) * inv_t**2
+        bad = np.asarray(
+            self.violations(
+                Q.reshape(P * K, self.nq), Qd.reshape(P * K, self.nq), Qdd.reshape(P * K, self.nq)
+            )
+        )
+        if bad.shape != (P * K,):
+            raise UsageError(f"violations() must return a ({P * K},) bool array, got shape {bad.shape}")
+        return bad.astype(bool).reshape(P, K).sum(axis=1)
+
+    def evaluate(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(P, N-1, nq) interior nodes -> coefficients W, durations T (P,), coarse counts n_c (P,)."""
+        W = self.coefficients(p)
+        T = exact_duration(W, self.v, self.a)
+        return W, T, self.count(W, T, self.maps)
+
+    def dense_count(self, W: np.ndarray, T: float) -> int:
+        """Violating points of one candidate (N+3, nq) at the dense phases."""
+        return int(self.count(W[None], np.array([T]), self.dense)[0])
+
+
+def optimize(
+    q0: np.ndarray,
+    qT: np.ndarray,
+    v_max: np.ndarray,
+    a_max: np.ndarray,
+    violations: Violations,
+    options: VPSTOOptions | None = None,
+    rng: np.random.Generator | None = None,
+    warm_start: np.ndarray | Trajectory | None = None,
+) -> VPSTOResult:
+    """Find a short valid rest-to-rest motion from ``q0`` to ``qT`` with VP-STO.
+
+    Args:
+        q0: (nq,) start configuration [rad] (unwrapped values are fine).
+        qT: (nq,) end configuration [rad] (the end value of the chosen way; not wrapped here).
+        v_max: (nq,) velocity limits [rad/s] (inf allowed).
+        a_max: (nq,) acceleration limits [rad/s^2] (inf allowed).
+        violations: ``violations(Q, Qd, Qdd) -> (B,) bool`` for (B, nq) arrays, True where a point is
+            invalid (collision, torque, position limit). Called once per iteration with
+            ``B = pop_size * n_eval`` and once per dense re-check with ``B = dense_factor * n_eval``.
+        options: :class:`VPSTOOptions` (defaults when None).
+        rng: the generator all randomness comes from (required for reproducible runs; a fresh
+            unseeded one when None).
+        warm_start: initial interior via-points, either an (n_via - 1, nq) array [rad] or a trajectory from
+            ``q0`` to ``qT`` (it is sampled at the knot times ``n T / n_via``); None starts at the prior mean.
+
+    Returns:
+        The :class:`VPSTOResult`. Not finding a valid motion is ``valid == False``, never an exception.
+        The same inputs and generator state give the same result.
+    """
+    import cma
+
+    opts = options if options is not None else VPSTOOptions()
+    q0 = _vector(q0, None, "q0")
+    nq = q0.shape[0]
+    qT = _vector(qT, nq, "qT")
+    v = _vector(v_max, nq, "v_max")
+    a = _vector(a_max, nq, "a_max")
+    if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(qT))):
+        raise UsageError("q0 and qT must be finite")
+    if np.any(np.isnan(v)) or np.any(v <= 0) or np.any(np.isnan(a)) or np.any(a <= 0):
+        raise UsageError(
+            f"velocity and acceleration limits must be positive, got {v.tolist()} and {a.tolist()}"
+        )
+    if not callable(violations):
+        raise UsageError("violations must be a callable violations(Q, Qd, Qdd) -> bool array")
+    rng = rng if rng is not None else np.random.default_rng()
+    prob = _Problem(q0, qT, v, a, violations, opts)
+    N = opts.n_via
+    dim = (N - 1) * nq
+
+    if warm_start is None:
+        x0 = np.zeros(dim)
+    elif isinstance(warm_start, np.ndarray) or isinstance(warm_start, list | tuple):
+        p_init = np.asarray(warm_start, dtype=float)
+        if p_init.shape != (N - 1, nq):
+            raise UsageError(f"warm_start via-points must have shape ({N - 1}, {nq}), got {p_init.shape}")
+        x0 = prob.whiten(p_init)
+    else:
+        times = np.linspace(0.0, float(warm_start.duration), N + 1)[1:-1]
+        x0 = prob.whiten(np.asarray(warm_start.sample(times)[0], dtype=float))
+    if not np.all(np.isfinite(x0)):
+        raise UsageError("warm_start must be finite")
+
+    w = opts.violation_weight
+    best_cost, best_T, best_nc, best_W = math.inf, math.inf, 0, prob.coefficients(prob.via(x0[None]))[0]
+    feas_T, feas_W = math.inf, None
+    dense_checks = 0
+
+    def consider(X: np.ndarray) -> np.ndarray:
+        """Evaluate a population, run the dense re-check, update the bests; return the costs."""
+        nonlocal best_cost, best_T, best_nc, best_W, feas_T, feas_W, dense_checks
+        W, T, n_c = prob.evaluate(prob.via(X))
+        cost = T + w * n_c
+        cand = np.flatnonzero((n_c == 0) & (T < feas_T))
+        if cand.size:
+            i = int(cand[np.argmin(T[cand])])
+            dense_checks += 1
+            n_dense = prob.dense_count(W[i], float(T[i]))
+            if n_dense == 0:
+                feas_T, feas_W = float(T[i]), W[i].copy()
+            else:
+                n_c[i] = max(1, math.ceil(n_dense / opts.dense_factor))
+                cost[i] = T[i] + w * n_c[i]
+        j = int(np.argmin(cost))
+        if cost[j] < best_cost:
+            best_cost, best_T, best_nc, best_W = float(cost[j]), float(T[j]), int(n_c[j]), W[j].copy()
+        return cost
+
+    consider(x0[None])
+    evaluations = 1
+    iterations = 0
+    stop_reason = "max_iter"
+    if opts.stop_at_first_feasible and feas_W is not None:
+        stop_reason = "feasible"
+    else:
+        seed_rng = np.random.default_rng(rng.integers(0, 2**63 - 1))
+
+        def randn(*shape: int) -> np.ndarray:
+            return seed_rng.standard_normal(shape)
+
+        es = cma.CMAEvolutionStrategy(
+            x0,
+            opts.sigma_init,
+            {
+                "popsize": opts.pop_size,
+                "maxiter": opts.max_iter,
+                "tolfun": opts.tolfun,
+                "CMA_active": opts.cma_active,
+                "CMA_diagonal": False,
+                "randn": randn,
+                "seed": np.nan,
+                "verb_disp": 0,
+                "verb_log": 0,
+                "verbose": -9,
+            },
+        )
+        while iterations < opts.max_iter:
+            X = np.asarray(es.ask())
+            cost = consider(X)
+            es.tell(list(X), cost.tolist())
+            iterations += 1
+            evaluations += X.shape[0]
+            if opts.stop_at_first_feasible and feas_W is not None:
+                stop_reason = "feasible"
+                break
+            stop = es.stop()
+            if stop:
+                stop_reason = ",".join(sorted(str(k) for k in stop))
+                break
+
+    if feas_W is not None:
+        T_out, W_out, n_c_out, cost_out = feas_T, feas_W, 0, feas_T
+    else:
+        T_out, W_out, n_c_out, cost_out = best_T, best_W, best_nc, best_cost
+    if not math.isfinite(T_out):  # unreachable: every evaluation has a finite duration
+        raise RuntimeError("VP-STO produced no finite candidate")
+    nodes = W_out[: N + 1]
+    return VPSTOResult(
+        T=T_out,
+        cost=cost_out,
+        n_c=n_c_out,
+        valid=feas_W is not None,
+        trajectory=SplineTrajectory(nodes, T_out),
+        via_points=nodes[1:-1].copy(),
+        iterations=iterations,
+        evaluations=evaluations,
+        dense_checks=dense_checks,
+        stop_reason=stop_reason,
+    )
