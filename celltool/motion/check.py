@@ -254,7 +254,7 @@ class BatchChecker:
         self, Rs: list[np.ndarray], ps: list[np.ndarray], C: np.ndarray, hit: np.ndarray
     ) -> None:
         op = self._op.T[:, :, None]  # (3, n_o, 1)
-        for j, idx, _local, radius, centre, bound in self._bodies:
+        for j, idx, _local, radius, centre, _bound in self._bodies:
             # Broad phase: the body's bounding sphere against each obstacle's world AABB.
             bc = np.einsum("ilb,l->ib", Rs[j], centre, optimize=False) + ps[j]  # (3, B)
             near = np.all(np.abs(bc[:, None, :] - op) <= self._o_reach[j], axis=0)  # (n_o, B)
