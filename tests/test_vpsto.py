@@ -1,0 +1,189 @@
+"""VP-STO: spline maps, exact duration, free-space quality, constraint counting, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from celltool.api import parse_options
+from celltool.errors import OptionsError, UsageError
+from celltool.motion import bounds, vpsto
+from celltool.motion.vpsto import VPSTOOptions
+
+QT = np.array([1.0, -2.0, 0.5, 3.0, -0.2, 2.5])
+V = np.array([2.0, 2.0, 2.5, 3.0, 3.0, 3.0])
+A = np.array([5.0, 5.0, 6.0, 8.0, 8.0, 8.0])
+
+
+def free(Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
+    return np.zeros(Q.shape[0], dtype=bool)
+
+
+@pytest.mark.parametrize(("n_via", "n_eval"), [(2, 7), (5, 100), (8, 33)])
+def test_spline_maps_equal_scipy_cubic_spline(n_via: int, n_eval: int) -> None:
+    maps = vpsto.spline_maps(n_via, n_eval)
+    rng = np.random.default_rng(n_via)
+    W = rng.normal(size=(n_via + 3, 4))
+    ref = CubicSpline(np.linspace(0, 1, n_via + 1), W[: n_via + 1], bc_type=((1, W[-2]), (1, W[-1])))
+    for order, phi in enumerate((maps.phi, maps.dphi, maps.ddphi)):
+        want = ref(maps.s, order)
+        np.testing.assert_allclose(phi @ W, want, rtol=0, atol=1e-12 * max(1.0, np.abs(want).max()))
+    knots = np.linspace(0, 1, n_via + 1)
+    np.testing.assert_allclose(maps.moments @ W, ref(knots, 2), atol=1e-10)
+    np.testing.assert_allclose(maps.node_slopes @ W, ref(knots, 1), atol=1e-10)
+
+
+def test_prior_matches_the_reference_figures() -> None:
+    maps = vpsto.spline_maps(5, 100)
+    std = np.sqrt(np.diag(maps.prior_chol @ maps.prior_chol.T))
+    np.testing.assert_allclose(std, [0.036, 0.067, 0.067, 0.036], atol=1e-3)
+    # the minimum-acceleration rest-to-rest mean is close to the cubic blend q0 + (qT - q0)(3s^2 - 2s^3)
+    s = np.linspace(0, 1, 6)[1:-1]
+    mean = maps.prior_mean @ np.array([0.0, 1.0, 0.0, 0.0])
+    np.testing.assert_allclose(mean, 3 * s**2 - 2 * s**3, atol=0.03)
+
+
+def test_exact_duration_is_tight_on_a_dense_grid() -> None:
+    rng = np.random.default_rng(4)
+    N, P, nq = 5, 200, 3
+    W = np.zeros((P, N + 3, nq))
+    W[:, : N + 1] = rng.normal(scale=1.5, size=(P, N + 1, nq))
+    v, a = np.array([1.0, 2.0, np.inf]), np.array([3.0, np.inf, 10.0])
+    T = vpsto.exact_duration(W, v, a)
+    dense = vpsto.spline_maps(N, 20001)
+    xd = np.abs(dense.dphi @ W).max(axis=1)
+    xdd = np.abs(dense.ddphi @ W).max(axis=1)
+    with np.errstate(divide="ignore"):
+        ratio_v = np.where(np.isfinite(v), xd / T[:, None] / v, 0.0)
+        ratio_a = np.where(np.isfinite(a), xdd / T[:, None] ** 2 / a, 0.0)
+    worst = np.maximum(ratio_v, ratio_a).max(axis=1)
+    assert np.all(worst <= 1.0 + 1e-9)  # never exceeded anywhere
+    assert np.all(worst >= 1.0 - 1e-4)  # and tight: a limit is reached
+
+
+@pytest.mark.parametrize(
+    ("qT", "v", "a"),
+    [
+        (QT, V, A),
+        (np.array([-0.4, 2.8, 1.2]), np.array([1.0, 3.0, 2.0]), np.array([4.0, 6.0, 20.0])),
+        (np.array([0.1, 0.15, -0.2, 0.05]), np.full(4, 3.0), np.full(4, 8.0)),
+    ],
+)
+def test_free_space_within_five_percent_of_the_lower_bound(
+    qT: np.ndarray, v: np.ndarray, a: np.ndarray
+) -> None:
+    q0 = np.zeros_like(qT)
+    t_star = bounds.min_time(qT - q0, v, a)
+    res = vpsto.optimize(q0, qT, v, a, free, VPSTOOptions(n_via=5, max_iter=400), np.random.default_rng(7))
+    assert res.valid and res.n_c == 0 and res.cost == res.T
+    assert t_star <= res.T <= 1.05 * t_star
+    assert res.trajectory.duration == res.T
+    t = np.linspace(0, res.T, 5001)
+    q, qd, qdd = res.trajectory.sample(t)
+    np.testing.assert_allclose(q[[0, -1]], [q0, qT], atol=1e-12)
+    np.testing.assert_allclose(qd[[0, -1]], 0.0, atol=1e-12)
+    assert np.all(np.abs(qd) <= v * (1 + 1e-9)) and np.all(np.abs(qdd) <= a * (1 + 1e-9))
+    np.testing.assert_allclose(res.via_points, res.trajectory.via_points)
+
+
+def test_one_violations_call_per_population_and_n_c_counting() -> None:
+    calls: list[int] = []
+
+    def end_forbidden(Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
+        calls.append(Q.shape[0])
+        return Q[:, 0] > 0.8  # the goal (q_0 = 1) itself is forbidden: no valid motion exists
+
+    q0, qT = np.zeros(2), np.array([1.0, 0.5])
+    opts = VPSTOOptions(n_via=4, n_eval=30, pop_size=10, max_iter=15, dense_factor=5)
+    res = vpsto.optimize(q0, qT, np.ones(2), np.ones(2), end_forbidden, opts, np.random.default_rng(0))
+    assert not res.valid
+    assert res.iterations == 15 and res.evaluations == 1 + 15 * 10 and res.dense_checks == 0
+    assert calls == [30] + [300] * 15
+    # n_c counts the violating evaluation points of the returned trajectory, ends included
+    q = res.trajectory.sample(np.linspace(0, res.T, 30))[0]
+    assert res.n_c == int(np.sum(q[:, 0] > 0.8)) >= 1
+    assert res.cost == pytest.approx(res.T + 100.0 * res.n_c)
+    assert res.T >= bounds.min_time(qT - q0, np.ones(2), np.ones(2))
+
+
+def test_finds_a_way_around_a_forbidden_box_in_joint_space() -> None:
+    centre, half = np.array([0.5, 0.5]), np.array([0.15, 0.15])
+
+    def box(Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
+        return np.all(np.abs(Q - centre) < half, axis=1)
+
+    q0, qT = np.zeros(2), np.ones(2)
+    v, a = np.array([1.0, 1.0]), np.array([2.0, 2.0])
+    opts = VPSTOOptions(n_via=4, sigma_init=15.0, max_iter=150)
+    res = vpsto.optimize(q0, qT, v, a, box, opts, np.random.default_rng(3))
+    assert res.valid and res.n_c == 0 and res.dense_checks >= 1
+    # no violation at the dense re-check phases ...
+    q = res.trajectory.sample(np.linspace(0, res.T, opts.dense_factor * opts.n_eval))[0]
+    assert not np.any(box(q, q, q))
+    # ... and in between at most a graze of the corner: the depth is below one dense step of motion
+    q = res.trajectory.sample(np.linspace(0, res.T, 20001))[0]
+    depth = np.clip(np.min(half - np.abs(q - centre), axis=1), 0.0, None).max()
+    step = np.abs(np.diff(res.trajectory.sample(np.linspace(0, res.T, 1000))[0], axis=0)).max()
+    assert depth <= step
+    assert res.T > bounds.min_time(qT - q0, v, a)  # the detour costs time
+
+
+def test_thin_obstacles_are_not_tunnelled() -> None:
+    def slab(Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
+        return np.abs(Q[:, 0] - 0.5) < 0.004  # every motion from 0 to 1 crosses it
+
+    opts = VPSTOOptions(n_via=3, n_eval=8, pop_size=8, max_iter=40, dense_factor=100)
+    res = vpsto.optimize(
+        np.zeros(1), np.ones(1), np.ones(1), np.ones(1), slab, opts, np.random.default_rng(1)
+    )
+    assert res.dense_checks >= 1  # coarse-feasible candidates were found, and rejected densely
+    assert not res.valid
+
+
+def test_same_seed_same_result_and_seed_matters() -> None:
+    q0, qT = np.zeros(3), np.array([1.0, -1.0, 2.0])
+    v, a = np.full(3, 2.0), np.full(3, 4.0)
+    opts = VPSTOOptions(max_iter=60, sigma_init=2.0)
+    r1 = vpsto.optimize(q0, qT, v, a, free, opts, np.random.default_rng(11))
+    r2 = vpsto.optimize(q0, qT, v, a, free, opts, np.random.default_rng(11))
+    r3 = vpsto.optimize(q0, qT, v, a, free, opts, np.random.default_rng(12))
+    assert r1.T == r2.T and r1.iterations == r2.iterations
+    np.testing.assert_array_equal(r1.via_points, r2.via_points)
+    assert not np.array_equal(r1.via_points, r3.via_points)
+
+
+def test_warm_start_and_stop_at_first_feasible() -> None:
+    q0, qT = np.zeros(2), np.array([2.0, -1.0])
+    v, a = np.full(2, 2.0), np.full(2, 5.0)
+    first = vpsto.optimize(
+        q0, qT, v, a, free, VPSTOOptions(stop_at_first_feasible=True), np.random.default_rng(0)
+    )
+    assert first.valid and first.iterations == 0 and first.stop_reason == "feasible"
+    long = vpsto.optimize(
+        q0, qT, v, a, free, VPSTOOptions(max_iter=200), np.random.default_rng(0), first.trajectory
+    )
+    assert long.T <= first.T
+    again = vpsto.optimize(
+        q0, qT, v, a, free, VPSTOOptions(max_iter=1), np.random.default_rng(0), long.via_points
+    )
+    assert again.T <= long.T + 1e-12  # the warm start itself is evaluated first
+    with pytest.raises(UsageError, match="warm_start"):
+        vpsto.optimize(q0, qT, v, a, free, VPSTOOptions(), np.random.default_rng(0), np.zeros((3, 3)))
+
+
+def test_bad_input_raises_celltool_errors() -> None:
+    with pytest.raises(OptionsError, match="n_eval"):
+        parse_options(VPSTOOptions, {"n_via": 10, "n_eval": 5})
+    with pytest.raises(OptionsError, match="pop_siz"):
+        parse_options(VPSTOOptions, {"pop_siz": 10})
+    with pytest.raises(UsageError, match="qT"):
+        vpsto.optimize(np.zeros(2), np.zeros(3), np.ones(2), np.ones(2), free, None, np.random.default_rng(0))
+    with pytest.raises(UsageError, match="limits"):
+        vpsto.optimize(np.zeros(2), np.ones(2), np.zeros(2), np.ones(2), free, None, np.random.default_rng(0))
+
+    def wrong(Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
+        return np.zeros(3, dtype=bool)
+
+    with pytest.raises(UsageError, match="violations"):
+        vpsto.optimize(np.zeros(2), np.ones(2), np.ones(2), np.ones(2), wrong, None, np.random.default_rng(0))
