@@ -1,0 +1,102 @@
+"""Shared fixtures: an isolated environment for every test, plugin managers, and an in-process CLI.
+
+Every test runs with ``CELLTOOL_DISABLE_PLUGIN_AUTOLOAD=1`` (installed third-party plugins are never
+loaded, except by the one test that installs the example plugin package on purpose), a fresh cache
+directory under ``tmp_path`` and no plugin selection variables from the caller's shell.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+_ENV_CLEARED = (
+    "CELLTOOL_LOAD_PLUGINS",
+    "CELLTOOL_DISABLE_PLUGINS",
+    "CELLTOOL_PROGRESS",
+    "CELLTOOL_DEBUG",
+    "CELLTOOL_CACHE_DIR",
+)
+
+
+def _forget_cli_singletons() -> None:
+    common = sys.modules.get("celltool.cli.common")
+    if common is not None:
+        common.reset_pm()
+    main = sys.modules.get("celltool.cli.main")
+    if main is not None:
+        main._APP = None
+
+
+@pytest.fixture(autouse=True)
+def isolated_environment(
+    monkeypatch: pytest.MonkeyPatch, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[None]:
+    """No installed entry point plugins, a private cache directory, no plugin selection variables."""
+    for name in _ENV_CLEARED:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("CELLTOOL_DISABLE_PLUGIN_AUTOLOAD", "1")
+    monkeypatch.setenv("CELLTOOL_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
+    _forget_cli_singletons()
+    yield
+    _forget_cli_singletons()
+
+
+@pytest.fixture
+def cache_dir(tmp_path: Path) -> Path:
+    """An empty cache directory."""
+    path = tmp_path / "cache"
+    path.mkdir()
+    return path
+
+
+@pytest.fixture
+def make_pm() -> Callable[..., Any]:
+    """Build a plugin manager from the given plugin objects only (no built-ins, no entry points).
+
+    Usage: ``pm = make_pm(("name", plugin_module_or_object), ...)``; ``builtins=True`` adds the
+    built-in plugins first.
+    """
+    from celltool.plugins import get_plugin_manager
+
+    def build(*plugins: tuple[str, Any], builtins: bool = False) -> Any:
+        from celltool.plugins import DEFAULT_PLUGINS
+
+        pm = get_plugin_manager(
+            entry_points=False, load=[], disable=[], builtins=DEFAULT_PLUGINS if builtins else ()
+        )
+        for name, plugin in plugins:
+            pm.add_plugin(plugin, name)
+        pm.check_pending()
+        return pm
+
+    return build
+
+
+@dataclass
+class CliResult:
+    """Exit code and captured output of one in-process ``celltool`` run."""
+
+    code: int
+    out: str
+    err: str
+
+
+@pytest.fixture
+def run_cli(capsys: pytest.CaptureFixture[str]) -> Callable[[Sequence[str]], CliResult]:
+    """Run ``celltool ARGS`` in this process through the real error boundary (``main``)."""
+    from celltool.cli.main import main
+
+    def run(args: Sequence[str]) -> CliResult:
+        _forget_cli_singletons()
+        capsys.readouterr()
+        code = main(list(args))
+        captured = capsys.readouterr()
+        return CliResult(code=code, out=captured.out, err=captured.err)
+
+    return run
