@@ -1,0 +1,296 @@
+"""Time-optimal retiming of joint paths with TOPP-RA (velocity, acceleration and torque limits).
+
+:func:`retime` turns a geometric joint path (waypoints, e.g. from AIT*) into the fastest rest-to-rest
+motion along it that respects per-joint velocity, acceleration and torque limits, with the TOPP-RA
+algorithm (Pham & Pham, IEEE T-RO 2018; the ``toppra`` library, MIT):
+
+1. the path is cleaned: repeated waypoints are dropped and the rest parameterized by chord length
+   ``s`` [rad, Euclidean in joint space];
+2. a cubic spline ``q(s)`` through the waypoints (``toppra.SplineInterpolator``, not-a-knot) is the
+   geometric path; a polyline would have zero curvature between corners and unbounded acceleration at
+   them, so it is never used;
+3. TOPP-RA computes the largest path velocity ``sd(s)`` on an explicit grid of ``gridpoints`` points
+   with the joint velocity and acceleration constraints and, with ``use_torque``, the joint torque
+   constraint (inverse dynamics = pinocchio RNEA with the payload's inertia at the TCP, interpolation
+   discretization, which holds the torque limit between gridpoints far better than collocation);
+4. the time parameterization is piecewise constant path acceleration between gridpoints
+   (``ParametrizeConstAccel``), rest to rest (``sd = 0`` at both ends).
+
+The result is ``None`` when the path cannot be timed within the limits (for example a payload too heavy
+to hold somewhere along the path).
+
+The spline can stray from the straight segments between waypoints that a path planner checked. Use
+:func:`retime_checked` to re-check the timed motion densely and refine the path where it collides.
+
+Infinite limits are replaced by ``UNLIMITED`` (TOPP-RA needs finite bounds). ``toppra`` is imported
+lazily: importing it takes about two seconds (it imports matplotlib).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from pydantic import Field
+
+from celltool.api import Options
+from celltool.errors import UsageError
+
+#: Stand-in for an infinite velocity [rad/s], acceleration [rad/s^2] or torque [N m] limit.
+UNLIMITED = 1e4
+#: Waypoints closer than this [rad] to the previous one are dropped.
+DUPLICATE_TOL = 1e-9
+
+
+class RetimeOptions(Options):
+    """Settings of TOPP-RA retiming.
+
+    Attributes:
+        gridpoints: number of TOPP-RA gridpoints along the path (>= 100; at 500 and more the torque
+            limits hold between gridpoints to about 1e-4).
+        use_torque: add the joint torque constraint (inverse dynamics with the payload).
+        check_dt: time step [s] of the dense collision re-check in :func:`retime_checked`.
+        max_refinements: how often :func:`retime_checked` refines the path near a collision and
+            retimes before it gives up.
+    """
+
+    gridpoints: int = Field(500, ge=100, le=100_000)
+    use_torque: bool = True
+    check_dt: float = Field(1e-3, gt=0.0, le=0.1)
+    max_refinements: int = Field(6, ge=0, le=50)
+
+
+def clean_path(path: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Drop repeated waypoints and parameterize the rest by chord length.
+
+    Args:
+        path: (m, nq) waypoints [rad].
+
+    Returns:
+        ``(waypoints (k, nq), s (k,))`` with ``s`` the cumulative Euclidean joint-space distance [rad],
+        strictly increasing from 0 (k >= 1).
+    """
+    P = np.asarray(path, dtype=float)
+    if P.ndim != 2 or P.shape[0] < 1 or P.shape[1] < 1:
+        raise UsageError(f"a path must have shape (m, nq) with m >= 1, got {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise UsageError("a path must contain finite joint values")
+    keep = [0]
+    for k in range(1, len(P)):
+        if np.linalg.norm(P[k] - P[keep[-1]]) > DUPLICATE_TOL:
+            keep.append(k)
+    W = P[keep]
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(W, axis=0), axis=1))])
+    return W, s
+
+
+def _limits(values: Any, nq: int, what: str) -> np.ndarray:
+    arr = np.broadcast_to(np.asarray(values, dtype=float), (nq,)).copy()
+    if np.any(np.isnan(arr)) or np.any(arr <= 0.0):
+        raise UsageError(f"{what} limits must be positive (inf allowed), got {arr.tolist()}")
+    return np.where(np.isfinite(arr), arr, UNLIMITED)
+
+
+class RetimedTrajectory:
+    """A TOPP-RA timed path (implements :class:`celltool.motion.trajectory.Trajectory`).
+
+    Between gridpoints ``s_i`` the path acceleration ``u_i`` is constant, so with ``tau = t - t_i``:
+    ``s = s_i + sd_i tau + u_i tau^2 / 2`` and ``q = q(s)``, ``qd = q'(s) sd``,
+    ``qdd = q''(s) sd^2 + q'(s) u``.
+
+    Attributes:
+        waypoints: (k, nq) cleaned waypoints [rad]; ``s_waypoints`` (k,) their chord-length positions.
+        gridpoints: (N + 1,) path positions of the TOPP-RA grid; ``sd`` (N + 1,) path velocities there.
+        times: (N + 1,) times [s] at which the gridpoints are reached.
+        duration: total duration [s].
+    """
+
+    def __init__(
+        self, path: Any, waypoints: np.ndarray, s_waypoints: np.ndarray, gridpoints: Any, sd: Any
+    ) -> None:
+        self._path = path
+        self.waypoints = waypoints
+        self.s_waypoints = s_waypoints
+        self.gridpoints = np.asarray(gridpoints, dtype=float)
+        self.sd = np.maximum(np.asarray(sd, dtype=float), 0.0)
+        ds = np.diff(self.gridpoints)
+        x = self.sd * self.sd
+        self._u = 0.5 * (x[1:] - x[:-1]) / ds
+        dt = 2.0 * ds / (self.sd[:-1] + self.sd[1:])
+        self.times = np.concatenate([[0.0], np.cumsum(dt)])
+
+    @classmethod
+    def at_rest(cls, q: np.ndarray) -> RetimedTrajectory:
+        """The zero-duration motion that stays at ``q`` (nq,) (the retiming of a path of one point)."""
+        obj = cls.__new__(cls)
+        obj._path = None
+        obj.waypoints = np.asarray(q, dtype=float).reshape(1, -1)
+        obj.s_waypoints = np.zeros(1)
+        obj.gridpoints = np.zeros(1)
+        obj.sd = np.zeros(1)
+        obj._u = np.zeros(0)
+        obj.times = np.zeros(1)
+        return obj
+
+    @property
+    def duration(self) -> float:
+        """Duration [s]."""
+        return float(self.times[-1])
+
+    @property
+    def nq(self) -> int:
+        """Number of joints."""
+        return int(self.waypoints.shape[1])
+
+    def path_state(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Path position ``s``, velocity ``sd`` and acceleration ``sdd`` at times ``t`` (n,) [s] (clipped)."""
+        tt = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, self.duration)
+        if self._path is None:
+            z = np.zeros_like(tt)
+            return z, z, z
+        i = np.clip(np.searchsorted(self.times, tt, side="right") - 1, 0, len(self._u) - 1)
+        tau = tt - self.times[i]
+        u = self._u[i]
+        s = self.gridpoints[i] + self.sd[i] * tau + 0.5 * u * tau * tau
+        s = np.clip(s, self.gridpoints[0], self.gridpoints[-1])
+        return s, self.sd[i] + u * tau, u
+
+    def sample(self, t: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions [rad], velocities [rad/s] and accelerations [rad/s^2] at times ``t``, each (n, nq)."""
+        s, sd, sdd = self.path_state(t)
+        if self._path is None:
+            q = np.repeat(self.waypoints, len(s), axis=0)
+            return q, np.zeros_like(q), np.zeros_like(q)
+        q = self._path.eval(s)
+        dq = self._path.evald(s)
+        ddq = self._path.evaldd(s)
+        return q, dq * sd[:, None], ddq * (sd * sd)[:, None] + dq * sdd[:, None]
+
+
+def retime(
+    path: Any,
+    robot: Any,
+    payload: Any = None,
+    options: RetimeOptions | None = None,
+    *,
+    velocity: Any = None,
+    acceleration: Any = None,
+    torque: Any = None,
+) -> RetimedTrajectory | None:
+    """Time a joint path rest to rest with TOPP-RA.
+
+    Args:
+        path: (m, nq) waypoints [rad] (repeated rows are dropped).
+        robot: a RobotModel (``model``, ``v_max``, ``a_max``, ``tau_max``, ``payload_model``).
+        payload: the carried :class:`celltool.geometry.Payload`, or None.
+        options: :class:`RetimeOptions` (defaults if None).
+        velocity: (nq,) velocity limits [rad/s]; default ``robot.v_max``.
+        acceleration: (nq,) acceleration limits [rad/s^2]; default ``robot.a_max``.
+        torque: (nq,) torque limits [N m]; default ``robot.tau_max``.
+
+    Returns:
+        The timed trajectory, or None when TOPP-RA finds the path not retimable within the limits.
+    """
+    options = options or RetimeOptions()
+    W, s = clean_path(path)
+    nq = W.shape[1]
+    if nq != int(robot.model.nq):
+        raise UsageError(f"path has {nq} joints, the robot {robot.model.nq}")
+    if len(W) == 1:
+        return RetimedTrajectory.at_rest(W[0])
+    v = _limits(robot.v_max if velocity is None else velocity, nq, "velocity")
+    a = _limits(robot.a_max if acceleration is None else acceleration, nq, "acceleration")
+
+    import toppra
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    spline = toppra.SplineInterpolator(s, W)
+    constraints = [
+        constraint.JointVelocityConstraint(np.stack([-v, v], axis=1)),
+        constraint.JointAccelerationConstraint(np.stack([-a, a], axis=1)),
+    ]
+    if options.use_torque:
+        tau = _limits(robot.tau_max if torque is None else torque, nq, "torque")
+        constraints.append(_torque_constraint(robot.payload_model(payload), tau))
+    grid = np.linspace(s[0], s[-1], options.gridpoints)
+    grid[0], grid[-1] = spline.path_interval  # exact ends, or toppra rejects the grid
+    instance = algo.TOPPRA(constraints, spline, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+    out = instance.compute_trajectory(0.0, 0.0)
+    if out is None:
+        return None
+    sd = np.asarray(instance.problem_data.sd_vec, dtype=float)
+    if not np.all(np.isfinite(sd)) or np.any(sd[:-1] + sd[1:] <= 0.0):
+        return None
+    traj = RetimedTrajectory(spline, W, s, grid, sd)
+    return traj if math.isfinite(traj.duration) else None
+
+
+def _torque_constraint(model: Any, tau: np.ndarray) -> Any:
+    """TOPP-RA joint torque constraint with pinocchio RNEA of ``model`` (interpolation scheme)."""
+    import pinocchio as pin
+    import toppra.constraint as constraint
+
+    data = model.createData()
+
+    def inv_dyn(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        return pin.rnea(model, data, q, qd, qdd)
+
+    return constraint.JointTorqueConstraint(
+        inv_dyn,
+        np.stack([-tau, tau], axis=1),
+        np.zeros(len(tau)),
+        discretization_scheme=constraint.DiscretizationType.Interpolation,
+    )
+
+
+def retime_checked(
+    path: Any,
+    robot: Any,
+    checker: Any,
+    payload: Any = None,
+    options: RetimeOptions | None = None,
+    *,
+    velocity: Any = None,
+    acceleration: Any = None,
+) -> RetimedTrajectory | None:
+    """Retime a collision-free path and make sure the timed motion is collision-free too.
+
+    The timed motion is sampled every ``options.check_dt`` seconds (at least 200 samples) and checked
+    with ``checker.collisions`` and ``checker.position_violations``. On a hit, the straight segments of
+    the path around each hit get their midpoints inserted (the path planner checked those segments, so
+    the spline is pulled back towards them) and the path is retimed, at most ``options.max_refinements``
+    times.
+
+    Args:
+        path: (m, nq) waypoints [rad] whose straight segments are collision-free.
+        robot: the RobotModel.
+        checker: a :class:`celltool.motion.check.BatchChecker` for the robot, obstacles and payload.
+        payload: the carried box for the torque limits; default ``checker.payload``.
+        options: :class:`RetimeOptions`.
+        velocity, acceleration: limits, as in :func:`retime`.
+
+    Returns:
+        The timed trajectory, or None when it cannot be timed or still collides after the refinements.
+    """
+    options = options or RetimeOptions()
+    payload = checker.payload if payload is None else payload
+    W, _ = clean_path(path)
+    for _attempt in range(options.max_refinements + 1):
+        traj = retime(W, robot, payload, options, velocity=velocity, acceleration=acceleration)
+        if traj is None:
+            return None
+        n = max(200, int(math.ceil(traj.duration / options.check_dt)) + 1)
+        t = np.linspace(0.0, traj.duration, n)
+        q = traj.sample(t)[0]
+        bad = checker.collisions(q) | checker.position_violations(q)
+        if not bad.any():
+            return traj
+        s_hit = traj.path_state(t[bad])[0]
+        seg = np.clip(np.searchsorted(traj.s_waypoints, s_hit, side="right") - 1, 0, len(W) - 2)
+        refine = np.unique(np.concatenate([seg - 1, seg, seg + 1]))
+        refine = refine[(refine >= 0) & (refine < len(W) - 1)]
+        mids = 0.5 * (W[refine] + W[refine + 1])
+        W = np.insert(W, refine + 1, mids, axis=0)
+    return None

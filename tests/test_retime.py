@@ -1,0 +1,125 @@
+"""TOPP-RA retiming: limits hold densely, durations respect the lower bound, failures are None."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from motion_fixtures import UR5Robot, carried_box
+
+from celltool.api import parse_options
+from celltool.errors import OptionsError, UsageError
+from celltool.geometry import Payload
+from celltool.motion.bounds import min_time
+from celltool.motion.check import BatchChecker
+from celltool.motion.retime import RetimeOptions, clean_path, retime, retime_checked
+from celltool.motion.validate import validate_trajectory
+
+Q_A = np.array([0.3, -1.9, 1.4, -1.1, -1.57, 0.0])
+Q_B = np.array([1.9, -1.3, 0.9, -1.4, -1.57, 0.8])
+PATH = np.stack([Q_A, 0.5 * (Q_A + Q_B) + [0.0, -0.3, 0.2, 0.0, 0.0, 0.0], Q_B])
+
+
+@pytest.fixture(scope="module")
+def robot() -> UR5Robot:
+    return UR5Robot()
+
+
+def _weak_robot(factor: float) -> UR5Robot:
+    weak = UR5Robot()
+    weak.tau_max = weak.tau_max.copy()
+    weak.tau_max[:3] *= factor
+    return weak
+
+
+@pytest.mark.parametrize("payload", [None, carried_box()])
+def test_retimed_path_is_valid_and_not_below_the_bound(robot: UR5Robot, payload: Payload | None) -> None:
+    traj = retime(PATH, robot, payload)
+    assert traj is not None
+    report = validate_trajectory(traj, BatchChecker(robot, [], payload), n=5001)
+    assert report.ok, report.message
+    assert traj.duration >= min_time(Q_B - Q_A, robot.v_max, robot.a_max)
+    # Time-optimal: some limit is active.
+    assert max(report.max_velocity_ratio, report.max_acceleration_ratio) > 0.999
+    q, qd, _ = traj.sample(np.array([0.0, traj.duration]))
+    np.testing.assert_allclose(q, PATH[[0, -1]], atol=1e-12)
+    np.testing.assert_allclose(qd, 0.0, atol=1e-9)
+
+
+def test_torque_limits_hold_when_they_bind(robot: UR5Robot) -> None:
+    payload = carried_box()
+    free = retime(PATH, robot, payload)
+    weak = _weak_robot(0.45)
+    traj = retime(PATH, weak, payload)
+    assert traj is not None and free is not None
+    report = validate_trajectory(traj, BatchChecker(weak, [], payload), n=20001)
+    assert report.ok, report.message
+    assert report.max_torque_ratio > 0.99  # the torque constraint is active ...
+    assert traj.duration > free.duration  # ... and costs time
+    unlimited = retime(PATH, weak, payload, RetimeOptions(use_torque=False))
+    assert unlimited is not None
+    assert validate_trajectory(unlimited, BatchChecker(weak, [], payload), n=5001).max_torque_ratio > 1.01
+
+
+def test_impossible_payload_is_not_retimable(robot: UR5Robot) -> None:
+    assert retime(PATH, robot, Payload(mass=200.0, size=(0.3, 0.2, 0.2))) is None
+
+
+def test_straight_segment_and_duplicates(robot: UR5Robot) -> None:
+    path = np.stack([Q_A, Q_A, Q_B, Q_B + 1e-12])
+    W, s = clean_path(path)
+    assert len(W) == 2 and s[-1] == pytest.approx(np.linalg.norm(Q_B - Q_A))
+    traj = retime(path, robot, options=RetimeOptions(use_torque=False))
+    assert traj is not None
+    # Along a straight line the rest-to-rest optimum under box limits is the straight-line bound:
+    # TOPP-RA on a grid comes within a fraction of a percent of it, never below the exact T*.
+    t_star = min_time(Q_B - Q_A, robot.v_max, robot.a_max)
+    assert t_star <= traj.duration <= 1.02 * t_star + 1e-3
+    still = retime(np.stack([Q_A, Q_A]), robot)
+    assert still is not None and still.duration == 0.0
+    q, qd, qdd = still.sample(np.array([0.0, 1.0]))
+    np.testing.assert_array_equal(q, np.stack([Q_A, Q_A]))
+    assert not qd.any() and not qdd.any()
+
+
+class _JointSpaceRegion:
+    """A test environment defined in joint space: configurations with q[1] < q1_min collide."""
+
+    def __init__(self, q1_min: float) -> None:
+        self.q1_min = q1_min
+        self.payload = None
+        self.calls = 0
+
+    def collisions(self, Q: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        return np.asarray(Q)[:, 1] < self.q1_min
+
+    def position_violations(self, Q: np.ndarray) -> np.ndarray:
+        return np.zeros(len(Q), dtype=bool)
+
+
+def test_retime_checked_refines_where_the_spline_strays(robot: UR5Robot) -> None:
+    corner = Q_A + [1.2, 0.0, 0.0, 0.0, 0.0, 0.0]
+    path = np.stack([Q_A, corner, corner + [0.0, 1.2, 0.0, 0.0, 0.0, 0.0]])
+    env = _JointSpaceRegion(q1_min=Q_A[1] - 0.02)  # the L-shaped polyline itself stays clear
+    plain = retime(path, robot)
+    assert plain is not None
+    q = plain.sample(np.linspace(0.0, plain.duration, 2001))[0]
+    assert env.collisions(q).any()  # the spline overshoots the corner into the region
+    checked = retime_checked(path, robot, env)
+    assert checked is not None and env.calls > 1
+    q = checked.sample(np.linspace(0.0, checked.duration, 4001))[0]
+    assert not env.collisions(q).any()
+    assert len(checked.waypoints) > len(path)
+    # With no refinement allowed the same request fails.
+    assert retime_checked(path, robot, env, options=RetimeOptions(max_refinements=0)) is None
+
+
+def test_options_and_bad_paths(robot: UR5Robot) -> None:
+    with pytest.raises(OptionsError, match="gridpoints"):
+        parse_options(RetimeOptions, {"gridpoints": 10})
+    with pytest.raises(OptionsError, match="unknown option"):
+        parse_options(RetimeOptions, {"grid": 500})
+    with pytest.raises(UsageError, match="finite"):
+        retime(np.array([[0.0] * 6, [np.nan] * 6]), robot)
+    with pytest.raises(UsageError, match="joints"):
+        retime(np.zeros((3, 5)), robot)
