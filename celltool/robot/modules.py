@@ -1,0 +1,540 @@
+"""The module library: the building blocks of modular robots.
+
+A module is a small serial chain of rigid **bodies** connected by **joints**, with two **connectors**:
+``in`` (towards the base) and ``out`` (towards the tool). Modules are read from celltool's own JSON
+format (``data/modules/*.json``, schema in ``data/modules/README.md``) or from a Timor/CoBRA
+``modules.json`` database (:mod:`celltool.robot.timor`); both end up as the normalised
+:class:`Module` objects below, which :mod:`celltool.robot.model` turns into robot models.
+
+Frames and conventions (shared by both formats after normalisation):
+
+* Every body has its own frame; masses [kg], centres of mass [m] and inertias [kg m^2] (3x3, about
+  the centre of mass, in body axes) are given in that frame.
+* A joint connects ``parent`` to ``child`` body. ``pose_parent`` is the joint frame in the parent
+  body frame, ``pose_child`` is the child body frame in the joint frame; motion is a rotation about
+  the joint frame's z axis.
+* Connector poses are given in the frame of the body they sit on, with their z axis pointing *away*
+  from that body (the Timor convention). Two modules are joined by placing the next module's ``in``
+  connector on the previous module's ``out`` connector rotated by pi about x:
+  ``T_next_body = T_prev_body @ out.pose @ rot_x(pi) @ inv(in.pose)``.
+* A connector of type ``"base"`` marks the base (bolted to the world at the origin); a connector of
+  type ``"eef"`` marks the tool centre point (TCP), its z axis pointing out of the tool.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from celltool.errors import ModuleLibraryError
+from celltool.geometry import pose_from_xyz_rpy
+
+ROT_X_PI = np.diag([1.0, -1.0, -1.0, 1.0])  #: 4x4 rotation by pi about x (connector mating)
+CELLTOOL_SCHEMA = "celltool-module/1"
+MODULE_KINDS = ("base", "motor", "link", "elbow", "tool")
+JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed")
+
+
+@dataclass(frozen=True)
+class Capsule:
+    """A collision capsule: the points within ``radius`` [m] of the segment ``a``-``b`` (3,) [m], in the
+    frame of the body that owns it. A sphere is a capsule with ``a == b``."""
+
+    a: tuple[float, float, float]
+    b: tuple[float, float, float]
+    radius: float
+
+
+@dataclass(frozen=True)
+class Visual:
+    """A visual shape: ``kind`` cylinder (``radius``, ``length`` along z), box (``size`` full sides),
+    sphere (``radius``) or capsule (``radius``, ``length`` of the segment along z); ``pose`` (4x4) is the
+    shape centre in the body frame; ``rgba`` its colour."""
+
+    kind: str
+    params: dict[str, Any]
+    pose: np.ndarray
+    rgba: tuple[float, float, float, float] = (0.7, 0.7, 0.72, 1.0)
+
+
+@dataclass(frozen=True)
+class Body:
+    """A rigid body of a module: ``mass`` [kg], ``com`` (3,) [m] and ``inertia`` (3, 3) [kg m^2] about the
+    centre of mass, in the body frame; collision ``capsules`` and ``visuals`` in the body frame."""
+
+    id: str
+    mass: float
+    com: np.ndarray
+    inertia: np.ndarray
+    capsules: tuple[Capsule, ...] = ()
+    visuals: tuple[Visual, ...] = ()
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A joint between two bodies of one module.
+
+    Attributes:
+        type: revolute | continuous | prismatic | fixed.
+        pose_parent: (4, 4) joint frame in the parent body frame (z = axis).
+        pose_child: (4, 4) child body frame in the joint frame.
+        lower, upper: position limits [rad] (-inf/+inf for endless joints).
+        velocity, acceleration, torque: limits [rad/s], [rad/s^2], [N m] (inf allowed).
+        armature: reflected rotor inertia gear_ratio^2 * motor_inertia [kg m^2].
+    """
+
+    id: str
+    parent: str
+    child: str
+    type: str
+    pose_parent: np.ndarray
+    pose_child: np.ndarray
+    lower: float = -math.inf
+    upper: float = math.inf
+    velocity: float = math.inf
+    acceleration: float = math.inf
+    torque: float = math.inf
+    armature: float = 0.0
+
+    @property
+    def endless(self) -> bool:
+        return self.type == "continuous" or (math.isinf(self.lower) and math.isinf(self.upper))
+
+
+@dataclass(frozen=True)
+class Connector:
+    """An interface of a module: on ``body``, at ``pose`` (4x4, z pointing away from the body).
+
+    Two connectors fit when ``type`` and ``size`` are equal and the genders are m/f or h/h.
+    """
+
+    id: str
+    body: str
+    pose: np.ndarray
+    type: str
+    size: tuple[Any, ...]
+    gender: str
+
+    def fits(self, other: Connector) -> bool:
+        genders = {self.gender, other.gender}
+        return (
+            self.type == other.type
+            and tuple(self.size) == tuple(other.size)
+            and (genders == {"m", "f"} or genders == {"h"})
+        )
+
+    def describe(self) -> str:
+        size = "/".join(str(s) for s in self.size) or "-"
+        return f"{self.type}:{size}:{self.gender}"
+
+
+@dataclass(frozen=True)
+class Module:
+    """One module, normalised (see the module docstring for frames).
+
+    Attributes:
+        id: the id used in composition strings (never contains ``-``).
+        name: human-readable name.
+        kind: base | motor | link | elbow | tool.
+        bodies: bodies in chain order, from the ``in`` connector's body to the ``out`` connector's body.
+        joints: joints in chain order; joint k connects ``bodies[k']`` to the next body.
+        inp, out: the two connectors.
+        data: the module's source JSON (canonical, part of every robot's cache key).
+    """
+
+    id: str
+    name: str
+    kind: str
+    bodies: tuple[Body, ...]
+    joints: tuple[Joint, ...]
+    inp: Connector
+    out: Connector
+    data: dict[str, Any] = field(repr=False, compare=False, default_factory=dict)
+
+    @property
+    def n_motors(self) -> int:
+        """Number of actuated joints (each counts as one motor)."""
+        return sum(1 for j in self.joints if j.type != "fixed")
+
+    @property
+    def mass(self) -> float:
+        return float(sum(b.mass for b in self.bodies))
+
+    @property
+    def is_base(self) -> bool:
+        return self.inp.type == "base"
+
+    @property
+    def is_tool(self) -> bool:
+        return self.out.type == "eef"
+
+    @property
+    def supported(self) -> bool:
+        """Whether a celltool robot can be built with it (revolute, continuous and fixed joints only)."""
+        return all(j.type in ("revolute", "continuous", "fixed") for j in self.joints)
+
+    def summary(self) -> dict[str, Any]:
+        """A short JSON-able description (for ``celltool modules list``)."""
+        return {
+            "id": self.id,
+            "name": self.name,
+            "kind": self.kind,
+            "motors": self.n_motors,
+            "mass": round(self.mass, 6),
+            "in": self.inp.describe(),
+            "out": self.out.describe(),
+        }
+
+
+class ModuleLibrary:
+    """An ordered collection of modules, by id.
+
+    The order (sorted by id) fixes the enumeration order of the design space.
+    """
+
+    def __init__(self, modules: list[Module], *, name: str = "celltool", source: str = "") -> None:
+        seen: dict[str, Module] = {}
+        for m in modules:
+            if m.id in seen:
+                raise ModuleLibraryError(f"module library {source or name}: duplicate module id {m.id!r}")
+            if "-" in m.id or not m.id:
+                raise ModuleLibraryError(
+                    f"module library {source or name}: module id {m.id!r} must be non-empty without '-'"
+                )
+            seen[m.id] = m
+        self._modules = dict(sorted(seen.items()))
+        self.name = name
+        self.source = source
+        self.endless = False  #: set by the Timor importer when revolute joints were made endless
+
+    @classmethod
+    def load(cls, path: str | Path | None = None, *, endless: bool = False) -> ModuleLibrary:
+        """Load a library.
+
+        Args:
+            path: a folder of celltool module JSON files, one celltool JSON file (a module or
+                ``{"modules": [...]}``), or a Timor/CoBRA ``modules.json`` (detected by content);
+                None loads the default library shipped in ``celltool_data/modules``.
+            endless: for Timor databases, treat revolute joints as endless (no position limits).
+
+        Raises:
+            ModuleLibraryError: the path is missing, unreadable or holds an invalid module.
+        """
+        if path is None:
+            from celltool_data import MODULES_DIR
+
+            return cls._load_dir(MODULES_DIR, name="celltool")
+        p = Path(path)
+        if p.is_dir():
+            if (p / "modules.json").is_file() and _is_timor(_read_json(p / "modules.json")):
+                return cls._load_file(p / "modules.json", endless=endless)
+            return cls._load_dir(p, name=p.name)
+        if p.is_file():
+            return cls._load_file(p, endless=endless)
+        raise ModuleLibraryError(f"module library {str(p)!r} does not exist")
+
+    @classmethod
+    def _load_dir(cls, folder: Path, *, name: str) -> ModuleLibrary:
+        files = sorted(folder.glob("*.json"))
+        if not files:
+            raise ModuleLibraryError(f"module library {str(folder)!r} holds no *.json module files")
+        modules = []
+        for f in files:
+            data = _read_json(f)
+            items = data["modules"] if isinstance(data, dict) and "modules" in data else [data]
+            modules.extend(parse_celltool_module(d, where=str(f)) for d in items)
+        return cls(modules, name=name, source=str(folder))
+
+    @classmethod
+    def _load_file(cls, f: Path, *, endless: bool) -> ModuleLibrary:
+        data = _read_json(f)
+        if _is_timor(data):
+            from celltool.robot.timor import load_timor_library
+
+            return load_timor_library(f, endless=endless, data=data)
+        items = data["modules"] if isinstance(data, dict) and "modules" in data else [data]
+        return cls([parse_celltool_module(d, where=str(f)) for d in items], name=f.stem, source=str(f))
+
+    def __contains__(self, module_id: object) -> bool:
+        return module_id in self._modules
+
+    def __getitem__(self, module_id: str) -> Module:
+        try:
+            return self._modules[module_id]
+        except KeyError:
+            known = ", ".join(self._modules)
+            raise ModuleLibraryError(f"unknown module {module_id!r} (known: {known})") from None
+
+    def __iter__(self) -> Iterator[Module]:
+        return iter(self._modules.values())
+
+    def __len__(self) -> int:
+        return len(self._modules)
+
+    def ids(self) -> list[str]:
+        return list(self._modules)
+
+    def bases(self) -> list[Module]:
+        return [m for m in self if m.is_base and m.supported]
+
+    def tools(self) -> list[Module]:
+        return [m for m in self if m.is_tool and not m.is_base and m.supported]
+
+    def interior(self) -> list[Module]:
+        """Modules that may sit between base and tool (neither base nor tool, buildable)."""
+        return [m for m in self if not m.is_base and not m.is_tool and m.supported]
+
+
+# --------------------------------------------------------------------------------------------------
+# celltool JSON format
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ModuleLibraryError(f"cannot read module file {str(path)!r}: {exc.strerror}") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ModuleLibraryError(
+            f"module file {str(path)!r} is not valid JSON: {exc.msg} at line {exc.lineno}"
+        ) from None
+
+
+def _is_timor(data: Any) -> bool:
+    if not isinstance(data, dict) or not isinstance(data.get("modules"), list) or not data["modules"]:
+        return False
+    first = data["modules"][0]
+    return isinstance(first, dict) and "header" in first and "bodies" in first
+
+
+def _num(d: Mapping[str, Any], key: str, where: str, default: float | None = None) -> float:
+    if key not in d or d[key] is None:
+        if default is not None:
+            return default
+        raise ModuleLibraryError(f"{where}: missing number {key!r}")
+    v = d[key]
+    if isinstance(v, bool) or not isinstance(v, int | float | str):
+        raise ModuleLibraryError(f"{where}: {key!r} must be a number, got {v!r}")
+    try:
+        return float(v)
+    except ValueError:
+        raise ModuleLibraryError(f"{where}: {key!r} must be a number, got {v!r}") from None
+
+
+def _vec(v: Any, n: int, where: str, key: str) -> np.ndarray:
+    try:
+        a = np.asarray(v, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ModuleLibraryError(f"{where}: {key!r} must be {n} numbers, got {v!r}") from None
+    if a.shape != (n,) or not np.all(np.isfinite(a)):
+        raise ModuleLibraryError(f"{where}: {key!r} must be {n} finite numbers, got {v!r}")
+    return a
+
+
+def parse_pose(v: Any, where: str) -> np.ndarray:
+    """A pose from ``{"xyz": [...], "rpy": [...]}`` (R = Rz Ry Rx) or a 4x4 nested list."""
+    if v is None:
+        return np.eye(4)
+    if isinstance(v, Mapping):
+        xyz = _vec(v.get("xyz", [0, 0, 0]), 3, where, "xyz")
+        rpy = _vec(v.get("rpy", [0, 0, 0]), 3, where, "rpy")
+        return pose_from_xyz_rpy(xyz, rpy)
+    try:
+        T = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise ModuleLibraryError(f"{where}: pose must be {{xyz, rpy}} or a 4x4 matrix") from None
+    if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise ModuleLibraryError(f"{where}: pose must be {{xyz, rpy}} or a 4x4 homogeneous matrix")
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise ModuleLibraryError(f"{where}: pose rotation is not a proper rotation")
+    return T
+
+
+def _provenance(d: Mapping[str, Any], where: str) -> None:
+    if not (isinstance(d.get("source"), str) and d["source"].strip()) and d.get("assumed") is not True:
+        raise ModuleLibraryError(f"{where}: numbers need a 'source' or \"assumed\": true")
+
+
+def _inertia(v: Any, where: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.shape == (3,):
+        a = np.diag(a)
+    elif a.shape == (6,):  # ixx iyy izz ixy ixz iyz
+        ixx, iyy, izz, ixy, ixz, iyz = a
+        a = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    if a.shape != (3, 3) or not np.all(np.isfinite(a)) or not np.allclose(a, a.T, atol=1e-12):
+        raise ModuleLibraryError(f"{where}: inertia must be [ixx, iyy, izz], 6 values or a symmetric 3x3")
+    if np.linalg.eigvalsh(a).min() < -1e-12:
+        raise ModuleLibraryError(f"{where}: inertia is not positive semi-definite")
+    return a
+
+
+def _capsules(items: Any, where: str) -> tuple[Capsule, ...]:
+    out = []
+    for k, g in enumerate(items or []):
+        w = f"{where} collision[{k}]"
+        if not isinstance(g, Mapping):
+            raise ModuleLibraryError(f"{w}: must be an object")
+        r = _num(g, "radius", w)
+        if r <= 0:
+            raise ModuleLibraryError(f"{w}: radius must be positive, got {r}")
+        if g.get("type") == "capsule":
+            a, b = _vec(g.get("a"), 3, w, "a"), _vec(g.get("b"), 3, w, "b")
+        elif g.get("type") == "sphere":
+            a = b = _vec(g.get("center"), 3, w, "center")
+        else:
+            raise ModuleLibraryError(f"{w}: type must be 'capsule' or 'sphere', got {g.get('type')!r}")
+        out.append(Capsule(tuple(a), tuple(b), r))  # type: ignore[arg-type]
+    return tuple(out)
+
+
+def _visuals(items: Any, where: str) -> tuple[Visual, ...]:
+    out = []
+    for k, g in enumerate(items or []):
+        w = f"{where} visual[{k}]"
+        kind = g.get("type") if isinstance(g, Mapping) else None
+        if kind == "cylinder" or kind == "capsule":
+            params = {"radius": _num(g, "radius", w), "length": _num(g, "length", w)}
+        elif kind == "box":
+            params = {"size": _vec(g.get("size"), 3, w, "size").tolist()}
+        elif kind == "sphere":
+            params = {"radius": _num(g, "radius", w)}
+        else:
+            raise ModuleLibraryError(f"{w}: type must be cylinder, capsule, box or sphere, got {kind!r}")
+        rgba = tuple(_vec(g.get("rgba", [0.7, 0.7, 0.72, 1.0]), 4, w, "rgba"))
+        out.append(Visual(kind, params, parse_pose(g.get("pose"), w), rgba))  # type: ignore[arg-type]
+    return tuple(out)
+
+
+def _connector(d: Any, body: str, where: str, *, pose: np.ndarray) -> Connector:
+    if not isinstance(d, Mapping):
+        raise ModuleLibraryError(f"{where}: connector must be an object")
+    for key in ("type", "gender"):
+        if not isinstance(d.get(key), str):
+            raise ModuleLibraryError(f"{where}: connector needs a string {key!r}")
+    if d["gender"] not in ("m", "f", "h"):
+        raise ModuleLibraryError(f"{where}: connector gender must be m, f or h, got {d['gender']!r}")
+    size = d.get("size", [])
+    size = tuple(size) if isinstance(size, list) else (size,)
+    return Connector(str(d.get("id", "")), body, pose, d["type"], size, d["gender"])
+
+
+def parse_celltool_module(d: Any, *, where: str = "module") -> Module:
+    """Validate one module of the celltool JSON format (``data/modules/README.md``) and normalise it.
+
+    Raises:
+        ModuleLibraryError: naming the file, the module and the offending field.
+    """
+    if not isinstance(d, Mapping):
+        raise ModuleLibraryError(f"{where}: a module must be a JSON object")
+    mid = d.get("id")
+    if not isinstance(mid, str):
+        raise ModuleLibraryError(f"{where}: module needs a string 'id'")
+    w = f"{where}: module {mid!r}"
+    if d.get("schema", CELLTOOL_SCHEMA) != CELLTOOL_SCHEMA:
+        raise ModuleLibraryError(f"{w}: unknown schema {d.get('schema')!r} (expected {CELLTOOL_SCHEMA!r})")
+    kind = d.get("kind")
+    if kind not in MODULE_KINDS:
+        raise ModuleLibraryError(f"{w}: kind must be one of {', '.join(MODULE_KINDS)}, got {kind!r}")
+    raw_bodies = d.get("bodies")
+    if not isinstance(raw_bodies, list) or not raw_bodies:
+        raise ModuleLibraryError(f"{w}: needs a non-empty 'bodies' list")
+    bodies = []
+    for k, b in enumerate(raw_bodies):
+        wb = f"{w} body {b.get('id', k) if isinstance(b, Mapping) else k!r}"
+        if not isinstance(b, Mapping) or not isinstance(b.get("id"), str):
+            raise ModuleLibraryError(f"{wb}: a body needs a string 'id'")
+        inert = b.get("inertial")
+        if not isinstance(inert, Mapping):
+            raise ModuleLibraryError(f"{wb}: needs an 'inertial' object (mass, com, inertia)")
+        _provenance(inert, f"{wb} inertial")
+        mass = _num(inert, "mass", f"{wb} inertial")
+        if mass < 0:
+            raise ModuleLibraryError(f"{wb}: mass must be >= 0, got {mass}")
+        com = _vec(inert.get("com", [0, 0, 0]), 3, wb, "com")
+        inertia = _inertia(inert.get("inertia", [0, 0, 0]), wb)
+        bodies.append(
+            Body(
+                b["id"], mass, com, inertia, _capsules(b.get("collision"), wb), _visuals(b.get("visual"), wb)
+            )
+        )
+    ids = [b.id for b in bodies]
+    if len(set(ids)) != len(ids):
+        raise ModuleLibraryError(f"{w}: duplicate body ids")
+    joints = []
+    for k, j in enumerate(d.get("joints") or []):
+        wj = f"{w} joint {j.get('id', k) if isinstance(j, Mapping) else k!r}"
+        if not isinstance(j, Mapping):
+            raise ModuleLibraryError(f"{wj}: must be an object")
+        jtype = j.get("type")
+        if jtype not in ("revolute", "continuous", "fixed"):
+            raise ModuleLibraryError(f"{wj}: type must be revolute, continuous or fixed, got {jtype!r}")
+        parent, child = j.get("parent"), j.get("child")
+        if k + 1 >= len(ids) or parent != ids[k] or child != ids[k + 1]:
+            raise ModuleLibraryError(
+                f"{wj}: joints must chain the bodies in order (joint {k} from {ids[k]!r} to "
+                f"{ids[k + 1] if k + 1 < len(ids) else '?'!r}), got {parent!r} -> {child!r}"
+            )
+        lim = j.get("limits") or {}
+        if jtype != "fixed":
+            if not isinstance(lim, Mapping):
+                raise ModuleLibraryError(f"{wj}: 'limits' must be an object")
+            _provenance(lim, f"{wj} limits")
+        lo = -math.inf if jtype == "continuous" else _num(lim, "lower", wj, -math.inf)
+        hi = math.inf if jtype == "continuous" else _num(lim, "upper", wj, math.inf)
+        vals = {}
+        for key in ("velocity", "acceleration", "torque"):
+            vals[key] = math.inf if jtype == "fixed" else _num(lim, key, wj)
+            if not vals[key] > 0:
+                raise ModuleLibraryError(f"{wj}: {key} limit must be positive, got {vals[key]}")
+        if lo >= hi:
+            raise ModuleLibraryError(f"{wj}: lower limit {lo} must be below upper limit {hi}")
+        armature = _num(j, "gear_ratio", wj, 1.0) ** 2 * _num(j, "rotor_inertia", wj, 0.0)
+        joints.append(
+            Joint(
+                str(j.get("id", f"j{k}")),
+                parent,
+                child,
+                jtype,
+                parse_pose(j.get("pose"), wj),
+                np.eye(4),
+                lo,
+                hi,
+                vals["velocity"],
+                vals["acceleration"],
+                vals["torque"],
+                armature,
+            )
+        )
+    if len(joints) != len(bodies) - 1:
+        raise ModuleLibraryError(
+            f"{w}: {len(bodies)} bodies need {len(bodies) - 1} joints, got {len(joints)}"
+        )
+    conns = d.get("connectors")
+    if not isinstance(conns, Mapping) or "in" not in conns or "out" not in conns:
+        raise ModuleLibraryError(f"{w}: needs 'connectors' with 'in' and 'out'")
+    # celltool format: the in connector sits at the first body's origin, its z pointing back (into the
+    # previous module); the out connector pose is the next module's frame (z pointing onward).
+    inp = _connector(conns["in"], ids[0], f"{w} connector 'in'", pose=ROT_X_PI.copy())
+    out = _connector(
+        conns["out"], ids[-1], f"{w} connector 'out'", pose=parse_pose(conns["out"].get("pose"), w)
+    )
+    if (kind == "base") != (inp.type == "base"):
+        raise ModuleLibraryError(f"{w}: a base (and only a base) has an 'in' connector of type 'base'")
+    if (kind == "tool") != (out.type == "eef"):
+        raise ModuleLibraryError(f"{w}: a tool (and only a tool) has an 'out' connector of type 'eef'")
+    n_motor = sum(1 for j in joints if j.type != "fixed")
+    if (kind == "motor") != (n_motor > 0):
+        raise ModuleLibraryError(f"{w}: kind 'motor' must have a joint, other kinds none")
+    name = str(d.get("name", mid))
+    return Module(mid, name, kind, tuple(bodies), tuple(joints), inp, out, copy.deepcopy(dict(d)))

@@ -1,0 +1,286 @@
+"""A URDF robot as a fixed design: the same :class:`~celltool.robot.model.RobotModel` as a composition.
+
+The URDF's kinematic chain from its root link to the TCP link must be serial: revolute and continuous
+joints (any axis: each becomes an RZ joint in a frame whose z is the axis), fixed joints merged into
+their parent. Limits: ``velocity`` and ``effort`` from ``<limit>``; URDF has no acceleration limit, so
+``acceleration`` (default :data:`DEFAULT_ACCELERATION`, rad/s^2, an assumption) applies to every joint;
+``endless=True`` drops the position limits of revolute joints (continuous joints never have them).
+Collision geometry: boxes, cylinders, spheres and meshes (STL/DAE/VRML, ``package://`` paths
+resolved against the URDF's ancestor folders and ``ROS_PACKAGE_PATH``) become containing capsules.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+from celltool.errors import InputError, RobotFileError
+from celltool.geometry import pose_from_xyz_rpy
+from celltool.robot.meshes import capsule_from_points, read_mesh_vertices
+from celltool.robot.model import ChainSpec, LinkSpec, RobotModel
+from celltool.robot.modules import Body, Capsule, Joint, Visual
+
+DEFAULT_ACCELERATION = 10.0  #: joint acceleration limit for URDF robots [rad/s^2] (assumed)
+
+
+def _floats(text: str | None, n: int, where: str, default: tuple[float, ...]) -> np.ndarray:
+    if text is None:
+        return np.array(default, dtype=float)
+    try:
+        v = np.array([float(x) for x in text.split()])
+    except ValueError:
+        raise RobotFileError(f"{where}: expected {n} numbers, got {text!r}") from None
+    if v.shape != (n,):
+        raise RobotFileError(f"{where}: expected {n} numbers, got {text!r}")
+    return v
+
+
+def _origin(el: ET.Element | None, where: str) -> np.ndarray:
+    if el is None:
+        return np.eye(4)
+    return pose_from_xyz_rpy(
+        _floats(el.get("xyz"), 3, where, (0, 0, 0)), _floats(el.get("rpy"), 3, where, (0, 0, 0))
+    )
+
+
+def _align_z(axis: np.ndarray) -> np.ndarray:
+    """A rotation (3, 3) whose z column is ``axis`` (unit)."""
+    z = axis / np.linalg.norm(axis)
+    helper = np.array([1.0, 0, 0]) if abs(z[0]) < 0.9 else np.array([0, 1.0, 0])
+    x = np.cross(helper, z)
+    x /= np.linalg.norm(x)
+    if np.allclose(z, [0, 0, 1]):
+        return np.eye(3)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
+def _resolve(filename: str, urdf: Path) -> Path:
+    if filename.startswith("package://"):
+        pkg, _, rest = filename[len("package://") :].partition("/")
+        roots = [*urdf.resolve().parents]
+        roots += [Path(p) for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+        for root in roots:
+            for cand in (root / rest, root / pkg / rest) if root.name == pkg else (root / pkg / rest,):
+                if cand.is_file():
+                    return cand
+        raise RobotFileError(f"{urdf}: cannot resolve mesh {filename!r}")
+    if filename.startswith("file://"):
+        filename = filename[len("file://") :]
+    p = Path(filename)
+    return p if p.is_absolute() else urdf.parent / p
+
+
+def _link_body(link: ET.Element, urdf: Path) -> Body:
+    name = link.get("name", "")
+    where = f"{urdf}: link {name!r}"
+    mass, com, inertia = 0.0, np.zeros(3), np.zeros((3, 3))
+    inert = link.find("inertial")
+    if inert is not None:
+        T = _origin(inert.find("origin"), where)
+        m_el = inert.find("mass")
+        mass = float(m_el.get("value", 0.0)) if m_el is not None else 0.0
+        i_el = inert.find("inertia")
+        if i_el is not None:
+            g = {k: float(i_el.get(k, 0.0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+            I_local = np.array(
+                [
+                    [g["ixx"], g["ixy"], g["ixz"]],
+                    [g["ixy"], g["iyy"], g["iyz"]],
+                    [g["ixz"], g["iyz"], g["izz"]],
+                ]
+            )
+            inertia = T[:3, :3] @ I_local @ T[:3, :3].T
+        com = T[:3, 3].copy()
+    caps: list[Capsule] = []
+    vis: list[Visual] = []
+    for c in link.findall("collision"):
+        T = _origin(c.find("origin"), where)
+        geo = c.find("geometry")
+        shape = geo[0] if geo is not None and len(geo) else None
+        if shape is None:
+            continue
+
+        def w(a: np.ndarray, T: np.ndarray = T) -> tuple[float, float, float]:
+            v = T[:3, :3] @ a + T[:3, 3]
+            return (float(v[0]), float(v[1]), float(v[2]))
+
+        if shape.tag == "sphere":
+            r = float(shape.get("radius", 0))
+            caps.append(Capsule(w(np.zeros(3)), w(np.zeros(3)), r))
+        elif shape.tag == "cylinder":
+            r, h = float(shape.get("radius", 0)), 0.5 * float(shape.get("length", 0))
+            caps.append(Capsule(w(np.array([0, 0, -h])), w(np.array([0, 0, h])), r))
+        elif shape.tag == "box":
+            ext = _floats(shape.get("size"), 3, where, (0, 0, 0))
+            ax = int(np.argmax(ext))
+            e = np.zeros(3)
+            e[ax] = 0.5 * ext[ax]
+            caps.append(Capsule(w(-e), w(e), float(0.5 * np.linalg.norm(np.delete(ext, ax)))))
+        elif shape.tag == "mesh":
+            f = _resolve(shape.get("filename", ""), urdf)
+            scale = _floats(shape.get("scale"), 3, where, (1, 1, 1))
+            try:
+                V = read_mesh_vertices(f) * scale
+            except InputError as exc:
+                raise RobotFileError(f"{where}: {exc.message}") from None
+            a, b, r = capsule_from_points(V)
+            caps.append(Capsule(w(a), w(b), r))
+    for cap in caps:  # visual: the collision capsules (URDF visual meshes are not exported)
+        a, b = np.array(cap.a), np.array(cap.b)
+        axis = b - a
+        length = float(np.linalg.norm(axis))
+        T = np.eye(4)
+        T[:3, :3] = _align_z(axis) if length > 1e-9 else np.eye(3)
+        T[:3, 3] = 0.5 * (a + b)
+        vis.append(Visual("capsule", {"radius": cap.radius, "length": length}, T))
+    return Body(name, mass, com, inertia, tuple(caps), tuple(vis))
+
+
+def load_urdf_robot(
+    path: str | Path,
+    *,
+    endless: bool = False,
+    tcp_frame: str | None = None,
+    acceleration: float | None = None,
+) -> RobotModel:
+    """Load a URDF robot as a fixed design.
+
+    Args:
+        path: URDF file.
+        endless: drop the position limits of revolute joints.
+        tcp_frame: the link whose frame is the TCP (default: the leaf link with the most movable joints
+            above it; the last such link in the file).
+        acceleration: joint acceleration limit [rad/s^2] (default :data:`DEFAULT_ACCELERATION`).
+
+    Raises:
+        RobotFileError: unreadable or malformed URDF, a branching or prismatic chain, unknown TCP link.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError:
+        raise RobotFileError(f"cannot read URDF file {str(path)!r}") from None
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise RobotFileError(f"URDF file {str(path)!r} is not valid XML: {exc}") from None
+    if root.tag != "robot":
+        raise RobotFileError(f"URDF file {str(path)!r}: the root element must be <robot>")
+    acc = DEFAULT_ACCELERATION if acceleration is None else float(acceleration)
+    if not acc > 0:
+        raise RobotFileError(f"acceleration limit must be positive, got {acc}")
+    links = {el.get("name"): el for el in root.findall("link")}
+    joints = root.findall("joint")
+    children: dict[str, list[ET.Element]] = {}
+    parent_of: dict[str, str] = {}
+    for j in joints:
+        p, c = j.find("parent"), j.find("child")
+        if p is None or c is None or p.get("link") not in links or c.get("link") not in links:
+            raise RobotFileError(f"{path}: joint {j.get('name')!r} needs existing parent and child links")
+        children.setdefault(p.get("link"), []).append(j)  # type: ignore[arg-type]
+        parent_of[c.get("link")] = p.get("link")  # type: ignore[index]
+    roots = [n for n in links if n not in parent_of]
+    if len(roots) != 1:
+        raise RobotFileError(f"{path}: needs exactly one root link, found {len(roots)}")
+    order = list(links)
+
+    def n_movable(link: str) -> int:
+        n = 0
+        while link in parent_of:
+            j = next(j for j in children[parent_of[link]] if j.find("child").get("link") == link)  # type: ignore[union-attr]
+            n += j.get("type") != "fixed"
+            link = parent_of[link]
+        return n
+
+    if tcp_frame is None:  # the leaf link with the most movable joints above it, the last such in the file
+        leaves = [n for n in order if n not in children]
+        tcp_link = max(reversed(leaves), key=n_movable)
+    elif tcp_frame not in links:
+        raise RobotFileError(f"{path}: unknown TCP link {tcp_frame!r} (links: {', '.join(order)})")
+    else:
+        tcp_link = tcp_frame
+    chain_links = [tcp_link]
+    while chain_links[-1] in parent_of:
+        chain_links.append(parent_of[chain_links[-1]])
+    chain_links.reverse()
+    on_chain = set(chain_links)
+    specs = [LinkSpec("universe", None, np.eye(4))]
+    T = np.eye(4)  # current link frame in the current joint frame
+    pending: list[tuple[str, np.ndarray]] = [(chain_links[0], T)]
+
+    def add_fixed_subtree(link: str, T_link: np.ndarray) -> None:
+        specs[-1].bodies.append((_link_body(links[link], path), T_link.copy(), link))
+        for j in children.get(link, []):
+            c = j.find("child").get("link")  # type: ignore[union-attr]
+            if c in on_chain:
+                continue
+            if j.get("type") != "fixed":
+                raise RobotFileError(
+                    f"{path}: joint {j.get('name')!r} branches off the chain; celltool robots are serial"
+                )
+            add_fixed_subtree(c, T_link @ _origin(j.find("origin"), f"{path}: joint {j.get('name')!r}"))  # type: ignore[arg-type]
+
+    add_fixed_subtree(*pending[0])
+    tcp_pose = T
+    for parent, child in zip(chain_links[:-1], chain_links[1:], strict=True):
+        j = next(j for j in children[parent] if j.find("child").get("link") == child)  # type: ignore[union-attr]
+        name, jtype = j.get("name", ""), j.get("type")
+        where = f"{path}: joint {name!r}"
+        origin = _origin(j.find("origin"), where)
+        if jtype == "fixed":
+            T = T @ origin
+        elif jtype in ("revolute", "continuous"):
+            axis = _floats(
+                j.find("axis").get("xyz") if j.find("axis") is not None else None, 3, where, (1, 0, 0)
+            )  # type: ignore[union-attr]
+            if np.linalg.norm(axis) < 1e-12:
+                raise RobotFileError(f"{where}: zero joint axis")
+            R = np.eye(4)
+            R[:3, :3] = _align_z(axis)
+            lim = j.find("limit")
+
+            def limit(key: str, default: float, lim: ET.Element | None = lim) -> float:
+                return (
+                    float(lim.get(key, default)) if lim is not None and lim.get(key) is not None else default
+                )
+
+            lo, hi = limit("lower", -math.inf), limit("upper", math.inf)
+            if jtype == "continuous" or endless:
+                jtype, lo, hi = "continuous", -math.inf, math.inf
+            elif lim is None:
+                raise RobotFileError(f"{where}: a revolute joint needs <limit>")
+            joint = Joint(
+                name,
+                parent,
+                child,
+                jtype,
+                R,
+                np.linalg.inv(R),
+                lo,
+                hi,
+                limit("velocity", math.inf),
+                acc,
+                limit("effort", math.inf),
+            )
+            specs.append(LinkSpec(name, joint, T @ origin @ R))
+            T = np.linalg.inv(R)
+        else:
+            raise RobotFileError(f"{where}: {jtype} joints are not supported (revolute, continuous, fixed)")
+        add_fixed_subtree(child, T)
+    tcp_pose = T
+    if len(specs) == 1:
+        raise RobotFileError(f"{path}: no revolute or continuous joint on the chain to {tcp_link!r}")
+    name = root.get("name", path.stem)
+    description = {
+        "kind": "urdf",
+        "urdf": text,
+        "tcp_frame": tcp_link,
+        "endless": bool(endless),
+        "acceleration": acc,
+    }
+    rebuild = ("urdf", str(path.resolve()), bool(endless), tcp_frame, acceleration)
+    return RobotModel(ChainSpec(name, specs, tcp_pose), description, rebuild)
