@@ -46,8 +46,8 @@ def _quat(R: np.ndarray) -> np.ndarray:
 
 
 def _inertia_parts(robot: RobotModel, k: int) -> tuple[float, np.ndarray, np.ndarray]:
-    I = robot.model.inertias[k]
-    return float(I.mass), np.asarray(I.lever), np.asarray(I.inertia)
+    inertia = robot.model.inertias[k]
+    return float(inertia.mass), np.asarray(inertia.lever), np.asarray(inertia.inertia)
 
 
 def _link_name(robot: RobotModel, k: int) -> str:
