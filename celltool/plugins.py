@@ -22,8 +22,9 @@ Environment variables (comma-separated lists, spaces ignored):
 - ``CELLTOOL_LOAD_PLUGINS``: importable module paths registered as extra plugins;
 - ``CELLTOOL_DISABLE_PLUGIN_AUTOLOAD=1``: do not load entry point plugins at all.
 
-A third-party or extra plugin that fails to import is skipped with a :class:`PluginLoadWarning`
-naming it; everything else keeps working and ``pm.failures`` lists it. Misspelled hooks, hooks with
+A plugin (built-in, third-party or extra) that fails to import is skipped with a
+:class:`PluginLoadWarning` naming it; everything else keeps working and ``pm.failures`` lists it
+(``celltool plugins`` shows it). Misspelled hooks, hooks with
 unknown arguments, components that break their contract and two components of one kind with one
 name are :class:`~celltool.errors.PluginError` naming the plugins involved.
 
@@ -93,7 +94,7 @@ def is_missing_module(exc: BaseException, module: str) -> bool:
 
 
 class PluginLoadWarning(UserWarning):
-    """A third-party plugin failed to import and was skipped."""
+    """A plugin failed to import and was skipped."""
 
 
 @dataclass(frozen=True)
@@ -393,10 +394,11 @@ class PluginManager(pluggy.PluginManager):
         )
 
     def load_builtins(self, modules: Iterable[str] = DEFAULT_PLUGINS) -> None:
-        """Import and register the built-in plugin modules (a missing one is skipped while tolerated).
+        """Import and register the built-in plugin modules.
 
-        Raises:
-            PluginError: a built-in module that exists but fails to import.
+        A built-in that fails to import is reported like a third-party one (a PluginLoadWarning and
+        an entry in ``failures``); one that does not exist at all is skipped quietly while
+        :data:`TOLERATE_MISSING_MODULES` is set.
         """
         for module in modules:
             name = module.rsplit(".", 1)[-1]
@@ -405,9 +407,9 @@ class PluginManager(pluggy.PluginManager):
             try:
                 plugin = importlib.import_module(module)
             except Exception as exc:
-                if is_missing_module(exc, module):
-                    continue
-                raise PluginError(f"built-in plugin {name!r} failed to import: {_one_line(exc)}") from exc
+                if not is_missing_module(exc, module):
+                    self._record_failure(name, "builtin", exc)
+                continue
             self.add_plugin(plugin, name, origin="builtin")
 
     def load_entry_points(self, group: str = ENTRY_POINT_GROUP) -> None:
@@ -460,8 +462,7 @@ def get_plugin_manager(
         The plugin manager; its registries are built on first use.
 
     Raises:
-        PluginError: a built-in that fails to import, a plugin name used twice, or a misspelled
-            hook.
+        PluginError: a plugin name used twice, a hook with unknown arguments, or a misspelled hook.
     """
     pm = PluginManager()
     for name in _split_names(os.environ.get(ENV_DISABLE)) if disable is None else disable:

@@ -86,6 +86,11 @@ class CliResult:
     out: str
     err: str
 
+    @property
+    def err_lines(self) -> list[str]:
+        """The stderr lines, without warnings about plugins that failed to load."""
+        return [line for line in self.err.splitlines() if not line.startswith("celltool: warning: plugin ")]
+
 
 @pytest.fixture
 def run_cli(capsys: pytest.CaptureFixture[str]) -> Callable[[Sequence[str]], CliResult]:

@@ -111,17 +111,18 @@ def test_builtins_register_with_builtin_origin():
         assert pm.get_component(component.kind, component.name) is component.cls
 
 
-def test_missing_builtin_is_tolerated_but_a_failing_one_is_an_error(tmp_path, monkeypatch):
+def test_missing_builtin_is_skipped_quietly_and_a_failing_one_reported(tmp_path, monkeypatch):
     pm = get_plugin_manager(
         entry_points=False, load=[], disable=[], builtins=("celltool_plugins.not_written_yet",)
     )
     assert pm.plugin_infos() == []
     (tmp_path / "needs_missing_dep.py").write_text("import a_dependency_that_is_not_installed\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    with pytest.raises(
-        PluginError, match="built-in plugin 'needs_missing_dep' failed to import: ModuleNotFoundError"
+    with pytest.warns(
+        PluginLoadWarning, match=r"'needs_missing_dep' \(builtin\) failed to load.*ModuleNotFound"
     ):
-        get_plugin_manager(entry_points=False, load=[], disable=[], builtins=("needs_missing_dep",))
+        pm = get_plugin_manager(entry_points=False, load=[], disable=[], builtins=("needs_missing_dep",))
+    assert [f.name for f in pm.failures] == ["needs_missing_dep"]
     # only a ModuleNotFoundError naming exactly the listed module is tolerated
     exc = ModuleNotFoundError("No module named 'x'", name="x")
     assert is_missing_module(exc, "x") and not is_missing_module(exc, "y")
@@ -210,7 +211,7 @@ def test_disable_blocks_builtins_by_short_or_full_name(monkeypatch):
 
 def test_entry_point_plugins_load_with_distribution_origin_and_broken_one_is_reported(third_party):
     with pytest.warns(PluginLoadWarning, match=r"plugin 'fake_broken' \(celltool-fake 1.4\) failed to load"):
-        pm = get_plugin_manager(load=[], disable=[])
+        pm = get_plugin_manager(load=[], disable=[], builtins=())
     info = pm.component_info("planner", "fake-planner")
     assert (info.version, info.origin, info.plugin) == ("2.1", "celltool-fake 1.4", "fake_good")
     assert pm.plugin_info("fake_good").distribution == "celltool-fake"
@@ -221,7 +222,7 @@ def test_entry_point_plugins_load_with_distribution_origin_and_broken_one_is_rep
 def test_disabled_entry_point_is_never_imported(third_party):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        pm = get_plugin_manager(load=[], disable=["fake_broken"])
+        pm = get_plugin_manager(load=[], disable=["fake_broken"], builtins=())
     assert pm.failures == []
     assert pm.get_planner("fake-planner").version == "2.1"
 
@@ -254,7 +255,7 @@ def test_cli_duplicate_names_exit_with_plugin_code(tmp_path, monkeypatch, run_cl
     monkeypatch.setenv("CELLTOOL_LOAD_PLUGINS", "dup_a,dup_b")
     result = run_cli(["plugins"])
     assert result.code == ExitCode.PLUGIN
-    lines = result.err.strip().splitlines()
+    lines = result.err_lines
     assert len(lines) == 1
     assert "duplicate planner name 'twin'" in lines[0] and "dup_a" in lines[0] and "dup_b" in lines[0]
     assert run_cli(["cache", "info"]).code == 0  # registries are only built when needed
