@@ -135,6 +135,7 @@ class BatchChecker:
         ql = np.asarray(robot.q_lower, dtype=float).reshape(self.nq)
         qu = np.asarray(robot.q_upper, dtype=float).reshape(self.nq)
         self._limited = np.flatnonzero(np.isfinite(ql) | np.isfinite(qu))
+        self._limited_list = [int(j) for j in self._limited]
         self._q_lower, self._q_upper = ql, qu
 
         # Obstacles.
@@ -445,6 +446,28 @@ class BatchChecker:
         for i, q in enumerate(Q):
             out[i] = pin.computeCollisions(model, data, geom, gdata, q, True)
         return out
+
+    def is_valid(self, q: Any) -> bool:
+        """Whether one configuration is free and within its position limits (the fastest single check).
+
+        For single configurations (a sampling planner's validity callback) the batched numpy path costs
+        its fixed overhead of a few hundred microseconds, so this uses one ``pin.computeCollisions``
+        call on :meth:`geometry_model` (same objects, same pairs; a few microseconds).
+
+        Args:
+            q: (nq,) joint angles [rad] (any sequence of floats).
+        """
+        import pinocchio as pin
+
+        q = np.asarray(q, dtype=float).reshape(self.nq)
+        for j in self._limited_list:
+            if q[j] < self._q_lower[j] or q[j] > self._q_upper[j]:
+                return False
+        if self._geom_data is None:
+            self.reference_collisions(q[None, :])
+        return not pin.computeCollisions(
+            self._pin_model, self._pin_data, self._geom, self._geom_data, q, True
+        )
 
     def reference_collisions_parallel(self, Q: Any) -> np.ndarray:
         """The reference collision question for a batch with ``pin.computeCollisionsInParallel``.

@@ -1,0 +1,96 @@
+"""AIT* (OMPL 1.7) finds collision-free joint paths, reproducibly per seed, within its limits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from motion_fixtures import UR5Robot
+
+from celltool.api import parse_options
+from celltool.errors import OptionsError, UsageError
+from celltool.geometry import Box, pose_from_xyz_rpy
+from celltool.motion.aitstar import AITOptions, plan_path, state_bounds
+from celltool.motion.check import BatchChecker
+
+Q_A = np.array([0.3, -1.9, 1.4, -1.1, -1.57, 0.0])
+Q_B = np.array([1.9, -1.3, 0.9, -1.4, -1.57, 0.8])
+FLOOR = Box("floor", (3.0, 3.0, 0.1), pose_from_xyz_rpy((0.0, 0.0, -0.05)), "floor")
+
+
+@pytest.fixture(scope="module")
+def blocked() -> BatchChecker:
+    """The UR5 with a block where the TCP passes halfway along the straight joint-space line."""
+    robot = UR5Robot()
+    tcp = robot.fk(0.5 * (Q_A + Q_B))[:3, 3]
+    block = Box("block", (0.15, 0.15, 0.15), pose_from_xyz_rpy(tcp))
+    return BatchChecker(robot, [FLOOR, block])
+
+
+def _dense(path: np.ndarray, step: float = 0.01) -> np.ndarray:
+    rows = []
+    for a, b in zip(path[:-1], path[1:], strict=True):
+        n = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
+        rows.append(np.linspace(a, b, n))
+    return np.concatenate(rows)
+
+
+@pytest.fixture(scope="module")
+def first(blocked: BatchChecker):
+    return plan_path(Q_A, Q_B, blocked, AITOptions(time_limit=20.0), seed=3)
+
+
+def test_path_goes_around_the_obstacle(blocked: BatchChecker, first) -> None:
+    assert blocked.reference_collisions(np.linspace(Q_A, Q_B, 200)).any()  # the straight line is blocked
+    assert first.solved and first.exact
+    path = first.path
+    np.testing.assert_allclose(path[0], Q_A, atol=1e-12)
+    np.testing.assert_allclose(path[-1], Q_B, atol=1e-12)
+    assert len(path) >= 3
+    assert not blocked.reference_collisions(_dense(path)).any()
+    assert first.cost == pytest.approx(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    assert first.cost > np.linalg.norm(Q_B - Q_A)
+    low, high = state_bounds(Q_A, Q_B, blocked.robot.q_lower, blocked.robot.q_upper)
+    assert np.all(path >= low - 1e-12) and np.all(path <= high + 1e-12)
+
+
+def test_same_seed_same_path(blocked: BatchChecker, first) -> None:
+    again = plan_path(Q_A, Q_B, blocked, AITOptions(time_limit=20.0), seed=3)
+    np.testing.assert_array_equal(again.path, first.path)
+    assert again.iterations == first.iterations
+    other = plan_path(Q_A, Q_B, blocked, AITOptions(time_limit=20.0), seed=4)
+    assert other.exact
+    assert other.path.shape != first.path.shape or not np.array_equal(other.path, first.path)
+
+
+def test_time_and_iteration_limits(blocked: BatchChecker) -> None:
+    timed = plan_path(Q_A, Q_B, blocked, AITOptions(time_limit=1.0, stop_at_first_solution=False), seed=3)
+    assert timed.exact
+    assert 0.9 <= timed.time_s <= 2.5  # it searched until the limit and stopped there
+    counted = plan_path(
+        Q_A,
+        Q_B,
+        blocked,
+        AITOptions(time_limit=30.0, max_iterations=40, stop_at_first_solution=False),
+        seed=3,
+    )
+    assert 40 <= counted.iterations <= 41
+    assert counted.time_s < 30.0
+
+
+def test_free_space_gives_the_straight_line() -> None:
+    checker = BatchChecker(UR5Robot(), [FLOOR])
+    result = plan_path(Q_A, Q_B, checker, AITOptions(in_process=True), seed=1)
+    assert result.exact
+    np.testing.assert_allclose(result.path, np.stack([Q_A, Q_B]), atol=1e-12)
+    assert result.cost == pytest.approx(np.linalg.norm(Q_B - Q_A))
+
+
+def test_invalid_ends_and_bad_input(blocked: BatchChecker) -> None:
+    inside = Q_A.copy()
+    inside[2] = 3.5  # beyond the elbow's position limit
+    result = plan_path(inside, Q_B, blocked, AITOptions(in_process=True), seed=1)
+    assert not result.solved and result.path is None and result.cost == np.inf
+    with pytest.raises(UsageError, match=r"shape \(6,\)"):
+        plan_path(Q_A[:5], Q_B, blocked)
+    with pytest.raises(OptionsError, match="time_limit"):
+        parse_options(AITOptions, {"time_limit": -1})
