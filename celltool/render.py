@@ -64,8 +64,9 @@ class CameraView:
 def auto_camera(scene: Scene, *, azimuth: float | None = None, elevation: float = -35.0) -> CameraView:
     """An oblique view that frames the robot base, conveyor, pallet, obstacles and task poses.
 
-    By default the camera looks from behind the robot towards the middle of conveyor and pallet, so the
-    robot stands in the foreground of the cell.
+    By default the camera looks from behind the robot towards the middle of the task poses (between conveyor
+    and pallet, where the obstacles of a complex scene stand), turned by 25 degrees, so the robot stands in
+    the foreground of the cell.
 
     Args:
         scene: the scene.
@@ -87,13 +88,9 @@ def auto_camera(scene: Scene, *, azimuth: float | None = None, elevation: float 
     centre = 0.5 * (lo + hi)
     radius = float(np.linalg.norm(P - centre, axis=1).max())
     if azimuth is None:
-        anchors = [np.asarray(o.pose)[:2, 3] for o in scene.obstacles if o.kind in ("conveyor", "pallet")]
-        if not anchors:
-            anchors = [np.asarray(o.pose)[:2, 3] for o in scene.obstacles if o.kind != "floor"]
-        mean = (
-            np.mean([a / max(np.linalg.norm(a), 1e-9) for a in anchors], axis=0) if anchors else np.zeros(2)
-        )
-        azimuth = math.degrees(math.atan2(mean[1], mean[0])) + 25.0 if np.linalg.norm(mean) > 1e-6 else 135.0
+        anchors = [p.position[:2] for p in scene.poses]
+        mean = np.mean([a / max(float(np.linalg.norm(a)), 1e-9) for a in anchors], axis=0)
+        azimuth = math.degrees(math.atan2(mean[1], mean[0])) + 25.0 if np.linalg.norm(mean) > 1e-3 else 135.0
     distance = 0.9 * radius / math.sin(math.radians(0.5 * FOVY))
     return CameraView(
         lookat=(float(centre[0]), float(centre[1]), float(centre[2])),

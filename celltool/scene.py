@@ -35,7 +35,7 @@ import numpy as np
 
 from celltool.errors import SceneError, UsageError
 from celltool.geometry import Box, Payload
-from celltool.hashing import canonical_json, content_hash
+from celltool.hashing import canonical_json, content_hash, seed_from
 
 FORMAT = "celltool-scene"  #: the ``format`` field of every scene file
 FORMAT_VERSION = 1  #: the ``version`` field this celltool writes and reads
@@ -47,6 +47,8 @@ POSE_KINDS = ("pick", "place")
 TOOL_COLUMN = (0.10, 0.10, 0.25)
 RIGID_TOL = 1e-6  #: tolerance on rotation orthonormality and on frame consistency
 FRAME_TOL = 1e-6  #: [m] tolerance on the position of a task frame relative to its box
+POPULATION_FORMAT = "celltool-scene-population"  #: the ``format`` field of a population file
+POPULATION_VERSION = 1
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -835,3 +837,86 @@ def resolve_scene(spec: str, *, seed: int | None = None, boxes: int | None = Non
     if not isinstance(scene, Scene):
         raise TypeError(f"scenario {name!r} returned a {type(scene).__name__}, not a Scene")
     return scene
+
+
+# --------------------------------------------------------------------------------------------------------------
+# populations
+
+
+def build_population(
+    environments: int, seed: int, *, boxes: int | None = None, scenario: str = "palletization", pm: Any = None
+) -> dict[str, Any]:
+    """The content of a population file: ``environments`` scenes, the first ceil(n/2) simple, the rest complex.
+
+    Scene i of kind K gets the seed ``seed_from(seed, "population", i, K) mod 2**32``, so each scene can be
+    regenerated alone with ``SCENARIO:K --seed <its seed>``.
+
+    Returns:
+        ``{"format", "version", "seed", "scenario", "boxes", "scenes": [{"index", "kind", "spec", "seed",
+        "key", "scene"}]}`` where ``scene`` is the full scene JSON.
+    """
+    if not 1 <= int(environments) <= 10000:
+        raise UsageError(f"the number of environments must be between 1 and 10000, not {environments}")
+    n_simple = (int(environments) + 1) // 2
+    entries = []
+    for i in range(int(environments)):
+        kind = "simple" if i < n_simple else "complex"
+        scene_seed = seed_from(int(seed), "population", i, kind) % 2**32
+        spec = f"{scenario}:{kind}"
+        scene = resolve_scene(spec, seed=scene_seed, boxes=boxes, pm=pm)
+        entries.append(
+            {
+                "index": i,
+                "kind": kind,
+                "spec": spec,
+                "seed": scene_seed,
+                "key": scene.key,
+                "scene": scene.to_dict(),
+            }
+        )
+    return {
+        "format": POPULATION_FORMAT,
+        "version": POPULATION_VERSION,
+        "seed": int(seed),
+        "scenario": scenario,
+        "boxes": boxes,
+        "scenes": entries,
+    }
+
+
+def load_population(path: str | Path, *, pm: Any = None) -> list[Scene]:
+    """The scenes of a population file (validated), in file order.
+
+    An entry holds its full scene (``scene``), or only ``spec`` and ``seed`` (then it is generated again with
+    the scenario plugin, through ``pm``).
+
+    Raises:
+        SceneError: an unreadable or malformed file, naming the file and the bad entry.
+    """
+    p = Path(path)
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise SceneError(f"population file '{p}' does not exist") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"cannot read population file '{p}': {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise SceneError(f"{p}: not valid JSON (line {exc.lineno} column {exc.colno}: {exc.msg})") from None
+    if not isinstance(data, dict) or data.get("format") != POPULATION_FORMAT:
+        raise SceneError(f"{p}: not a celltool scene population (missing 'format': '{POPULATION_FORMAT}')")
+    if data.get("version") != POPULATION_VERSION:
+        raise SceneError(
+            f"{p}: population version {data.get('version')!r}; this celltool reads {POPULATION_VERSION}"
+        )
+    scenes = data.get("scenes")
+    if not isinstance(scenes, list) or not scenes:
+        raise SceneError(f"{p}: scenes must be a non-empty list")
+    out = []
+    for i, e in enumerate(scenes):
+        if isinstance(e, dict) and "scene" in e:
+            out.append(Scene.from_dict(e["scene"], source=f"{p}: scenes[{i}].scene"))
+        elif isinstance(e, dict) and isinstance(e.get("spec"), str) and type(e.get("seed")) is int:
+            out.append(resolve_scene(e["spec"], seed=e["seed"], pm=pm))
+        else:
+            raise SceneError(f"{p}: scenes[{i}] must hold a 'scene', or a 'spec' and an integer 'seed'")
+    return out
