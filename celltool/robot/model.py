@@ -283,7 +283,8 @@ class RobotModel:
             (4, 4) or (B, 4, 4) homogeneous TCP poses.
         """
         q = np.asarray(q, dtype=float)
-        T = self.joint_poses(q.reshape(-1, self.nq))[:, -1] @ self.tcp_placement
+        Q = q.reshape(q.shape[0] if q.ndim == 2 else 1, self.nq)
+        T = self.joint_poses(Q)[:, -1] @ self.tcp_placement
         return T[0] if q.ndim == 1 else T
 
     def fk_pinocchio(self, q: np.ndarray) -> np.ndarray:
@@ -331,8 +332,10 @@ class RobotModel:
 
         model = self.model if payload is None else self.payload_model(payload)
         q = np.asarray(q, dtype=float)
-        Q = q.reshape(-1, self.nq)
-        if Q.shape[0] == 1:
+        Q = q.reshape(q.shape[0] if q.ndim == 2 else 1, self.nq)
+        if self.nq == 0:
+            tau = np.zeros((Q.shape[0], 0))
+        elif Q.shape[0] == 1:
             data = self.data if payload is None else model.createData()
             tau = np.array(pin.computeGeneralizedGravity(model, data, Q[0]))[None, :]
         else:

@@ -13,8 +13,9 @@ module becomes a celltool :class:`~celltool.robot.modules.Module`:
 * collision geometry becomes capsules: a sphere stays a sphere, a cylinder (r, z) becomes the capsule
   of radius r along its axis over its height, a box the capsule along its longest side with the
   half-diagonal of the other two as radius, and a mesh (STL, or VRML ``point [...]`` lists) the capsule
-  along the principal axis of its vertices that contains every vertex; an unreadable mesh falls back
-  to the bounding sphere of the module's connectors. Visual shapes are kept for primitives.
+  along the principal axis of its vertices that contains every vertex (a missing or unreadable mesh
+  file is a :class:`~celltool.errors.ModuleLibraryError` naming it). Visual shapes are kept for
+  primitives; visual meshes are shown as the collision capsules by export and rendering.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from celltool.errors import ModuleLibraryError
+from celltool.errors import InputError, ModuleLibraryError
 from celltool.robot.meshes import capsule_from_points, read_mesh_vertices
 from celltool.robot.modules import Body, Capsule, Connector, Joint, Module, ModuleLibrary, Visual, parse_pose
 
@@ -161,6 +162,13 @@ def _capsules(g: dict, folder: Path, where: str) -> list[Capsule]:
         v = T[:3, :3] @ a + T[:3, 3]
         return (float(v[0]), float(v[1]), float(v[2]))
 
+    try:
+        return _capsule_of(kind, p, T, world, folder, where)
+    except (KeyError, TypeError, ValueError):
+        raise ModuleLibraryError(f"{where}: malformed {kind} parameters {p!r}") from None
+
+
+def _capsule_of(kind: Any, p: dict, T: np.ndarray, world: Any, folder: Path, where: str) -> list[Capsule]:
     if kind == "sphere":
         c = world(np.zeros(3))
         return [Capsule(c, c, float(p["r"]))]
@@ -177,7 +185,10 @@ def _capsules(g: dict, folder: Path, where: str) -> list[Capsule]:
     if kind == "mesh":
         f = folder / str(p.get("file", ""))
         scale = np.asarray(p.get("scale", [1, 1, 1]), dtype=float)
-        V = read_mesh_vertices(f) * scale
+        try:
+            V = read_mesh_vertices(f) * scale
+        except InputError as exc:
+            raise ModuleLibraryError(f"{where}: {exc.message}") from None
         a, b, r = capsule_from_points(V)
         return [Capsule(world(a), world(b), r)]
     raise ModuleLibraryError(f"{where}: unknown geometry type {kind!r}")
