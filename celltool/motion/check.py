@@ -41,6 +41,30 @@ from celltool.motion.kinematics import SerialChain
 
 #: Configurations processed per vectorized chunk (keeps the temporaries in cache).
 CHUNK = 1024
+#: Spheres per broad-phase cluster.
+CLUSTER_SIZE = 3
+
+
+def _clusters(local: np.ndarray, size: int) -> list[np.ndarray]:
+    """Split the spheres of one body into groups of at most ``size`` neighbours.
+
+    Greedy: the first ungrouped sphere and its nearest ungrouped neighbours form a group.
+
+    Args:
+        local: (k, 3) sphere centres in the body's joint frame [m].
+
+    Returns:
+        Index arrays into ``local``.
+    """
+    left = list(range(len(local)))
+    groups = []
+    while left:
+        seed = local[left[0]]
+        order = sorted(left, key=lambda i: float(np.sum((local[i] - seed) ** 2)))
+        group = order[:size]
+        groups.append(np.array(group, dtype=int))
+        left = [i for i in left if i not in group]
+    return groups
 
 
 def _as_batch(Q: Any, nq: int, what: str = "Q") -> np.ndarray:
@@ -121,15 +145,61 @@ class BatchChecker:
         self.sphere_joint, self.sphere_center, self.sphere_radius = sj, sc, sr
         self.self_pairs = np.asarray(robot.self_pairs, dtype=int).reshape(-1, 2)
         m = self.margin
-        a, b = self.self_pairs.T
-        self._self_r2 = (sr[a] + sr[b] + m) ** 2
+        ns = len(sr)
 
-        # Spheres grouped by joint: centres of group j are R_j @ local + p_j.
-        self._groups = []
+        # Clusters of nearby spheres on one body, each with a bounding sphere: the broad phase.
+        members, cl_joint, cl_centre, cl_bound = [], [], [], []
         for j in range(self.nq + 1):
             idx = np.flatnonzero(sj == j)
+            for group in _clusters(sc[idx], CLUSTER_SIZE):
+                g = idx[group]
+                lo, hi = sc[g].min(axis=0), sc[g].max(axis=0)
+                centre = 0.5 * (lo + hi)
+                members.append(g)
+                cl_joint.append(j)
+                cl_centre.append(centre)
+                cl_bound.append(float(np.max(np.linalg.norm(sc[g] - centre, axis=1) + sr[g])))
+        nc = len(members)
+        self._n_spheres = ns
+        self._cl_joint = np.array(cl_joint, dtype=int)
+        self._cl_bound = np.array(cl_bound, dtype=float)
+        self._cl_of = np.empty(ns, dtype=int)
+        self._cl_members = np.zeros((nc, CLUSTER_SIZE), dtype=int)
+        self._cl_valid = np.zeros((nc, CLUSTER_SIZE), dtype=bool)
+        for c, g in enumerate(members):
+            self._cl_of[g] = c
+            self._cl_members[c, : len(g)] = g
+            self._cl_valid[c, : len(g)] = True
+        # Sphere and cluster centres are computed together, grouped by joint: R_j @ local + p_j.
+        all_joint = np.concatenate([sj, self._cl_joint])
+        all_local = np.concatenate([sc, np.array(cl_centre).reshape(-1, 3)])
+        # Group j maps the 9 entries of R_j (row-major) to its 3 k coordinates: kron(I_3, local).
+        self._groups = []
+        for j in range(self.nq + 1):
+            idx = np.flatnonzero(all_joint == j)
             if len(idx):
-                self._groups.append((j, idx, np.ascontiguousarray(sc[idx].T)))
+                self._groups.append((j, idx, all_local[idx].T.copy(), np.kron(np.eye(3), all_local[idx])))
+
+        # Self pairs, grouped by cluster pair; narrow-phase tables padded with never-hitting pairs.
+        a, b = self.self_pairs.T
+        ca, cb = self._cl_of[a], self._cl_of[b]
+        keys, inverse = np.unique(np.stack([ca, cb], axis=1), axis=0, return_inverse=True)
+        inverse = np.asarray(inverse).reshape(-1)
+        self._cp_a, self._cp_b = keys[:, 0].copy(), keys[:, 1].copy()
+        self._cp_r2 = (self._cl_bound[self._cp_a] + self._cl_bound[self._cp_b] + m) ** 2
+        width = int(np.bincount(inverse).max()) if len(inverse) else 1
+        self._np_a = np.zeros((len(keys), width), dtype=int)
+        self._np_b = np.zeros((len(keys), width), dtype=int)
+        self._np_r2 = np.full((len(keys), width), -1.0)
+        fill = np.zeros(len(keys), dtype=int)
+        for k, cp in enumerate(inverse):
+            self._np_a[cp, fill[cp]] = a[k]
+            self._np_b[cp, fill[cp]] = b[k]
+            self._np_r2[cp, fill[cp]] = (sr[a[k]] + sr[b[k]] + m) ** 2
+            fill[cp] += 1
+
+        # Sphere radii grown by the margin, per cluster slot (padding never hits).
+        self._cl_r2 = np.where(self._cl_valid, (sr[self._cl_members] + m) ** 2, -1.0)
 
         self.tau_max = np.asarray(robot.tau_max, dtype=float).reshape(self.nq)
         ql = np.asarray(robot.q_lower, dtype=float).reshape(self.nq)
@@ -138,21 +208,15 @@ class BatchChecker:
         self._limited_list = [int(j) for j in self._limited]
         self._q_lower, self._q_upper = ql, qu
 
-        # Obstacles.
+        # Obstacles, against the clusters of moving bodies only (two static things never move apart).
         self._oR, self._op, self._oh = _box_arrays(self.obstacles)
-        # World axis-aligned half extents of each obstacle (for the broad phase).
-        self._o_aabb = np.einsum("oij,oj->oi", np.abs(self._oR), self._oh)
-
-        # Moving spheres vs obstacles, with a per-body bounding sphere for the broad phase.
-        self._bodies = []  # (joint, sphere indices, local centres (k,3), radii (k,), bound centre, bound r)
-        for j in range(1, self.nq + 1):
-            idx = np.flatnonzero(sj == j)
-            if not len(idx):
-                continue
-            local = sc[idx]
-            centre = 0.5 * (local.min(axis=0) + local.max(axis=0))
-            bound = float(np.max(np.linalg.norm(local - centre, axis=1) + sr[idx]))
-            self._bodies.append((j, idx, local, sr[idx] + m, centre, bound + m))
+        self._o_aabb = np.einsum("oij,oj->oi", np.abs(self._oR), self._oh)  # world AABB half extents
+        self._moving = np.flatnonzero(self._cl_joint > 0)
+        # (3, n_moving, n_o, 1): AABB half extents grown by each cluster's bounding radius and the margin.
+        self._o_reach = (
+            self._o_aabb[None, :, :] + (self._cl_bound[self._moving] + m)[:, None, None]
+        ).transpose(2, 0, 1)[..., None]
+        self._o_centre = self._op.T[:, None, :, None]  # (3, 1, n_o, 1)
 
         # Payload.
         self._has_payload = self.payload is not None
@@ -165,9 +229,7 @@ class BatchChecker:
                 raise UsageError("payload size must be positive")
             self._pl_h_grown = self._pl_h + m
             self._pl_spheres = np.flatnonzero(sj != self.tcp_joint)
-        # Broad-phase reach: obstacle world AABB half extents grown by each body's bounding radius.
-        self._o_reach = {j: (self._o_aabb + bound).T[:, :, None] for j, _i, _l, _r, _c, bound in self._bodies}
-        if self._has_payload:
+            self._pl_clusters = np.flatnonzero(self._cl_joint != self.tcp_joint)
             self._o_reach_payload = (self._o_aabb + float(np.linalg.norm(self._pl_h_grown))).T[:, :, None]
         self._pool: Any = None
         self._tau_pool: Any = None
@@ -201,19 +263,23 @@ class BatchChecker:
     # ------------------------------------------------------------------ batched numpy checks
 
     def sphere_centres(self, Rs: list[np.ndarray], ps: list[np.ndarray]) -> np.ndarray:
-        """World centres of the robot spheres in structure-of-arrays layout.
+        """World centres of the robot spheres, followed by those of the broad-phase clusters.
 
         Args:
             Rs: nq + 1 joint rotations (3, 3, B) (from :meth:`SerialChain.frames_soa`).
             ps: nq + 1 joint positions (3, B) [m].
 
         Returns:
-            (3, m, B) sphere centres [m].
+            (3, m + n_clusters, B) centres [m]; the first m columns are the robot spheres.
         """
         B = ps[0].shape[1]
-        C = np.empty((3, len(self.sphere_joint), B))
-        for j, idx, localT in self._groups:
-            C[:, idx, :] = np.einsum("ilb,lk->ikb", Rs[j], localT, optimize=False) + ps[j][:, None, :]
+        C = np.empty((3, self._n_spheres + len(self._cl_joint), B))
+        for j, idx, localT, M in self._groups:
+            if j == 0:  # fixed to the base: the local coordinates are world coordinates
+                C[:, idx, :] = localT[:, :, None]
+            else:
+                R9 = np.ascontiguousarray(Rs[j]).reshape(9, B)
+                C[:, idx, :] = (M @ R9).reshape(3, len(idx), B) + ps[j][:, None, :]
         return C
 
     def collisions(self, Q: Any) -> np.ndarray:
@@ -233,51 +299,72 @@ class BatchChecker:
 
     def _collisions_chunk(self, Q: np.ndarray) -> np.ndarray:
         Rs, ps = self.chain.frames_soa(Q)
-        C = self.sphere_centres(Rs, ps)
+        P = self.sphere_centres(Rs, ps)
+        CL = P[:, self._n_spheres :]
+        # Narrow phases gather sphere centres from the flat view: sphere s of configuration b is column
+        # s * B + b (np.take on it is much faster than fancy indexing of the 3-D array).
+        Pf = P.reshape(3, -1)
         hit = np.zeros(len(Q), dtype=bool)
-        if len(self.self_pairs):
-            d = C[:, self.self_pairs[:, 0]] - C[:, self.self_pairs[:, 1]]  # (3, k, B)
-            d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
-            hit |= np.any(d2 < self._self_r2[:, None], axis=0)
-        if len(self.obstacles):
-            self._spheres_vs_obstacles(Rs, ps, C, hit)
+        if len(self.obstacles) and len(self._moving):
+            self._spheres_vs_obstacles(Pf, CL, hit)
+        if len(self._cp_a):
+            self._self_collisions(Pf, CL, hit)
         if self._has_payload:
             Rt, pt = Rs[self.tcp_joint], ps[self.tcp_joint]
             PR = np.einsum("ilb,lj->ijb", Rt, self._pl_R, optimize=False)  # (3, 3, B)
             Pp = pt + np.einsum("ilb,l->ib", Rt, self._pl_p, optimize=False)  # (3, B)
             if len(self.obstacles):
                 self._payload_vs_obstacles(PR, Pp, hit)
-            if len(self._pl_spheres):
-                hit |= self._payload_vs_spheres(PR, Pp, C)
+            if len(self._pl_clusters):
+                self._payload_vs_spheres(PR, Pp, Pf, CL, hit)
         return hit
 
-    def _spheres_vs_obstacles(
-        self, Rs: list[np.ndarray], ps: list[np.ndarray], C: np.ndarray, hit: np.ndarray
-    ) -> None:
-        op = self._op.T[:, :, None]  # (3, n_o, 1)
-        for j, idx, _local, radius, centre, _bound in self._bodies:
-            # Broad phase: the body's bounding sphere against each obstacle's world AABB.
-            bc = np.einsum("ilb,l->ib", Rs[j], centre, optimize=False) + ps[j]  # (3, B)
-            near = np.all(np.abs(bc[:, None, :] - op) <= self._o_reach[j], axis=0)  # (n_o, B)
-            near &= ~hit
-            oi, bi = np.nonzero(near)
-            if not len(bi):
-                continue
-            # Narrow phase: every sphere of the body against the candidate obstacle, in its frame.
-            X = C[:, idx[:, None], bi[None, :]] - self._op.T[:, None, oi]  # (3, k, n)
-            Ro = self._oR[oi]  # (n, 3, 3)
-            h = self._oh[oi]
-            d2 = np.zeros(X.shape[1:])
-            for a in range(3):
-                La = X[0] * Ro[:, 0, a] + X[1] * Ro[:, 1, a] + X[2] * Ro[:, 2, a]
-                e = np.maximum(np.abs(La) - h[:, a], 0.0)
-                d2 += e * e
-            pair_hit = np.any(d2 < (radius * radius)[:, None], axis=0)
-            hit[bi[pair_hit]] = True
+    def _self_collisions(self, Pf: np.ndarray, CL: np.ndarray, hit: np.ndarray) -> None:
+        d = CL[:, self._cp_a] - CL[:, self._cp_b]  # (3, n_cp, B)
+        near = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) < self._cp_r2[:, None]
+        near &= ~hit
+        cp, bi = np.nonzero(near)
+        if not len(bi):
+            return
+        col = bi[:, None]
+        B = len(hit)
+        X = np.take(Pf, self._np_a[cp] * B + col, axis=1) - np.take(Pf, self._np_b[cp] * B + col, axis=1)
+        d2 = X[0] * X[0] + X[1] * X[1] + X[2] * X[2]
+        pair_hit = np.any(d2 < self._np_r2[cp], axis=1)
+        hit[bi[pair_hit]] = True
+
+    def _spheres_vs_obstacles(self, Pf: np.ndarray, CL: np.ndarray, hit: np.ndarray) -> None:
+        # Broad phase: cluster bounding spheres against the obstacles' world AABBs.
+        M = CL[:, self._moving, None, :]  # (3, n_moving, 1, B)
+        o, r = self._o_centre, self._o_reach
+        near = np.abs(M[0] - o[0]) <= r[0]  # (n_moving, n_o, B)
+        near &= np.abs(M[1] - o[1]) <= r[1]
+        near &= np.abs(M[2] - o[2]) <= r[2]
+        near &= ~hit
+        ci, oi, bi = np.nonzero(near)
+        if not len(bi):
+            return
+        # Narrow phase: each sphere of a candidate cluster against the obstacle, in the obstacle's frame.
+        cl = self._moving[ci]
+        D = (
+            np.take(Pf, self._cl_members[cl] * len(hit) + bi[:, None], axis=1) - self._op.T[:, oi, None]
+        )  # (3, n, K)
+        Ro = self._oR[oi]  # (n, 3, 3)
+        h = self._oh[oi]
+        d2 = np.zeros(D.shape[1:])
+        for a in range(3):
+            La = D[0] * Ro[:, 0, a, None] + D[1] * Ro[:, 1, a, None] + D[2] * Ro[:, 2, a, None]
+            e = np.maximum(np.abs(La) - h[:, a, None], 0.0)
+            d2 += e * e
+        pair_hit = np.any(d2 < self._cl_r2[cl], axis=1)
+        hit[bi[pair_hit]] = True
 
     def _payload_vs_obstacles(self, PR: np.ndarray, Pp: np.ndarray, hit: np.ndarray) -> None:
         hA = self._pl_h_grown
-        near = np.all(np.abs(Pp[:, None, :] - self._op.T[:, :, None]) <= self._o_reach_payload, axis=0)
+        o, r = self._op.T[:, :, None], self._o_reach_payload  # (3, n_o, 1)
+        near = np.abs(Pp[0] - o[0]) <= r[0]  # (n_o, B)
+        near &= np.abs(Pp[1] - o[1]) <= r[1]
+        near &= np.abs(Pp[2] - o[2]) <= r[2]
         near &= ~hit
         oi, bi = np.nonzero(near)
         if not len(bi):
@@ -286,16 +373,32 @@ class BatchChecker:
         overlap = boxes_overlap(RA, Pp[:, bi].T, hA, self._oR[oi], self._op[oi], self._oh[oi])
         hit[bi[overlap]] = True
 
-    def _payload_vs_spheres(self, PR: np.ndarray, Pp: np.ndarray, C: np.ndarray) -> np.ndarray:
-        idx = self._pl_spheres
-        X = C[:, idx] - Pp[:, None, :]  # (3, k, B) world offsets from the box centre
+    def _payload_vs_spheres(
+        self, PR: np.ndarray, Pp: np.ndarray, Pf: np.ndarray, CL: np.ndarray, hit: np.ndarray
+    ) -> None:
+        # Broad phase: cluster bounding spheres against the box (exact sphere-box test, grown radius).
+        cls = self._pl_clusters
+        X = CL[:, cls] - Pp[:, None, :]  # (3, k, B) offsets from the box centre
         d2 = np.zeros(X.shape[1:])
         for a in range(3):
             La = X[0] * PR[0, a] + X[1] * PR[1, a] + X[2] * PR[2, a]  # coordinate along box axis a
             e = np.maximum(np.abs(La) - self._pl_h[a], 0.0)
             d2 += e * e
-        r = self.sphere_radius[idx] + self.margin
-        return np.any(d2 < (r * r)[:, None], axis=0)
+        near = d2 < ((self._cl_bound[cls] + self.margin) ** 2)[:, None]
+        near &= ~hit
+        ci, bi = np.nonzero(near)
+        if not len(bi):
+            return
+        cl = cls[ci]
+        D = np.take(Pf, self._cl_members[cl] * len(hit) + bi[:, None], axis=1) - Pp[:, bi, None]  # (3, n, K)
+        Rb = PR[:, :, bi]  # (3, 3, n)
+        d2 = np.zeros(D.shape[1:])
+        for a in range(3):
+            La = D[0] * Rb[0, a, :, None] + D[1] * Rb[1, a, :, None] + D[2] * Rb[2, a, :, None]
+            e = np.maximum(np.abs(La) - self._pl_h[a], 0.0)
+            d2 += e * e
+        pair_hit = np.any(d2 < self._cl_r2[cl], axis=1)
+        hit[bi[pair_hit]] = True
 
     def torques(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
         """Inverse-dynamics joint torques (B, nq) [N m] with the payload (RNEA, ``pin.rneaInParallel``).
@@ -345,7 +448,10 @@ class BatchChecker:
     def payload_model(self) -> Any:
         """The pinocchio model with the payload's inertia at the TCP (the robot's model without one)."""
         if self._payload_model is None:
-            self._payload_model = self.robot.payload_model(self.payload)
+            if self.payload is None:
+                self._payload_model = self.robot.model
+            else:
+                self._payload_model = self.robot.payload_model(self.payload)
         return self._payload_model
 
     # ------------------------------------------------------------------ pinocchio/coal reference

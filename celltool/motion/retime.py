@@ -213,7 +213,8 @@ def retime(
     ]
     if options.use_torque:
         tau = _limits(robot.tau_max if torque is None else torque, nq, "torque")
-        constraints.append(_torque_constraint(robot.payload_model(payload), tau))
+        model = robot.model if payload is None else robot.payload_model(payload)
+        constraints.append(_torque_constraint(model, tau))
     grid = np.linspace(s[0], s[-1], options.gridpoints)
     grid[0], grid[-1] = spline.path_interval  # exact ends, or toppra rejects the grid
     instance = algo.TOPPRA(constraints, spline, gridpoints=grid, parametrizer="ParametrizeConstAccel")
