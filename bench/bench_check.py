@@ -55,7 +55,7 @@ def cases():
     scene = resolve_scene("palletization:complex", seed=1, boxes=4)
     k = scene.n_segments - 1
     yield (
-        "default 6-axis composition, palletization:complex segment %d" % k,
+        f"default 6-axis composition, palletization:complex segment {k}",
         robot,
         scene.segment_obstacles(k),
         scene.payload(k),
