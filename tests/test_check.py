@@ -161,3 +161,23 @@ def test_bad_input_is_reported(robot: UR5Robot) -> None:
     checker = BatchChecker(robot, [])
     with pytest.raises(UsageError, match=r"shape \(B, 6\)"):
         checker.collisions(np.zeros((4, 5)))
+
+
+def test_default_composition_in_the_complex_scenario() -> None:
+    """The same agreement for the shipped 6-axis composition in a generated palletization cell."""
+    from celltool.robot import resolve_robot
+    from celltool.scene import resolve_scene
+
+    robot = resolve_robot()
+    scene = resolve_scene("palletization:complex", seed=1, boxes=4)
+    rng = np.random.default_rng(21)
+    for k in (scene.n_segments - 2, scene.n_segments - 1):  # place -> pick (no box), pick -> place (box)
+        checker = BatchChecker(robot, scene.segment_obstacles(k), scene.payload(k))
+        Q = rng.uniform(-np.pi, np.pi, (1500, robot.nq))
+        Q = Q[_far_from_contact(checker, Q)]
+        reference = checker.reference_collisions(Q)
+        assert 0.2 < reference.mean() < 0.98
+        np.testing.assert_array_equal(checker.collisions(Q), reference)
+        free = Q[~reference][:50]
+        assert all(checker.is_valid(q) for q in free)
+        assert not any(checker.is_valid(q) for q in Q[reference][:50])
