@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 import textwrap
 import types
 import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import celltool
@@ -361,3 +363,75 @@ def test_show_progress_rules(monkeypatch):
 
 def test_facade_exports_hookimpl_for_plugins():
     assert celltool.hookimpl.project_name == "celltool"
+
+
+# --- the example third-party plugin package (tests/example_plugin), used in-process -----------------
+
+
+@pytest.fixture
+def example_plugin(monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parent / "example_plugin"))
+    import celltool_example_plugin
+
+    return celltool_example_plugin
+
+
+class _Robot:
+    nq = 2
+    v_max = np.array([1.0, 2.0])
+    a_max = np.array([4.0, 1.0])
+    q_lower = np.array([-np.inf, -3.0])
+    q_upper = np.array([np.inf, 3.0])
+
+
+class _Context:
+    def __init__(self, sets):
+        self.sets = sets
+
+    def ik(self, i):
+        return self.sets[i]
+
+
+def _line_time(dq, v, a):
+    """Rest-to-rest minimum time along the straight line s in [0, 1], written out independently."""
+    V = min(vj / abs(d) for vj, d in zip(v, dq, strict=True) if d != 0)
+    A = min(aj / abs(d) for aj, d in zip(a, dq, strict=True) if d != 0)
+    return 1.0 / V + V / A if V * V / A <= 1.0 else 2.0 * math.sqrt(1.0 / A)
+
+
+def test_example_straight_line_planner(example_plugin, make_pm):
+    pm = make_pm(("example_straight_line", example_plugin))
+    planner_cls = pm.get_planner("straight-line")
+    sets = [
+        np.array([[0.1, 0.0]]),
+        np.array([[3.0, 2.5], [0.2 + 2 * np.pi - 0.05, 1.0]]),  # 2nd is nearer once joint 0 is unwrapped
+        np.array([[-2.9, -1.0]]),
+    ]
+    scene = types.SimpleNamespace(n_poses=3)
+    problem = types.SimpleNamespace(robot=_Robot(), scene=scene)
+    result = planner_cls().plan(
+        problem, planner_cls.Options(), rng=np.random.default_rng(0), context=_Context(sets)
+    )
+    assert result.ok
+    expected_q = np.array([[0.1, 0.0], [0.15, 1.0], [-2.9, -1.0]])
+    expected_q[2, 0] = 0.15 + np.angle(np.exp(1j * (-2.9 - 0.15)))  # nearest turn of an endless joint
+    np.testing.assert_allclose(result.waypoints, expected_q, atol=1e-12)
+    times = [_line_time(expected_q[k + 1] - expected_q[k], _Robot.v_max, _Robot.a_max) for k in range(2)]
+    np.testing.assert_allclose(result.segments, times, rtol=1e-12)
+    assert result.cost == pytest.approx(sum(times), rel=1e-12)
+    assert result.stats["lower_bound_s"] <= result.cost + 1e-12
+
+    traj = result.trajectory
+    t = np.linspace(0.0, traj.duration, 4001)
+    q, qd, qdd = traj.sample(t)
+    np.testing.assert_allclose(q[[0, -1]], expected_q[[0, -1]], atol=1e-9)
+    np.testing.assert_allclose(traj.sample(np.array([times[0]]))[0][0], expected_q[1], atol=1e-9)
+    assert np.all(np.abs(qd) <= _Robot.v_max * (1 + 1e-9))
+    assert np.all(np.abs(qdd) <= _Robot.a_max * (1 + 1e-9))
+    # velocities integrate to the positions (the profile is consistent)
+    np.testing.assert_allclose(np.diff(q, axis=0), (qd[1:] + qd[:-1]) / 2 * np.diff(t)[:, None], atol=2e-6)
+    np.testing.assert_allclose(np.abs(qd[[0, -1]]), 0.0, atol=1e-9)
+
+    empty = _Context([sets[0], np.zeros((0, 2)), sets[2]])
+    failed = planner_cls().plan(problem, planner_cls.Options(), rng=np.random.default_rng(0), context=empty)
+    assert not failed.ok and math.isinf(failed.cost) and "task pose 1" in failed.message

@@ -191,7 +191,9 @@ def run(argv: Sequence[str] | None = None) -> int:
             _error(exc.message)
             return int(exc.exit_code)
         except click_exceptions.NoArgsIsHelpError as exc:
-            sys.stderr.write(exc.format_message() + "\n")
+            text = exc.format_message().strip()  # typer has printed the help already when empty
+            if text:
+                sys.stderr.write(text + "\n")
             return int(ExitCode.USAGE)
         except click_exceptions.UsageError as exc:
             if debug:
