@@ -190,7 +190,7 @@ def scene_worldbody(
 
 
 #: MJCF assets of the picture: a light gradient sky behind the cell.
-SKY_ASSETS = '<texture name="celltool sky" type="skybox" builtin="gradient" rgb1="0.93 0.95 0.98" rgb2="0.70 0.76 0.84" width="64" height="64"/>'
+SKY_ASSETS = '<texture name="celltool sky" type="skybox" builtin="gradient" rgb1="0.80 0.88 0.97" rgb2="0.58 0.70 0.88" width="64" height="64"/>'
 
 
 def scene_mjcf(scene: Scene, robot: Any = None, *, show_frames: bool = True, motion: bool = False) -> str:
