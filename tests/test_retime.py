@@ -123,3 +123,30 @@ def test_options_and_bad_paths(robot: UR5Robot) -> None:
         retime(np.array([[0.0] * 6, [np.nan] * 6]), robot)
     with pytest.raises(UsageError, match="joints"):
         retime(np.zeros((3, 5)), robot)
+
+
+def test_batched_torque_constraint_equals_toppra_reference(robot: UR5Robot) -> None:
+    import pinocchio as pin
+    import toppra
+    import toppra.constraint as constraint
+
+    from celltool.motion.retime import _torque_constraint
+
+    model = robot.payload_model(carried_box())
+    data = model.createData()
+    W, s = clean_path(PATH)
+    spline = toppra.SplineInterpolator(s, W)
+    grid = np.linspace(0.0, s[-1], 101)
+    tau = np.asarray(robot.tau_max)
+    ours = _torque_constraint(model, tau).compute_constraint_params(spline, grid)
+    theirs = constraint.JointTorqueConstraint(
+        lambda q, v, a: pin.rnea(model, data, q, v, a),
+        np.stack([-tau, tau], axis=1),
+        np.zeros(6),
+        discretization_scheme=constraint.DiscretizationType.Interpolation,
+    ).compute_constraint_params(spline, grid)
+    for x, y in zip(ours, theirs, strict=True):
+        if y is None:
+            assert x is None
+        else:
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-9)

@@ -29,6 +29,7 @@ lazily: importing it takes about two seconds (it imports matplotlib).
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -204,13 +205,9 @@ def retime(
 
     import toppra
     import toppra.algorithm as algo
-    import toppra.constraint as constraint
 
     spline = toppra.SplineInterpolator(s, W)
-    constraints = [
-        constraint.JointVelocityConstraint(np.stack([-v, v], axis=1)),
-        constraint.JointAccelerationConstraint(np.stack([-a, a], axis=1)),
-    ]
+    constraints = list(_limit_constraints(tuple(v.tolist()), tuple(a.tolist())))
     if options.use_torque:
         tau = _limits(robot.tau_max if torque is None else torque, nq, "torque")
         model = robot.model if payload is None else robot.payload_model(payload)
@@ -229,20 +226,84 @@ def retime(
 
 
 def _torque_constraint(model: Any, tau: np.ndarray) -> Any:
-    """TOPP-RA joint torque constraint with pinocchio RNEA of ``model`` (interpolation scheme)."""
-    import pinocchio as pin
+    """TOPP-RA joint torque constraint ``|tau(s, sd, sdd)| <= tau`` for ``model`` (interpolation scheme).
+
+    Along the path the inverse dynamics are ``tau = a(s) sdd + b(s) sd^2 + c(s)`` with
+    ``c = rnea(q, 0, 0)`` (gravity), ``a = rnea(q, 0, q') - c`` and ``b = rnea(q, q', q'') - c``
+    (rigid-body dynamics are quadratic in the velocity). The three terms are computed for all gridpoints
+    at once with ``pin.rneaInParallel`` (toppra's own constraint calls RNEA three times per gridpoint
+    from Python).
+    """
     import toppra.constraint as constraint
 
-    data = model.createData()
+    class _BatchedJointTorque(constraint.LinearConstraint):
+        def __init__(self) -> None:
+            super().__init__()
+            self.dof = len(tau)
+            self.identical = True
+            self.set_discretization_type(constraint.DiscretizationType.Interpolation)
+            self._format_string = "    Joint torque limit (pinocchio RNEA, batched)\n"
 
-    def inv_dyn(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        return pin.rnea(model, data, q, qd, qdd)
+        def compute_constraint_params(
+            self, path: Any, gridpoints: np.ndarray, *args: Any, **kwargs: Any
+        ) -> Any:
+            if path.dof != self.dof:
+                raise ValueError(f"torque constraint has {self.dof} joints, the path {path.dof}")
+            q = np.asarray(path.eval(gridpoints), dtype=float)
+            dq = np.asarray(path.evald(gridpoints), dtype=float)
+            ddq = np.asarray(path.evaldd(gridpoints), dtype=float)
+            zero = np.zeros_like(q)
+            c = _rnea_batch(model, q, zero, zero)
+            a = _rnea_batch(model, q, zero, dq) - c
+            b = _rnea_batch(model, q, dq, ddq) - c
+            n = self.dof
+            F = np.vstack([np.eye(n), -np.eye(n)])
+            g = np.concatenate([tau, tau])
+            return constraint.canlinear_colloc_to_interpolate(
+                a, b, c, F, g, None, None, gridpoints, identical=True
+            )
 
-    return constraint.JointTorqueConstraint(
-        inv_dyn,
-        np.stack([-tau, tau], axis=1),
-        np.zeros(len(tau)),
-        discretization_scheme=constraint.DiscretizationType.Interpolation,
+    return _BatchedJointTorque()
+
+
+def _rnea_batch(model: Any, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+    """RNEA torques (n, nq) for rows of ``q``, ``qd``, ``qdd`` (n, nq) in one batched pinocchio call."""
+    import pinocchio as pin
+
+    pool = _pool_for(model)
+    return np.asarray(
+        pin.rneaInParallel(
+            1, pool, np.ascontiguousarray(q).T, np.ascontiguousarray(qd).T, np.ascontiguousarray(qdd).T
+        )
+    ).T
+
+
+_POOLS: dict[int, tuple[Any, Any]] = {}
+
+
+def _pool_for(model: Any) -> Any:
+    """A one-thread ModelPool of ``model``, kept while the model lives (pools copy their model)."""
+    import pinocchio as pin
+
+    entry = _POOLS.get(id(model))
+    if entry is None or entry[0] is not model:
+        if len(_POOLS) > 64:
+            _POOLS.clear()
+        entry = (model, pin.ModelPool(model, 1))
+        _POOLS[id(model)] = entry
+    return entry[1]
+
+
+@lru_cache(maxsize=256)
+def _limit_constraints(v: tuple[float, ...], a: tuple[float, ...]) -> tuple[Any, Any]:
+    """Velocity and acceleration constraints (toppra builds a description string in each constructor,
+    which costs milliseconds, so they are kept per limit set; they hold no path state)."""
+    import toppra.constraint as constraint
+
+    vv, aa = np.array(v), np.array(a)
+    return (
+        constraint.JointVelocityConstraint(np.stack([-vv, vv], axis=1)),
+        constraint.JointAccelerationConstraint(np.stack([-aa, aa], axis=1)),
     )
 
 
