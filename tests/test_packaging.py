@@ -149,7 +149,6 @@ def _env(tmp_path: Path) -> dict[str, str]:
     return env
 
 
-@pytest.mark.slow
 def test_installed_example_plugin_is_found_and_usable(installed_example, tmp_path):
     env = _env(tmp_path)
     listed = subprocess.run(
