@@ -325,3 +325,283 @@ def greedy_search(
             return steps, False
         steps.append(chosen)
     return steps, True
+
+
+# ---------------------------------------------------------------------------------------------------
+# Planning on the IK graph (the near-optimal planner and its A* variant)
+
+#: Label and version under which the graph planners evaluate edges (part of every "edge" key). The
+#: near-optimal planner and its A* variant share it: an edge evaluation depends on its content, not on
+#: the search that asked for it, so both planners reuse each other's cached evaluations.
+GRAPH_EDGE_LABEL = "ik-graph/1"
+
+#: Default VP-STO settings of every way of the graph planners (an assumption: the paper gives none; a
+#: single run from the smoothness prior needs a large step size to get around obstacles). Shared by
+#: ``near-optimal`` and ``astar`` so that they evaluate the same edges the same way.
+GRAPH_VPSTO_DEFAULTS: dict[str, Any] = {
+    "n_via": 5,
+    "n_eval": 100,
+    "pop_size": 25,
+    "max_iter": 300,
+    "sigma_init": 10.0,
+}
+
+
+@dataclass
+class _ChosenEdge:
+    evaluation: Any
+    start: np.ndarray
+    end: np.ndarray
+    way: int
+
+
+def plan_ik_graph(
+    context: Any,
+    *,
+    vpsto_options: Any,
+    ik_options: Any = None,
+    heuristic: str | None = None,
+    prune_ways: bool = True,
+    max_nodes: int | None = None,
+) -> Any:
+    """Plan through every task pose by searching the IK graph (Dijkstra or A*).
+
+    Layers are the filtered IK sets of the task poses (:meth:`PlanContext.ik`), optionally capped at
+    ``max_nodes`` per layer (the first ones in the solver's order). The cost of an edge (v, u) is the
+    shortest duration ``T`` over its admissible ways (:func:`edge_ways`) of a valid VP-STO motion from
+    v to the way's end value (:meth:`PlanContext.vpsto_edge`, stage ``"graph"``); inf when no way is
+    valid. Ways are evaluated in ascending exact lower bound ``T*(way)`` (ties by way index).
+
+    Way pruning (``prune_ways``): stop evaluating the ways of an edge once ``T*(next way)`` is no
+    better than the best valid ``T`` found, or no better than the largest cost that could still improve
+    the head node (``dist[u] - dist[v]``). VP-STO's ``T`` is never below ``T*`` and every way's result is
+    a deterministic function of its content key, so the returned path and cost are exactly those
+    without pruning; only fewer VP-STO runs are made.
+
+    Args:
+        context: the :class:`celltool.motion.context.PlanContext`.
+        vpsto_options: :class:`celltool.motion.vpsto.VPSTOOptions` of every way.
+        ik_options: :class:`celltool.motion.ik.IKOptions`, or None for the context's.
+        heuristic: None (Dijkstra), ``"velocity"`` (A* with the paper's heuristic) or ``"min-time"`` (A*
+            with the exact minimum-time bound).
+        prune_ways: see above.
+        max_nodes: keep at most this many IK nodes per layer (None: all).
+
+    Returns:
+        A :class:`celltool.api.MotionResult`; stats: ``visited_nodes``, ``evaluated_edges``,
+        ``vpsto_runs``, ``ways_evaluated``, ``pruned_ways``, ``nodes_per_layer``, ``ik_solutions``, ...
+    """
+    from celltool.motion.bounds import min_time
+
+    robot = context.robot
+    scene = context.scene
+    n_p = scene.n_poses
+    layers = []
+    for i in range(n_p):
+        Q = context.ik(i, ik_options)
+        if max_nodes is not None:
+            Q = Q[: int(max_nodes)]
+        layers.append(Q)
+    sizes = [int(Q.shape[0]) for Q in layers]
+    stats: dict[str, Any] = {
+        "nodes_per_layer": sizes,
+        "visited_nodes": 0,
+        "evaluated_edges": 0,
+        "ways_evaluated": 0,
+        "pruned_ways": 0,
+        "heuristic": heuristic or "none",
+        "prune_ways": bool(prune_ways),
+    }
+    empty = [i for i, n in enumerate(sizes) if n == 0]
+    if empty:
+        names = ", ".join(scene.poses[i].name for i in empty)
+        return context.no_solution(f"no valid IK solution for task pose(s) {names}", stats)
+    if n_p < 2:
+        return context.no_solution("a motion needs at least two task poses", stats)
+
+    lo = np.asarray(robot.q_lower, dtype=float)
+    hi = np.asarray(robot.q_upper, dtype=float)
+    v = np.asarray(robot.v_max, dtype=float)
+    a = np.asarray(robot.a_max, dtype=float)
+    H = None
+    if heuristic is not None:
+        lbs = [
+            layer_lower_bounds(layers[i], layers[i + 1], v, a, context.endless, heuristic)
+            for i in range(n_p - 1)
+        ]
+        H = backward_heuristic(lbs)
+    chosen: dict[tuple[int, int, int], _ChosenEdge] = {}
+    seen_edges: set[tuple[int, int, int]] = set()
+    seen_ways: set[tuple[int, int, int, int]] = set()
+
+    def edge_cost(layer: int, tail: int, head: int, limit: float) -> float:
+        first_time = (layer, tail, head) not in seen_edges
+        seen_edges.add((layer, tail, head))
+        qs = layers[layer][tail]
+        qe = layers[layer + 1][head]
+        ends, index = edge_ways(qs, qe, lo, hi)
+        if ends.shape[0] == 0:
+            return math.inf
+        bounds = np.atleast_1d(np.asarray(min_time(ends - qs[None, :], v, a), dtype=float))
+        order = np.argsort(bounds, kind="stable")
+        best = math.inf
+        for pos, j in enumerate(order):
+            if prune_ways and (bounds[j] >= best or bounds[j] >= limit):
+                if first_time:
+                    stats["pruned_ways"] += int(order.shape[0] - pos)
+                break
+            ev = context.vpsto_edge(
+                layer, qs, ends[j], vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
+            )
+            seen_ways.add((layer, tail, head, int(index[j])))
+            if ev.valid and ev.T < best:
+                best = float(ev.T)
+                chosen[(layer, tail, head)] = _ChosenEdge(ev, qs, ends[j], int(index[j]))
+        return best
+
+    # Search; confirm the chosen edges with the dense validator; a rejected way is infeasible from then on
+    # (its evaluation is marked invalid) and the search runs again over the memoized evaluations. The
+    # final path is optimal for the validated costs: every edge on it is validated, and every other
+    # edge's cost can only have been underestimated.
+    searches = 0
+    rejected = 0
+    visited = 0
+    while True:
+        res = search(sizes, edge_cost, H)
+        searches += 1
+        visited += res.visited_nodes
+        if res.path is None:
+            picks = []
+            break
+        picks = [chosen[(i, res.path[i], res.path[i + 1])] for i in range(n_p - 1)]
+        bad = [i for i, p in enumerate(picks) if not context.accept(i, p.evaluation)]
+        if not bad:
+            break
+        rejected += len(bad)
+    stats["visited_nodes"] = visited
+    stats["evaluated_edges"] = len(seen_edges)
+    stats["ways_evaluated"] = len(seen_ways)
+    stats["searches"] = searches
+    stats["rejected_ways"] = rejected
+    if res.path is None:
+        return context.no_solution("no valid motion through all task poses in the IK graph", stats)
+    stats["path"] = [int(j) for j in res.path]
+    stats["ways"] = [p.way for p in picks]
+    return context.result([(p.evaluation, p.start) for p in picks], layers[0][res.path[0]], stats)
+
+
+# ---------------------------------------------------------------------------------------------------
+# The greedy walk (the spline and OMPL-10 variants)
+
+#: ``connect(k, qs, q_end) -> EdgeEvaluation | None``: a valid connection of segment k, or None.
+Connect = Callable[[int, np.ndarray, np.ndarray], Any]
+
+
+def order_candidates(
+    qs: np.ndarray, ends: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, metric: str = "euclidean"
+) -> np.ndarray:
+    """The paper's ``SortDistance``: indices of the candidate end values, nearest first.
+
+    Args:
+        qs: (nq,) start [rad].
+        ends: (K, nq) candidate end values [rad].
+        v_max, a_max: (nq,) limits [rad/s, rad/s^2] (used by ``"min-time"``).
+        metric: ``"euclidean"`` (``||q_end - qs||_2``, the default) or ``"min-time"`` (the exact
+            rest-to-rest minimum time of the way).
+
+    Returns:
+        (K,) indices into ``ends``, ascending distance (stable: ties keep the input order).
+    """
+    from celltool.motion.bounds import min_time
+
+    d = np.asarray(ends, dtype=float) - np.asarray(qs, dtype=float)[None, :]
+    if metric == "euclidean":
+        dist = np.linalg.norm(d, axis=1)
+    elif metric == "min-time":
+        dist = np.atleast_1d(np.asarray(min_time(d, v_max, a_max), dtype=float))
+    else:
+        raise UsageError(f"unknown sort metric {metric!r} (known: euclidean, min-time)")
+    return np.argsort(dist, kind="stable")
+
+
+def plan_greedy(
+    context: Any,
+    connect: Connect,
+    *,
+    ik_options: Any = None,
+    sort: str = "euclidean",
+    max_candidates: int | None = None,
+) -> Any:
+    """The greedy motion of the spline and OMPL-10 variants (the paper's Algorithm 2).
+
+    Start at the IK node of the first task pose with the smallest Euclidean norm. For every next pose,
+    the candidates are the end values of every way to every IK node of that pose
+    (:func:`celltool.motion.ways.extend_many`), sorted by ``sort`` (:func:`order_candidates`); the first
+    candidate that ``connect`` connects (and whose trajectory passes the dense validator,
+    :meth:`PlanContext.accept`) is taken and becomes the next start (unwrapped). A pose with no
+    connecting candidate ends the plan with NO_SOLUTION.
+
+    Args:
+        context: the :class:`celltool.motion.context.PlanContext`.
+        connect: the connection (see :data:`Connect`).
+        ik_options: :class:`celltool.motion.ik.IKOptions`, or None for the context's.
+        sort: ``"euclidean"`` or ``"min-time"``.
+        max_candidates: try at most this many candidates per segment (None: all, as in the paper).
+
+    Returns:
+        A :class:`celltool.api.MotionResult`; stats: ``candidates`` (per segment, the number available),
+        ``tried`` (per segment, the number tried), ``ik_solutions``, ...
+    """
+    from celltool.motion.ways import extend_many
+
+    robot = context.robot
+    scene = context.scene
+    lo = np.asarray(robot.q_lower, dtype=float)
+    hi = np.asarray(robot.q_upper, dtype=float)
+    v = np.asarray(robot.v_max, dtype=float)
+    a = np.asarray(robot.a_max, dtype=float)
+    stats: dict[str, Any] = {"candidates": [], "tried": [], "sort": sort}
+    if scene.n_poses < 2:
+        return context.no_solution("a motion needs at least two task poses", stats)
+    Q0 = context.ik(0, ik_options)
+    if Q0.shape[0] == 0:
+        return context.no_solution(f"no valid IK solution for task pose {scene.poses[0].name}", stats)
+    start = Q0[int(np.argmin(np.linalg.norm(Q0, axis=1)))].copy()
+    state = {"q": start.copy()}
+    picks: list[tuple[Any, np.ndarray]] = []
+    unreachable: list[str] = []
+
+    def candidates(k: int) -> list[np.ndarray]:
+        Qn = context.ik(k + 1, ik_options)
+        if Qn.shape[0] == 0:
+            unreachable.append(scene.poses[k + 1].name)
+            stats["candidates"].append(0)
+            return []
+        ends, _, _ = extend_many(state["q"], Qn, lo, hi)
+        order = order_candidates(state["q"], ends, v, a, sort)
+        stats["candidates"].append(int(order.shape[0]))
+        if max_candidates is not None:
+            order = order[: int(max_candidates)]
+        return [ends[j] for j in order]
+
+    def do_connect(k: int, q_end: np.ndarray) -> Any:
+        ev = connect(k, state["q"], q_end)
+        if ev is None or not ev.valid or not context.accept(k, ev):
+            return None
+        return ev
+
+    def advance(k: int, q_end: np.ndarray, ev: Any) -> None:
+        picks.append((ev, state["q"].copy()))
+        state["q"] = np.asarray(q_end, dtype=float).copy()
+
+    steps, complete = greedy_search(scene.n_segments, candidates, do_connect, advance)
+    stats["tried"] = [s.tried for s in steps]
+    if not complete:
+        k = len(steps) - 1
+        if unreachable:
+            return context.no_solution(f"no valid IK solution for task pose {unreachable[-1]}", stats)
+        return context.no_solution(
+            f"no candidate of segment {k} ({scene.poses[k].name} -> {scene.poses[k + 1].name}) connects",
+            stats,
+        )
+    return context.result(picks, start, stats)

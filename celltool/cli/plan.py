@@ -1,0 +1,330 @@
+"""``celltool plan``: the motion-level problem for one robot design and one scene.
+
+Resolves the scene (a scenario ``SCENARIO:KIND`` with a seed, or a scene file), the robot (a
+composition of modules, or a URDF file) and the planner (a registered planner plugin with its options
+from ``-o KEY=VALUE``), runs the planner with the disk cache, prints a table (or one JSON object with
+``--json``) and optionally writes the HDF5 result file (``--out``).
+
+With no arguments it plans the embedded default: the complex palletization scene of seed
+:data:`DEFAULT_SEED` with the 6-axis default composition and the ``spline`` planner.
+
+Exit codes: 0 when a motion was found; 3 (``ExitCode.NO_SOLUTION``) when the planner ran but found no
+motion (cost inf; the result file is still written); 2 for bad command lines or options, 4 for bad input
+files.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+import typing
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from celltool.cli.common import echo_json, get_pm, get_state, info, open_cache_for, session
+from celltool.errors import ExitCode, OptionsError, UsageError
+
+#: The embedded default scene, its seed and the default planner.
+DEFAULT_SCENARIO = "palletization:complex"
+DEFAULT_SEED = 2
+DEFAULT_PLANNER = "spline"
+#: The seed of the planners when neither ``--seed`` nor a generated scene gives one.
+DEFAULT_PLAN_SEED = 0
+#: The largest sampling step of the stored trajectory [s].
+SAMPLE_DT = 0.01
+
+
+def parse_value(text: str) -> Any:
+    """A ``-o`` value: JSON when it parses (numbers, booleans, null, lists, objects), else the string."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def _model_of(annotation: Any) -> Any:
+    """The pydantic model class inside a field annotation (``Model`` or ``Model | None``), or None."""
+    from pydantic import BaseModel
+
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in typing.get_args(annotation):
+        found = _model_of(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def parse_overrides(items: list[str] | None, options_cls: Any, component: str) -> dict[str, Any]:
+    """Parse ``-o KEY=VALUE`` items into a nested dict, checking every key against the options model.
+
+    Dotted keys address nested option models: ``stage2.max_iter=300`` sets ``max_iter`` of the
+    ``stage2`` VP-STO settings.
+
+    Raises:
+        OptionsError: a malformed item or an unknown key (the message names the known keys).
+    """
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise OptionsError(f"option {item!r} for {component} must be KEY=VALUE")
+        parts = key.split(".")
+        model = options_cls
+        node = out
+        for depth, part in enumerate(parts):
+            fields = getattr(model, "model_fields", None)
+            if fields is None or part not in fields:
+                prefix = ".".join(parts[:depth])
+                known = (
+                    ", ".join((f"{prefix}." if prefix else "") + k for k in sorted(fields or {})) or "none"
+                )
+                raise OptionsError(f"unknown option {key!r} for {component} (known: {known})")
+            if depth == len(parts) - 1:
+                node[part] = parse_value(raw.strip())
+            else:
+                model = _model_of(fields[part].annotation)
+                child = node.setdefault(part, {})
+                if not isinstance(child, dict):
+                    raise OptionsError(
+                        f"option {key!r} for {component} conflicts with {'.'.join(parts[: depth + 1])!r}"
+                    )
+                node = child
+    return out
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    merged = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(merged.get(k), dict | type(None)):
+            merged[k] = _merge(merged.get(k) or {}, v)
+        else:
+            merged[k] = v
+    return merged
+
+
+def planner_options(planner_cls: Any, items: list[str] | None) -> Any:
+    """The validated options of a planner: its defaults with the ``-o`` overrides merged in.
+
+    Nested defaults are kept: ``-o stage2.max_iter=300`` changes only that value of ``stage2``.
+    """
+    from celltool.api import parse_options
+
+    component = f"planner {planner_cls.name!r}"
+    overrides = parse_overrides(items, planner_cls.Options, component)
+    defaults = planner_cls.Options().model_dump(mode="python")
+    return parse_options(planner_cls.Options, _merge(defaults, overrides), component=component)
+
+
+def run_plan(
+    *,
+    scene: Any,
+    robot: Any,
+    planner_cls: Any,
+    options: Any,
+    seed: int,
+    cache: Any,
+    pm: Any = None,
+) -> tuple[Any, Any, float]:
+    """Plan once: build the context, run the planner, time it.
+
+    Returns:
+        ``(result, context, wall_time_s)``.
+    """
+    from celltool.api import MotionProblem
+    from celltool.hashing import derive_rng
+    from celltool.motion.context import PlanContext
+
+    problem = MotionProblem(robot=robot, scene=scene)
+    context = PlanContext(problem, cache=cache, seed=seed, pm=pm)
+    rng = derive_rng(seed, "plan", planner_cls.name)
+    start = time.perf_counter()
+    result = planner_cls().plan(problem, options, rng=rng, context=context)
+    return result, context, time.perf_counter() - start
+
+
+def _table(result: Any, scene: Any, summary: dict[str, Any]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console(file=sys.stdout, highlight=False)
+    table = Table(title=f"{summary['planner']} on {summary['scene']} ({summary['robot']})")
+    table.add_column("segment", justify="right")
+    table.add_column("from")
+    table.add_column("to")
+    table.add_column("duration [s]", justify="right")
+    for k, d in enumerate(result.segments):
+        table.add_row(str(k), scene.poses[k].name, scene.poses[k + 1].name, f"{d:.4f}")
+    console.print(table)
+    cost = "inf" if not math.isfinite(result.cost) else f"{result.cost:.4f} s"
+    console.print(f"status      {summary['status']}" + (f" ({result.message})" if result.message else ""))
+    console.print(f"total cost  {cost}")
+    console.print(f"wall time   {summary['wall_time_s']:.2f} s")
+    console.print(f"cache       {summary['cache']['hits']} hits, {summary['cache']['misses']} misses")
+    stats = result.stats
+    figures = [
+        f"{k} {stats[k]}"
+        for k in ("visited_nodes", "evaluated_edges", "vpsto_runs", "connections")
+        if k in stats
+    ]
+    if figures:
+        console.print("planner     " + ", ".join(figures))
+    if summary.get("out"):
+        console.print(f"results     {summary['out']}")
+
+
+def plan_command(
+    ctx: typer.Context,
+    scenario: str | None = typer.Option(
+        None, "--scenario", help="Generated scene SCENARIO:KIND, e.g. palletization:complex (needs --seed)."
+    ),
+    scene_file: Path | None = typer.Option(None, "--scene", help="A scene JSON file."),
+    seed: int | None = typer.Option(
+        None,
+        "--seed",
+        help="Seed of the scenario and of the planner (default: 2 for the embedded scene, else 0).",
+    ),
+    boxes: int | None = typer.Option(None, "--boxes", help="Number of boxes of a generated scene."),
+    composition: str | None = typer.Option(
+        None,
+        "--composition",
+        "-c",
+        help="Module ids joined by '-' (default: the 6-axis default composition).",
+    ),
+    robot_file: Path | None = typer.Option(None, "--robot", help="A URDF robot instead of a composition."),
+    modules: Path | None = typer.Option(None, "--modules", help="An alternative module library."),
+    endless: bool = typer.Option(
+        False, "--endless", help="Treat the revolute joints of a URDF/Timor robot as endless."
+    ),
+    planner: str = typer.Option(
+        DEFAULT_PLANNER, "--planner", "-p", help="Planner name (see 'celltool plugins')."
+    ),
+    option: list[str] | None = typer.Option(
+        None, "--option", "-o", help="Planner option KEY=VALUE (JSON values; dotted keys for nested options)."
+    ),
+    out: Path | None = typer.Option(None, "--out", help="Write the HDF5 result file here."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing result file."),
+    json_output: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
+) -> None:
+    """Plan the motion of one robot design through the task poses of one scene."""
+    from celltool.results import PlanRecord, ResultWriter
+    from celltool.robot import resolve_robot
+    from celltool.scene import resolve_scene
+
+    state = get_state(ctx)
+    pm = get_pm(state)
+    if scenario is not None and scene_file is not None:
+        raise UsageError("give either --scenario or --scene, not both")
+    if scene_file is not None:
+        spec = str(scene_file)
+        plan_seed = DEFAULT_PLAN_SEED if seed is None else int(seed)
+        scene = resolve_scene(spec, boxes=boxes, pm=pm)
+    else:
+        spec = scenario or DEFAULT_SCENARIO
+        if scenario is None and seed is None:
+            seed = DEFAULT_SEED
+        if seed is None:
+            raise UsageError(f"the generated scene '{spec}' needs a seed (--seed)")
+        plan_seed = int(seed)
+        scene = resolve_scene(spec, seed=plan_seed, boxes=boxes, pm=pm)
+    robot = resolve_robot(
+        composition=composition,
+        robot=None if robot_file is None else str(robot_file),
+        modules=None if modules is None else str(modules),
+        endless=endless,
+    )
+    planner_cls = pm.get_planner(planner)
+    options = planner_options(planner_cls, option)
+    if out is not None and out.exists() and not force:
+        raise UsageError(f"result file {out} exists; choose another name or pass --force")
+
+    job = f"{planner_cls.name} {Path(spec).name if scene_file is not None else spec}"
+    cache = open_cache_for(state)
+    try:
+        with session(state, "plan", total=1) as events:
+            events.job_start(job, 0)
+            result, context, wall = run_plan(
+                scene=scene,
+                robot=robot,
+                planner_cls=planner_cls,
+                options=options,
+                seed=plan_seed,
+                cache=cache,
+                pm=pm,
+            )
+            hits = int(context.stats["cache_hits"])
+            misses = int(context.stats["cache_misses"])
+            events.job_finish(
+                job,
+                0,
+                status=result.status.value,
+                cost=result.cost,
+                wall_time_s=wall,
+                cache_hits=hits,
+                cache_misses=misses,
+            )
+            events.extra["cache"] = {"hits": hits, "misses": misses}
+    finally:
+        cache.close()
+
+    if out is not None:
+        request = {
+            "command": "plan",
+            "scene": spec,
+            "seed": plan_seed,
+            "boxes": boxes,
+            "composition": composition,
+            "robot": None if robot_file is None else str(robot_file),
+            "modules": None if modules is None else str(modules),
+            "planner": planner_cls.name,
+            "options": options,
+        }
+        provenance = pm.provenance() if hasattr(pm, "provenance") else None
+        with ResultWriter(
+            out, command=["celltool", *sys.argv[1:]], request=request, plugins=provenance, overwrite=force
+        ) as writer:
+            writer.write_inputs(scene=scene.to_dict(), robot=robot.description)
+            writer.add_plan(
+                PlanRecord.from_result(
+                    result,
+                    planner=planner_cls.name,
+                    planner_version=planner_cls.version,
+                    options=options,
+                    seed=plan_seed,
+                    wall_time_s=wall,
+                    dt=SAMPLE_DT,
+                )
+            )
+
+    summary = {
+        "status": result.status.value,
+        "cost": float(result.cost),
+        "segments": [float(s) for s in result.segments],
+        "wall_time_s": float(wall),
+        "cache": {"hits": hits, "misses": misses},
+        "out": None if out is None else str(out),
+        "planner": planner_cls.name,
+        "planner_version": planner_cls.version,
+        "scene": spec,
+        "seed": plan_seed,
+        "robot": robot.name,
+        "message": result.message,
+        "stats": result.stats,
+    }
+    if json_output:
+        echo_json(summary)
+    else:
+        _table(result, scene, summary)
+    if not result.ok:
+        info(state, f"celltool: no solution: {result.message}")
+        raise typer.Exit(code=int(ExitCode.NO_SOLUTION))
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``celltool plan`` to the application."""
+    app.command("plan")(plan_command)

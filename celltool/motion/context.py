@@ -1,0 +1,534 @@
+"""The plan context: cached IK sets, batched checkers and cached edge evaluations of one plan.
+
+A planner receives a :class:`PlanContext` for one motion problem (a robot and a scene). It provides:
+
+- :meth:`PlanContext.ik`: the IK nodes of a task pose (the union over its alternative TCP frames,
+  wrapped to [-pi, pi)), without the nodes that collide in the environments of the segments before and
+  after the pose or whose static torque with the adjacent payloads exceeds ``tau_max``;
+- :meth:`PlanContext.checker`: the batched checker of a segment (its obstacles and carried box);
+- :meth:`PlanContext.vpsto_edge`: one VP-STO run between two configurations, with a dense validation of
+  its result (the carried box included);
+- :meth:`PlanContext.cached_edge`: any other cached connection (AIT* + TOPP-RA).
+
+Caching. IK sets live in the cache namespace ``"ik"`` and edge evaluations in ``"edge"``; both keys are
+*content* descriptions: the robot's key, the task frames or end points (joint values rounded to 1e-9
+rad, so one node always hashes the same), the segment environment (:meth:`BatchChecker.describe`), the
+solver options, the stage, the evaluating planner's label and version, and the seed. A repeated plan is
+therefore served from the cache.
+
+Determinism. Every IK set and edge evaluation draws its random numbers from its own generator,
+``derive_rng(seed, namespace, key)``: a result never depends on evaluation order, pruning or worker
+count, only on its content. This is what makes the way pruning of the graph planners result-neutral.
+
+Counters (``stats``): ``connections_requested`` (edge evaluations asked for, cached or not), ``vpsto_runs`` (VP-STO runs
+actually computed, not served from the cache), ``connections`` (other connections computed),
+``validations``, ``cache_hits``, ``cache_misses``, ``ik_solutions`` (nodes per pose after filtering) and
+``ik_raw`` (before filtering).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from celltool.api import MotionProblem, MotionResult, Status
+from celltool.hashing import content_hash, derive_rng
+
+#: Version of the IK set computation (IK solve + filtering); part of every "ik" key.
+IK_VERSION = "1"
+#: Version of the edge evaluation (VP-STO run + dense validation); part of every "edge" key.
+EDGE_VERSION = "1"
+#: Joint values in cache keys are rounded to this many decimals [rad].
+KEY_DECIMALS = 9
+
+
+def key_array(q: Any) -> list[Any]:
+    """Joint values as a nested list rounded to 1e-9 rad (for cache keys); ``-0.0`` becomes ``0.0``."""
+    arr = np.round(np.asarray(q, dtype=float), KEY_DECIMALS) + 0.0
+    return arr.tolist()
+
+
+@dataclass
+class EdgeEvaluation:
+    """The result of one connection between two configurations.
+
+    Attributes:
+        T: duration of the returned trajectory [s] (inf when there is none).
+        cost: its optimization cost ``T + 100 n_c`` [s] (inf when there is none).
+        n_c: violating evaluation points of the returned trajectory (0 when valid).
+        valid: True when the connection is feasible: the solver found a valid motion *and* it passed the
+            dense validator (collision with the carried box, torque, limits).
+        trajectory: the timed motion from the start to the end configuration (a
+            :class:`celltool.motion.trajectory.Trajectory`), or None.
+        via_points: (n_via - 1, nq) interior VP-STO nodes [rad] (warm starts), or None.
+        iterations: solver iterations.
+        evaluations: candidates evaluated (VP-STO) or validity checks (AIT*).
+        stage: the stage label the caller gave (e.g. ``"graph"``, ``"feasibility"``, ``"optimize"``).
+        message: why the connection is infeasible (empty when valid).
+        extra: solver figures (JSON-able).
+        key: the content hash of the evaluation's cache key (identifies it for :meth:`PlanContext.accept`).
+    """
+
+    T: float
+    cost: float
+    n_c: int
+    valid: bool
+    trajectory: Any = None
+    via_points: np.ndarray | None = None
+    iterations: int = 0
+    evaluations: int = 0
+    stage: str = ""
+    message: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+    key: str = ""
+
+    @classmethod
+    def infeasible(cls, message: str, *, stage: str = "", **extra: Any) -> EdgeEvaluation:
+        return cls(math.inf, math.inf, 0, False, stage=stage, message=message, extra=dict(extra))
+
+
+class OffsetTrajectory:
+    """A trajectory shifted by a constant joint offset (whole turns of endless joints).
+
+    Args:
+        base: the trajectory to shift.
+        offset: (nq,) constant added to every position [rad]; velocities and accelerations are unchanged.
+    """
+
+    def __init__(self, base: Any, offset: np.ndarray) -> None:
+        self.base = base
+        self.offset = np.asarray(offset, dtype=float).reshape(int(base.nq))
+
+    @property
+    def duration(self) -> float:
+        """Duration [s]."""
+        return float(self.base.duration)
+
+    @property
+    def nq(self) -> int:
+        """Number of joints."""
+        return int(self.base.nq)
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions, velocities and accelerations at times ``t`` (each (n, nq))."""
+        q, qd, qdd = self.base.sample(t)
+        return q + self.offset[None, :], qd, qdd
+
+
+def dedupe_wrapped(Q: np.ndarray, tol: float = 1e-3) -> np.ndarray:
+    """Drop configurations equal to an earlier one modulo 2 pi (``max_k |wrap(q_i,k - q_j,k)| < tol``).
+
+    Args:
+        Q: (k, nq) configurations [rad].
+        tol: tolerance [rad].
+
+    Returns:
+        (k', nq) the first representative of each class, in input order.
+    """
+    from celltool.motion.ways import wrap
+
+    Q = np.asarray(Q, dtype=float).reshape(-1, Q.shape[-1] if np.ndim(Q) else 0)
+    if Q.shape[0] <= 1:
+        return Q
+    diff = np.abs(wrap(Q[:, None, :] - Q[None, :, :])).max(axis=2)
+    keep = np.ones(Q.shape[0], dtype=bool)
+    for i in range(1, Q.shape[0]):
+        keep[i] = not np.any(diff[i, :i][keep[:i]] < tol)
+    return Q[keep]
+
+
+class PlanContext:
+    """Cached IK sets, checkers and edge evaluations for one motion problem.
+
+    Args:
+        problem: the robot and the scene.
+        cache: a :class:`celltool.cache.Cache`, or None for no disk cache (results are still memoized
+            within this context).
+        seed: the user's seed (every IK set and edge evaluation derives its generator from it).
+        ik_options: :class:`celltool.motion.ik.IKOptions` used when a planner asks for IK without its own
+            (None: the defaults).
+        pm: the plugin manager (for event hooks), or None.
+        n_threads: threads for pinocchio's batched calls in the checkers.
+
+    Attributes:
+        stats: the counters listed in the module docstring.
+    """
+
+    def __init__(
+        self,
+        problem: MotionProblem,
+        *,
+        cache: Any = None,
+        seed: int = 0,
+        ik_options: Any = None,
+        pm: Any = None,
+        n_threads: int = 1,
+    ) -> None:
+        self.problem = problem
+        self.robot = problem.robot
+        self.scene = problem.scene
+        self.cache = cache
+        self.seed = int(seed)
+        self.ik_options = ik_options
+        self.pm = pm
+        self.n_threads = int(n_threads)
+        self._checkers: dict[int, Any] = {}
+        self._ik: dict[str, np.ndarray] = {}
+        self._edges: dict[str, EdgeEvaluation] = {}
+        self._verdicts: dict[str, dict[str, Any]] = {}
+        self.stats: dict[str, Any] = {
+            "connections_requested": 0,
+            "vpsto_runs": 0,
+            "connections": 0,
+            "validations": 0,
+            "cache_hits": 0,
+            "cache_misses": 0,
+            "ik_solutions": [None] * self.scene.n_poses,
+            "ik_raw": [None] * self.scene.n_poses,
+        }
+
+    # ------------------------------------------------------------------ cache plumbing
+
+    def _cached(
+        self, namespace: str, key: dict[str, Any], compute: Callable[[], Any], memo: dict[str, Any]
+    ) -> Any:
+        digest = content_hash(key)
+        if digest in memo:
+            return memo[digest]
+        value: Any = None
+        if self.cache is not None:
+            from celltool.cache import MISSING
+
+            value = self.cache.get(namespace, key)
+            if value is MISSING:
+                self.stats["cache_misses"] += 1
+                value = None
+            else:
+                self.stats["cache_hits"] += 1
+        if value is None:
+            value = compute()
+            if self.cache is not None:
+                self.cache.set(namespace, key, value)
+        memo[digest] = value
+        return value
+
+    def rng_for(self, namespace: str, key: dict[str, Any]) -> np.random.Generator:
+        """The generator of one job: ``derive_rng(seed, namespace, content_hash(key))``."""
+        return derive_rng(self.seed, namespace, content_hash(key))
+
+    # ------------------------------------------------------------------ checkers
+
+    @property
+    def endless(self) -> np.ndarray:
+        """(nq,) bool: joints without position limits."""
+        return ~(np.isfinite(self.robot.q_lower) | np.isfinite(self.robot.q_upper))
+
+    def checker(self, k: int) -> Any:
+        """The :class:`celltool.motion.check.BatchChecker` of segment ``k`` (memoized).
+
+        Its obstacles are ``scene.segment_obstacles(k)`` and its payload ``scene.payload(k)``.
+        """
+        k = int(k)
+        if k not in self._checkers:
+            from celltool.motion.check import BatchChecker
+
+            self._checkers[k] = BatchChecker(
+                self.robot, self.scene.segment_obstacles(k), self.scene.payload(k), n_threads=self.n_threads
+            )
+        return self._checkers[k]
+
+    def adjacent_segments(self, i: int) -> list[int]:
+        """Segments that start or end at task pose ``i`` (``i - 1`` and ``i`` when they exist)."""
+        return [k for k in (int(i) - 1, int(i)) if 0 <= k < self.scene.n_segments]
+
+    # ------------------------------------------------------------------ IK
+
+    def _ik_options(self, options: Any) -> Any:
+        from celltool.motion.ik import IKOptions
+
+        if options is not None:
+            return options
+        return self.ik_options if self.ik_options is not None else IKOptions()
+
+    def ik_key(self, i: int, options: Any = None) -> dict[str, Any]:
+        """The content key of the IK set of task pose ``i``."""
+        pose = self.scene.poses[int(i)]
+        return {
+            "robot": self.robot.key,
+            "frames": [key_array(f) for f in pose.frames],
+            "ik": self._ik_options(options),
+            "filter": [self.checker(k).describe() for k in self.adjacent_segments(i)],
+            "seed": self.seed,
+            "version": IK_VERSION,
+        }
+
+    def ik(self, i: int, options: Any = None) -> np.ndarray:
+        """The filtered IK nodes of task pose ``i``.
+
+        Args:
+            i: task pose index (0-based).
+            options: :class:`celltool.motion.ik.IKOptions`, or None for the context's.
+
+        Returns:
+            (k, nq) joint values [rad] wrapped to [-pi, pi) (k may be 0: the pose is unreachable), in the
+            solver's deterministic order, free of collisions and static-torque violations in the
+            environments of the adjacent segments.
+        """
+        opts = self._ik_options(options)
+        key = self.ik_key(i, opts)
+
+        def compute() -> dict[str, Any]:
+            from celltool.motion.ik import InverseKinematics
+            from celltool.motion.ways import wrap
+
+            solver = InverseKinematics(self.robot, opts)
+            rng = self.rng_for("ik", key)
+            frames = [np.asarray(f, dtype=float) for f in self.scene.poses[i].frames]
+            with np.errstate(invalid="ignore"):
+                Q = np.asarray(solver.solve(frames, rng), dtype=float).reshape(-1, self.robot.nq)
+            Q = dedupe_wrapped(wrap(Q))
+            raw = Q.shape[0]
+            if Q.shape[0]:
+                zero = np.zeros_like(Q)
+                bad = np.zeros(Q.shape[0], dtype=bool)
+                for k in self.adjacent_segments(i):
+                    bad |= np.asarray(self.checker(k).violations(Q, zero, zero), dtype=bool)
+                Q = Q[~bad]
+            return {"nodes": Q, "raw": raw}
+
+        value = self._cached("ik", key, compute, self._ik)
+        nodes = np.asarray(value["nodes"], dtype=float).reshape(-1, self.robot.nq)
+        self.stats["ik_solutions"][int(i)] = int(nodes.shape[0])
+        self.stats["ik_raw"][int(i)] = int(value["raw"])
+        return nodes
+
+    # ------------------------------------------------------------------ edges
+
+    def edge_key(
+        self,
+        k: int,
+        qs: np.ndarray,
+        q_end: np.ndarray,
+        options: Any,
+        *,
+        stage: str,
+        planner: str,
+        extra: Any = None,
+    ) -> dict[str, Any]:
+        """The content key of one connection of segment ``k`` from ``qs`` to ``q_end``.
+
+        Args:
+            k: segment index.
+            qs: (nq,) start [rad].
+            q_end: (nq,) end value of the way [rad] (unwrapped).
+            options: the solver options (a pydantic model or JSON-able description).
+            stage: the stage label.
+            planner: the evaluating planner's label and version, e.g. ``"ik-graph/1"``.
+            extra: anything else the result depends on (a warm start...), JSON-able.
+        """
+        return {
+            "robot": self.robot.key,
+            "segment": self.checker(k).describe(),
+            "qs": key_array(qs),
+            "qe": key_array(q_end),
+            "options": options,
+            "stage": stage,
+            "planner": planner,
+            "extra": extra,
+            "seed": self.seed,
+            "version": EDGE_VERSION,
+        }
+
+    def validate(self, k: int, trajectory: Any) -> Any:
+        """Dense validation of a trajectory of segment ``k`` (carried box included), not cached.
+
+        Returns:
+            The :class:`celltool.motion.validate.ValidationReport`.
+        """
+        from celltool.motion.validate import validate_trajectory
+
+        self.stats["validations"] += 1
+        return validate_trajectory(trajectory, self.checker(k))
+
+    def accept(self, k: int, evaluation: EdgeEvaluation) -> bool:
+        """Whether a valid edge evaluation of segment ``k`` also passes the dense validator (cached).
+
+        The validator (:func:`celltool.motion.validate.validate_trajectory`) samples the trajectory at
+        1 ms steps (at least 2000 samples) and checks limits, torques with the carried box, and
+        collisions with the coal reference. The answer is cached in the ``"edge"`` namespace under the
+        evaluation's key, and an evaluation that fails is marked invalid in place (``valid = False``,
+        ``T = inf``, ``message`` says why).
+        """
+        if not evaluation.valid or evaluation.trajectory is None:
+            return False
+
+        def compute() -> dict[str, Any]:
+            report = self.validate(k, evaluation.trajectory)
+            return {"ok": bool(report.ok), "message": str(report.message)}
+
+        if evaluation.key:
+            key = {"validate": evaluation.key, "version": EDGE_VERSION}
+            verdict = self._cached("edge", key, compute, self._verdicts)
+        else:
+            verdict = compute()
+        if not verdict["ok"]:
+            evaluation.valid = False
+            evaluation.T = math.inf
+            evaluation.message = f"dense validation failed: {verdict['message']}"
+        return bool(verdict["ok"])
+
+    def vpsto_edge(
+        self,
+        k: int,
+        qs: np.ndarray,
+        q_end: np.ndarray,
+        options: Any,
+        *,
+        stage: str,
+        planner: str,
+        warm_start: np.ndarray | None = None,
+    ) -> EdgeEvaluation:
+        """One cached VP-STO run of segment ``k`` from ``qs`` to ``q_end``, densely validated.
+
+        Args:
+            k: segment index (its checker supplies obstacles and payload).
+            qs: (nq,) start [rad], possibly unwrapped.
+            q_end: (nq,) end value of the way [rad].
+            options: :class:`celltool.motion.vpsto.VPSTOOptions`.
+            stage: stage label (part of the key).
+            planner: the evaluating planner's label and version (part of the key).
+            warm_start: optional (n_via - 1, nq) initial via-points [rad] (part of the key).
+
+        Returns:
+            The :class:`EdgeEvaluation`; ``valid`` means VP-STO found a valid motion (checked on its
+            evaluation grid and re-checked at ``dense_factor * n_eval`` points with the batched checker);
+            ``T`` is then its duration, else inf. Before a planner returns an evaluation as part of a
+            motion it confirms it with :meth:`accept` (the independent dense validator).
+        """
+        qs = np.asarray(qs, dtype=float)
+        q_end = np.asarray(q_end, dtype=float)
+        warm = None if warm_start is None else key_array(warm_start)
+        key = self.edge_key(k, qs, q_end, options, stage=stage, planner=planner, extra={"warm_start": warm})
+        self.stats["connections_requested"] += 1
+
+        def compute() -> EdgeEvaluation:
+            from celltool.motion import vpsto
+
+            self.stats["vpsto_runs"] += 1
+            res = vpsto.optimize(
+                qs,
+                q_end,
+                self.robot.v_max,
+                self.robot.a_max,
+                self.checker(k).violations,
+                options,
+                self.rng_for("edge", key),
+                warm_start=None if warm_start is None else np.asarray(warm_start, dtype=float),
+            )
+            valid = bool(res.valid)
+            return EdgeEvaluation(
+                T=float(res.T) if valid else math.inf,
+                cost=float(res.cost),
+                n_c=int(res.n_c),
+                valid=valid,
+                trajectory=res.trajectory,
+                via_points=np.asarray(res.via_points, dtype=float),
+                iterations=int(res.iterations),
+                evaluations=int(res.evaluations),
+                stage=stage,
+                message="" if valid else f"VP-STO found no valid motion ({res.n_c} violating points)",
+                extra={"stop_reason": str(res.stop_reason), "best_T": float(res.T)},
+                key=content_hash(key),
+            )
+
+        return self._cached("edge", key, compute, self._edges)
+
+    def cached_edge(
+        self, key: dict[str, Any], compute: Callable[[np.random.Generator], EdgeEvaluation]
+    ) -> EdgeEvaluation:
+        """A cached connection of another kind (e.g. AIT* + TOPP-RA), keyed by :meth:`edge_key`.
+
+        Args:
+            key: the content key (build it with :meth:`edge_key`).
+            compute: ``compute(rng) -> EdgeEvaluation`` with the connection's own generator.
+        """
+        self.stats["connections_requested"] += 1
+
+        def run() -> EdgeEvaluation:
+            self.stats["connections"] += 1
+            ev = compute(self.rng_for("edge", key))
+            ev.key = content_hash(key)
+            return ev
+
+        return self._cached("edge", key, run, self._edges)
+
+    # ------------------------------------------------------------------ results
+
+    def result(
+        self,
+        segments: list[tuple[EdgeEvaluation, np.ndarray]],
+        start: np.ndarray,
+        stats: dict[str, Any],
+    ) -> MotionResult:
+        """Assemble the :class:`MotionResult` of a complete motion.
+
+        Args:
+            segments: per segment, the chosen edge evaluation and the (nq,) start value its trajectory
+                was computed from [rad] (the actual, unwrapped start may differ by whole turns of endless
+                joints: the trajectory is shifted accordingly).
+            start: (nq,) the actual start configuration at the first task pose [rad].
+            stats: planner figures to report (the context's counters are added).
+
+        Returns:
+            An OK result: cost = sum of segment durations, unwrapped waypoints (n_p, nq) and a
+            :class:`celltool.motion.trajectory.PiecewiseTrajectory` whose segment durations equal
+            ``segments``.
+        """
+        from celltool.motion.trajectory import PiecewiseTrajectory
+
+        q = np.asarray(start, dtype=float).copy()
+        waypoints = [q.copy()]
+        trajs = []
+        durations = []
+        for ev, q_from in segments:
+            offset = q - np.asarray(q_from, dtype=float)
+            traj = ev.trajectory if not np.any(offset) else OffsetTrajectory(ev.trajectory, offset)
+            trajs.append(traj)
+            durations.append(float(ev.T))
+            q_end = traj.sample(np.array([traj.duration]))[0][0]
+            q = q_end
+            waypoints.append(q.copy())
+        all_stats = dict(self.public_stats())
+        all_stats.update(stats)
+        return MotionResult(
+            status=Status.OK,
+            cost=float(sum(durations)),
+            segments=durations,
+            waypoints=np.array(waypoints),
+            trajectory=PiecewiseTrajectory(trajs) if trajs else None,
+            stats=all_stats,
+        )
+
+    def no_solution(self, message: str, stats: dict[str, Any]) -> MotionResult:
+        """A NO_SOLUTION result (cost inf) with the context's counters and ``stats``."""
+        all_stats = dict(self.public_stats())
+        all_stats.update(stats)
+        return MotionResult.no_solution(message, **all_stats)
+
+    def public_stats(self) -> dict[str, Any]:
+        """The counters as JSON-able values."""
+        return {k: (list(v) if isinstance(v, list) else v) for k, v in self.stats.items()}
+
+
+def context_for(problem: MotionProblem, context: Any, rng: np.random.Generator) -> PlanContext:
+    """The context a planner works with: the given one, or a fresh cache-less one seeded from ``rng``."""
+    if isinstance(context, PlanContext):
+        return context
+    if context is not None:
+        raise TypeError(f"context must be a PlanContext or None, got {type(context).__name__}")
+    seed = int(rng.integers(0, 2**63 - 1))
+    return PlanContext(problem, cache=None, seed=seed)
