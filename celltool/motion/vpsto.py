@@ -29,9 +29,12 @@ supplied ``violations`` function reports a violation (collision, torque or posit
 population is checked in one call of ``violations`` with ``pop_size * n_eval`` rows.
 
 Feasibility. A candidate with ``n_c = 0`` on the coarse grid may still pass through a thin obstacle
-between two evaluation points. The best coarse-feasible candidate of an iteration is therefore re-checked
-at ``dense_factor * n_eval`` phases before it becomes the best feasible one; when the dense check fails,
-its cost gets the penalty of its dense violations (scaled to the coarse grid), so the search moves away.
+between two evaluation points. The shortest coarse-feasible candidate found since the last check is
+therefore re-checked at ``dense_factor * n_eval`` phases (every ``dense_every`` iterations, at every
+iteration of a feasibility run, and when the run ends) before it becomes the best feasible one. When the
+dense check fails, the candidate's cost gets the penalty of its dense violations (scaled to the coarse
+grid; CMA-ES sees it when the candidate is from the population being told), so the search moves away.
+Only densely verified candidates make a result ``valid``.
 
 Step size. The default ``sigma_init = 0.5`` spreads the via-points by only a few hundredths of a radian
 (the prior standard deviation is 0.02-0.07 rad): a local refinement, right for free space and warm
@@ -45,8 +48,9 @@ numpy is imported; celltool never changes it for you.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
 
@@ -79,6 +83,9 @@ class VPSTOOptions(Options):
         cma_active: use active covariance adaptation (negative updates from the worst candidates).
         stop_at_first_feasible: stop as soon as a candidate passes the dense check (feasibility runs).
         dense_factor: the dense re-check uses ``dense_factor * n_eval`` phases.
+        dense_every: iterations between dense re-checks of the best new coarse-feasible candidate
+            (1: every iteration; the last candidate is always checked when the run ends, and with
+            ``stop_at_first_feasible`` every iteration is checked).
         violation_weight: cost per violating evaluation point [s] (the paper's 100).
     """
 
@@ -91,6 +98,7 @@ class VPSTOOptions(Options):
     cma_active: bool = True
     stop_at_first_feasible: bool = False
     dense_factor: int = Field(10, ge=1, le=1000)
+    dense_every: int = Field(10, ge=1)
     violation_weight: float = Field(100.0, gt=0.0)
 
     @model_validator(mode="after")
@@ -275,6 +283,8 @@ class VPSTOResult:
         evaluations: candidates evaluated (the initial mean included).
         dense_checks: dense re-checks run.
         stop_reason: why the run ended (``max_iter``, ``feasible``, or pycma's termination criteria).
+        timing: wall-clock seconds spent in CMA-ES ask/tell (``cma``), in candidate evaluation including
+            the ``violations`` calls (``evaluate``) and in the dense re-checks (``dense``).
     """
 
     T: float
@@ -287,6 +297,7 @@ class VPSTOResult:
     evaluations: int
     dense_checks: int = 0
     stop_reason: str = ""
+    timing: dict[str, float] = field(default_factory=dict)
 
 
 def _vector(x: Any, nq: int | None, what: str) -> np.ndarray:
@@ -367,6 +378,75 @@ class _Problem:
         return int(self.count(W[None], np.array([T]), self.dense)[0])
 
 
+class _Tracker:
+    """Best candidates of a run (internal).
+
+    Three kinds: the shortest densely verified candidate (``feas_*``), the lowest-cost candidate that
+    violates constraints (``bad_*``, the answer when nothing is valid), and the shortest coarse-feasible
+    candidate not verified yet (``pending``), which :meth:`verify` re-checks at the dense phases.
+    """
+
+    def __init__(self, prob: _Problem, opts: VPSTOOptions) -> None:
+        self.prob = prob
+        self.opts = opts
+        self.feas_T = math.inf
+        self.feas_W: np.ndarray | None = None
+        self.bad_cost = math.inf
+        self.bad_T = math.inf
+        self.bad_nc = 0
+        self.bad_W: np.ndarray | None = None
+        self.pending: tuple[float, np.ndarray, int, int] | None = None  # (T, W, iteration, row)
+        self.iteration = -1
+        self.dense_checks = 0
+        self.timing = {"cma": 0.0, "evaluate": 0.0, "dense": 0.0}
+
+    def _bad(self, cost: float, T: float, n_c: int, W: np.ndarray) -> None:
+        if cost < self.bad_cost:
+            self.bad_cost, self.bad_T, self.bad_nc, self.bad_W = cost, T, n_c, W.copy()
+
+    def consider(self, X: np.ndarray, iteration: int) -> np.ndarray:
+        """Evaluate a population (P, dim); returns its costs (P,)."""
+        t0 = time.perf_counter()
+        W, T, n_c = self.prob.evaluate(self.prob.via(X))
+        cost = T + self.opts.violation_weight * n_c
+        self.timing["evaluate"] += time.perf_counter() - t0
+        self.iteration = iteration
+        bad = np.flatnonzero(n_c > 0)
+        if bad.size:
+            j = int(bad[np.argmin(cost[bad])])
+            self._bad(float(cost[j]), float(T[j]), int(n_c[j]), W[j])
+        good = np.flatnonzero(n_c == 0)
+        if good.size:
+            i = int(good[np.argmin(T[good])])
+            limit = min(self.feas_T, self.pending[0] if self.pending is not None else math.inf)
+            if T[i] < limit:
+                self.pending = (float(T[i]), W[i].copy(), iteration, i)
+        return cost
+
+    def verify(self, cost: np.ndarray | None) -> bool:
+        """Dense re-check of the pending candidate; True when a verified feasible candidate exists.
+
+        A candidate that fails gets the penalty of its dense violations (scaled to the coarse grid), in
+        ``cost`` too when it belongs to the population being told.
+        """
+        if self.pending is not None:
+            T, W, iteration, row = self.pending
+            self.pending = None
+            t0 = time.perf_counter()
+            n_dense = self.prob.dense_count(W, T)
+            self.timing["dense"] += time.perf_counter() - t0
+            self.dense_checks += 1
+            if n_dense == 0:
+                self.feas_T, self.feas_W = T, W
+            else:
+                n_c = max(1, math.ceil(n_dense / self.opts.dense_factor))
+                penalized = T + self.opts.violation_weight * n_c
+                self._bad(penalized, T, n_c, W)
+                if cost is not None and iteration == self.iteration:
+                    cost[row] = penalized
+        return self.feas_W is not None
+
+
 def optimize(
     q0: np.ndarray,
     qT: np.ndarray,
@@ -431,36 +511,12 @@ def optimize(
     if not np.all(np.isfinite(x0)):
         raise UsageError("warm_start must be finite")
 
-    w = opts.violation_weight
-    best_cost, best_T, best_nc, best_W = math.inf, math.inf, 0, prob.coefficients(prob.via(x0[None]))[0]
-    feas_T, feas_W = math.inf, None
-    dense_checks = 0
-
-    def consider(X: np.ndarray) -> np.ndarray:
-        """Evaluate a population, run the dense re-check, update the bests; return the costs."""
-        nonlocal best_cost, best_T, best_nc, best_W, feas_T, feas_W, dense_checks
-        W, T, n_c = prob.evaluate(prob.via(X))
-        cost = T + w * n_c
-        cand = np.flatnonzero((n_c == 0) & (T < feas_T))
-        if cand.size:
-            i = int(cand[np.argmin(T[cand])])
-            dense_checks += 1
-            n_dense = prob.dense_count(W[i], float(T[i]))
-            if n_dense == 0:
-                feas_T, feas_W = float(T[i]), W[i].copy()
-            else:
-                n_c[i] = max(1, math.ceil(n_dense / opts.dense_factor))
-                cost[i] = T[i] + w * n_c[i]
-        j = int(np.argmin(cost))
-        if cost[j] < best_cost:
-            best_cost, best_T, best_nc, best_W = float(cost[j]), float(T[j]), int(n_c[j]), W[j].copy()
-        return cost
-
-    consider(x0[None])
+    track = _Tracker(prob, opts)
+    cost = track.consider(x0[None], iteration=0)
     evaluations = 1
     iterations = 0
     stop_reason = "max_iter"
-    if opts.stop_at_first_feasible and feas_W is not None:
+    if opts.stop_at_first_feasible and track.verify(cost):
         stop_reason = "feasible"
     else:
         seed_rng = np.random.default_rng(rng.integers(0, 2**63 - 1))
@@ -468,6 +524,7 @@ def optimize(
         def randn(*shape: int) -> np.ndarray:
             return seed_rng.standard_normal(shape)
 
+        t0 = time.perf_counter()
         es = cma.CMAEvolutionStrategy(
             x0,
             opts.sigma_init,
@@ -484,36 +541,46 @@ def optimize(
                 "verbose": -9,
             },
         )
+        track.timing["cma"] += time.perf_counter() - t0
         while iterations < opts.max_iter:
+            t0 = time.perf_counter()
             X = np.asarray(es.ask())
-            cost = consider(X)
-            es.tell(list(X), cost.tolist())
+            track.timing["cma"] += time.perf_counter() - t0
             iterations += 1
             evaluations += X.shape[0]
-            if opts.stop_at_first_feasible and feas_W is not None:
+            cost = track.consider(X, iteration=iterations)
+            found = False
+            if opts.stop_at_first_feasible or iterations % opts.dense_every == 0:
+                found = track.verify(cost)
+            t0 = time.perf_counter()
+            es.tell(list(X), cost.tolist())
+            track.timing["cma"] += time.perf_counter() - t0
+            if opts.stop_at_first_feasible and found:
                 stop_reason = "feasible"
                 break
             stop = es.stop()
             if stop:
                 stop_reason = ",".join(sorted(str(k) for k in stop))
                 break
+    track.verify(None)
 
-    if feas_W is not None:
-        T_out, W_out, n_c_out, cost_out = feas_T, feas_W, 0, feas_T
+    if track.feas_W is not None:
+        T_out, W_out, n_c_out, cost_out = track.feas_T, track.feas_W, 0, track.feas_T
     else:
-        T_out, W_out, n_c_out, cost_out = best_T, best_W, best_nc, best_cost
-    if not math.isfinite(T_out):  # unreachable: every evaluation has a finite duration
+        T_out, W_out, n_c_out, cost_out = track.bad_T, track.bad_W, track.bad_nc, track.bad_cost
+    if W_out is None or not math.isfinite(T_out):  # unreachable: every candidate has a finite duration
         raise RuntimeError("VP-STO produced no finite candidate")
     nodes = W_out[: N + 1]
     return VPSTOResult(
         T=T_out,
         cost=cost_out,
         n_c=n_c_out,
-        valid=feas_W is not None,
+        valid=track.feas_W is not None,
         trajectory=SplineTrajectory(nodes, T_out),
         via_points=nodes[1:-1].copy(),
         iterations=iterations,
         evaluations=evaluations,
-        dense_checks=dense_checks,
+        dense_checks=track.dense_checks,
         stop_reason=stop_reason,
+        timing=track.timing,
     )
