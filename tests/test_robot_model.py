@@ -204,3 +204,50 @@ def test_random_compositions_build(lib: ModuleLibrary) -> None:
         assert r.nq == c.n_motors
         q = np.random.default_rng(0).uniform(-3, 3, r.nq)
         np.testing.assert_allclose(r.fk(q), r.fk_pinocchio(q), atol=1e-12)
+
+
+def test_collision_model_with_obstacles_and_payload(robot) -> None:
+    import pinocchio as pin
+
+    from celltool.geometry import Box
+
+    # a wall 0.5 m in front of the base: the upright arm is clear, the arm stretched along +x is not
+    wall = Box(
+        "wall", (0.1, 2.0, 2.0), np.array([[1, 0, 0, 0.6], [0, 1, 0, 0], [0, 0, 1, 1.0], [0, 0, 0, 1.0]])
+    )
+    box = Payload(mass=2.0, size=(0.3, 0.3, 0.2))
+    geom = robot.collision_model_with([wall], box)
+    n_moving = int(np.sum(robot.sphere_joint != 0))
+    assert geom.ngeoms == len(robot.sphere_radius) + 2
+    assert len(geom.collisionPairs) == len(robot.self_pairs) + n_moving + 1
+    data, gdata = robot.new_data(), geom.createData()
+    upright = np.zeros(robot.nq)
+    assert not pin.computeCollisions(robot.model, data, geom, gdata, upright, False)
+    stretched = upright.copy()
+    stretched[1] = np.pi / 2 if robot.fk(np.r_[0, np.pi / 2, 0, 0, 0, 0])[0, 3] > 0 else -np.pi / 2
+    assert pin.computeCollisions(robot.model, data, geom, gdata, stretched, True)
+
+
+@pytest.mark.parametrize("text", [DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS])
+def test_defaults_reach_the_palletization_band_gripper_down(lib: ModuleLibrary, text: str) -> None:
+    from scipy.optimize import least_squares
+
+    r = build_robot(text, lib)
+    rng = np.random.default_rng(0)
+    failures = []
+    for radius in np.linspace(0.45, 0.85, 5):
+        for height in np.linspace(0.15, 0.9, 5):
+            angle = rng.uniform(-np.pi, np.pi)
+            target = np.array([radius * np.cos(angle), radius * np.sin(angle), height])
+
+            def residual(q: np.ndarray, target: np.ndarray = target) -> np.ndarray:
+                T = r.fk(q)
+                return np.concatenate([T[:3, 3] - target, T[:3, 2] - [0.0, 0.0, -1.0]])
+
+            for q0 in rng.uniform(-np.pi, np.pi, (8, r.nq)):  # restarts until one converges
+                sol = least_squares(residual, q0, xtol=1e-14, ftol=1e-14, gtol=1e-14)
+                if np.max(np.abs(residual(sol.x))) < 1e-6:
+                    break
+            else:
+                failures.append((radius, height))
+    assert failures == []

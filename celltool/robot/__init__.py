@@ -43,8 +43,9 @@ def build_robot(composition: Composition | str, library: ModuleLibrary | None = 
         "composition": composition.text,
         "modules": {mid: m.data for mid, m in seen.items()},
     }
-    src = composition.library.source or None
-    rebuild = ("composition", composition.text, src, bool(getattr(composition.library, "endless", False)))
+    # a library read from files can be re-read in another process; an in-memory one cannot
+    src = composition.library.source
+    rebuild = ("composition", composition.text, src, bool(composition.library.endless)) if src else None
     return RobotModel(chain_from_modules(mods, composition.text), description, rebuild)
 
 

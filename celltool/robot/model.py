@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from celltool.geometry import Payload
+from celltool.geometry import Box, Payload
 from celltool.hashing import content_hash
 from celltool.robot.modules import ROT_X_PI, Body, Joint, Visual
 
@@ -189,16 +189,24 @@ class RobotModel:
             if n
             else np.zeros((0, 4, 4))
         )
+        # spheres are stored in joint order: joint k owns the slice [a, b)
+        bounds = np.searchsorted(self.sphere_joint, np.arange(n + 2))
+        self._sphere_slices = [(int(bounds[k]), int(bounds[k + 1])) for k in range(n + 1)]
+        self._sphere_center_T = np.ascontiguousarray(self.sphere_center.T)
         self.self_pairs = self._self_pairs()
         self._collision_model = None
         self._data = None
         self._payload_models: dict[tuple, Any] = {}
+        self._pools: dict[tuple | None, Any] = {}
 
     # ------------------------------------------------------------------ pickling
     def __reduce__(self) -> tuple:
         # pinocchio/coal objects are rebuilt in the receiving process from how this robot was made
+        # (the library files or the URDF file): a robot of an in-memory library cannot be pickled
         if self._rebuild_args is None:
-            raise TypeError(f"robot {self.name!r} was built without rebuild arguments and cannot be pickled")
+            raise TypeError(
+                f"robot {self.name!r} comes from an in-memory module library and cannot be pickled"
+            )
         return (_rebuild, self._rebuild_args)
 
     # ------------------------------------------------------------------ geometry
@@ -237,6 +245,43 @@ class RobotModel:
             self._collision_model = geom
         return self._collision_model
 
+    def collision_model_with(self, obstacles: list[Box], payload: Payload | None = None) -> Any:
+        """A GeometryModel with the robot spheres, the ``obstacles`` (coal.Box on the universe joint,
+        named ``obstacle_<name>``) and, when given, the carried ``payload`` box on the last joint.
+
+        Collision pairs: ``self_pairs``, every moving sphere (joint != 0) with every obstacle, and the
+        payload with every obstacle. Spheres fixed to the base are not paired with obstacles: their
+        clearance does not depend on the motion (the scene keeps the base area free).
+        """
+        import coal
+        import pinocchio as pin
+
+        geom = pin.GeometryModel(self.collision_model)
+        ns = len(self.sphere_radius)
+        first = ns
+        for box in obstacles:
+            geom.addGeometryObject(
+                pin.GeometryObject(
+                    f"obstacle_{box.name}",
+                    0,
+                    pin.SE3(np.asarray(box.pose, dtype=float)),
+                    coal.Box(*map(float, box.size)),
+                )
+            )
+        n_obs = len(obstacles)
+        moving = [k for k in range(ns) if self.sphere_joint[k] != 0]
+        for k in moving:
+            for o in range(first, first + n_obs):
+                geom.addCollisionPair(pin.CollisionPair(k, o))
+        if payload is not None:
+            jid, T = self.payload_pose_in_joint(payload)
+            pid = geom.addGeometryObject(
+                pin.GeometryObject("payload", jid, pin.SE3(T), coal.Box(*map(float, payload.size)))
+            )
+            for o in range(first, first + n_obs):
+                geom.addCollisionPair(pin.CollisionPair(o, pid))
+        return geom
+
     # ------------------------------------------------------------------ kinematics and statics
     @property
     def data(self) -> Any:
@@ -249,6 +294,27 @@ class RobotModel:
         """A fresh pinocchio Data of ``model``."""
         return self.model.createData()
 
+    def _frames(self, Q: np.ndarray):
+        """Yield (k, R (B, 3, 3), p (B, 3)) world rotation and origin of joint frames k = 0..nq.
+
+        Column form: each placement is one (B*3, 3) @ (3, 3) product, each rotation about z updates
+        two rotation columns; the yielded arrays are overwritten by the next step (copy to keep).
+        """
+        B = Q.shape[0]
+        R = np.broadcast_to(np.eye(3), (B, 3, 3)).copy()
+        p = np.zeros((B, 3))
+        yield 0, R, p
+        c, s = np.cos(Q), np.sin(Q)
+        for k in range(self.nq):
+            M = self._placements[k]
+            p = p + (R.reshape(B * 3, 3) @ M[:3, 3]).reshape(B, 3)
+            R = (R.reshape(B * 3, 3) @ M[:3, :3]).reshape(B, 3, 3)
+            x = R[:, :, 0].copy()
+            ck, sk = c[:, k, None], s[:, k, None]
+            R[:, :, 0] = ck * x + sk * R[:, :, 1]
+            R[:, :, 1] = ck * R[:, :, 1] - sk * x
+            yield k + 1, R, p
+
     def joint_poses(self, Q: np.ndarray) -> np.ndarray:
         """World poses of the joint frames, batched with numpy.
 
@@ -259,22 +325,15 @@ class RobotModel:
             (B, nq + 1, 4, 4): index 0 is the base (identity), index i the frame of joint i.
         """
         Q = np.atleast_2d(np.asarray(Q, dtype=float))
-        B = Q.shape[0]
-        out = np.empty((B, self.nq + 1, 4, 4))
-        out[:, 0] = np.eye(4)
-        c, s = np.cos(Q), np.sin(Q)
-        T = np.broadcast_to(np.eye(4), (B, 4, 4)).copy()
-        for k in range(self.nq):
-            T = T @ self._placements[k]
-            x, y = T[:, :3, 0].copy(), T[:, :3, 1]
-            ck, sk = c[:, k, None], s[:, k, None]
-            T[:, :3, 0] = ck * x + sk * y
-            T[:, :3, 1] = ck * y - sk * x
-            out[:, k + 1] = T
+        out = np.zeros((Q.shape[0], self.nq + 1, 4, 4))
+        out[:, :, 3, 3] = 1.0
+        for k, R, p in self._frames(Q):
+            out[:, k, :3, :3] = R
+            out[:, k, :3, 3] = p
         return out
 
     def fk(self, q: np.ndarray) -> np.ndarray:
-        """TCP pose(s) in the world frame.
+        """TCP pose(s) in the world frame (numpy, batched).
 
         Args:
             q: (nq,) or (B, nq) joint angles [rad].
@@ -284,7 +343,14 @@ class RobotModel:
         """
         q = np.asarray(q, dtype=float)
         Q = q.reshape(q.shape[0] if q.ndim == 2 else 1, self.nq)
-        T = self.joint_poses(Q)[:, -1] @ self.tcp_placement
+        B = Q.shape[0]
+        for _, R, p in self._frames(Q):
+            pass
+        T = np.zeros((B, 4, 4))
+        T[:, 3, 3] = 1.0
+        Mt = self.tcp_placement
+        T[:, :3, :3] = (R.reshape(B * 3, 3) @ Mt[:3, :3]).reshape(B, 3, 3)
+        T[:, :3, 3] = p + (R.reshape(B * 3, 3) @ Mt[:3, 3]).reshape(B, 3)
         return T[0] if q.ndim == 1 else T
 
     def fk_pinocchio(self, q: np.ndarray) -> np.ndarray:
@@ -295,9 +361,16 @@ class RobotModel:
         return np.array(self.data.oMf[self.tcp_frame_id].homogeneous)
 
     def sphere_positions(self, Q: np.ndarray) -> np.ndarray:
-        """World centres (B, m, 3) of the collision spheres at configurations Q (B, nq)."""
-        J = self.joint_poses(Q)[:, self.sphere_joint]  # (B, m, 4, 4)
-        return np.einsum("bmij,mj->bmi", J[:, :, :3, :3], self.sphere_center) + J[:, :, :3, 3]
+        """World centres (B, m, 3) of the collision spheres at configurations Q (B, nq) [m]."""
+        Q = np.atleast_2d(np.asarray(Q, dtype=float))
+        B = Q.shape[0]
+        out = np.empty((B, 3, len(self.sphere_radius)))
+        for k, R, p in self._frames(Q):
+            a, b = self._sphere_slices[k]
+            if b > a:
+                out[:, :, a:b] = (R.reshape(B * 3, 3) @ self._sphere_center_T[:, a:b]).reshape(B, 3, b - a)
+                out[:, :, a:b] += p[:, :, None]
+        return out.transpose(0, 2, 1)
 
     def payload_model(self, payload: Payload) -> Any:
         """A copy of ``model`` with the payload's mass and inertia added to the last joint at
@@ -339,7 +412,10 @@ class RobotModel:
             data = self.data if payload is None else model.createData()
             tau = np.array(pin.computeGeneralizedGravity(model, data, Q[0]))[None, :]
         else:
-            pool = pin.ModelPool(model, 1)
+            key = None if payload is None else (float(payload.mass), tuple(float(v) for v in payload.size))
+            pool = self._pools.get(key)
+            if pool is None:
+                pool = self._pools[key] = pin.ModelPool(model, 1)
             Qc = np.asfortranarray(Q.T)
             Z = np.zeros_like(Qc)
             res = np.zeros_like(Qc)
