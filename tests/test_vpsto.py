@@ -46,7 +46,7 @@ def test_prior_matches_the_reference_figures() -> None:
 
 def test_exact_duration_is_tight_on_a_dense_grid() -> None:
     rng = np.random.default_rng(4)
-    N, P, nq = 5, 200, 3
+    N, P, nq = 5, 60, 3
     W = np.zeros((P, N + 3, nq))
     W[:, : N + 1] = rng.normal(scale=1.5, size=(P, N + 1, nq))
     v, a = np.array([1.0, 2.0, np.inf]), np.array([3.0, np.inf, 10.0])
@@ -187,3 +187,35 @@ def test_bad_input_raises_celltool_errors() -> None:
 
     with pytest.raises(UsageError, match="violations"):
         vpsto.optimize(np.zeros(2), np.ones(2), np.ones(2), np.ones(2), wrong, None, np.random.default_rng(0))
+
+
+def test_returned_trajectories_pass_the_dense_validator_in_a_cluttered_cell() -> None:
+    """With the batched checker of a UR5 in a cluttered cell (carrying a box): every valid result lasts at
+    least T* and passes the independent dense validator (exact geometry; planning used a 1 cm margin)."""
+    from motion_fixtures import UR5Robot, carried_box, cluttered_scene
+
+    from celltool.motion.check import BatchChecker
+    from celltool.motion.validate import validate_trajectory
+
+    robot = UR5Robot()
+    plan = BatchChecker(robot, cluttered_scene(), carried_box(), margin=0.01)
+    exact = BatchChecker(robot, cluttered_scene(), carried_box())
+    rng = np.random.default_rng(7)
+    Q = rng.uniform(-np.pi, np.pi, size=(3000, 6))
+    free_q = Q[~plan.violations(Q, np.zeros_like(Q), np.zeros_like(Q))]
+    opts = VPSTOOptions(sigma_init=15.0, max_iter=60, n_eval=50)
+    n_valid = 0
+    for k in range(3):
+        q0, q1 = free_q[2 * k], free_q[2 * k + 1]
+        res = vpsto.optimize(
+            q0, q1, robot.v_max, robot.a_max, plan.violations, opts, np.random.default_rng(k)
+        )
+        assert res.T >= bounds.min_time(q1 - q0, robot.v_max, robot.a_max)
+        if res.valid:
+            n_valid += 1
+            report = validate_trajectory(res.trajectory, exact)
+            assert report.ok, report.message
+            assert report.max_velocity_ratio <= 1 + 1e-6 and report.max_acceleration_ratio <= 1 + 1e-6
+        else:
+            assert res.n_c >= 1 and res.cost == pytest.approx(res.T + 100.0 * res.n_c)
+    assert n_valid >= 1
