@@ -57,6 +57,8 @@ def test_same_seed_same_path(blocked: BatchChecker, first) -> None:
     again = plan_path(Q_A, Q_B, blocked, AITOptions(time_limit=20.0), seed=3)
     np.testing.assert_array_equal(again.path, first.path)
     assert again.iterations == first.iterations
+    spawned = plan_path(Q_A, Q_B, blocked, AITOptions(time_limit=20.0, start_method="spawn"), seed=3)
+    np.testing.assert_array_equal(spawned.path, first.path)
     other = plan_path(Q_A, Q_B, blocked, AITOptions(time_limit=20.0), seed=4)
     assert other.exact
     assert other.path.shape != first.path.shape or not np.array_equal(other.path, first.path)

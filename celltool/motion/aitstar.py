@@ -19,11 +19,12 @@ Set-up (see also the reference notes in the project's motion documentation):
   budget but does not say whether it stops at the first solution; stopping there is the default here
   because the path is retimed by TOPP-RA anyway and a longer search mostly shortens it.
 * **Determinism**: OMPL's random generator can be seeded only once per process, so by default every query
-  runs in a fresh worker process (``multiprocessing`` "spawn") that seeds OMPL with the caller's seed,
-  solves and returns the path. With a seed, an iteration-count or first-solution termination that is
-  reached before the time limit gives identical paths run after run. The worker start costs about a
-  second (interpreter start and imports); ``in_process=True`` avoids it, but then only the first query of
-  the process is seeded.
+  runs in a fresh worker process that seeds OMPL with the caller's seed, solves and returns the path.
+  With a seed, an iteration-count or first-solution termination that is reached before the time limit
+  gives identical paths run after run. Workers are forked from a fork server that has the heavy modules
+  imported (about 0.2 s per query; ``start_method="spawn"``: a fresh interpreter, about 0.5 s; the
+  checker is pickled to the worker, a RobotModel rebuilds itself there). ``in_process=True`` avoids
+  the worker, but then only the first query of the process is seeded.
 
 ``ompl`` is imported lazily, with ``ompl.dll_loader`` disabled first: the 1.7.0 wheel otherwise loads a
 second copy of libompl and crashes at interpreter exit.
@@ -34,7 +35,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -58,6 +59,9 @@ class AITOptions(Options):
         batch_size: states AIT* samples per batch.
         in_process: solve in this process instead of a fresh worker (faster start; seeded only once
             per process, so not reproducible).
+        start_method: how workers start: "forkserver" (default where available: a server process that
+            has imported celltool, pinocchio and coal forks each worker, about 0.2 s per query) or
+            "spawn" (a fresh interpreter per query, about 0.5 s).
     """
 
     time_limit: float = Field(10.0, gt=0.0, le=3600.0)
@@ -66,6 +70,7 @@ class AITOptions(Options):
     resolution: float = Field(0.02, gt=0.0, le=1.0)
     batch_size: int = Field(100, ge=1, le=100_000)
     in_process: bool = False
+    start_method: Literal["forkserver", "spawn"] = "forkserver"
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,7 @@ class PathResult:
         time_s: wall time of the search [s] (without the worker start).
         cost: joint-space length of the path [rad] (inf without a path).
         wall_s: wall time of the whole query including the worker start [s].
+        state_checks: states whose validity AIT* checked (its "state collision checks" property).
     """
 
     path: np.ndarray | None
@@ -90,6 +96,7 @@ class PathResult:
     time_s: float
     cost: float
     wall_s: float = 0.0
+    state_checks: int = 0
 
 
 def _import_ompl() -> tuple[Any, Any, Any]:
@@ -150,7 +157,8 @@ def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, se
     planner.setBatchSize(int(options.batch_size))
     planner.setProblemDefinition(pdef)
     planner.setup()
-    iterations = planner.getPlannerProgressProperties()["iterations INTEGER"]
+    progress = planner.getPlannerProgressProperties()
+    iterations = progress["iterations INTEGER"]
 
     conditions = [ob.timedPlannerTerminationCondition(float(options.time_limit))]
     if options.max_iterations is not None:
@@ -180,8 +188,38 @@ def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, se
         path = np.array([[sol.getState(k)[i] for i in range(nq)] for k in range(sol.getStateCount())])
         cost = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
     return PathResult(
-        path=path, solved=solved, exact=exact, iterations=int(iterations()), time_s=elapsed, cost=cost
+        path=path,
+        solved=solved,
+        exact=exact,
+        iterations=int(iterations()),
+        time_s=elapsed,
+        cost=cost,
+        state_checks=int(progress["state collision checks INTEGER"]()),
     )
+
+
+#: Modules the fork server imports once, so that forked workers start with them loaded ("__main__" as in
+#: multiprocessing's default, so that objects defined in the main script unpickle; not ompl: every
+#: worker imports and seeds it itself).
+FORKSERVER_PRELOAD = [
+    "__main__",
+    "numpy",
+    "pinocchio",
+    "coal",
+    "celltool.motion.check",
+    "celltool.motion.aitstar",
+]
+
+
+def _worker_context(method: str) -> Any:
+    """The multiprocessing context for AIT* workers ("spawn" where forkserver is unavailable)."""
+    import multiprocessing as mp
+
+    if method == "forkserver" and "forkserver" in mp.get_all_start_methods():
+        ctx = mp.get_context("forkserver")
+        ctx.set_forkserver_preload(FORKSERVER_PRELOAD)  # no effect once the server runs
+        return ctx
+    return mp.get_context("spawn")
 
 
 def plan_path(
@@ -213,9 +251,7 @@ def plan_path(
     if options.in_process:
         result = _solve(qs, qe, checker, options, seed)
     else:
-        import multiprocessing as mp
-
-        with mp.get_context("spawn").Pool(1) as pool:
+        with _worker_context(options.start_method).Pool(1) as pool:
             result = pool.apply(_solve, (qs, qe, checker, options, seed))
     return PathResult(
         path=result.path,
@@ -225,4 +261,5 @@ def plan_path(
         time_s=result.time_s,
         cost=result.cost,
         wall_s=time.perf_counter() - t0,
+        state_checks=result.state_checks,
     )

@@ -1,0 +1,80 @@
+"""Benchmark of AIT* queries (OMPL 1.7): seconds and iterations per query, then TOPP-RA on the path.
+
+Run: ``/work/venv/bin/python bench/bench_aitstar.py [--queries 5] [--time-limit 10]``
+
+Robot: the default 6-axis composition in the complex palletization scene (seed 1, 4 boxes, the last
+pick -> place segment, carried box included). Queries: random collision-free start and goal
+configurations whose straight joint-space line collides. Each query runs in a fresh worker process
+(seeded); the figures are the search time, the worker start overhead (wall minus search), AIT*
+iterations, validity checks per second, the path length, and the time of ``retime_checked`` on the
+path. A free-space query in-process and in a worker shows the worker start cost alone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from celltool.motion.aitstar import AITOptions, plan_path  # noqa: E402
+from celltool.motion.check import BatchChecker  # noqa: E402
+from celltool.motion.retime import retime_checked  # noqa: E402
+from celltool.robot import resolve_robot  # noqa: E402
+from celltool.scene import resolve_scene  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--queries", type=int, default=5)
+    ap.add_argument("--time-limit", type=float, default=10.0)
+    args = ap.parse_args()
+    robot = resolve_robot()
+    scene = resolve_scene("palletization:complex", seed=1, boxes=4)
+    k = scene.n_segments - 1
+    checker = BatchChecker(robot, scene.segment_obstacles(k), scene.payload(k))
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(-np.pi, np.pi, (20000, robot.nq))
+    free = Q[~checker.collisions(Q)]
+    queries = []
+    for i in range(0, len(free) - 1, 2):
+        qs, qe = free[i], free[i + 1]
+        if checker.collisions(np.linspace(qs, qe, 200)).any():
+            queries.append((qs, qe))
+        if len(queries) == args.queries:
+            break
+    print(
+        f"robot: default composition; scene palletization:complex segment {k} "
+        f"({len(scene.segment_obstacles(k))} obstacles, payload {scene.payload(k)})"
+    )
+    options = AITOptions(time_limit=args.time_limit)
+    for n, (qs, qe) in enumerate(queries):
+        res = plan_path(qs, qe, checker, options, seed=n)
+        line = (
+            f"query {n}: exact={res.exact} search {res.time_s:6.2f} s, worker overhead "
+            f"{res.wall_s - res.time_s:4.2f} s, {res.iterations:5d} iterations, "
+            f"{res.state_checks / max(res.time_s, 1e-9):7.0f} checks/s"
+        )
+        if res.exact:
+            c0 = time.perf_counter()
+            traj = retime_checked(res.path, robot, checker)
+            t_rt = time.perf_counter() - c0
+            timed = "not retimable" if traj is None else f"{traj.duration:.3f} s"
+            line += (
+                f", {len(res.path)} waypoints, length {res.cost:5.2f} rad;"
+                f" retime_checked {1e3 * t_rt:6.1f} ms -> {timed}"
+            )
+        print(line)
+    qa, qb = free[0], free[0] + 0.01
+    for in_process in (True, False):
+        res = plan_path(qa, qb, checker, AITOptions(in_process=in_process), seed=1)
+        print(
+            f"free-space query, in_process={in_process}: wall {res.wall_s:.3f} s, search {res.time_s:.4f} s"
+        )
+
+
+if __name__ == "__main__":
+    main()
