@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -87,19 +89,42 @@ def test_urdf_fk_equals_pinocchio(robots, tmp_path: Path) -> None:
             np.testing.assert_allclose(back.fk(q), r.fk(q), atol=1e-9)
 
 
-def test_mjcf_scene_insertion_and_render(robots) -> None:
+def test_mjcf_scene_insertion(robots) -> None:
     import mujoco
 
     r = robots[0]
     extra = '<geom name="floor" type="plane" size="2 2 0.1"/><light pos="0 0 3"/>'
-    m = mujoco.MjModel.from_xml_string(to_mjcf(r, worldbody_extra=extra, name="cell"))
-    assert m.geom("floor").id >= 0
-    if os.environ.get("MUJOCO_GL", "") != "egl":
-        pytest.skip("offscreen rendering needs MUJOCO_GL=egl")
-    m = mujoco.MjModel.from_xml_string(to_mjcf(r))
-    with mujoco.Renderer(m, 64, 64) as renderer:
-        d = mujoco.MjData(m)
-        mujoco.mj_forward(m, d)
-        renderer.update_scene(d)
-        img = renderer.render()
-    assert img.shape == (64, 64, 3) and img.std() > 0
+    m = mujoco.MjModel.from_xml_string(
+        to_mjcf(
+            r,
+            worldbody_extra=extra,
+            assets_extra='<texture name="t" type="2d" builtin="checker" width="8" height="8"/>',
+            name="cell",
+        )
+    )
+    assert m.geom("floor").id >= 0 and m.ntex == 1
+
+
+RENDER = """
+import sys, mujoco, numpy as np
+from celltool.robot import build_robot, DEFAULT_COMPOSITION
+from celltool.robot.export import to_mjcf
+m = mujoco.MjModel.from_xml_string(to_mjcf(build_robot(DEFAULT_COMPOSITION)))
+d = mujoco.MjData(m)
+mujoco.mj_forward(m, d)
+with mujoco.Renderer(m, 64, 64) as r:
+    r.update_scene(d)
+    img = r.render()
+print(img.shape, float(img.std()))
+"""
+
+
+def test_robot_only_mjcf_renders_offscreen() -> None:
+    # MUJOCO_GL is read when mujoco is imported: render in a fresh interpreter
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    res = subprocess.run([sys.executable, "-c", RENDER], env=env, capture_output=True, text=True, timeout=120)
+    if res.returncode != 0 and ("EGL" in res.stderr or "OpenGL" in res.stderr or "gladLoadGL" in res.stderr):
+        pytest.skip(f"no offscreen OpenGL here: {res.stderr.strip().splitlines()[-1]}")
+    assert res.returncode == 0, res.stderr
+    shape, std = res.stdout.strip().rsplit(" ", 1)
+    assert shape == "(64, 64, 3)" and float(std) > 0

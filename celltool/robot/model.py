@@ -19,6 +19,7 @@ reject every configuration.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -298,7 +299,7 @@ class RobotModel:
         """Yield (k, R (B, 3, 3), p (B, 3)) world rotation and origin of joint frames k = 0..nq.
 
         Column form: each placement is one (B*3, 3) @ (3, 3) product, each rotation about z updates
-        two rotation columns; the yielded arrays are overwritten by the next step (copy to keep).
+        two rotation columns; every step yields new arrays.
         """
         B = Q.shape[0]
         R = np.broadcast_to(np.eye(3), (B, 3, 3)).copy()
@@ -344,8 +345,7 @@ class RobotModel:
         q = np.asarray(q, dtype=float)
         Q = q.reshape(q.shape[0] if q.ndim == 2 else 1, self.nq)
         B = Q.shape[0]
-        for _, R, p in self._frames(Q):
-            pass
+        _, R, p = deque(self._frames(Q), maxlen=1)[0]  # the last joint frame
         T = np.zeros((B, 4, 4))
         T[:, 3, 3] = 1.0
         Mt = self.tcp_placement
