@@ -12,8 +12,9 @@ Cases (rest to rest, default options: 5 via-points, 100 evaluation points, popul
 
 For each case it prints the median over ``--runs`` seeds of the wall time, iterations and T/T*, and the
 split between CMA-ES ask/tell, candidate evaluation (spline maps, exact duration, the ``violations``
-call) and the dense re-checks. It also times the evaluation of one population batched (one call) against
-one call per candidate, the serial way. The process is pinned to one CPU core and BLAS to one thread.
+call) and the dense re-checks (wall-clock split), and the median CPU time of the process. It also times
+the evaluation of one population batched (one call) against one call per candidate, the serial way (CPU
+time). The process is pinned to one CPU core and BLAS to one thread.
 """
 
 from __future__ import annotations
@@ -45,11 +46,12 @@ def free(Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
 
 def run_case(name: str, q0, qT, v, a, violations, opts: VPSTOOptions, runs: int) -> None:
     t_star = bounds.min_time(qT - q0, v, a)
-    wall, iters, ratio, valid, split = [], [], [], [], []
+    wall, cpu, iters, ratio, valid, split = [], [], [], [], [], []
     for seed in range(runs):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         res = vpsto.optimize(q0, qT, v, a, violations, opts, np.random.default_rng(seed))
         wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         iters.append(res.iterations)
         ratio.append(res.T / t_star)
         valid.append(res.valid)
@@ -61,7 +63,10 @@ def run_case(name: str, q0, qT, v, a, violations, opts: VPSTOOptions, runs: int)
         f"  options: n_via={opts.n_via} n_eval={opts.n_eval} pop={opts.pop_size} sigma_init={opts.sigma_init}"
     )
     print(f"  T* = {t_star:.4f} s; valid in {sum(valid)}/{runs} runs")
-    print(f"  edge time: median {w:.3f} s (min {min(wall):.3f}, max {max(wall):.3f})")
+    print(
+        f"  edge time: median {w:.3f} s wall (min {min(wall):.3f}, max {max(wall):.3f}); "
+        f"median {np.median(cpu):.3f} s CPU"
+    )
     print(
         f"  iterations: median {int(np.median(iters))}; ms per iteration {1e3 * w / max(np.median(iters), 1):.2f}"
     )
@@ -96,9 +101,9 @@ def batched_vs_serial(name: str, q0, qT, v, a, violations, opts: VPSTOOptions, r
 
 
 def _timed(fn) -> float:
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     fn()
-    return time.perf_counter() - t0
+    return time.process_time() - t0
 
 
 def ur5_case():

@@ -105,6 +105,8 @@ class IKResult:
         converged_seeds: how many seeds (over all alternative frames) converged.
         seeds: how many seeds were run.
         iterations: DLS iterations run for the batch the pose was part of.
+        alternative: (k,) index of the alternative frame each solution reaches.
+        batch_row_iterations: problem-iterations (rows times iterations) of the whole batch.
     """
 
     solutions: np.ndarray
@@ -115,6 +117,7 @@ class IKResult:
     seeds: int
     iterations: int
     alternative: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
+    batch_row_iterations: int = 0
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -260,31 +263,50 @@ class InverseKinematics:
         Je[:, 3:] = _jr_inv(phi) @ J[:, 3:]
         return e, Je
 
-    def _iterate(self, Q0: np.ndarray, Rd: np.ndarray, pd: np.ndarray) -> tuple[np.ndarray, int]:
-        """Run DLS on all rows at once; converged rows leave the batch. Returns (Q, iterations)."""
+    def _iterate(self, Q0: np.ndarray, Rd: np.ndarray, pd: np.ndarray) -> tuple[np.ndarray, int, int]:
+        """Run DLS on all rows at once; converged rows leave the batch.
+
+        Returns:
+            (Q, iterations, row_iterations): the final rows, the iterations run and the sum over
+            iterations of the rows still in the batch (the problem-iterations).
+        """
         opts = self.options
         Q = wrap(Q0)
-        active = np.arange(Q.shape[0])
+        # Working copies of the rows still iterating; compacted only when some rows finish.
+        idx = np.arange(Q.shape[0])
+        Qa, Rda, pda = Q.copy(), Rd, pd
         eye = opts.damping * np.eye(6)
         # Rows iterate past the acceptance tolerance down to a polishing one (one or two more Newton
         # steps), so that solutions near singular wrists agree in joint space and deduplicate.
         polish = opts.tol * POLISH_FACTOR
         it = 0
-        while it < opts.max_iter and active.size:
-            e, Je = self._error(Q[active], Rd[active], pd[active], jacobian=True)
+        rows = 0
+        while it < opts.max_iter and idx.size:
+            e, Je = self._error(Qa, Rda, pda, jacobian=True)
             assert Je is not None
-            moving = np.linalg.norm(e, axis=1) >= polish
-            active, e, Je = active[moving], e[moving], Je[moving]
-            if not active.size:
-                break
-            A = Je @ Je.transpose(0, 2, 1) + eye
-            x = np.linalg.solve(A, e[:, :, None])
-            dq = (Je.transpose(0, 2, 1) @ x)[:, :, 0]
+            moving = np.einsum("bi,bi->b", e, e) >= polish * polish
+            if not moving.all():
+                Q[idx[~moving]] = Qa[~moving]
+                idx, Qa, Rda, pda, e, Je = (
+                    idx[moving],
+                    Qa[moving],
+                    Rda[moving],
+                    pda[moving],
+                    e[moving],
+                    Je[moving],
+                )
+                if not idx.size:
+                    break
+            JeT = Je.transpose(0, 2, 1)
+            A = Je @ JeT + eye
+            dq = (JeT @ np.linalg.solve(A, e[:, :, None]))[:, :, 0]
             biggest = np.abs(dq).max(axis=1)
             scale = np.minimum(1.0, opts.max_step / np.maximum(biggest, 1e-300))
-            Q[active] = wrap(Q[active] + dq * scale[:, None])
+            Qa = wrap(Qa + dq * scale[:, None])
             it += 1
-        return Q, it
+            rows += int(idx.size)
+        Q[idx] = Qa
+        return Q, it, rows
 
     def _seeds(self, rng: np.random.Generator, n: int) -> np.ndarray:
         return rng.uniform(self._seed_lo, self._seed_hi, size=(n, self.nq))
@@ -292,9 +314,12 @@ class InverseKinematics:
     def _within_limits(self, Q: np.ndarray) -> np.ndarray:
         """(B,) True when every joint has a representative q + 2 pi k inside its limits."""
         lo, hi = self.q_lower, self.q_upper
-        finite = np.isfinite(lo)
-        rep = np.where(finite, lo + np.mod(Q - np.where(finite, lo, 0.0), TWO_PI), Q)
-        rep = np.where(~finite & np.isfinite(hi), hi - np.mod(hi - Q, TWO_PI), rep)
+        finite_lo = np.isfinite(lo)
+        only_hi = ~finite_lo & np.isfinite(hi)
+        lo0 = np.where(finite_lo, lo, 0.0)
+        hi0 = np.where(only_hi, hi, 0.0)
+        rep = np.where(finite_lo, lo0 + np.mod(Q - lo0, TWO_PI), Q)
+        rep = np.where(only_hi, hi0 - np.mod(hi0 - Q, TWO_PI), rep)
         ok = (rep >= lo - 1e-12) & (rep <= hi + 1e-12)
         return np.all(ok, axis=1)
 
@@ -380,12 +405,14 @@ class InverseKinematics:
         pd = np.concatenate(pds)
         own = np.concatenate(owner)
         alt = np.concatenate(alts)
-        Q, iterations = self._iterate(Q0, Rd, pd)
+        Q, iterations, row_iterations = self._iterate(Q0, Rd, pd)
         e, _ = self._error(Q, Rd, pd, jacobian=False)  # verification by forward kinematics
         out = []
         for i in range(len(frames)):
             rows = own == i
-            out.append(self._postprocess(Q[rows], e[rows], alt[rows], int(rows.sum()), iterations))
+            result = self._postprocess(Q[rows], e[rows], alt[rows], int(rows.sum()), iterations)
+            result.batch_row_iterations = row_iterations
+            out.append(result)
         return out
 
     def solve_detailed(
