@@ -49,7 +49,7 @@ class RetimeOptions(Options):
 
     Attributes:
         gridpoints: number of TOPP-RA gridpoints along the path (>= 100; at 500 and more the torque
-            limits hold between gridpoints to about 1e-4).
+            limits held between gridpoints to about 1e-6 in the tests).
         use_torque: add the joint torque constraint (inverse dynamics with the payload).
         check_dt: time step [s] of the dense collision re-check in :func:`retime_checked`.
         max_refinements: how often :func:`retime_checked` refines the path near a collision and
