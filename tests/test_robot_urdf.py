@@ -89,3 +89,19 @@ def test_axis_alignment_of_a_continuous_joint(tmp_path: Path) -> None:
     )
     # the box becomes a capsule along its longest side (z) containing the box
     assert r.sphere_radius.min() >= 0.5 * np.hypot(0.1, 0.2) - 1e-12
+
+
+def test_urdf_robot_pickles_and_bad_numbers(tmp_path: Path) -> None:
+    import pickle
+
+    f = tmp_path / "r.urdf"
+    f.write_text(URDF.format(type="continuous", limit='<limit effort="7" velocity="2"/>'))
+    r = load_urdf_robot(f)
+    clone = pickle.loads(pickle.dumps(r))
+    assert clone.key == r.key
+    np.testing.assert_allclose(clone.fk(np.array([0.3])), r.fk(np.array([0.3])), atol=0)
+    f.write_text(URDF.format(type="continuous", limit='<limit effort="lots" velocity="2"/>'))
+    with pytest.raises(RobotFileError, match="joint 'j': limit effort='lots' is not a number"):
+        load_urdf_robot(f)
+    with pytest.raises(UsageError, match="needs a --composition"):
+        resolve_robot(modules=tmp_path)

@@ -25,7 +25,7 @@ def _f(x: float) -> str:
     return repr(float(x))
 
 
-def _v(a: np.ndarray) -> str:
+def _v(a: np.ndarray | tuple | list) -> str:
     return " ".join(_f(x) for x in np.asarray(a, dtype=float).reshape(-1))
 
 

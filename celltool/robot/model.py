@@ -83,6 +83,8 @@ def chain_from_modules(modules: tuple | list, name: str) -> ChainSpec:
                     T = j.pose_child.copy()
             links[-1].bodies.append((body, T.copy(), m.id))
         prev = m
+    if prev is None:
+        raise ValueError("a chain needs at least one module")
     return ChainSpec(name, links, T @ prev.out.pose)
 
 

@@ -245,7 +245,7 @@ class ModuleLibrary:
         files = sorted(folder.glob("*.json"))
         if not files:
             raise ModuleLibraryError(f"module library {str(folder)!r} holds no *.json module files")
-        modules = []
+        modules: list[Module] = []
         for f in files:
             data = _read_json(f)
             items = data["modules"] if isinstance(data, dict) and "modules" in data else [data]

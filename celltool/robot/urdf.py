@@ -75,6 +75,13 @@ def _resolve(filename: str, urdf: Path) -> Path:
 
 
 def _link_body(link: ET.Element, urdf: Path) -> Body:
+    try:
+        return _parse_link_body(link, urdf)
+    except ValueError as exc:
+        raise RobotFileError(f"{urdf}: link {link.get('name')!r}: malformed number ({exc})") from None
+
+
+def _parse_link_body(link: ET.Element, urdf: Path) -> Body:
     name = link.get("name", "")
     where = f"{urdf}: link {name!r}"
     mass, com, inertia = 0.0, np.zeros(3), np.zeros((3, 3))
@@ -173,16 +180,26 @@ def load_urdf_robot(
     acc = DEFAULT_ACCELERATION if acceleration is None else float(acceleration)
     if not acc > 0:
         raise RobotFileError(f"acceleration limit must be positive, got {acc}")
-    links = {el.get("name"): el for el in root.findall("link")}
-    joints = root.findall("joint")
-    children: dict[str, list[ET.Element]] = {}
+    links: dict[str, ET.Element] = {}
+    for el in root.findall("link"):
+        lname = el.get("name")
+        if not lname or lname in links:
+            raise RobotFileError(f"{path}: every link needs a unique name (got {lname!r})")
+        links[lname] = el
+    children: dict[str, list[tuple[str, ET.Element]]] = {}  # parent link -> (child link, joint)
     parent_of: dict[str, str] = {}
-    for j in joints:
-        p, c = j.find("parent"), j.find("child")
-        if p is None or c is None or p.get("link") not in links or c.get("link") not in links:
+    joint_to: dict[str, ET.Element] = {}  # child link -> the joint leading to it
+    for j in root.findall("joint"):
+        p_el, c_el = j.find("parent"), j.find("child")
+        pname = p_el.get("link", "") if p_el is not None else ""
+        cname = c_el.get("link", "") if c_el is not None else ""
+        if pname not in links or cname not in links:
             raise RobotFileError(f"{path}: joint {j.get('name')!r} needs existing parent and child links")
-        children.setdefault(p.get("link"), []).append(j)  # type: ignore[arg-type]
-        parent_of[c.get("link")] = p.get("link")  # type: ignore[index]
+        if cname in parent_of:
+            raise RobotFileError(f"{path}: link {cname!r} has two parent joints")
+        children.setdefault(pname, []).append((cname, j))
+        parent_of[cname] = pname
+        joint_to[cname] = j
     roots = [n for n in links if n not in parent_of]
     if len(roots) != 1:
         raise RobotFileError(f"{path}: needs exactly one root link, found {len(roots)}")
@@ -191,8 +208,7 @@ def load_urdf_robot(
     def n_movable(link: str) -> int:
         n = 0
         while link in parent_of:
-            j = next(j for j in children[parent_of[link]] if j.find("child").get("link") == link)  # type: ignore[union-attr]
-            n += j.get("type") != "fixed"
+            n += joint_to[link].get("type") != "fixed"
             link = parent_of[link]
         return n
 
@@ -209,44 +225,45 @@ def load_urdf_robot(
     chain_links.reverse()
     on_chain = set(chain_links)
     specs = [LinkSpec("universe", None, np.eye(4))]
-    T = np.eye(4)  # current link frame in the current joint frame
+    T: np.ndarray = np.eye(4)  # current link frame in the current joint frame
     pending: list[tuple[str, np.ndarray]] = [(chain_links[0], T)]
 
     def add_fixed_subtree(link: str, T_link: np.ndarray) -> None:
         specs[-1].bodies.append((_link_body(links[link], path), T_link.copy(), link))
-        for j in children.get(link, []):
-            c = j.find("child").get("link")  # type: ignore[union-attr]
+        for c, j in children.get(link, []):
             if c in on_chain:
                 continue
             if j.get("type") != "fixed":
                 raise RobotFileError(
                     f"{path}: joint {j.get('name')!r} branches off the chain; celltool robots are serial"
                 )
-            add_fixed_subtree(c, T_link @ _origin(j.find("origin"), f"{path}: joint {j.get('name')!r}"))  # type: ignore[arg-type]
+            add_fixed_subtree(c, T_link @ _origin(j.find("origin"), f"{path}: joint {j.get('name')!r}"))
 
     add_fixed_subtree(*pending[0])
-    tcp_pose = T
     for parent, child in zip(chain_links[:-1], chain_links[1:], strict=True):
-        j = next(j for j in children[parent] if j.find("child").get("link") == child)  # type: ignore[union-attr]
+        j = joint_to[child]
         name, jtype = j.get("name", ""), j.get("type")
         where = f"{path}: joint {name!r}"
         origin = _origin(j.find("origin"), where)
         if jtype == "fixed":
             T = T @ origin
         elif jtype in ("revolute", "continuous"):
-            axis = _floats(
-                j.find("axis").get("xyz") if j.find("axis") is not None else None, 3, where, (1, 0, 0)
-            )  # type: ignore[union-attr]
+            axis_el = j.find("axis")
+            axis = _floats(axis_el.get("xyz") if axis_el is not None else None, 3, where, (1, 0, 0))
             if np.linalg.norm(axis) < 1e-12:
                 raise RobotFileError(f"{where}: zero joint axis")
             R = np.eye(4)
             R[:3, :3] = _align_z(axis)
             lim = j.find("limit")
 
-            def limit(key: str, default: float, lim: ET.Element | None = lim) -> float:
-                return (
-                    float(lim.get(key, default)) if lim is not None and lim.get(key) is not None else default
-                )
+            def limit(key: str, default: float, lim: ET.Element | None = lim, where: str = where) -> float:
+                text = lim.get(key) if lim is not None else None
+                if text is None:
+                    return default
+                try:
+                    return float(text)
+                except ValueError:
+                    raise RobotFileError(f"{where}: limit {key}={text!r} is not a number") from None
 
             lo, hi = limit("lower", -math.inf), limit("upper", math.inf)
             if jtype == "continuous" or endless:
