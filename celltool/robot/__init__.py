@@ -74,11 +74,11 @@ def resolve_robot(
         if composition is not None or modules is not None:
             raise UsageError("give either --robot or --composition/--modules, not both")
         return load_urdf_robot(robot, endless=endless)
-    library = ModuleLibrary.load(modules, endless=endless)
     if composition is None:
         if modules is not None:
             raise UsageError("an alternative module library needs a --composition of its module ids")
         composition = DEFAULT_COMPOSITION
+    library = ModuleLibrary.load(modules, endless=endless)
     return build_robot(Composition.parse(composition, library), library)
 
 
