@@ -59,6 +59,8 @@ class IKOptions(Options):
         tol: success threshold on the 6D error ``||(dp [m], dtheta [rad])||_2``.
         damping: lambda of the damped least-squares step (regularizes singular configurations).
         max_step: the largest change of any joint in one iteration [rad]; longer steps are scaled down.
+        patience: a seed whose error has not fallen by 10 % within this many iterations is given up
+            (it is heading for an unreachable solution family); 0 disables the test.
         dedup_tol: two solutions are one when every joint differs by less than this (mod 2 pi) [rad].
     """
 
@@ -67,6 +69,7 @@ class IKOptions(Options):
     tol: float = Field(1e-4, gt=0.0, le=1e-1)
     damping: float = Field(1e-6, ge=0.0)
     max_step: float = Field(1.0, gt=0.0)
+    patience: int = Field(20, ge=0)
     dedup_tol: float = Field(1e-3, gt=0.0, lt=np.pi)
 
 
@@ -275,6 +278,9 @@ class InverseKinematics:
         # Working copies of the rows still iterating; compacted only when some rows finish.
         idx = np.arange(Q.shape[0])
         Qa, Rda, pda = Q.copy(), Rd, pd
+        best = np.full(Q.shape[0], np.inf)  # best squared error of each working row
+        since = np.zeros(Q.shape[0], dtype=np.int64)  # iterations since it last improved by 10 %
+        patience = opts.patience if opts.patience > 0 else opts.max_iter + 1
         eye = opts.damping * np.eye(6)
         # Rows iterate past the acceptance tolerance down to a polishing one (one or two more Newton
         # steps), so that solutions near singular wrists agree in joint space and deduplicate.
@@ -284,17 +290,17 @@ class InverseKinematics:
         while it < opts.max_iter and idx.size:
             e, Je = self._error(Qa, Rda, pda, jacobian=True)
             assert Je is not None
-            moving = np.einsum("bi,bi->b", e, e) >= polish * polish
+            err2 = np.einsum("bi,bi->b", e, e)
+            improved = err2 < 0.81 * best  # the error norm fell by 10 %
+            best = np.where(improved, err2, best)
+            since = np.where(improved, 0, since + 1)
+            # Rows leave when polished, or when stalled above the tolerance (an unreachable family).
+            moving = (err2 >= polish * polish) & ((since < patience) | (err2 < opts.tol * opts.tol))
             if not moving.all():
                 Q[idx[~moving]] = Qa[~moving]
-                idx, Qa, Rda, pda, e, Je = (
-                    idx[moving],
-                    Qa[moving],
-                    Rda[moving],
-                    pda[moving],
-                    e[moving],
-                    Je[moving],
-                )
+                keep = moving
+                idx, Qa, Rda, pda, e, Je = idx[keep], Qa[keep], Rda[keep], pda[keep], e[keep], Je[keep]
+                best, since = best[keep], since[keep]
                 if not idx.size:
                     break
             JeT = Je.transpose(0, 2, 1)
