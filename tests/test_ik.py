@@ -203,3 +203,32 @@ def test_bad_poses_raise_usage_errors(ur5: IKRobot) -> None:
         ik.solve(skewed, np.random.default_rng(0))
     with pytest.raises(UsageError, match="generators"):
         ik.solve_many([np.eye(4), np.eye(4)], [np.random.default_rng(0)])
+
+
+@pytest.mark.parametrize("five_axis", [False, True])
+def test_celltool_compositions(five_axis: bool) -> None:
+    """IK on celltool's own robot models (the default 6-axis arm and 5-axis palletizer)."""
+    robot_mod = pytest.importorskip("celltool.robot")
+    text = robot_mod.DEFAULT_COMPOSITION_5AXIS if five_axis else robot_mod.DEFAULT_COMPOSITION
+    robot = robot_mod.build_robot(text)
+    ik = InverseKinematics(robot)
+    rng = np.random.default_rng(8)
+    found = 0
+    for trial in range(4):
+        q_true = rng.uniform(-np.pi, np.pi, robot.nq)
+        Td = robot.fk(q_true)
+        sols = ik.solve(Td, np.random.default_rng(trial))
+        assert sols.shape[1] == robot.nq
+        for q in sols:
+            T = robot.fk(q)
+            assert np.linalg.norm(T[:3, 3] - Td[:3, 3]) < 1e-4
+            assert np.linalg.norm(pin.log3(Td[:3, :3] @ T[:3, :3].T)) < 1e-4
+        found += int(sols.shape[0] > 0 and np.min(np.abs(wrap(sols - q_true)).max(axis=1)) < 1e-6)
+    assert found >= 3
+    if five_axis:
+        # a reachable position with an arbitrary orientation: not exactly reachable by 5 axes, so no
+        # approximate solution may come back
+        for trial in range(3):
+            Tr = robot.fk(rng.uniform(-np.pi, np.pi, robot.nq))
+            Tr[:3, :3] = pin.exp3(rng.normal(size=3))
+            assert ik.solve(Tr, np.random.default_rng(trial)).shape == (0, robot.nq)
