@@ -115,17 +115,50 @@ def boxes_overlap(a: Box, b: Box, margin: float = 0.0, tol: float = 1e-9) -> boo
     Returns:
         True when the boxes penetrate by more than ``tol`` along every axis.
     """
-    Ta, Tb = np.asarray(a.pose, dtype=float), np.asarray(b.pose, dtype=float)
-    Ra, Rb = Ta[:3, :3], Tb[:3, :3]
-    ea, eb = a.half_extents + margin, b.half_extents
-    cross = np.cross(Ra.T[:, None, :], Rb.T[None, :, :]).reshape(9, 3)
-    axes = np.concatenate([Ra.T, Rb.T, cross])
-    norms = np.linalg.norm(axes, axis=1)
-    axes = axes[norms > 1e-9] / norms[norms > 1e-9, None]
-    ra = np.abs(axes @ Ra) @ ea
-    rb = np.abs(axes @ Rb) @ eb
-    dist = np.abs(axes @ (Tb[:3, 3] - Ta[:3, 3]))
-    return bool(np.all(dist < ra + rb - tol))
+    return bool(overlap_matrix([a], [b], margin=margin, tol=tol)[0, 0])
+
+
+def overlap_matrix(a: Sequence[Box], b: Sequence[Box], margin: float = 0.0, tol: float = 1e-9) -> np.ndarray:
+    """Batched :func:`boxes_overlap` of every box of ``a`` with every box of ``b``.
+
+    Args:
+        a: N boxes (grown by ``margin`` [m] on every side).
+        b: M boxes.
+        margin: [m].
+        tol: [m] penetration below this counts as touching.
+
+    Returns:
+        (N, M) bool.
+    """
+    if not a or not b:
+        return np.zeros((len(a), len(b)), dtype=bool)
+    Ta = np.array([np.asarray(x.pose, dtype=float) for x in a])  # (N, 4, 4)
+    Tb = np.array([np.asarray(x.pose, dtype=float) for x in b])  # (M, 4, 4)
+    A = np.swapaxes(Ta[:, :3, :3], 1, 2)  # (N, 3, 3): rows are the box axes
+    B = np.swapaxes(Tb[:, :3, :3], 1, 2)
+    ea = np.array([x.half_extents for x in a]) + margin  # (N, 3)
+    eb = np.array([x.half_extents for x in b])  # (M, 3)
+    x = A[:, None, :, None, :]  # (N, 1, 3, 1, 3)
+    y = B[None, :, None, :, :]  # (1, M, 1, 3, 3)
+    i, j = [1, 2, 0], [2, 0, 1]
+    cross = (x[..., i] * y[..., j] - x[..., j] * y[..., i]).reshape(len(a), len(b), 9, 3)
+    axes = np.concatenate(
+        [
+            np.broadcast_to(A[:, None], (len(a), len(b), 3, 3)),
+            np.broadcast_to(B[None], (len(a), len(b), 3, 3)),
+            cross,
+        ],
+        axis=2,
+    )  # (N, M, 15, 3)
+    norms = np.linalg.norm(axes, axis=-1)
+    usable = norms > 1e-9  # parallel edge pairs give no axis
+    axes = axes / np.where(usable, norms, 1.0)[..., None]
+    proj_a = np.einsum("nmki,ni->nmk", np.abs(np.einsum("nmkj,nij->nmki", axes, A)), ea)
+    proj_b = np.einsum("nmki,mi->nmk", np.abs(np.einsum("nmkj,mij->nmki", axes, B)), eb)
+    d = Tb[None, :, :3, 3] - Ta[:, None, :3, 3]  # (N, M, 3)
+    dist = np.abs(np.einsum("nmkj,nmj->nmk", axes, d))
+    separated = usable & (dist >= proj_a + proj_b - tol)
+    return ~np.any(separated, axis=-1)
 
 
 def horizontal_distance_to_axis(box: Box) -> float:
@@ -429,26 +462,27 @@ class Scene:
             for k in (j - 1, j):
                 if 0 <= k < self.n_segments:
                     near.update({o.name: o for o in seg_obs[k]})
-            for o in near.values():
-                if points_in_box(pose.position[None], o)[0]:
+            others = list(near.values())
+            inside = [points_in_box(pose.position[None], o)[0] for o in others]
+            blocked = overlap_matrix([tool_column(f) for f in pose.frames], others).any(axis=0)
+            for o, pt, col in zip(others, inside, blocked, strict=True):
+                if pt:
                     problems.append(f"the TCP of '{pose.name}' lies inside '{o.name}'")
-                elif any(boxes_overlap(tool_column(f), o) for f in pose.frames):
+                elif col:
                     problems.append(f"the tool column above '{pose.name}' hits '{o.name}'")
         for k in range(self.n_segments):
             i = self.carried_box(k)
             if i is None:
                 continue
             for j in (k, k + 1):
-                for o in seg_obs[k]:
-                    if any(boxes_overlap(self.boxes[i].carried_at(f), o) for f in self.poses[j].frames):
-                        problems.append(
-                            f"{self.boxes[i].name} carried at '{self.poses[j].name}' hits '{o.name}'"
-                        )
+                carried = [self.boxes[i].carried_at(f) for f in self.poses[j].frames]
+                hits = overlap_matrix(carried, seg_obs[k]).any(axis=0)
+                for o in (o for o, h in zip(seg_obs[k], hits, strict=True) if h):
+                    problems.append(f"{self.boxes[i].name} carried at '{self.poses[j].name}' hits '{o.name}'")
         placed = [b.box_at("place") for b in self.boxes]
-        for a in range(len(placed)):
-            for b in range(a + 1, len(placed)):
-                if boxes_overlap(placed[a], placed[b]):
-                    problems.append(f"{self.boxes[a].name} and {self.boxes[b].name} overlap on the pallet")
+        pairs = overlap_matrix(placed, placed)
+        for a, b in zip(*np.nonzero(np.triu(pairs, k=1)), strict=True):
+            problems.append(f"{self.boxes[a].name} and {self.boxes[b].name} overlap on the pallet")
         return problems
 
     def summary(self) -> str:
