@@ -45,11 +45,15 @@ def main() -> None:
         build_robot(c)
     t_random = (time.perf_counter() - t0) / len(comps)
     robot = build_robot(DEFAULT_COMPOSITION, lib)
-    t_geom = _per_call(lambda: build_robot(DEFAULT_COMPOSITION, lib).collision_model, 10) - t_build
+    fresh = [build_robot(DEFAULT_COMPOSITION, lib) for _ in range(10)]
+    t0 = time.perf_counter()
+    for r in fresh:
+        r.collision_model  # noqa: B018 - built on first access
+    t_geom = (time.perf_counter() - t0) / len(fresh)
     print(f"library load (15 JSON files)            {t_lib * 1e3:8.2f} ms")
     print(f"build default 6-axis robot              {t_build * 1e3:8.2f} ms")
     print(f"build random 5/6-axis robots (mean, 30) {t_random * 1e3:8.2f} ms")
-    print(f"  + coal GeometryModel on first use     {max(t_geom, 0.0) * 1e3:8.2f} ms")
+    print(f"  + coal GeometryModel on first use     {t_geom * 1e3:8.2f} ms")
     print(
         f"design space count (fresh DP)           {_per_call(lambda: DesignSpace(lib).count(), 20) * 1e3:8.2f} ms"
     )
