@@ -182,3 +182,23 @@ def test_complex_scene_guarantees(seed, boxes):
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@pytest.mark.parametrize("composition", [None, "base-ml-mla-l45-mma-r45-s15-msa-ms-vac"])
+def test_default_compositions_reach_every_pose_without_collision(composition):
+    """The reach band fits the shipped 6-axis and 5-axis compositions: every pose has a collision-free IK
+    solution (with the carried box on pick -> place segments)."""
+    from celltool.motion.check import BatchChecker
+    from celltool.motion.ik import IKOptions, InverseKinematics
+    from celltool.robot import resolve_robot
+
+    robot = resolve_robot(composition=composition)
+    ik = InverseKinematics(robot, IKOptions())
+    for kind, seed in (("simple", 11), ("complex", 12), ("complex", 13)):
+        scene = generate(kind, seed, boxes=2)
+        results = ik.solve_many_detailed([list(p.frames) for p in scene.poses], np.random.default_rng(seed))
+        for j, (pose, res) in enumerate(zip(scene.poses, results, strict=True)):
+            assert len(res.solutions) > 0, (kind, seed, pose.name)
+            k = min(j, scene.n_segments - 1)
+            checker = BatchChecker(robot, scene.segment_obstacles(k), scene.payload(k))
+            assert (~checker.collisions(np.asarray(res.solutions))).any(), (kind, seed, pose.name)
