@@ -104,7 +104,7 @@ def auto_camera(scene: Scene, *, azimuth: float | None = None, elevation: float 
 # MJCF
 
 
-def _f(v: Sequence[float]) -> str:
+def _f(v: Sequence[float] | np.ndarray) -> str:
     return " ".join(f"{float(x):.6g}" for x in v)
 
 
@@ -342,7 +342,7 @@ def motion_states(
         Per frame: (indices of boxes on the pallet, box on the conveyor or None, carried box or None).
     """
     n = len(scene.boxes)
-    states = []
+    states: list[tuple[list[int], int | None, int | None]] = []
     last: int | None = None
     for c in carried:
         if c is not None:

@@ -464,7 +464,7 @@ class Scene:
                     near.update({o.name: o for o in seg_obs[k]})
             others = list(near.values())
             inside = [points_in_box(pose.position[None], o)[0] for o in others]
-            blocked = overlap_matrix([tool_column(f) for f in pose.frames], others).any(axis=0)
+            blocked = np.any(overlap_matrix([tool_column(f) for f in pose.frames], others), axis=0).tolist()
             for o, pt, col in zip(others, inside, blocked, strict=True):
                 if pt:
                     problems.append(f"the TCP of '{pose.name}' lies inside '{o.name}'")
@@ -476,7 +476,7 @@ class Scene:
                 continue
             for j in (k, k + 1):
                 carried = [self.boxes[i].carried_at(f) for f in self.poses[j].frames]
-                hits = overlap_matrix(carried, seg_obs[k]).any(axis=0)
+                hits = np.any(overlap_matrix(carried, seg_obs[k]), axis=0).tolist()
                 for o in (o for o, h in zip(seg_obs[k], hits, strict=True) if h):
                     problems.append(f"{self.boxes[i].name} carried at '{self.poses[j].name}' hits '{o.name}'")
         placed = [b.box_at("place") for b in self.boxes]
@@ -521,8 +521,8 @@ class Scene:
             )
         lines.append("segments:")
         for k in range(self.n_segments):
-            pl = self.payload(k)
-            carried = f"carries {self.boxes[self.carried_box(k)].name} ({pl.mass:.2f} kg)" if pl else "empty"
+            i = self.carried_box(k)
+            carried = "empty" if i is None else f"carries {self.boxes[i].name} ({self.boxes[i].mass:.2f} kg)"
             lines.append(
                 f"  {k}: {self.poses[k].name} -> {self.poses[k + 1].name}  {carried}, "
                 f"{len(self.segment_obstacles(k))} obstacles"
