@@ -219,3 +219,11 @@ def test_returned_trajectories_pass_the_dense_validator_in_a_cluttered_cell() ->
         else:
             assert res.n_c >= 1 and res.cost == pytest.approx(res.T + 100.0 * res.n_c)
     assert n_valid >= 1
+
+
+def test_zero_move_stops_at_the_floor_duration() -> None:
+    q = np.array([0.5, -1.0, 2.0])
+    res = vpsto.optimize(q, q.copy(), np.ones(3), np.ones(3), free, VPSTOOptions(), np.random.default_rng(0))
+    assert res.valid and res.T == pytest.approx(vpsto.T_FLOOR)
+    assert res.iterations == 0 and res.stop_reason == "lower_bound"
+    np.testing.assert_allclose(res.trajectory.sample(np.linspace(0, res.T, 5))[0], np.tile(q, (5, 1)))

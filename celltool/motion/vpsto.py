@@ -282,7 +282,9 @@ class VPSTOResult:
         iterations: CMA-ES iterations run.
         evaluations: candidates evaluated (the initial mean included).
         dense_checks: dense re-checks run.
-        stop_reason: why the run ended (``max_iter``, ``feasible``, or pycma's termination criteria).
+        stop_reason: why the run ended: ``max_iter``, ``feasible`` (``stop_at_first_feasible``),
+            ``lower_bound`` (a valid candidate as short as the exact bound, e.g. a zero move), or pycma's
+            termination criteria (e.g. ``tolfun``).
         timing: wall-clock seconds spent in CMA-ES ask/tell (``cma``), in candidate evaluation including
             the ``violations`` calls (``evaluate``) and in the dense re-checks (``dense``).
     """
@@ -423,6 +425,10 @@ class _Tracker:
                 self.pending = (float(T[i]), W[i].copy(), iteration, i)
         return cost
 
+    def pending_below(self, t: float) -> bool:
+        """True when the pending candidate is at most ``t`` long."""
+        return self.pending is not None and self.pending[0] <= t
+
     def verify(self, cost: np.ndarray | None) -> bool:
         """Dense re-check of the pending candidate; True when a verified feasible candidate exists.
 
@@ -511,13 +517,17 @@ def optimize(
     if not np.all(np.isfinite(x0)):
         raise UsageError("warm_start must be finite")
 
+    # No spline can be faster than the exact bound (or the floor): a verified candidate there is optimal.
+    from celltool.motion.bounds import min_time
+
+    t_lower = max(float(min_time(qT - q0, v, a)), T_FLOOR) * (1.0 + 1e-9)
     track = _Tracker(prob, opts)
     cost = track.consider(x0[None], iteration=0)
     evaluations = 1
     iterations = 0
     stop_reason = "max_iter"
-    if opts.stop_at_first_feasible and track.verify(cost):
-        stop_reason = "feasible"
+    if (opts.stop_at_first_feasible or track.pending_below(t_lower)) and track.verify(cost):
+        stop_reason = "feasible" if opts.stop_at_first_feasible else "lower_bound"
     else:
         seed_rng = np.random.default_rng(rng.integers(0, 2**63 - 1))
 
@@ -550,13 +560,17 @@ def optimize(
             evaluations += X.shape[0]
             cost = track.consider(X, iteration=iterations)
             found = False
-            if opts.stop_at_first_feasible or iterations % opts.dense_every == 0:
+            at_bound = track.pending_below(t_lower)
+            if opts.stop_at_first_feasible or at_bound or iterations % opts.dense_every == 0:
                 found = track.verify(cost)
             t0 = time.perf_counter()
             es.tell(list(X), cost.tolist())
             track.timing["cma"] += time.perf_counter() - t0
             if opts.stop_at_first_feasible and found:
                 stop_reason = "feasible"
+                break
+            if track.feas_T <= t_lower:
+                stop_reason = "lower_bound"
                 break
             stop = es.stop()
             if stop:
