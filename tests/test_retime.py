@@ -150,3 +150,29 @@ def test_batched_torque_constraint_equals_toppra_reference(robot: UR5Robot) -> N
             assert x is None
         else:
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-9)
+
+
+def test_random_curvy_paths_stay_within_every_limit() -> None:
+    """Between gridpoints TOPP-RA's motion can overshoot; the dense re-check must catch and fix that."""
+    from celltool.robot import resolve_robot
+
+    robot = resolve_robot()
+    payload = Payload(mass=3.0, size=(0.3, 0.2, 0.2))
+    checker = BatchChecker(robot, [], payload)
+    rng = np.random.default_rng(1)
+    unverified_over = 0
+    for _ in range(6):
+        path = np.cumsum(rng.normal(scale=0.6, size=(int(rng.integers(3, 8)), robot.nq)), axis=0)
+        traj = retime(path, robot, payload)
+        assert traj is not None
+        report = validate_trajectory(traj, checker, n=20001)  # relative tolerance 1e-6
+        assert (
+            max(report.max_velocity_ratio, report.max_acceleration_ratio, report.max_torque_ratio) <= 1 + 1e-6
+        )
+        assert report.n_torque == 0
+        raw = retime(path, robot, payload, RetimeOptions(verify_limits=False))
+        raw_report = validate_trajectory(raw, checker, n=20001)
+        unverified_over += max(raw_report.max_velocity_ratio, raw_report.max_acceleration_ratio) > 1 + 1e-6
+        assert traj.duration >= raw.duration  # the tightened limits cost (a little) time
+        assert traj.duration <= 1.01 * raw.duration
+    assert unverified_over > 0  # without the re-check, the overshoot is real

@@ -42,24 +42,35 @@ from celltool.errors import UsageError
 UNLIMITED = 1e4
 #: Waypoints closer than this [rad] to the previous one are dropped.
 DUPLICATE_TOL = 1e-9
+#: Relative shrink of the limits given to TOPP-RA's first solve (absorbs its solver rounding).
+LIMIT_PRESCALE = 2e-7
+#: A joint limit that was exceeded is tightened to (1 - LIMIT_SAFETY) / ratio of itself.
+LIMIT_SAFETY = 1e-5
 
 
 class RetimeOptions(Options):
     """Settings of TOPP-RA retiming.
 
     Attributes:
-        gridpoints: number of TOPP-RA gridpoints along the path (>= 100; at 500 and more the torque
+        gridpoints: number of equally spaced TOPP-RA gridpoints along the path, to which the waypoints
+            are added (>= 100; at 500 and more the torque
             limits held between gridpoints to about 1e-6 in the tests).
         use_torque: add the joint torque constraint (inverse dynamics with the payload).
         check_dt: time step [s] of the dense collision re-check in :func:`retime_checked`.
         max_refinements: how often :func:`retime_checked` refines the path near a collision and
             retimes before it gives up.
+        verify_limits: check the timed motion densely against the velocity, acceleration and torque
+            limits and solve again with tightened limits where it overshoots between gridpoints.
+        max_limit_passes: TOPP-RA solves allowed for that (the result is None if the last one still
+            overshoots).
     """
 
     gridpoints: int = Field(500, ge=100, le=100_000)
     use_torque: bool = True
     check_dt: float = Field(1e-3, gt=0.0, le=0.1)
     max_refinements: int = Field(6, ge=0, le=50)
+    verify_limits: bool = True
+    max_limit_passes: int = Field(4, ge=1, le=20)
 
 
 def clean_path(path: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -202,17 +213,58 @@ def retime(
         return RetimedTrajectory.at_rest(W[0])
     v = _limits(robot.v_max if velocity is None else velocity, nq, "velocity")
     a = _limits(robot.a_max if acceleration is None else acceleration, nq, "acceleration")
+    tau = _limits(robot.tau_max if torque is None else torque, nq, "torque") if options.use_torque else None
+    model = robot.model if payload is None else robot.payload_model(payload)
 
     import toppra
-    import toppra.algorithm as algo
 
     spline = toppra.SplineInterpolator(s, W)
+    # TOPP-RA enforces the limits at the gridpoints; between them the constant path acceleration can
+    # overshoot slightly (measured: velocity and torque 2e-4, acceleration 1 % on random paths). Check
+    # densely and, where a limit is exceeded, solve again with that joint's limit tightened.
+    # The first solve uses the limits shrunk by LIMIT_PRESCALE, which absorbs TOPP-RA's solver rounding
+    # (about 3e-8 relative), so straight segments pass in one solve.
+    scale = 1.0 - LIMIT_PRESCALE if options.verify_limits else 1.0
+    v_use, a_use = v * scale, a * scale
+    tau_use = None if tau is None else tau * scale
+    for _ in range(options.max_limit_passes):
+        traj = _toppra(spline, W, s, v_use, a_use, tau_use, model, options.gridpoints)
+        if traj is None or not options.verify_limits:
+            return traj
+        ratios = _limit_ratios(traj, v, a, tau, model)
+        if not any(np.any(r > 1.0) for r in ratios):
+            return traj
+        v_use, a_use = (_tighten(x, r) for x, r in zip((v_use, a_use), ratios[:2], strict=True))
+        if tau_use is not None:
+            tau_use = _tighten(tau_use, ratios[2])
+    return None
+
+
+def _tighten(limit: np.ndarray, ratio: np.ndarray) -> np.ndarray:
+    """Limits (nq,) of the joints whose peak ``ratio`` exceeds 1 scaled by ``(1 - LIMIT_SAFETY) / ratio``."""
+    over = ratio > 1.0
+    out = limit.copy()
+    out[over] = limit[over] * (1.0 - LIMIT_SAFETY) / ratio[over]
+    return out
+
+
+def _toppra(
+    spline: Any,
+    W: np.ndarray,
+    s: np.ndarray,
+    v: np.ndarray,
+    a: np.ndarray,
+    tau: np.ndarray | None,
+    model: Any,
+    gridpoints: int,
+) -> RetimedTrajectory | None:
+    """One TOPP-RA solve along ``spline`` with the given limits (torque skipped when ``tau`` is None)."""
+    import toppra.algorithm as algo
+
     constraints = list(_limit_constraints(tuple(v.tolist()), tuple(a.tolist())))
-    if options.use_torque:
-        tau = _limits(robot.tau_max if torque is None else torque, nq, "torque")
-        model = robot.model if payload is None else robot.payload_model(payload)
+    if tau is not None:
         constraints.append(_torque_constraint(model, tau))
-    grid = np.linspace(s[0], s[-1], options.gridpoints)
+    grid = _grid(s, gridpoints)
     grid[0], grid[-1] = spline.path_interval  # exact ends, or toppra rejects the grid
     instance = algo.TOPPRA(constraints, spline, gridpoints=grid, parametrizer="ParametrizeConstAccel")
     out = instance.compute_trajectory(0.0, 0.0)
@@ -223,6 +275,38 @@ def retime(
         return None
     traj = RetimedTrajectory(spline, W, s, grid, sd)
     return traj if math.isfinite(traj.duration) else None
+
+
+def _grid(s: np.ndarray, gridpoints: int) -> np.ndarray:
+    """Equally spaced gridpoints plus every waypoint's path position.
+
+    The spline's second derivative has kinks at the waypoints, where the joint accelerations peak, so
+    the waypoints are gridpoints: TOPP-RA enforces the limits exactly there.
+    """
+    grid = np.union1d(np.linspace(s[0], s[-1], gridpoints), s)
+    keep = np.concatenate([[True], np.diff(grid) > 1e-9 * max(s[-1], 1.0)])
+    grid = grid[keep]
+    grid[-1] = s[-1]
+    return grid
+
+
+def _limit_ratios(
+    traj: RetimedTrajectory, v: np.ndarray, a: np.ndarray, tau: np.ndarray | None, model: Any
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-joint peak ratios (nq,) of |qd| / v, |qdd| / a and |tau| / tau_max along the whole motion.
+
+    Samples: both one-sided ends and 7 interior points of every interval between gridpoints (the path
+    acceleration jumps at gridpoints; within an interval the motion is smooth).
+    """
+    frac = np.linspace(0.0, 1.0, 9)
+    frac[-1] = 1.0 - 1e-9  # the left end value at the next gridpoint
+    dt = np.diff(traj.times)
+    t = (traj.times[:-1, None] + dt[:, None] * frac[None, :]).reshape(-1)
+    q, qd, qdd = traj.sample(t)
+    rv = np.max(np.abs(qd), axis=0) / v
+    ra = np.max(np.abs(qdd), axis=0) / a
+    rt = np.zeros_like(rv) if tau is None else np.max(np.abs(_rnea_batch(model, q, qd, qdd)), axis=0) / tau
+    return rv, ra, rt
 
 
 def _torque_constraint(model: Any, tau: np.ndarray) -> Any:
