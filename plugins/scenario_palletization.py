@@ -34,7 +34,6 @@ from celltool.scene import (
     CarriedBox,
     Scene,
     build_task_poses,
-    horizontal_distance_to_axis,
 )
 
 MAX_BOXES = 4  #: the paper limits the task to four boxes
@@ -70,6 +69,7 @@ WALL_THICKNESS = (0.08, 0.12)  #: [m]
 WALL_LENGTH = (0.4, 0.8)  #: [m]
 WALL_HEIGHT = (0.9, 1.6)  #: [m]
 OBSTACLE_GAP = 0.10  #: [m] minimum gap between an obstacle and conveyor, pallet or any box
+OBSTACLE_CANDIDATES = 256  #: candidates drawn (as one batch) for each obstacle
 MAX_LAYOUTS = 2000  #: layouts tried before giving up (never reached in practice)
 REDRAW_AFTER = 100  #: failed layouts after which the box sizes are drawn again
 
@@ -235,7 +235,7 @@ def _layout(
     obstacles = [floor, conveyor, pallet]
     if options.kind == "complex":
         keep_clear = [conveyor, pallet, *placed, boxes[0].box_at("pick")]
-        blockers = _obstacles(rng, phi_c, side * delta, keep_clear, max(b.size[2] for b in boxes))
+        blockers = _obstacles(rng, phi_c, side * delta, keep_clear)
         if not blockers:
             return None
         obstacles += blockers
@@ -328,52 +328,80 @@ def _stack(
 
 
 def _obstacles(
-    rng: np.random.Generator, phi_c: float, signed_span: float, keep_clear: list[Box], box_height: float
+    rng: np.random.Generator, phi_c: float, signed_span: float, keep_clear: list[Box]
 ) -> list[Box]:
-    """Pillars and walls in the shorter arc from the conveyor to the pallet; [] when the first one fails."""
+    """Pillars and walls in the shorter arc from the conveyor to the pallet; [] when the first one fails.
+
+    Each obstacle is the first valid one of a batch of :data:`OBSTACLE_CANDIDATES` drawn candidates; an
+    obstacle after the first is left out when none of its candidates is valid.
+    """
     count = int(rng.integers(OBSTACLE_COUNT[0], OBSTACLE_COUNT[1] + 1))
     out: list[Box] = []
     for n in range(count):
-        kind = "pillar" if n == 0 else ("pillar" if rng.random() < 0.5 else "wall")
-        for _ in range(100):
-            box = _draw_obstacle(
-                rng, kind, phi_c + signed_span * float(rng.uniform(*OBSTACLE_ARC)), len(out) + 1
-            )
-            if not OBSTACLE_RADIUS[0] <= horizontal_distance_to_axis(box) <= OBSTACLE_RADIUS[1]:
-                continue
-            corners = _corners_xy(box)
-            if not np.all(_angle_in_arc(np.arctan2(corners[:, 1], corners[:, 0]), phi_c, signed_span)):
-                continue
-            if _rect_hits(box, [*keep_clear, *out], OBSTACLE_GAP):
-                continue
-            out.append(box)
-            break
-        else:
+        kind = "pillar" if n == 0 or rng.random() < 0.5 else "wall"
+        centre, yaw, size = _draw_obstacles(rng, kind, phi_c, signed_span, OBSTACLE_CANDIDATES)
+        half = 0.5 * size[:, :2]
+        ok = (_axis_distance(centre, yaw, half) >= OBSTACLE_RADIUS[0]) & (
+            _axis_distance(centre, yaw, half) <= OBSTACLE_RADIUS[1]
+        )
+        corners = _rect_corners(centre, yaw, half)  # (K, 4, 2)
+        ok &= np.all(_angle_in_arc(np.arctan2(corners[..., 1], corners[..., 0]), phi_c, signed_span), axis=1)
+        ok &= ~rects_overlap(centre, yaw, half, *_rect_params([*keep_clear, *out]), OBSTACLE_GAP).any(axis=1)
+        valid = np.flatnonzero(ok)
+        if not valid.size:
             if n == 0:
                 return []
+            continue
+        i = int(valid[0])
+        sx, sy, sz = (float(v) for v in size[i])
+        name = f"{kind} {len(out) + 1}"
+        out.append(Box(name, (sx, sy, sz), _pose(centre[i], 0.5 * sz, float(yaw[i])), "obstacle"))
     return out
 
 
-def _draw_obstacle(rng: np.random.Generator, kind: str, azimuth: float, number: int) -> Box:
-    u = _unit(azimuth)[:2]
+def _draw_obstacles(
+    rng: np.random.Generator, kind: str, phi_c: float, signed_span: float, k: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``k`` candidate pillars or walls: centres (k, 2) [m], yaws (k,) [rad], full sizes (k, 3) [m]."""
+    azimuth = phi_c + signed_span * rng.uniform(*OBSTACLE_ARC, size=k)
+    u = np.stack([np.cos(azimuth), np.sin(azimuth)], axis=1)
     if kind == "pillar":
-        side = float(_round(rng.uniform(*PILLAR_SECTION), 3))
-        height = float(_round(rng.uniform(*PILLAR_HEIGHT), 3))
-        dist = float(rng.uniform(OBSTACLE_RADIUS[0] + 0.5 * side, OBSTACLE_RADIUS[1]))
-        return Box(
-            f"pillar {number}", (side, side, height), _pose(dist * u, 0.5 * height, azimuth), "obstacle"
-        )
-    thick = float(_round(rng.uniform(*WALL_THICKNESS), 3))
-    length = float(_round(rng.uniform(*WALL_LENGTH), 3))
-    height = float(_round(rng.uniform(*WALL_HEIGHT), 3))
-    if rng.random() < 0.5:  # radial: a fence running outwards from near the base
-        inner = float(rng.uniform(*OBSTACLE_RADIUS))
-        centre = (inner + 0.5 * length) * u
-        return Box(
-            f"wall {number}", (length, thick, height), _pose(centre, 0.5 * height, azimuth), "obstacle"
-        )
-    dist = float(rng.uniform(OBSTACLE_RADIUS[0] + 0.5 * thick, OBSTACLE_RADIUS[1]))  # tangential
-    return Box(f"wall {number}", (thick, length, height), _pose(dist * u, 0.5 * height, azimuth), "obstacle")
+        side = _round(rng.uniform(*PILLAR_SECTION, size=k), 3)
+        height = _round(rng.uniform(*PILLAR_HEIGHT, size=k), 3)
+        dist = rng.uniform(OBSTACLE_RADIUS[0] + 0.5 * side, OBSTACLE_RADIUS[1])
+        return dist[:, None] * u, azimuth, np.stack([side, side, height], axis=1)
+    thick = _round(rng.uniform(*WALL_THICKNESS, size=k), 3)
+    length = _round(rng.uniform(*WALL_LENGTH, size=k), 3)
+    height = _round(rng.uniform(*WALL_HEIGHT, size=k), 3)
+    radial = rng.random(k) < 0.5  # radial: a fence running outwards from near the base; else tangential
+    inner = rng.uniform(*OBSTACLE_RADIUS, size=k)
+    dist = np.where(
+        radial, inner + 0.5 * length, rng.uniform(OBSTACLE_RADIUS[0] + 0.5 * thick, OBSTACLE_RADIUS[1])
+    )
+    size = np.where(
+        radial[:, None], np.stack([length, thick, height], 1), np.stack([thick, length, height], 1)
+    )
+    return dist[:, None] * u, azimuth, size
+
+
+def _axis_distance(centre: np.ndarray, yaw: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """(K,) distance [m] from the base axis to K rectangles (centres (K, 2), yaws (K,), half sides (K, 2))."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.stack(
+        [-(c * centre[:, 0] + s * centre[:, 1]), -(-s * centre[:, 0] + c * centre[:, 1])], axis=1
+    )
+    gap = np.maximum(np.abs(local) - half, 0.0)
+    return np.hypot(gap[:, 0], gap[:, 1])
+
+
+def _rect_corners(centre: np.ndarray, yaw: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """(K, 4, 2) corners of K rectangles in the xy plane."""
+    signs = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
+    local = signs[None] * half[:, None, :]  # (K, 4, 2)
+    c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+    return centre[:, None, :] + np.stack(
+        [c * local[..., 0] - s * local[..., 1], s * local[..., 0] + c * local[..., 1]], -1
+    )
 
 
 def rects_overlap(
@@ -421,10 +449,3 @@ def _rect_params(boxes: list[Box]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _rect_hits(box: Box, others: list[Box], margin: float) -> bool:
     """Whether the footprint of ``box`` grown by ``margin`` overlaps the footprint of any of ``others``."""
     return bool(rects_overlap(*_rect_params([box]), *_rect_params(others), margin).any())
-
-
-def _corners_xy(box: Box) -> np.ndarray:
-    T = np.asarray(box.pose)
-    h = box.half_extents[:2]
-    signs = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=float)
-    return T[:2, 3] + (signs * h) @ T[:2, :2].T
