@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import sys
 from typing import Annotated
 
 import typer
@@ -20,7 +19,8 @@ def plugins_command(
     """List the registered planners, optimizers and scenarios with their versions and origins.
 
     The origin is "builtin" for celltool's own plugins and "<distribution> <version>" for plugins
-    installed from other packages. Plugins that failed to load are reported on stderr.
+    installed from other packages. Plugins that failed to load are reported on stderr, as warnings
+    naming them.
     """
     state = get_state(ctx)
     pm = get_pm(state)
@@ -35,10 +35,6 @@ def plugins_command(
             typer.echo("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)).rstrip())
         if not components:
             typer.echo("(no components registered)")
-    for failure in pm.failures:
-        sys.stderr.write(
-            f"celltool: plugin {failure.name!r} ({failure.origin}) not loaded: {failure.message}\n"
-        )
 
 
 def register(app: typer.Typer) -> None:
