@@ -17,8 +17,12 @@ a matrix ``Q`` of shape (B, nq) with vectorized numpy geometry and one batched p
   against ``robot.tau_max``;
 * **position limits**: joints with finite limits.
 
-A two-level broad phase (bounding spheres of each body against the obstacles' bounding boxes, of the
-payload against the obstacles) skips far pairs, so the exact tests only run on candidate pairs.
+A broad phase skips far pairs, so the exact tests only run on candidate pairs: the spheres of each
+body are grouped into clusters of up to ``CLUSTER_SIZE`` neighbours, and the clusters' bounding spheres
+are tested against each other (self pairs), against the obstacles' world bounding boxes and against the
+carried box; the payload's bounding sphere is tested against the obstacles' bounding boxes. Sphere
+centres come from one small matrix product per body on the structure-of-arrays joint frames of
+:meth:`celltool.motion.kinematics.SerialChain.frames_soa`.
 
 ``margin`` [m] is a safety distance: two things collide when they are closer than ``margin``. For the
 box-box test the carried box is grown by ``margin`` on every side (a slightly conservative rounding of
@@ -459,8 +463,8 @@ class BatchChecker:
     def geometry_model(self) -> Any:
         """The combined pinocchio GeometryModel the reference checks use.
 
-        Objects: the robot spheres (``sphere_k``, coal.Sphere on their joints), the obstacles (coal.Box on
-        joint 0 at their pose) and, with a payload, the carried box (``payload``, coal.Box on the TCP's
+        Objects: the robot spheres (``sphere_k``, coal.Sphere on their joints), the obstacles
+        (``obstacle_i_<name>``, coal.Box on joint 0 at their pose) and, with a payload, the carried box (``payload``, coal.Box on the TCP's
         joint at the TCP placement times ``payload.pose_in_tcp``; against obstacles a copy grown by
         ``margin``, ``payload_grown``). Collision pairs are exactly those of the numpy checks; the
         security margin of each pair is set in :meth:`geometry_data`.
@@ -474,7 +478,6 @@ class BatchChecker:
         import pinocchio as pin
 
         geom = pin.GeometryModel()
-        model = self.robot.model
         ns = len(self.sphere_joint)
         for k in range(ns):
             placement = pin.SE3(np.eye(3), self.sphere_center[k].copy())
@@ -487,20 +490,19 @@ class BatchChecker:
                 )
             )
         obstacle_ids = []
-        for box in self.obstacles:
+        for i, box in enumerate(self.obstacles):
             pose = np.asarray(box.pose, dtype=float)
             placement = pin.SE3(pose[:3, :3].copy(), pose[:3, 3].copy())
             size = [float(v) for v in box.size]
             obstacle_ids.append(
                 geom.addGeometryObject(
-                    pin.GeometryObject(f"obstacle_{box.name}", 0, placement, coal.Box(*size))
+                    pin.GeometryObject(f"obstacle_{i}_{box.name}", 0, placement, coal.Box(*size))
                 )
             )
         pairs: list[tuple[int, int, float]] = [(int(a), int(b), self.margin) for a, b in self.self_pairs]
         moving = [k for k in range(ns) if self.sphere_joint[k] != 0]
         pairs += [(k, o, self.margin) for k in moving for o in obstacle_ids]
         if self._has_payload:
-            tcp = model.frames[int(self.robot.tcp_frame_id)]
             P = pin.SE3(self._pl_R.copy(), self._pl_p.copy())
             payload_id = geom.addGeometryObject(
                 pin.GeometryObject("payload", self.tcp_joint, P, coal.Box(*(2.0 * self._pl_h)))
@@ -514,7 +516,6 @@ class BatchChecker:
                 )
             pairs += [(grown_id, o, 0.0) for o in obstacle_ids]
             pairs += [(int(k), payload_id, self.margin) for k in self._pl_spheres]
-            del tcp
         for a, b, _ in pairs:
             geom.addCollisionPair(pin.CollisionPair(a, b))
         return geom, np.array([mg for _, _, mg in pairs], dtype=float)
