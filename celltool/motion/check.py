@@ -464,9 +464,9 @@ class BatchChecker:
         """The combined pinocchio GeometryModel the reference checks use.
 
         Objects: the robot spheres (``sphere_k``, coal.Sphere on their joints), the obstacles
-        (``obstacle_i_<name>``, coal.Box on joint 0 at their pose) and, with a payload, the carried box (``payload``, coal.Box on the TCP's
-        joint at the TCP placement times ``payload.pose_in_tcp``; against obstacles a copy grown by
-        ``margin``, ``payload_grown``). Collision pairs are exactly those of the numpy checks; the
+        (``obstacle_i_<name>``, coal.Box on joint 0 at their pose) and, with a payload, the carried
+        box (``payload``, coal.Box on the TCP's joint at the TCP placement times
+        ``payload.pose_in_tcp``; against obstacles a copy grown by ``margin``, ``payload_grown``). Collision pairs are exactly those of the numpy checks; the
         security margin of each pair is set in :meth:`geometry_data`.
         """
         if self._geom is None:
