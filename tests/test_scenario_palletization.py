@@ -19,7 +19,9 @@ from celltool.scene import Scene, boxes_overlap, horizontal_distance_to_axis, po
 
 SCENARIO = pal.PalletizationScenario()
 SEEDS = st.integers(min_value=0, max_value=2**63 - 1)
-PROPERTY = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+PROPERTY = settings(
+    max_examples=60, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 def generate(kind: str, seed: int, boxes: int | None = None, **more: float) -> Scene:
