@@ -108,7 +108,8 @@ class PalletizationScenario:
         rng = derive_rng(int(seed), self.name, self.version, options.kind)
         drawn = int(rng.integers(1, MAX_BOXES + 1))
         n = options.boxes if options.boxes is not None else drawn
-        # Four boxes are always drawn, so the box count changes nothing else (unless they hardly fit).
+        # Four boxes are always drawn: the box count leaves the sizes and masses of the first boxes alone
+        # (unless they hardly fit and are drawn again).
         sides, heights, masses = _draw_boxes(rng)
         for attempt in range(MAX_LAYOUTS):
             if attempt and attempt % REDRAW_AFTER == 0:  # these boxes hardly fit: draw others
@@ -124,6 +125,7 @@ class PalletizationScenario:
 
 @celltool.hookimpl
 def celltool_register_scenarios(register: Any) -> None:
+    """Register the ``palletization`` scenario."""
     register(PalletizationScenario)
 
 
