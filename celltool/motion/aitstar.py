@@ -64,11 +64,11 @@ class AITOptions(Options):
             "spawn" (a fresh interpreter per query, about 0.5 s).
     """
 
-    time_limit: float = Field(10.0, gt=0.0, le=3600.0)
-    max_iterations: int | None = Field(None, ge=1)
+    time_limit: float = Field(default=10.0, gt=0.0, le=3600.0)
+    max_iterations: int | None = Field(default=None, ge=1)
     stop_at_first_solution: bool = True
-    resolution: float = Field(0.02, gt=0.0, le=1.0)
-    batch_size: int = Field(100, ge=1, le=100_000)
+    resolution: float = Field(default=0.02, gt=0.0, le=1.0)
+    batch_size: int = Field(default=100, ge=1, le=100_000)
     in_process: bool = False
     start_method: Literal["forkserver", "spawn"] = "forkserver"
 

@@ -223,12 +223,13 @@ class BatchChecker:
         self._o_centre = self._op.T[:, None, :, None]  # (3, 1, n_o, 1)
 
         # Payload.
-        self._has_payload = self.payload is not None
-        if self._has_payload:
-            P = np.asarray(tcp.placement.homogeneous) @ np.asarray(self.payload.pose_in_tcp, dtype=float)
+        payload = self.payload
+        self._has_payload = payload is not None
+        if payload is not None:
+            P = np.asarray(tcp.placement.homogeneous) @ np.asarray(payload.pose_in_tcp, dtype=float)
             self._pl_R = P[:3, :3].copy()  # payload frame in the TCP joint's frame
             self._pl_p = P[:3, 3].copy()
-            self._pl_h = np.asarray(self.payload.size, dtype=float) * 0.5
+            self._pl_h = np.asarray(payload.size, dtype=float) * 0.5
             if np.any(self._pl_h <= 0.0):
                 raise UsageError("payload size must be positive")
             self._pl_h_grown = self._pl_h + m

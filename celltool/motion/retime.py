@@ -65,12 +65,12 @@ class RetimeOptions(Options):
             overshoots).
     """
 
-    gridpoints: int = Field(500, ge=100, le=100_000)
+    gridpoints: int = Field(default=500, ge=100, le=100_000)
     use_torque: bool = True
-    check_dt: float = Field(1e-3, gt=0.0, le=0.1)
-    max_refinements: int = Field(6, ge=0, le=50)
+    check_dt: float = Field(default=1e-3, gt=0.0, le=0.1)
+    max_refinements: int = Field(default=6, ge=0, le=50)
     verify_limits: bool = True
-    max_limit_passes: int = Field(4, ge=1, le=20)
+    max_limit_passes: int = Field(default=4, ge=1, le=20)
 
 
 def clean_path(path: Any) -> tuple[np.ndarray, np.ndarray]:
