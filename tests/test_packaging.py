@@ -124,33 +124,46 @@ def _celltool_script() -> str:
 
 
 @pytest.fixture
-def installed_example(tmp_path):
-    """The example plugin package pip-installed into this environment (uninstalled afterwards)."""
+def installed_example(tmp_path) -> Path:
+    """The example plugin package pip-installed into a private site directory (returned).
+
+    A real ``pip install`` (no dependencies, no build isolation), but into its own directory put on
+    ``PYTHONPATH`` of the commands below rather than into the shared environment: concurrent test runs
+    cannot race on installing and uninstalling it, and a killed run leaves nothing installed.
+    """
     src = tmp_path / "example_plugin"
     _copy_tree(EXAMPLE, src)
-    pip = [sys.executable, "-m", "pip"]
+    site = tmp_path / "site"
     subprocess.run(
-        [*pip, "install", "--no-deps", "--no-build-isolation", "-q", str(src)],
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "--target",
+            str(site),
+            str(src),
+        ],
         check=True,
         capture_output=True,
         text=True,
     )
-    try:
-        yield
-    finally:
-        subprocess.run(
-            [*pip, "uninstall", "-y", "-q", "celltool-example-plugin"], check=True, capture_output=True
-        )
+    assert (site / "celltool_example_plugin" / "__init__.py").exists()
+    return site
 
 
-def _env(tmp_path: Path) -> dict[str, str]:
+def _env(tmp_path: Path, site: Path) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k != "CELLTOOL_DISABLE_PLUGIN_AUTOLOAD"}
     env["CELLTOOL_CACHE_DIR"] = str(tmp_path / "cache")
+    env["PYTHONPATH"] = os.pathsep.join([str(site), *filter(None, [os.environ.get("PYTHONPATH")])])
     return env
 
 
 def test_installed_example_plugin_is_found_and_usable(installed_example, tmp_path):
-    env = _env(tmp_path)
+    env = _env(tmp_path, installed_example)
     listed = subprocess.run(
         [_celltool_script(), "plugins", "--json"], capture_output=True, text=True, env=env
     )
