@@ -236,7 +236,7 @@ def _layout(
     )
     obstacles = [floor, conveyor, pallet]
     if options.kind == "complex":
-        keep_clear = [conveyor, pallet, *placed, boxes[0].box_at("pick")]
+        keep_clear = [conveyor, pallet, *placed, *(b.box_at("pick") for b in boxes)]
         blockers = _obstacles(rng, phi_c, side * delta, keep_clear)
         if not blockers:
             return None
