@@ -136,7 +136,10 @@ def _frame_geoms(name: str, frame: np.ndarray) -> list[str]:
 
 
 def _geom_name(text: str) -> str:
-    return text.replace('"', "'").replace("<", "(").replace(">", ")")
+    """``text`` escaped for an XML attribute value."""
+    from xml.sax.saxutils import escape
+
+    return escape(text, {'"': "&quot;"})
 
 
 def scene_worldbody(
@@ -145,7 +148,7 @@ def scene_worldbody(
     """The cell as MJCF worldbody elements (geoms and, for motions, mocap bodies of the carried boxes).
 
     Geom names: ``obstacle:<name>``, ``conveyor box:<i>`` (box i waiting on the conveyor), ``pallet box:<i>``
-    (box i on the pallet), ``target:<i>`` (its translucent target), ``frame:<pose name> x|y|z``,
+    (box i on the pallet), ``target:<i>`` (its translucent target), ``frame:<pose index>:<pose name> x|y|z``,
     ``carried box:<i>`` (in the mocap body ``carried:<i>``, only with ``motion``).
 
     Args:
@@ -171,8 +174,8 @@ def scene_worldbody(
             lines.append(_box_geom(f"pallet box:{i}", b.size, b.place_pose, "box", HIDDEN_GROUP))
         lines.append(_box_geom(f"target:{i}", b.size, b.place_pose, "target"))
     if show_frames:
-        for p in scene.poses:
-            lines += _frame_geoms(_geom_name(f"frame:{p.name}"), p.frames[0])
+        for j, p in enumerate(scene.poses):
+            lines += _frame_geoms(_geom_name(f"frame:{j}:{p.name}"), p.frames[0])
     if not robot:
         lines.append(
             f'<geom name="robot base" type="cylinder" size="0.09 0.06" pos="0 0 0.06" rgba="{_rgba("base")}" '
@@ -209,9 +212,7 @@ def scene_mjcf(scene: Scene, robot: Any = None, *, show_frames: bool = True, mot
     if robot is not None:
         from celltool.robot.export import to_mjcf
 
-        return to_mjcf(
-            robot, worldbody_extra=world, assets_extra=SKY_ASSETS, name=_geom_name(scene.name) or "celltool"
-        )
+        return to_mjcf(robot, worldbody_extra=world, assets_extra=SKY_ASSETS, name=scene.name or "celltool")
     return (
         f'<mujoco model="{_geom_name(scene.name)}">\n'
         '<visual><global offwidth="640" offheight="480"/></visual>\n'

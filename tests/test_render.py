@@ -103,6 +103,17 @@ def test_mjcf_has_one_geom_per_part(complex_scene: Scene):
     assert bodies == [f"carried:{i}" for i in range(len(complex_scene.boxes))]
 
 
+def test_any_names_render(complex_scene: Scene, robot):
+    d = complex_scene.to_dict()
+    d["name"] = 'cell "A" & <B>'
+    d["obstacles"][3]["name"] = 'pillar "1" & <x>'
+    for p in d["poses"]:
+        p["name"] = "same"  # pose names need not be unique
+    scene = Scene.from_dict(d)
+    assert render_scene(scene, width=32, height=24).shape == (24, 32, 3)
+    assert render_scene(scene, robot, width=32, height=24).shape == (24, 32, 3)
+
+
 def test_auto_camera_frames_the_cell(complex_scene: Scene):
     cam = auto_camera(complex_scene)
     assert -90 < cam.elevation < 0
