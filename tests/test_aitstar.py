@@ -96,3 +96,11 @@ def test_invalid_ends_and_bad_input(blocked: BatchChecker) -> None:
         plan_path(Q_A[:5], Q_B, blocked)
     with pytest.raises(OptionsError, match="time_limit"):
         parse_options(AITOptions, {"time_limit": -1})
+
+
+def test_unpicklable_robot_is_reported(blocked: BatchChecker) -> None:
+    robot = UR5Robot()
+    robot.unpicklable = lambda: None  # a lambda cannot travel to a worker process
+    checker = BatchChecker(robot, [FLOOR])
+    with pytest.raises(UsageError, match="in_process=True"):
+        plan_path(Q_A, Q_B, checker, AITOptions(), seed=1)

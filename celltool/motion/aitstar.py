@@ -33,6 +33,7 @@ second copy of libompl and crashes at interpreter exit.
 from __future__ import annotations
 
 import math
+import pickle
 import time
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -222,6 +223,11 @@ def _worker_context(method: str) -> Any:
     return mp.get_context("spawn")
 
 
+def _solve_job(job: bytes) -> PathResult:
+    """Worker entry point: unpickle the query and solve it (see :func:`_solve`)."""
+    return _solve(*pickle.loads(job))
+
+
 def plan_path(
     qs: Any, qe: Any, checker: Any, options: AITOptions | None = None, seed: int | None = None
 ) -> PathResult:
@@ -251,8 +257,15 @@ def plan_path(
     if options.in_process:
         result = _solve(qs, qe, checker, options, seed)
     else:
+        try:
+            job = pickle.dumps((qs, qe, checker, options, seed))
+        except Exception as exc:  # a robot model that cannot travel to a worker
+            raise UsageError(
+                f"AIT* runs in a worker process and needs a picklable checker and robot ({exc}); "
+                "use in_process=True for this robot"
+            ) from None
         with _worker_context(options.start_method).Pool(1) as pool:
-            result = pool.apply(_solve, (qs, qe, checker, options, seed))
+            result = pool.apply(_solve_job, (job,))
     return PathResult(
         path=result.path,
         solved=result.solved,
