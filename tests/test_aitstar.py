@@ -98,7 +98,7 @@ def test_invalid_ends_and_bad_input(blocked: BatchChecker) -> None:
         parse_options(AITOptions, {"time_limit": -1})
 
 
-def test_unpicklable_robot_is_reported(blocked: BatchChecker) -> None:
+def test_unpicklable_robot_is_reported() -> None:
     robot = UR5Robot()
     robot.unpicklable = lambda: None  # a lambda cannot travel to a worker process
     checker = BatchChecker(robot, [FLOOR])
