@@ -79,6 +79,14 @@ def test_time_and_iteration_limits(blocked: BatchChecker) -> None:
     assert counted.time_s < 30.0
 
 
+def test_simplified_path_is_shorter_and_still_free(blocked: BatchChecker, first) -> None:
+    simple = plan_path(Q_A, Q_B, blocked, AITOptions(time_limit=20.0, simplify=True), seed=3)
+    assert simple.exact
+    assert simple.cost < first.cost
+    np.testing.assert_allclose(simple.path[[0, -1]], np.stack([Q_A, Q_B]), atol=1e-12)
+    assert not blocked.reference_collisions(_dense(simple.path)).any()
+
+
 def test_free_space_gives_the_straight_line() -> None:
     checker = BatchChecker(UR5Robot(), [FLOOR])
     result = plan_path(Q_A, Q_B, checker, AITOptions(in_process=True), seed=1)

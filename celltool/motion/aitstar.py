@@ -58,6 +58,9 @@ class AITOptions(Options):
         resolution: validity-checking resolution along edges [rad] (joint-space distance between
             checked states).
         batch_size: states AIT* samples per batch.
+        simplify: shorten an exact solution with OMPL's path simplifier (``simplifyMax``: shortcuts and
+            vertex reduction until no improvement; deterministic for a seed). Off by default, as in the
+            source paper, which retimes AIT*'s path as it is.
         in_process: solve in this process instead of a fresh worker (faster start; seeded only once
             per process, so not reproducible).
         start_method: how workers start: "forkserver" (default where available: a server process that
@@ -70,6 +73,7 @@ class AITOptions(Options):
     stop_at_first_solution: bool = True
     resolution: float = Field(default=0.02, gt=0.0, le=1.0)
     batch_size: int = Field(default=100, ge=1, le=100_000)
+    simplify: bool = False
     in_process: bool = False
     start_method: Literal["forkserver", "spawn"] = "forkserver"
 
@@ -84,7 +88,7 @@ class PathResult:
         solved: OMPL returned a solution (exact or approximate).
         exact: the solution reaches ``qe``.
         iterations: AIT* iterations performed.
-        time_s: wall time of the search [s] (without the worker start).
+        time_s: wall time of the search and the optional simplification [s] (without the worker start).
         cost: joint-space length of the path [rad] (inf without a path).
         wall_s: wall time of the whole query including the worker start [s].
         state_checks: states whose validity AIT* checked (its "state collision checks" property).
@@ -179,13 +183,16 @@ def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, se
 
     t0 = time.perf_counter()
     planner.solve(condition)
-    elapsed = time.perf_counter() - t0
     exact = bool(pdef.hasExactSolution())
     solved = bool(pdef.hasSolution())
     path = None
     cost = math.inf
     if solved:
         sol = pdef.getSolutionPath()
+        if exact and options.simplify:
+            og.PathSimplifier(si).simplifyMax(sol)
+    elapsed = time.perf_counter() - t0
+    if solved:
         path = np.array([[sol.getState(k)[i] for i in range(nq)] for k in range(sol.getStateCount())])
         cost = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
     return PathResult(
