@@ -435,3 +435,22 @@ def test_example_straight_line_planner(example_plugin, make_pm):
     empty = _Context([sets[0], np.zeros((0, 2)), sets[2]])
     failed = planner_cls().plan(problem, planner_cls.Options(), rng=np.random.default_rng(0), context=empty)
     assert not failed.ok and math.isinf(failed.cost) and "task pose 1" in failed.message
+
+
+def test_rich_reporter_draws_a_progress_bar_on_a_terminal(capsys, monkeypatch):
+    from celltool_plugins import reporter_rich
+
+    monkeypatch.setenv("TTY_COMPATIBLE", "1")  # rich treats the captured stderr as a terminal
+    monkeypatch.setenv("TERM", "xterm")
+    reporter_rich.celltool_session_start({"command": "metrics", "total": 3, "progress": True, "quiet": False})
+    for i in range(3):
+        reporter_rich.celltool_job_start({"name": f"job{i}", "index": i})
+        reporter_rich.celltool_job_finish(
+            {"name": f"job{i}", "index": i, "status": "ok", "cost": 1.0, "wall_time_s": 0.1}
+        )
+    reporter_rich.celltool_session_finish({"command": "metrics", "jobs": 3, "ok": 3, "wall_time_s": 0.3})
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    assert "3/3" in captured.err and "job2: ok, 1.000 s" in captured.err
+    assert captured.err.rstrip().endswith("metrics: 3 jobs, 3 ok, in 0.30 s")
+    assert "[1/3]" not in captured.err  # no plain per-job lines on a terminal
