@@ -74,8 +74,8 @@ def test_wheel_contains_every_builtin_plugin(wheel):
 
 def test_wheel_contains_every_data_file_and_module(wheel):
     names = set(wheel.namelist())
-    data_files = _files(ROOT / "data" / "modules")
-    assert data_files
+    data_files = _files(ROOT / "data")
+    assert [p for p in data_files if p.parent.name == "modules" and p.suffix == ".json"]
     for path in data_files:
         assert f"celltool_data/{path.relative_to(ROOT / 'data').as_posix()}" in names, path
     for path in _files(ROOT / "celltool", "*.py") + _files(ROOT / "plugins", "*.py"):

@@ -38,6 +38,7 @@ class AppState:
         quiet: ``--quiet``: no progress display and no informational messages on stderr.
         progress: ``--progress`` / ``CELLTOOL_PROGRESS=1``: show progress even when stderr is not
             a terminal.
+        extra: free room for a command group's own shared options (set in its callback).
     """
 
     cache_dir: Path | None = None
