@@ -7,7 +7,8 @@ pick -> place segment, carried box included). Queries: random collision-free sta
 configurations whose straight joint-space line collides. Each query runs in a fresh worker process
 (seeded); the figures are the search time, the worker start overhead (wall minus search), AIT*
 iterations, validity checks per second, the path length, and the time of ``retime_checked`` on the
-path. A free-space query in-process and in a worker shows the worker start cost alone.
+path with the duration of the timed motion; each query once as AIT* returns it and once with
+``simplify=True``. A free-space query in-process and in a worker shows the worker start cost alone.
 """
 
 from __future__ import annotations
@@ -50,30 +51,38 @@ def main() -> None:
         f"robot: default composition; scene palletization:complex segment {k} "
         f"({len(scene.segment_obstacles(k))} obstacles, payload {scene.payload(k)})"
     )
-    options = AITOptions(time_limit=args.time_limit)
     for n, (qs, qe) in enumerate(queries):
-        res = plan_path(qs, qe, checker, options, seed=n)
-        line = (
-            f"query {n}: exact={res.exact} search {res.time_s:6.2f} s, worker overhead "
-            f"{res.wall_s - res.time_s:4.2f} s, {res.iterations:5d} iterations, "
-            f"{res.state_checks / max(res.time_s, 1e-9):7.0f} checks/s"
-        )
-        if res.exact:
-            c0 = time.perf_counter()
-            traj = retime_checked(res.path, robot, checker)
-            t_rt = time.perf_counter() - c0
-            timed = "not retimable" if traj is None else f"{traj.duration:.3f} s"
-            line += (
-                f", {len(res.path)} waypoints, length {res.cost:5.2f} rad;"
-                f" retime_checked {1e3 * t_rt:6.1f} ms -> {timed}"
+        for simplify in (False, True):
+            options = AITOptions(time_limit=args.time_limit, simplify=simplify)
+            print(
+                one_query(f"query {n}{' simplified' if simplify else ''}", qs, qe, robot, checker, options, n)
             )
-        print(line)
     qa, qb = free[0], free[0] + 0.01
     for in_process in (True, False):
         res = plan_path(qa, qb, checker, AITOptions(in_process=in_process), seed=1)
         print(
             f"free-space query, in_process={in_process}: wall {res.wall_s:.3f} s, search {res.time_s:.4f} s"
         )
+
+
+def one_query(label, qs, qe, robot, checker, options, seed) -> str:
+    """Plan one query, retime its path, and describe both in one line."""
+    res = plan_path(qs, qe, checker, options, seed=seed)
+    line = (
+        f"{label}: exact={res.exact} search {res.time_s:6.3f} s, worker overhead "
+        f"{res.wall_s - res.time_s:4.2f} s, {res.iterations:5d} iterations, "
+        f"{res.state_checks / max(res.time_s, 1e-9):7.0f} checks/s"
+    )
+    if res.exact:
+        c0 = time.perf_counter()
+        traj = retime_checked(res.path, robot, checker)
+        t_rt = time.perf_counter() - c0
+        timed = "not retimable" if traj is None else f"{traj.duration:.3f} s"
+        line += (
+            f", {len(res.path)} waypoints, length {res.cost:5.2f} rad;"
+            f" retime_checked {1e3 * t_rt:6.1f} ms -> {timed}"
+        )
+    return line
 
 
 if __name__ == "__main__":
