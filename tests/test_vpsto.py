@@ -227,3 +227,12 @@ def test_zero_move_stops_at_the_floor_duration() -> None:
     assert res.valid and res.T == pytest.approx(vpsto.T_FLOOR)
     assert res.iterations == 0 and res.stop_reason == "lower_bound"
     np.testing.assert_allclose(res.trajectory.sample(np.linspace(0, res.T, 5))[0], np.tile(q, (5, 1)))
+
+
+def test_random_free_space_moves_with_eight_via_points_are_near_optimal() -> None:
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        qT = rng.uniform(-np.pi, np.pi, 6)
+        res = vpsto.optimize(np.zeros(6), qT, V, A, free, VPSTOOptions(n_via=8), np.random.default_rng(0))
+        t_star = bounds.min_time(qT, V, A)
+        assert res.valid and t_star <= res.T <= 1.05 * t_star

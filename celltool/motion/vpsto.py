@@ -80,6 +80,10 @@ class VPSTOOptions(Options):
         sigma_init: initial CMA-ES step size in whitened coordinates. 0.5 is a local search (via-points
             move by a few hundredths of a radian); use 10-30 near obstacles.
         tolfun: CMA-ES stops when the cost values of recent iterations differ by less than this [s].
+        tolfunhist: CMA-ES stops when the best cost of each of the last ``10 + 30 dim / pop_size``
+            iterations varies by less than this [s] (0: off). Near obstacles some candidates of every
+            population violate constraints, so ``tolfun`` never triggers; this stops the run once the
+            best stops improving (measured: the same durations in about half the iterations).
         cma_active: use active covariance adaptation (negative updates from the worst candidates).
         stop_at_first_feasible: stop as soon as a candidate passes the dense check (feasibility runs).
         dense_factor: the dense re-check uses ``dense_factor * n_eval`` phases.
@@ -95,6 +99,7 @@ class VPSTOOptions(Options):
     max_iter: int = Field(1000, ge=1)
     sigma_init: float = Field(0.5, gt=0.0)
     tolfun: float = Field(1e-6, ge=0.0)
+    tolfunhist: float = Field(1e-4, ge=0.0)
     cma_active: bool = True
     stop_at_first_feasible: bool = False
     dense_factor: int = Field(10, ge=1, le=1000)
@@ -542,6 +547,7 @@ def optimize(
                 "popsize": opts.pop_size,
                 "maxiter": opts.max_iter,
                 "tolfun": opts.tolfun,
+                "tolfunhist": opts.tolfunhist if opts.tolfunhist > 0 else 1e-12,
                 "CMA_active": opts.cma_active,
                 "CMA_diagonal": False,
                 "randn": randn,
