@@ -304,5 +304,8 @@ def open_cache(
         path.mkdir(parents=True, exist_ok=True)
         store = diskcache.Cache(str(path), size_limit=size_limit, eviction_policy="least-recently-stored")
     except Exception as exc:
-        raise CacheError(f"cannot open cache directory {path}: {type(exc).__name__}: {exc}") from None
+        raise CacheError(
+            f"cannot open cache directory {path}: {type(exc).__name__}: {exc} "
+            "(remove it, or choose another with --cache-dir or CELLTOOL_CACHE_DIR, or use --no-cache)"
+        ) from None
     return Cache(store, path, refresh=refresh)

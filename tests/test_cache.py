@@ -218,3 +218,14 @@ def test_cli_cache_dir_from_environment(cache_dir, monkeypatch, run_cli):
     result = run_cli(["cache", "info", "--json"])
     assert json.loads(result.out)["directory"] == str(cache_dir / "from-env")
     assert Path(cache_dir / "from-env" / "cache.db").exists()
+
+
+def test_garbage_database_is_a_cache_error(cache_dir, run_cli):
+    (cache_dir / "cache.db").write_bytes(bytes(range(256)) * 16)
+    with pytest.raises(CacheError, match="file is not a database"):
+        open_cache(cache_dir)
+    result = run_cli(["--cache-dir", str(cache_dir), "cache", "info"])
+    assert result.code == ExitCode.CACHE
+    assert len(result.err_lines) == 1 and result.err_lines[0].startswith(
+        "celltool: error: cannot open cache directory"
+    )
