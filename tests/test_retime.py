@@ -176,3 +176,26 @@ def test_random_curvy_paths_stay_within_every_limit() -> None:
         assert traj.duration >= raw.duration  # the tightened limits cost (a little) time
         assert traj.duration <= 1.01 * raw.duration
     assert unverified_over > 0  # without the re-check, the overshoot is real
+
+
+def test_sampling_equals_toppra_const_accel_output(robot: UR5Robot) -> None:
+    import toppra
+    import toppra.algorithm as algo
+
+    from celltool.motion.retime import RetimedTrajectory, _grid, _limit_constraints
+
+    W, s = clean_path(PATH)
+    spline = toppra.SplineInterpolator(s, W)
+    grid = _grid(s, 200)
+    v, a = tuple(robot.v_max.tolist()), tuple(robot.a_max.tolist())
+    instance = algo.TOPPRA(
+        list(_limit_constraints(v, a)), spline, gridpoints=grid, parametrizer="ParametrizeConstAccel"
+    )
+    out = instance.compute_trajectory(0.0, 0.0)
+    ours = RetimedTrajectory(spline, W, s, grid, instance.problem_data.sd_vec)
+    assert ours.duration == pytest.approx(out.duration, rel=1e-12)
+    t = np.random.default_rng(0).uniform(0.0, out.duration, 300)
+    q, qd, qdd = ours.sample(t)
+    np.testing.assert_allclose(q, out(t), atol=1e-10)
+    np.testing.assert_allclose(qd, out(t, 1), atol=1e-9)
+    np.testing.assert_allclose(qdd, out(t, 2), atol=1e-7)
