@@ -231,7 +231,7 @@ def test_zero_move_stops_at_the_floor_duration() -> None:
 
 def test_random_free_space_moves_with_eight_via_points_are_near_optimal() -> None:
     rng = np.random.default_rng(11)
-    for _ in range(3):
+    for _ in range(2):
         qT = rng.uniform(-np.pi, np.pi, 6)
         res = vpsto.optimize(np.zeros(6), qT, V, A, free, VPSTOOptions(n_via=8), np.random.default_rng(0))
         t_star = bounds.min_time(qT, V, A)

@@ -40,7 +40,8 @@ Step size. The default ``sigma_init = 0.5`` spreads the via-points by only a few
 (the prior standard deviation is 0.02-0.07 rad): a local refinement, right for free space and warm
 starts. To get around obstacles at the one-radian scale, use ``sigma_init`` of about 10-30.
 
-Speed tip. The per-iteration matrices are tiny; multi-threaded BLAS only adds overhead. Set
+Speed tip. The per-iteration matrices are tiny; multi-threaded BLAS only adds overhead (on a busy machine
+it slowed CMA-ES down more than tenfold at 8 via-points). Set
 ``OPENBLAS_NUM_THREADS=1`` (or ``OMP_NUM_THREADS=1``) in the environment of worker processes before
 numpy is imported; celltool never changes it for you.
 """
