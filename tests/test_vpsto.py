@@ -236,3 +236,23 @@ def test_random_free_space_moves_with_eight_via_points_are_near_optimal() -> Non
         res = vpsto.optimize(np.zeros(6), qT, V, A, free, VPSTOOptions(n_via=8), np.random.default_rng(0))
         t_star = bounds.min_time(qT, V, A)
         assert res.valid and t_star <= res.T <= 1.05 * t_star
+
+
+def test_blas_threads_are_limited_during_a_run_and_restored() -> None:
+    before = vpsto.blas_threads()
+    if before is None:
+        pytest.skip("numpy does not use a bundled OpenBLAS here")
+    seen: list[int | None] = []
+
+    def probe(Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
+        seen.append(vpsto.blas_threads())
+        return np.zeros(Q.shape[0], dtype=bool)
+
+    opts = VPSTOOptions(max_iter=2, blas_threads=1)
+    vpsto.optimize(np.zeros(2), np.ones(2), np.ones(2), np.ones(2), probe, opts, np.random.default_rng(0))
+    assert seen and set(seen) == {1}
+    assert vpsto.blas_threads() == before
+    seen.clear()
+    opts = VPSTOOptions(max_iter=2, blas_threads=None)
+    vpsto.optimize(np.zeros(2), np.ones(2), np.ones(2), np.ones(2), probe, opts, np.random.default_rng(0))
+    assert set(seen) == {before}

@@ -40,17 +40,20 @@ Step size. The default ``sigma_init = 0.5`` spreads the via-points by only a few
 (the prior standard deviation is 0.02-0.07 rad): a local refinement, right for free space and warm
 starts. To get around obstacles at the one-radian scale, use ``sigma_init`` of about 10-30.
 
-Speed tip. The per-iteration matrices are tiny; multi-threaded BLAS only adds overhead (on a busy machine
-it slowed CMA-ES down more than tenfold at 8 via-points). Set
-``OPENBLAS_NUM_THREADS=1`` (or ``OMP_NUM_THREADS=1``) in the environment of worker processes before
-numpy is imported; celltool never changes it for you.
+BLAS threads. The per-iteration matrices are tiny, and multi-threaded BLAS only adds overhead: on a busy
+machine it slowed CMA-ES down more than tenfold at 8 via-points. :func:`optimize` therefore limits
+numpy's OpenBLAS to ``blas_threads`` threads (default 1) while it runs and restores the previous count
+afterwards (:func:`blas_thread_limit`; no environment variable is touched). Where numpy uses another
+BLAS, set ``OPENBLAS_NUM_THREADS=1`` / ``OMP_NUM_THREADS=1`` / ``MKL_NUM_THREADS=1`` in the environment
+of the process before numpy is imported.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -92,6 +95,8 @@ class VPSTOOptions(Options):
             (1: every iteration; the last candidate is always checked when the run ends, and with
             ``stop_at_first_feasible`` every iteration is checked).
         violation_weight: cost per violating evaluation point [s] (the paper's 100).
+        blas_threads: numpy's OpenBLAS threads during the run (restored afterwards); None leaves the
+            count alone. It changes speed, never results.
     """
 
     n_via: int = Field(5, ge=2, le=64)
@@ -106,6 +111,7 @@ class VPSTOOptions(Options):
     dense_factor: int = Field(10, ge=1, le=1000)
     dense_every: int = Field(10, ge=1)
     violation_weight: float = Field(100.0, gt=0.0)
+    blas_threads: int | None = Field(1, ge=1)
 
     @model_validator(mode="after")
     def _enough_points(self) -> VPSTOOptions:
@@ -459,6 +465,68 @@ class _Tracker:
         return self.feas_W is not None
 
 
+@lru_cache(maxsize=1)
+def _numpy_openblas() -> tuple[Any, Any] | None:
+    """The (get, set) thread-count functions of the OpenBLAS bundled with numpy, or None."""
+    import ctypes
+    import glob
+    import os
+
+    import numpy
+
+    root = os.path.dirname(os.path.abspath(numpy.__file__))
+    paths = sorted(glob.glob(os.path.join(root, os.pardir, "numpy.libs", "*openblas*")))
+    paths += sorted(glob.glob(os.path.join(root, ".dylibs", "*openblas*")))
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for pattern in (
+            "scipy_openblas_{}_num_threads64_",
+            "scipy_openblas_{}_num_threads",
+            "openblas_{}_num_threads",
+        ):
+            get = getattr(lib, pattern.format("get"), None)
+            put = getattr(lib, pattern.format("set"), None)
+            if get is not None and put is not None:
+                get.restype = ctypes.c_int
+                get.argtypes = []
+                put.restype = None
+                put.argtypes = [ctypes.c_int]
+                return get, put
+    return None
+
+
+def blas_threads() -> int | None:
+    """The current thread count of numpy's bundled OpenBLAS, or None when it cannot be found."""
+    lib = _numpy_openblas()
+    return None if lib is None else int(lib[0]())
+
+
+@contextmanager
+def blas_thread_limit(n: int | None) -> Iterator[None]:
+    """Run a block with numpy's bundled OpenBLAS limited to ``n`` threads, then restore the count.
+
+    A no-op when ``n`` is None or numpy uses another BLAS. The limit is process-wide while the block
+    runs (BLAS has one thread pool per process).
+    """
+    lib = _numpy_openblas() if n is not None else None
+    if lib is None:
+        yield
+        return
+    get, put = lib
+    old = int(get())
+    if old == n:
+        yield
+        return
+    put(int(n))
+    try:
+        yield
+    finally:
+        put(old)
+
+
 def optimize(
     q0: np.ndarray,
     qT: np.ndarray,
@@ -489,9 +557,23 @@ def optimize(
         The :class:`VPSTOResult`. Not finding a valid motion is ``valid == False``, never an exception.
         The same inputs and generator state give the same result.
     """
+    opts = options if options is not None else VPSTOOptions()
+    with blas_thread_limit(opts.blas_threads):
+        return _optimize(q0, qT, v_max, a_max, violations, opts, rng, warm_start)
+
+
+def _optimize(
+    q0: np.ndarray,
+    qT: np.ndarray,
+    v_max: np.ndarray,
+    a_max: np.ndarray,
+    violations: Violations,
+    opts: VPSTOOptions,
+    rng: np.random.Generator | None,
+    warm_start: np.ndarray | Trajectory | None,
+) -> VPSTOResult:
     import cma
 
-    opts = options if options is not None else VPSTOOptions()
     q0 = _vector(q0, None, "q0")
     nq = q0.shape[0]
     qT = _vector(qT, nq, "qT")
