@@ -66,6 +66,7 @@ from celltool.errors import UsageError
 from celltool.motion.trajectory import SplineTrajectory, Trajectory
 
 T_FLOOR = 1e-3  #: the shortest duration VP-STO returns [s] (a move of (nearly) zero length)
+VPSTO_VERSION = "1"  #: bumped whenever the optimizer's output for given inputs changes (part of cache keys)
 
 Violations = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 """``violations(Q, Qd, Qdd) -> (B,) bool``: True where a configuration is invalid. Q, Qd, Qdd are (B, nq)
