@@ -64,13 +64,13 @@ class IKOptions(Options):
         dedup_tol: two solutions are one when every joint differs by less than this (mod 2 pi) [rad].
     """
 
-    n_seeds: int = Field(48, ge=1, le=100_000)
-    max_iter: int = Field(100, ge=1, le=100_000)
-    tol: float = Field(1e-4, gt=0.0, le=1e-1)
-    damping: float = Field(1e-6, ge=0.0)
-    max_step: float = Field(1.0, gt=0.0)
-    patience: int = Field(20, ge=0)
-    dedup_tol: float = Field(1e-3, gt=0.0, lt=np.pi)
+    n_seeds: int = Field(default=48, ge=1, le=100_000)
+    max_iter: int = Field(default=100, ge=1, le=100_000)
+    tol: float = Field(default=1e-4, gt=0.0, le=1e-1)
+    damping: float = Field(default=1e-6, ge=0.0)
+    max_step: float = Field(default=1.0, gt=0.0)
+    patience: int = Field(default=20, ge=0)
+    dedup_tol: float = Field(default=1e-3, gt=0.0, lt=np.pi)
 
 
 @dataclass(frozen=True)

@@ -100,19 +100,19 @@ class VPSTOOptions(Options):
             count alone. It changes speed, never results.
     """
 
-    n_via: int = Field(5, ge=2, le=64)
-    n_eval: int = Field(100, ge=2, le=100_000)
-    pop_size: int = Field(25, ge=2, le=10_000)
-    max_iter: int = Field(1000, ge=1)
-    sigma_init: float = Field(0.5, gt=0.0)
-    tolfun: float = Field(1e-6, ge=0.0)
-    tolfunhist: float = Field(1e-4, ge=0.0)
+    n_via: int = Field(default=5, ge=2, le=64)
+    n_eval: int = Field(default=100, ge=2, le=100_000)
+    pop_size: int = Field(default=25, ge=2, le=10_000)
+    max_iter: int = Field(default=1000, ge=1)
+    sigma_init: float = Field(default=0.5, gt=0.0)
+    tolfun: float = Field(default=1e-6, ge=0.0)
+    tolfunhist: float = Field(default=1e-4, ge=0.0)
     cma_active: bool = True
     stop_at_first_feasible: bool = False
-    dense_factor: int = Field(10, ge=1, le=1000)
-    dense_every: int = Field(10, ge=1)
-    violation_weight: float = Field(100.0, gt=0.0)
-    blas_threads: int | None = Field(1, ge=1)
+    dense_factor: int = Field(default=10, ge=1, le=1000)
+    dense_every: int = Field(default=10, ge=1)
+    violation_weight: float = Field(default=100.0, gt=0.0)
+    blas_threads: int | None = Field(default=1, ge=1)
 
     @model_validator(mode="after")
     def _enough_points(self) -> VPSTOOptions:
@@ -513,7 +513,7 @@ def blas_thread_limit(n: int | None) -> Iterator[None]:
     runs (BLAS has one thread pool per process).
     """
     lib = _numpy_openblas() if n is not None else None
-    if lib is None:
+    if lib is None or n is None:
         yield
         return
     get, put = lib
@@ -668,6 +668,7 @@ def _optimize(
                 break
     track.verify(None)
 
+    W_out: np.ndarray | None
     if track.feas_W is not None:
         T_out, W_out, n_c_out, cost_out = track.feas_T, track.feas_W, 0, track.feas_T
     else:
