@@ -19,7 +19,9 @@ scaled down when a joint would move by more than ``max_step`` radians, then wrap
 Success. A row is a solution when ``||e||_2 < tol`` (default 1e-4): the TCP position is then within
 0.1 mm and the orientation within 1e-4 rad (0.006 degrees) of the desired pose. Rows keep iterating
 (quadratic convergence: one or two more steps) until ``||e||_2 < tol * 1e-4``, so that solutions close
-to a singular configuration still agree in joint space and merge. Every returned solution
+to a singular configuration still agree in joint space and merge. A seed whose error has not fallen by
+10 % within ``patience`` iterations is given up (it is heading for a solution family the pose does not
+have, where DLS settles at a least-squares residual). Every returned solution
 is re-verified by forward kinematics against the same tolerance. The full 6D error is used for every
 robot: a 5-axis robot can reach only some orientations of a position, so a pose it cannot reach exactly
 yields no solution (an empty result), never an approximate one.
