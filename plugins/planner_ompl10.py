@@ -33,6 +33,7 @@ class OMPL10Options(Options):
         retime: TOPP-RA settings (nested: ``-o retime.gridpoints=300``).
         sort: the SortDistance metric: ``euclidean`` (the default) or ``min-time``.
         max_candidates: try at most this many candidates per segment (None: all, as in the paper).
+        max_nodes: use at most this many IK nodes per task pose (None: all).
     """
 
     ik: IKOptions | None = None
@@ -40,6 +41,7 @@ class OMPL10Options(Options):
     retime: RetimeOptions = RetimeOptions()
     sort: Literal["euclidean", "min-time"] = "euclidean"
     max_candidates: int | None = Field(None, ge=1)
+    max_nodes: int | None = Field(None, ge=1)
 
 
 class OMPL10Planner:
@@ -87,7 +89,12 @@ class OMPL10Planner:
             return ev if ev.valid else None
 
         result = plan_greedy(
-            ctx, connect, ik_options=options.ik, sort=options.sort, max_candidates=options.max_candidates
+            ctx,
+            connect,
+            ik_options=options.ik,
+            sort=options.sort,
+            max_candidates=options.max_candidates,
+            max_nodes=options.max_nodes,
         )
         result.stats["planner"] = self.name
         result.stats["ait_iterations"] = ait_iterations

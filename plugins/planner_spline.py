@@ -42,6 +42,7 @@ class SplineOptions(Options):
         stage2: VP-STO settings of the optimizing run (nested: ``-o stage2.max_iter=300``).
         sort: the SortDistance metric: ``euclidean`` (the default) or ``min-time``.
         max_candidates: try at most this many candidates per segment (None: all, as in the paper).
+        max_nodes: use at most this many IK nodes per task pose (None: all).
     """
 
     ik: IKOptions | None = None
@@ -49,6 +50,7 @@ class SplineOptions(Options):
     stage2: VPSTOOptions = STAGE2
     sort: Literal["euclidean", "min-time"] = "euclidean"
     max_candidates: int | None = Field(None, ge=1)
+    max_nodes: int | None = Field(None, ge=1)
 
 
 class SplinePlanner:
@@ -93,7 +95,12 @@ class SplinePlanner:
             return first
 
         result = plan_greedy(
-            ctx, connect, ik_options=options.ik, sort=options.sort, max_candidates=options.max_candidates
+            ctx,
+            connect,
+            ik_options=options.ik,
+            sort=options.sort,
+            max_candidates=options.max_candidates,
+            max_nodes=options.max_nodes,
         )
         result.stats["planner"] = self.name
         return result

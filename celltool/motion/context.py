@@ -141,6 +141,26 @@ def dedupe_wrapped(Q: np.ndarray, tol: float = 1e-3) -> np.ndarray:
     return Q[keep]
 
 
+def static_violations(checker: Any, Q: np.ndarray) -> np.ndarray:
+    """Which configurations collide, leave their limits or need more than ``tau_max`` at rest.
+
+    Args:
+        checker: a :class:`celltool.motion.check.BatchChecker` (its payload counts for the torques).
+        Q: (B, nq) configurations [rad].
+
+    Returns:
+        (B,) bool.
+    """
+    Q = np.atleast_2d(np.asarray(Q, dtype=float))
+    n = Q.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    # The batched torque call is made with at least two rows (a single column comes back flattened).
+    Qb = Q if n > 1 else np.repeat(Q, 2, axis=0)
+    zero = np.zeros_like(Qb)
+    return np.asarray(checker.violations(Qb, zero, zero), dtype=bool)[:n]
+
+
 class PlanContext:
     """Cached IK sets, checkers and edge evaluations for one motion problem.
 
@@ -293,10 +313,9 @@ class PlanContext:
             Q = dedupe_wrapped(wrap(Q))
             raw = Q.shape[0]
             if Q.shape[0]:
-                zero = np.zeros_like(Q)
                 bad = np.zeros(Q.shape[0], dtype=bool)
                 for k in self.adjacent_segments(i):
-                    bad |= np.asarray(self.checker(k).violations(Q, zero, zero), dtype=bool)
+                    bad |= static_violations(self.checker(k), Q)
                 Q = Q[~bad]
             return {"nodes": Q, "raw": raw}
 

@@ -531,6 +531,7 @@ def plan_greedy(
     ik_options: Any = None,
     sort: str = "euclidean",
     max_candidates: int | None = None,
+    max_nodes: int | None = None,
 ) -> Any:
     """The greedy motion of the spline and OMPL-10 variants (the paper's Algorithm 2).
 
@@ -547,6 +548,8 @@ def plan_greedy(
         ik_options: :class:`celltool.motion.ik.IKOptions`, or None for the context's.
         sort: ``"euclidean"`` or ``"min-time"``.
         max_candidates: try at most this many candidates per segment (None: all, as in the paper).
+        max_nodes: use at most this many IK nodes per task pose, the first in the solver's order (None:
+            all), as :func:`plan_ik_graph` does.
 
     Returns:
         A :class:`celltool.api.MotionResult`; stats: ``candidates`` (per segment, the number available),
@@ -563,7 +566,12 @@ def plan_greedy(
     stats: dict[str, Any] = {"candidates": [], "tried": [], "sort": sort}
     if scene.n_poses < 2:
         return context.no_solution("a motion needs at least two task poses", stats)
-    Q0 = context.ik(0, ik_options)
+
+    def nodes(i: int) -> np.ndarray:
+        Q = context.ik(i, ik_options)
+        return Q if max_nodes is None else Q[: int(max_nodes)]
+
+    Q0 = nodes(0)
     if Q0.shape[0] == 0:
         return context.no_solution(f"no valid IK solution for task pose {scene.poses[0].name}", stats)
     start = Q0[int(np.argmin(np.linalg.norm(Q0, axis=1)))].copy()
@@ -572,7 +580,7 @@ def plan_greedy(
     unreachable: list[str] = []
 
     def candidates(k: int) -> list[np.ndarray]:
-        Qn = context.ik(k + 1, ik_options)
+        Qn = nodes(k + 1)
         if Qn.shape[0] == 0:
             unreachable.append(scene.poses[k + 1].name)
             stats["candidates"].append(0)

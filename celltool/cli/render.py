@@ -1,0 +1,125 @@
+"""``celltool render``: the motion of a result file as an animated GIF (offscreen MuJoCo).
+
+The robot is rebuilt from the robot description stored in the file (the modules of a composition, or the
+URDF text), the scene from the stored scene; the carried box is drawn at the TCP on the segments that
+carry it. Set ``MUJOCO_GL=egl`` (or ``osmesa``) on a machine without a display.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+
+from celltool.cli.common import get_state, info
+from celltool.errors import ResultFileError, UsageError
+
+
+def robot_from_description(description: dict[str, Any]) -> Any:
+    """Rebuild a :class:`celltool.robot.model.RobotModel` from its stored description.
+
+    Args:
+        description: ``RobotModel.description``: ``{"kind": "composition", "composition", "modules"}`` or
+            ``{"kind": "urdf", "urdf", "tcp_frame", "endless", "acceleration"}``.
+
+    Raises:
+        ResultFileError: the description is incomplete or cannot be built.
+    """
+    from celltool.errors import CelltoolError
+    from celltool.robot import build_robot, load_urdf_robot
+    from celltool.robot.composition import Composition
+    from celltool.robot.modules import ModuleLibrary
+
+    kind = description.get("kind")
+    try:
+        with tempfile.TemporaryDirectory(prefix="celltool-render-") as tmp:
+            if kind == "composition":
+                modules = description.get("modules")
+                text = description.get("composition")
+                if not isinstance(modules, dict) or not isinstance(text, str):
+                    raise ResultFileError("the stored robot description lacks its composition or modules")
+                lib_file = Path(tmp) / "modules.json"
+                lib_file.write_text(json.dumps({"modules": list(modules.values())}), encoding="utf-8")
+                library = ModuleLibrary.load(lib_file)
+                robot = build_robot(Composition.parse(text, library), library)
+            elif kind == "urdf":
+                urdf = description.get("urdf")
+                if not isinstance(urdf, str):
+                    raise ResultFileError("the stored robot description lacks its URDF text")
+                path = Path(tmp) / "robot.urdf"
+                path.write_text(urdf, encoding="utf-8")
+                robot = load_urdf_robot(
+                    path,
+                    endless=bool(description.get("endless", False)),
+                    tcp_frame=description.get("tcp_frame"),
+                    acceleration=description.get("acceleration"),
+                )
+            else:
+                raise ResultFileError(f"unknown stored robot kind {kind!r}")
+    except ResultFileError:
+        raise
+    except CelltoolError as exc:
+        raise ResultFileError(f"cannot rebuild the stored robot: {exc.message}") from None
+    return robot
+
+
+def carried_per_sample(scene: Any, n_samples: int, segment_start: np.ndarray) -> list[int | None]:
+    """The box carried at each trajectory sample (None when the gripper is empty).
+
+    Args:
+        scene: the :class:`celltool.scene.Scene`.
+        n_samples: number of samples.
+        segment_start: (n_seg,) index of the first sample of every segment.
+    """
+    idx = np.arange(n_samples)
+    seg = np.clip(np.searchsorted(np.asarray(segment_start), idx, side="right") - 1, 0, scene.n_segments - 1)
+    return [scene.carried_box(int(k)) for k in seg]
+
+
+def render_command(
+    ctx: typer.Context,
+    path: Path = typer.Argument(..., help="A result file written by 'celltool plan --out'."),
+    out: Path = typer.Option(..., "--out", "-o", help="The GIF file to write."),
+    plan: int = typer.Option(0, "--plan", help="Index of the plan in the file."),
+    fps: float = typer.Option(20.0, "--fps", help="Frames per second."),
+    width: int = typer.Option(480, "--width", help="Picture width [pixels]."),
+    height: int = typer.Option(360, "--height", help="Picture height [pixels]."),
+) -> None:
+    """Render the motion of a result file as an animated GIF."""
+    from celltool.render import render_motion, save_gif
+    from celltool.results import read_results
+    from celltool.scene import Scene
+
+    state = get_state(ctx)
+    if fps <= 0 or width < 16 or height < 16:
+        raise UsageError("--fps must be positive and --width/--height at least 16 pixels")
+    rf = read_results(path)
+    if not rf.plans:
+        raise ResultFileError(f"{path} holds no complete plan")
+    if not 0 <= plan < len(rf.plans):
+        raise UsageError(f"--plan {plan} is out of range: {path} holds {len(rf.plans)} plan(s)")
+    record = rf.plans[plan]
+    if not record.has_trajectory:
+        raise ResultFileError(f"plan {record.name} of {path} has no trajectory (status: {record.status})")
+    if "scene" not in rf.inputs or "robot" not in rf.inputs:
+        raise ResultFileError(f"{path} lacks the stored scene or robot")
+    try:
+        scene = Scene.from_dict(rf.inputs["scene"], source=str(path))
+    except Exception as exc:  # a SceneError or a malformed dict
+        raise ResultFileError(f"the stored scene of {path} is invalid: {exc}") from None
+    robot = robot_from_description(rf.inputs["robot"])
+    if robot.nq != record.q.shape[1]:
+        raise ResultFileError(f"the stored robot has {robot.nq} joints, the trajectory {record.q.shape[1]}")
+    carried = carried_per_sample(scene, len(record.t), record.segment_start)
+    frames = render_motion(scene, robot, record.t, record.q, carried, fps=fps, width=width, height=height)
+    save_gif(frames, out, fps=fps)
+    info(state, f"wrote {out} ({len(frames)} frames, {record.t[-1]:.2f} s of motion)")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``celltool render`` to the application."""
+    app.command("render")(render_command)

@@ -1,0 +1,175 @@
+"""``celltool plan``, ``show`` and ``render`` through the real command line boundary."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import h5py
+import numpy as np
+import pytest
+from celltool_plugins.planner_spline import SplinePlanner
+
+from celltool.cli.plan import parse_overrides, parse_value, planner_options
+from celltool.errors import ExitCode, OptionsError
+from celltool.results import read_results
+from celltool.scene import build_task_poses, resolve_scene
+
+#: Reduced spline settings (see docs/planners.md) so one plan takes a few seconds.
+QUICK = [
+    "-o", "ik.n_seeds=16",
+    "-o", "max_nodes=3",
+    "-o", "stage1.n_eval=30",
+    "-o", "stage1.pop_size=12",
+    "-o", "stage1.max_iter=15",
+    "-o", "stage2.n_eval=30",
+    "-o", "stage2.pop_size=12",
+    "-o", "stage2.max_iter=20",
+]  # fmt: skip
+SCENE = ["--scenario", "palletization:simple", "--seed", "3", "--boxes", "1"]
+
+
+def test_parse_value_reads_json_or_keeps_the_string() -> None:
+    assert parse_value("3") == 3
+    assert parse_value("0.5") == 0.5
+    assert parse_value("true") is True
+    assert parse_value("null") is None
+    assert parse_value("[1, 2]") == [1, 2]
+    assert parse_value("min-time") == "min-time"
+
+
+def test_overrides_nest_dotted_keys_and_keep_nested_defaults() -> None:
+    over = parse_overrides(["stage2.max_iter=300", "sort=min-time"], SplinePlanner.Options, "spline")
+    assert over == {"stage2": {"max_iter": 300}, "sort": "min-time"}
+    opts = planner_options(SplinePlanner, ["stage2.max_iter=300", "ik.n_seeds=8"])
+    assert opts.stage2.max_iter == 300
+    # The other stage-2 values keep the planner's defaults, not VP-STO's generic ones.
+    assert opts.stage2.pop_size == SplinePlanner.Options().stage2.pop_size
+    assert opts.stage1 == SplinePlanner.Options().stage1
+    assert opts.ik.n_seeds == 8
+    with pytest.raises(OptionsError, match=r"unknown option 'stage2.bogus'.*stage2.max_iter"):
+        parse_overrides(["stage2.bogus=1"], SplinePlanner.Options, "spline")
+    with pytest.raises(OptionsError, match=r"unknown option 'bogus'.*stage1"):
+        parse_overrides(["bogus=1"], SplinePlanner.Options, "spline")
+    with pytest.raises(OptionsError, match="KEY=VALUE"):
+        parse_overrides(["max_nodes"], SplinePlanner.Options, "spline")
+    with pytest.raises(OptionsError, match="max_nodes"):
+        planner_options(SplinePlanner, ["max_nodes=0"])
+
+
+def test_plan_json_out_show_and_a_cached_repeat(run_cli, tmp_path) -> None:
+    out = tmp_path / "run.h5"
+    first = run_cli(["plan", *SCENE, "--planner", "spline", *QUICK, "--out", str(out), "--json"])
+    assert first.code == 0, first.err
+    data = json.loads(first.out)
+    for key in ("status", "cost", "segments", "wall_time_s", "cache", "out", "stats"):
+        assert key in data
+    assert data["status"] == "ok"
+    assert len(data["segments"]) == 1
+    assert data["cost"] == pytest.approx(sum(data["segments"]), rel=1e-12)
+    assert data["cache"]["misses"] > 0 and data["out"] == str(out)
+
+    rf = read_results(out)
+    assert rf.inputs["scene"]["boxes"] and rf.inputs["robot"]["kind"] == "composition"
+    (rec,) = rf.plans
+    assert rec.planner == "spline" and rec.status == "ok"
+    assert rec.options["stage2"]["max_iter"] == 20 and rec.options["max_nodes"] == 3
+    assert rec.cost == pytest.approx(data["cost"], rel=1e-12)
+    # Uniform samples, the segment boundaries and the end included, consistent with the segments.
+    assert rec.t[0] == 0.0 and rec.t[-1] == pytest.approx(rec.cost, rel=1e-12)
+    assert np.all(np.diff(rec.t) > 0) and np.max(np.diff(rec.t)) <= 0.01 + 1e-12
+    assert rec.q.shape == rec.qd.shape == rec.qdd.shape == (len(rec.t), 6)
+    np.testing.assert_allclose(rec.q[0], rec.waypoints[0], atol=1e-9)
+    np.testing.assert_allclose(rec.q[-1], rec.waypoints[-1], atol=1e-6)
+    # Velocities are the derivative of the positions.
+    dq = np.gradient(rec.q, rec.t, axis=0)
+    assert np.max(np.abs(dq[1:-1] - rec.qd[1:-1])) < 0.05
+
+    again = run_cli(["plan", *SCENE, "--planner", "spline", *QUICK, "--json"])
+    assert again.code == 0, again.err
+    data2 = json.loads(again.out)
+    assert data2["cache"]["hits"] > 0 and data2["cache"]["misses"] == 0
+    assert data2["cost"] == data["cost"] and data2["segments"] == data["segments"]
+
+    shown = run_cli(["show", str(out)])
+    assert shown.code == 0, shown.err
+    assert "spline" in shown.out and "ok" in shown.out and f"{data['cost']:.4f}" in shown.out
+    shown_json = json.loads(run_cli(["show", str(out), "--json"]).out)
+    assert shown_json["plans"][0]["segments"] == data["segments"]
+    assert shown_json["scene"]["boxes"] == 1
+
+    table = run_cli(["plan", *SCENE, "--planner", "spline", *QUICK])
+    assert table.code == 0
+    assert "pick 1" in table.out and "place 1" in table.out and "total cost" in table.out
+    assert "0 misses" in table.out  # served from the cache again
+
+    # The file is never overwritten by accident.
+    clash = run_cli(["plan", *SCENE, "--planner", "spline", *QUICK, "--out", str(out)])
+    assert clash.code == ExitCode.USAGE and "exists" in clash.err and len(clash.err_lines) == 1
+
+
+def test_render_writes_a_gif(run_cli, tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    out = tmp_path / "run.h5"
+    assert run_cli(["plan", *SCENE, "--planner", "spline", *QUICK, "--out", str(out)]).code == 0
+    gif = tmp_path / "motion.gif"
+    res = run_cli(["render", str(out), "-o", str(gif), "--fps", "4", "--width", "64", "--height", "48"])
+    assert res.code == 0, res.err
+    from PIL import Image
+
+    with Image.open(gif) as im:
+        assert im.size == (64, 48)
+        assert im.n_frames >= 2
+
+
+def test_an_unreachable_pose_exits_with_no_solution(run_cli, tmp_path) -> None:
+    scene = resolve_scene("palletization:simple", seed=3, boxes=1)
+    box = scene.boxes[0]
+    place = np.array(box.place_pose)
+    place[0, 3] += 5.0  # 5 m further out: beyond the reach of the arm
+    boxes = [dataclasses.replace(box, place_pose=place)]
+    poses = build_task_poses(boxes, scene.clearance)
+    path = tmp_path / "far.json"
+    dataclasses.replace(scene, boxes=boxes, poses=poses).save(path)
+    out = tmp_path / "far.h5"
+    res = run_cli(
+        ["plan", "--scene", str(path), "--planner", "astar", "-o", "max_nodes=2", "--out", str(out), "--json"]
+    )
+    assert res.code == ExitCode.NO_SOLUTION == 3
+    data = json.loads(res.out)
+    assert data["status"] == "no solution" and data["cost"] is None and data["segments"] == []
+    assert "place 1" in data["message"]
+    (rec,) = read_results(out).plans
+    assert rec.status == "no solution" and math.isinf(rec.cost) and not rec.has_trajectory
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "needle"),
+    [
+        (["plan", *SCENE, "--planner", "nope"], ExitCode.USAGE, "nope"),
+        (["plan", *SCENE, "-o", "bogus=1"], ExitCode.USAGE, "known:"),
+        (["plan", *SCENE, "-o", "stage2.bogus=1"], ExitCode.USAGE, "stage2.max_iter"),
+        (["plan", *SCENE, "--planner", "astar", "-o", "heuristic=fast"], ExitCode.USAGE, "heuristic"),
+        (["plan", "--scenario", "palletization:simple"], ExitCode.USAGE, "--seed"),
+        (["plan", "--scene", "missing.json"], ExitCode.INPUT, "missing.json"),
+    ],
+)
+def test_bad_input_is_one_line_and_an_exit_code(run_cli, args, code, needle) -> None:
+    res = run_cli(args)
+    assert res.code == code, res.err
+    assert len(res.err_lines) == 1 and needle in res.err
+    assert "Traceback" not in res.err
+
+
+def test_show_and_render_reject_bad_files(run_cli, tmp_path) -> None:
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not an hdf5 file")
+    for args in (["show", str(junk)], ["render", str(junk), "-o", str(tmp_path / "x.gif")]):
+        res = run_cli(args)
+        assert res.code == ExitCode.RESULTS and len(res.err_lines) == 1 and "junk.h5" in res.err
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f.attrs["format"] = "something-else"
+    res = run_cli(["show", str(foreign)])
+    assert res.code == ExitCode.RESULTS and "not a celltool result file" in res.err
