@@ -30,7 +30,7 @@ from celltool.errors import ExitCode, OptionsError, UsageError
 
 #: The embedded default scene, its seed and the default planner.
 DEFAULT_SCENARIO = "palletization:complex"
-DEFAULT_SEED = 2
+DEFAULT_SEED = 5
 DEFAULT_PLANNER = "spline"
 #: The seed of the planners when neither ``--seed`` nor a generated scene gives one.
 DEFAULT_PLAN_SEED = 0
@@ -187,7 +187,7 @@ def plan_command(
     seed: int | None = typer.Option(
         None,
         "--seed",
-        help="Seed of the scenario and of the planner (default: 2 for the embedded scene, else 0).",
+        help="Seed of the scenario and of the planner (default: 5 for the embedded scene, else 0).",
     ),
     boxes: int | None = typer.Option(None, "--boxes", help="Number of boxes of a generated scene."),
     composition: str | None = typer.Option(
