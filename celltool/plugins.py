@@ -73,25 +73,6 @@ _REGISTER_HOOKS = {
     "scenario": "celltool_register_scenarios",
 }
 
-# --- the one place that tolerates modules still being written -----------------------------------
-
-#: While built-in plugins (DEFAULT_PLUGINS) and command modules (celltool.cli.main.COMMAND_MODULES)
-#: are being developed, one that does not exist yet is skipped quietly. Set to False once every
-#: listed module exists, so that a missing one is an error.
-TOLERATE_MISSING_MODULES = True
-
-
-def is_missing_module(exc: BaseException, module: str) -> bool:
-    """True when ``exc`` says exactly ``module`` does not exist and such modules are tolerated.
-
-    A module that exists but fails to import (a missing dependency, a syntax error) is never
-    tolerated: only a ``ModuleNotFoundError`` naming ``module`` itself.
-    """
-    return TOLERATE_MISSING_MODULES and isinstance(exc, ModuleNotFoundError) and exc.name == module
-
-
-# -------------------------------------------------------------------------------------------------
-
 
 class PluginLoadWarning(UserWarning):
     """A plugin failed to import and was skipped."""
@@ -397,8 +378,7 @@ class PluginManager(pluggy.PluginManager):
         """Import and register the built-in plugin modules.
 
         A built-in that fails to import is reported like a third-party one (a PluginLoadWarning and
-        an entry in ``failures``); one that does not exist at all is skipped quietly while
-        :data:`TOLERATE_MISSING_MODULES` is set.
+        an entry in ``failures``), so the commands that do not need it keep working.
         """
         for module in modules:
             name = module.rsplit(".", 1)[-1]
@@ -407,8 +387,7 @@ class PluginManager(pluggy.PluginManager):
             try:
                 plugin = importlib.import_module(module)
             except Exception as exc:
-                if not is_missing_module(exc, module):
-                    self._record_failure(name, "builtin", exc)
+                self._record_failure(name, "builtin", exc)
                 continue
             self.add_plugin(plugin, name, origin="builtin")
 

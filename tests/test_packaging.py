@@ -185,8 +185,6 @@ def test_installed_example_plugin_is_found_and_usable(installed_example, tmp_pat
     )
     assert ("planner", "straight-line") not in {(r["kind"], r["name"]) for r in json.loads(blocked.stdout)}
 
-    if not (ROOT / "celltool" / "cli" / "plan.py").exists():
-        pytest.skip("the plan command is not there yet (celltool/cli/plan.py)")
     out = tmp_path / "run.h5"
     planned = subprocess.run(
         [

@@ -15,7 +15,7 @@ import pytest
 import celltool
 from celltool import Options, hookimpl
 from celltool.errors import ExitCode, PluginError, UnknownComponentError
-from celltool.plugins import DEFAULT_PLUGINS, PluginLoadWarning, get_plugin_manager, is_missing_module
+from celltool.plugins import DEFAULT_PLUGINS, PluginLoadWarning, get_plugin_manager
 
 
 def planner_class(name: str, version: str = "1.0") -> type:
@@ -113,11 +113,7 @@ def test_builtins_register_with_builtin_origin():
         assert pm.get_component(component.kind, component.name) is component.cls
 
 
-def test_missing_builtin_is_skipped_quietly_and_a_failing_one_reported(tmp_path, monkeypatch):
-    pm = get_plugin_manager(
-        entry_points=False, load=[], disable=[], builtins=("celltool_plugins.not_written_yet",)
-    )
-    assert pm.plugin_infos() == []
+def test_failing_builtin_is_reported_and_the_rest_keeps_working(tmp_path, monkeypatch):
     (tmp_path / "needs_missing_dep.py").write_text("import a_dependency_that_is_not_installed\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     with pytest.warns(
@@ -125,10 +121,10 @@ def test_missing_builtin_is_skipped_quietly_and_a_failing_one_reported(tmp_path,
     ):
         pm = get_plugin_manager(entry_points=False, load=[], disable=[], builtins=("needs_missing_dep",))
     assert [f.name for f in pm.failures] == ["needs_missing_dep"]
-    # only a ModuleNotFoundError naming exactly the listed module is tolerated
-    exc = ModuleNotFoundError("No module named 'x'", name="x")
-    assert is_missing_module(exc, "x") and not is_missing_module(exc, "y")
-    assert not is_missing_module(ImportError("x"), "x")
+    # a listed built-in that does not exist at all is a failure too, never skipped quietly
+    with pytest.warns(PluginLoadWarning, match=r"'no_such_plugin' \(builtin\) failed to load"):
+        pm = get_plugin_manager(entry_points=False, load=[], disable=[], builtins=("no_such_plugin",))
+    assert [f.name for f in pm.failures] == ["no_such_plugin"]
 
 
 def test_misspelled_hook_fails_loudly(make_pm):

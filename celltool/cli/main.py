@@ -38,7 +38,6 @@ except ImportError:  # pragma: no cover - older typer on top of click
 from celltool import __version__
 from celltool.cli.common import AppState, get_pm
 from celltool.errors import CelltoolError, ExitCode, UsageError
-from celltool.plugins import is_missing_module
 
 #: Command modules under ``celltool.cli``; each defines ``register(app: typer.Typer) -> None``.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -127,13 +126,7 @@ def build_app() -> typer.Typer:
     )
     application.callback()(_root)
     for name in COMMAND_MODULES:
-        module_name = f"celltool.cli.{name}"
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if is_missing_module(exc, module_name):
-                continue
-            raise
+        module = importlib.import_module(f"celltool.cli.{name}")
         module.register(application)
     get_pm().register_commands(application)
     return application
