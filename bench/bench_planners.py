@@ -4,8 +4,9 @@ Prints, for each planner, the wall time, the nodes visited and edges evaluated (
 VP-STO runs and AIT* + TOPP-RA connections computed, and the cost; then the near-optimal planner with
 and without way pruning (wall time, VP-STO runs, cost: the costs must be equal).
 
-Every run gets a fresh plan context without a disk cache, so every number is computed. The graph
-planners use reduced settings (``--max-nodes`` IK nodes per pose, a small VP-STO) because the full
+Every run gets a fresh plan context without a disk cache, so every number is computed. All planners
+work on the same IK nodes (at most ``--max-nodes`` per pose); the graph planners use a small VP-STO
+because the full
 near-optimal planner takes hours; the greedy planners use their defaults unless ``--quick`` (OMPL-10
 tries at most 8 candidates per segment).
 
@@ -85,20 +86,23 @@ def main() -> None:
                 n_via=4, n_eval=30, pop_size=12, max_iter=15, sigma_init=10.0, stop_at_first_feasible=True
             ),
             stage2=VPSTOOptions(n_via=4, n_eval=30, pop_size=12, max_iter=40, sigma_init=0.5),
+            max_nodes=args.max_nodes,
         )
-        ompl = OMPL10Options(ik=ik, ait=AITOptions(time_limit=2.0), max_candidates=4)
+        ompl = OMPL10Options(
+            ik=ik, ait=AITOptions(time_limit=2.0), max_candidates=4, max_nodes=args.max_nodes
+        )
     else:
-        spline = SplineOptions(ik=ik)
+        spline = SplineOptions(ik=ik, max_nodes=args.max_nodes)
         # The paper's 10 s per AIT* query, but at most 8 candidates per segment (a failing candidate
         # costs the full 10 s).
-        ompl = OMPL10Options(ik=ik, max_candidates=8)
+        ompl = OMPL10Options(ik=ik, max_candidates=8, max_nodes=args.max_nodes)
 
     print(
         f"scene {scene.name} ({len(scene.boxes)} boxes, {scene.n_segments} segments), robot {robot.name} "
         f"(nq {robot.nq}), seed {args.seed}"
     )
     print(
-        f"graph planners: max_nodes {args.max_nodes}, VP-STO n_via {vp.n_via} n_eval {vp.n_eval} "
+        f"all planners: max_nodes {args.max_nodes}; graph planners: VP-STO n_via {vp.n_via} n_eval {vp.n_eval} "
         f"pop {vp.pop_size} max_iter {vp.max_iter}; greedy planners: {'quick' if args.quick else 'default'} settings"
     )
     print(

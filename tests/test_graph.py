@@ -191,3 +191,79 @@ def test_greedy_search_takes_first_connecting_candidate() -> None:
     assert [s.tried for s in steps] == [2, 3, 4]
     steps, ok = greedy_search(2, lambda k: [1, 2], lambda k, c: None, lambda *a: None)
     assert not ok and steps[-1].candidate == -1 and steps[-1].tried == 2
+
+
+class _FakeContext:
+    """A plan context over a 1-joint robot with synthetic edge costs (for plan_ik_graph)."""
+
+    def __init__(self, layers, reject=()):
+        from types import SimpleNamespace
+
+        self.layers = [np.asarray(layer, dtype=float).reshape(-1, 1) for layer in layers]
+        self.robot = SimpleNamespace(
+            q_lower=np.array([-np.inf]),
+            q_upper=np.array([np.inf]),
+            v_max=np.array([1.0]),
+            a_max=np.array([np.inf]),
+        )
+        self.scene = SimpleNamespace(
+            n_poses=len(layers), poses=[SimpleNamespace(name=f"pose {i}") for i in range(len(layers))]
+        )
+        self.endless = np.array([True])
+        self.reject = {(k, round(float(q), 6)) for k, q in reject}
+        self.runs = 0
+        self.accepted: list = []
+
+    def ik(self, i, options=None):
+        return self.layers[i]
+
+    def vpsto_edge(self, k, qs, q_end, options, *, stage, planner):
+        from celltool.motion.context import EdgeEvaluation
+
+        self.runs += 1
+        # Duration: the exact bound |dq| / v plus a deterministic, way-dependent surcharge.
+        d = abs(float(q_end[0] - qs[0]))
+        T = d + 0.1 + 0.05 * np.sin(3.0 * float(q_end[0]))
+        return EdgeEvaluation(T=T, cost=T, n_c=0, valid=True, trajectory=("way", k, float(q_end[0])))
+
+    def accept(self, k, ev):
+        key = (k, round(ev.trajectory[2], 6))
+        if key in self.reject:
+            ev.valid = False
+            ev.T = math.inf
+            return False
+        self.accepted.append(key)
+        return True
+
+    def result(self, segments, start, stats):
+        return {"segments": [(ev.T, ev.trajectory) for ev, _ in segments], "start": start, "stats": stats}
+
+    def no_solution(self, message, stats):
+        return {"message": message, "stats": stats}
+
+
+def test_plan_ik_graph_prunes_neutrally_and_repairs_rejected_ways() -> None:
+    from celltool.motion.graph import plan_ik_graph
+
+    layers = [[0.0, 2.0], [1.0, -2.5, 3.0], [0.5, -1.0]]
+    full = _FakeContext(layers)
+    ref = plan_ik_graph(full, vpsto_options=None, prune_ways=False)
+    pruned_ctx = _FakeContext(layers)
+    pruned = plan_ik_graph(pruned_ctx, vpsto_options=None, prune_ways=True)
+    assert pruned["segments"] == ref["segments"] and pruned["stats"]["path"] == ref["stats"]["path"]
+    assert pruned_ctx.runs < full.runs and pruned["stats"]["pruned_ways"] > 0
+    # Reject the first chosen way: the search runs again and avoids it.
+    first = ref["segments"][0][1]
+    bad = _FakeContext(layers, reject=[(first[1], first[2])])
+    repaired = plan_ik_graph(bad, vpsto_options=None, prune_ways=True)
+    assert repaired["stats"]["rejected_ways"] >= 1 and repaired["stats"]["searches"] >= 2
+    assert all(seg[1] != first for seg in repaired["segments"])
+    total = sum(T for T, _ in repaired["segments"])
+    assert total >= sum(T for T, _ in ref["segments"])
+    # A* with either heuristic gives the same path.
+    for h in ("velocity", "min-time"):
+        astar = plan_ik_graph(_FakeContext(layers), vpsto_options=None, heuristic=h)
+        assert astar["segments"] == ref["segments"]
+    # An empty layer is no solution, naming the pose.
+    none = plan_ik_graph(_FakeContext([[0.0], [], [1.0]]), vpsto_options=None)
+    assert "pose 1" in none["message"]

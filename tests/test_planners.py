@@ -108,6 +108,9 @@ def test_astar_reaches_the_near_optimal_cost_with_no_more_edges(runs) -> None:
 
 def test_greedy_variants_are_not_better_than_near_optimal(runs) -> None:
     ref, _ = runs["results"]["near-optimal"]
+    assert runs["results"]["spline"][0].ok
+    if runs["robot"].nq == 5:  # AIT* connects the 5-axis arm within a few iterations here
+        assert runs["results"]["ompl10"][0].ok
     for name in ("spline", "ompl10"):
         res, _ = runs["results"][name]
         if res.ok:

@@ -433,6 +433,7 @@ def plan_ik_graph(
     chosen: dict[tuple[int, int, int], _ChosenEdge] = {}
     seen_edges: set[tuple[int, int, int]] = set()
     seen_ways: set[tuple[int, int, int, int]] = set()
+    rejected_ways: set[tuple[int, int, int, int]] = set()
 
     def edge_cost(layer: int, tail: int, head: int, limit: float) -> float:
         first_time = (layer, tail, head) not in seen_edges
@@ -454,6 +455,8 @@ def plan_ik_graph(
                 layer, qs, ends[j], vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
             )
             seen_ways.add((layer, tail, head, int(index[j])))
+            if (layer, tail, head, int(index[j])) in rejected_ways:
+                continue
             if ev.valid and ev.T < best:
                 best = float(ev.T)
                 chosen[(layer, tail, head)] = _ChosenEdge(ev, qs, ends[j], int(index[j]))
@@ -478,6 +481,7 @@ def plan_ik_graph(
         if not bad:
             break
         rejected += len(bad)
+        rejected_ways.update((i, res.path[i], res.path[i + 1], picks[i].way) for i in bad)
     stats["visited_nodes"] = visited
     stats["evaluated_edges"] = len(seen_edges)
     stats["ways_evaluated"] = len(seen_ways)
