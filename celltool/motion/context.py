@@ -171,7 +171,7 @@ class PlanContext:
         seed: the user's seed (every IK set and edge evaluation derives its generator from it).
         ik_options: :class:`celltool.motion.ik.IKOptions` used when a planner asks for IK without its own
             (None: the defaults).
-        pm: the plugin manager (for event hooks), or None.
+        pm: the plugin manager of the calling command (planners may look other components up in it), or None.
         n_threads: threads for pinocchio's batched calls in the checkers.
 
     Attributes:
