@@ -31,7 +31,7 @@ STAGE1 = VPSTOOptions(
 )
 #: Stage 2: the optimizing run, warm-started from stage 1 (a local refinement, hence the small step);
 #: the paper's range (pop 50-100, 300-1000 iterations). It usually ends early, when the best cost
-#: stalls (``tolfunhist``): the embedded default plan (4 boxes, 7 segments) takes about 40 s on 2 cores.
+#: stalls (``tolfunhist``): the embedded default plan (4 boxes, 7 segments) takes about 45 s on 2 cores.
 STAGE2 = VPSTOOptions(n_via=5, n_eval=100, pop_size=50, max_iter=300, sigma_init=1.0)
 
 
