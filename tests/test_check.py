@@ -98,6 +98,9 @@ def test_torque_violations_equal_rnea_loop(robot: UR5Robot) -> None:
     expected = np.any(np.abs(tau) > robot.tau_max, axis=1)
     assert 0.05 < expected.mean() < 0.95
     np.testing.assert_array_equal(checker.torque_violations(Q, Qd, Qdd), expected)
+    # a batch of one keeps its (1, nq) shape
+    np.testing.assert_allclose(checker.torques(Q[:1], Qd[:1], Qdd[:1]), tau[:1], rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(checker.torque_violations(Q[3], Qd[3], Qdd[3]), expected[3:4])
     heavier = BatchChecker(robot, [], carried_box().__class__(mass=20.0, size=(0.3, 0.2, 0.2)))
     assert heavier.torque_violations(Q, Qd, Qdd).sum() > expected.sum()
 

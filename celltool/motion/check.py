@@ -428,7 +428,8 @@ class BatchChecker:
             np.ascontiguousarray(Qd).T,
             np.ascontiguousarray(Qdd).T,
         )
-        return np.asarray(tau).T
+        # A batch of one comes back as a flat vector: keep the (B, nq) shape in every case.
+        return np.asarray(tau).reshape(self.nq, -1).T
 
     def torque_violations(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
         """Which configurations need more than ``robot.tau_max`` on some joint: (B,) bool."""

@@ -155,10 +155,8 @@ def static_violations(checker: Any, Q: np.ndarray) -> np.ndarray:
     n = Q.shape[0]
     if n == 0:
         return np.zeros(0, dtype=bool)
-    # The batched torque call is made with at least two rows (a single column comes back flattened).
-    Qb = Q if n > 1 else np.repeat(Q, 2, axis=0)
-    zero = np.zeros_like(Qb)
-    return np.asarray(checker.violations(Qb, zero, zero), dtype=bool)[:n]
+    zero = np.zeros_like(Q)
+    return np.asarray(checker.violations(Q, zero, zero), dtype=bool)
 
 
 class PlanContext:
@@ -308,8 +306,7 @@ class PlanContext:
             solver = InverseKinematics(self.robot, opts)
             rng = self.rng_for("ik", key)
             frames = [np.asarray(f, dtype=float) for f in self.scene.poses[i].frames]
-            with np.errstate(invalid="ignore"):
-                Q = np.asarray(solver.solve(frames, rng), dtype=float).reshape(-1, self.robot.nq)
+            Q = np.asarray(solver.solve(frames, rng), dtype=float).reshape(-1, self.robot.nq)
             Q = dedupe_wrapped(wrap(Q))
             raw = Q.shape[0]
             if Q.shape[0]:
