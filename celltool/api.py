@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -44,7 +44,7 @@ def parse_options(cls: type[Options], values: Mapping[str, Any] | None, *, compo
         raise OptionsError(f"bad option {loc!r}{where}: {first.get('msg', 'invalid')}") from None
 
 
-class Status(str, Enum):
+class Status(StrEnum):
     """Outcome of a motion-level plan."""
 
     OK = "ok"  #: a valid motion through every task pose was found
