@@ -13,34 +13,21 @@ from __future__ import annotations
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field
 
 import celltool
-from celltool.api import MotionProblem, MotionResult, Options, parse_options
-from celltool.motion.graph import GRAPH_VPSTO_DEFAULTS
-from celltool.motion.ik import IKOptions
-from celltool.motion.vpsto import VPSTOOptions
-
-#: VP-STO settings of every way (shared with the other graph planner).
-GRAPH_VPSTO = VPSTOOptions(**GRAPH_VPSTO_DEFAULTS)
+from celltool.api import MotionProblem, MotionResult
+from celltool.motion.graph import IKGraphOptions, run_ik_graph_planner
 
 
-class AStarOptions(Options):
-    """Options of the ``astar`` planner.
+class AStarOptions(IKGraphOptions):
+    """Options of the ``astar`` planner: those of every IK-graph planner (``ik``, ``vpsto``,
+    ``prune_ways``, ``max_nodes``; see :class:`celltool.motion.graph.IKGraphOptions`), and:
 
     Attributes:
-        ik: IK settings (None: the plan context's).
-        vpsto: VP-STO settings of every way (nested: ``-o vpsto.max_iter=100``).
         heuristic: ``velocity`` (the paper's) or ``min-time`` (the exact minimum-time bound).
-        prune_ways: result-neutral way pruning (see ``near-optimal``).
-        max_nodes: keep at most this many IK nodes per task pose (None: all).
     """
 
-    ik: IKOptions | None = None
-    vpsto: VPSTOOptions = GRAPH_VPSTO
     heuristic: Literal["velocity", "min-time"] = "velocity"
-    prune_ways: bool = True
-    max_nodes: int | None = Field(None, ge=1)
 
 
 class AStarPlanner:
@@ -64,22 +51,11 @@ class AStarPlanner:
         Returns:
             The :class:`MotionResult`; stats include ``visited_nodes`` and ``evaluated_edges``.
         """
-        from celltool.motion.context import context_for
-        from celltool.motion.graph import plan_ik_graph
-
         if not isinstance(options, AStarOptions):
-            options = parse_options(AStarOptions, options, component=self.name)
-        ctx = context_for(problem, context, rng)
-        result = plan_ik_graph(
-            ctx,
-            vpsto_options=options.vpsto,
-            ik_options=options.ik,
-            heuristic=options.heuristic,
-            prune_ways=options.prune_ways,
-            max_nodes=options.max_nodes,
+            options = celltool.parse_options(AStarOptions, options, component=self.name)
+        return run_ik_graph_planner(
+            self, problem, options, rng=rng, context=context, heuristic=options.heuristic
         )
-        result.stats["planner"] = self.name
-        return result
 
 
 @celltool.hookimpl

@@ -19,33 +19,15 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from pydantic import Field
 
 import celltool
-from celltool.api import MotionProblem, MotionResult, Options, parse_options
-from celltool.motion.graph import GRAPH_VPSTO_DEFAULTS
-from celltool.motion.ik import IKOptions
-from celltool.motion.vpsto import VPSTOOptions
-
-#: VP-STO settings of every way (shared with the other graph planner).
-GRAPH_VPSTO = VPSTOOptions(**GRAPH_VPSTO_DEFAULTS)
+from celltool.api import MotionProblem, MotionResult
+from celltool.motion.graph import IKGraphOptions, run_ik_graph_planner
 
 
-class NearOptimalOptions(Options):
-    """Options of the ``near-optimal`` planner.
-
-    Attributes:
-        ik: IK settings (None: the plan context's, i.e. the defaults of :class:`IKOptions`).
-        vpsto: VP-STO settings of every way (nested: ``-o vpsto.max_iter=100``).
-        prune_ways: evaluate ways in ascending lower bound and skip those that cannot win
-            (result-neutral); false evaluates every way (paper-faithful timing).
-        max_nodes: keep at most this many IK nodes per task pose (None: all).
-    """
-
-    ik: IKOptions | None = None
-    vpsto: VPSTOOptions = GRAPH_VPSTO
-    prune_ways: bool = True
-    max_nodes: int | None = Field(None, ge=1)
+class NearOptimalOptions(IKGraphOptions):
+    """Options of the ``near-optimal`` planner: those of every IK-graph planner (``ik``, ``vpsto``,
+    ``prune_ways``, ``max_nodes``; see :class:`celltool.motion.graph.IKGraphOptions`)."""
 
 
 class NearOptimalPlanner:
@@ -70,22 +52,7 @@ class NearOptimalPlanner:
             The :class:`MotionResult`; stats include ``visited_nodes``, ``evaluated_edges``,
             ``vpsto_runs``, ``ways_evaluated``, ``pruned_ways`` and ``ik_solutions``.
         """
-        from celltool.motion.context import context_for
-        from celltool.motion.graph import plan_ik_graph
-
-        if not isinstance(options, NearOptimalOptions):
-            options = parse_options(NearOptimalOptions, options, component=self.name)
-        ctx = context_for(problem, context, rng)
-        result = plan_ik_graph(
-            ctx,
-            vpsto_options=options.vpsto,
-            ik_options=options.ik,
-            heuristic=None,
-            prune_ways=options.prune_ways,
-            max_nodes=options.max_nodes,
-        )
-        result.stats["planner"] = self.name
-        return result
+        return run_ik_graph_planner(self, problem, options, rng=rng, context=context, heuristic=None)
 
 
 @celltool.hookimpl

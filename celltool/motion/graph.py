@@ -31,8 +31,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from pydantic import Field
 
+from celltool.api import Options, parse_options
 from celltool.errors import UsageError
+from celltool.motion.ik import IKOptions
+from celltool.motion.vpsto import VPSTOOptions
 
 #: ``edge_cost(layer, tail, head, limit) -> cost``: the cost [s] of the edge from node ``tail`` of layer
 #: ``layer`` to node ``head`` of layer ``layer + 1``. ``limit`` is the largest cost that could still
@@ -345,6 +349,53 @@ GRAPH_VPSTO_DEFAULTS: dict[str, Any] = {
     "max_iter": 300,
     "sigma_init": 10.0,
 }
+
+
+class IKGraphOptions(Options):
+    """Options shared by the IK-graph planners (``near-optimal`` and ``astar``).
+
+    Attributes:
+        ik: IK settings (None: the plan context's, i.e. the defaults of :class:`IKOptions`).
+        vpsto: VP-STO settings of every way (nested: ``-o vpsto.max_iter=100``).
+        prune_ways: evaluate ways in ascending lower bound and skip those that cannot win
+            (result-neutral); false evaluates every way (paper-faithful timing).
+        max_nodes: keep at most this many IK nodes per task pose (None: all).
+    """
+
+    ik: IKOptions | None = None
+    vpsto: VPSTOOptions = VPSTOOptions(**GRAPH_VPSTO_DEFAULTS)
+    prune_ways: bool = True
+    max_nodes: int | None = Field(None, ge=1)
+
+
+def run_ik_graph_planner(
+    planner: Any, problem: Any, options: Any, *, rng: np.random.Generator, context: Any, heuristic: str | None
+) -> Any:
+    """The body of an IK-graph planner's ``plan``: validate its options, then :func:`plan_ik_graph`.
+
+    Args:
+        planner: the planner instance (its ``name`` and ``Options`` are used).
+        problem: the :class:`celltool.api.MotionProblem`.
+        options: an instance of ``planner.Options`` (an :class:`IKGraphOptions`) or a mapping of them.
+        rng: seeds a fresh context when ``context`` is None.
+        context: the :class:`celltool.motion.context.PlanContext`, or None.
+        heuristic: None (Dijkstra), ``"velocity"`` or ``"min-time"`` (A*).
+    """
+    from celltool.motion.context import context_for
+
+    if not isinstance(options, planner.Options):
+        options = parse_options(planner.Options, options, component=planner.name)
+    ctx = context_for(problem, context, rng)
+    result = plan_ik_graph(
+        ctx,
+        vpsto_options=options.vpsto,
+        ik_options=options.ik,
+        heuristic=heuristic,
+        prune_ways=options.prune_ways,
+        max_nodes=options.max_nodes,
+    )
+    result.stats["planner"] = planner.name
+    return result
 
 
 @dataclass
