@@ -238,7 +238,7 @@ def plan_command(
         modules=None if modules is None else str(modules),
         endless=endless,
     )
-    planner_cls = pm.get_planner(planner)
+    planner_cls: Any = pm.get_planner(planner)
     options = planner_options(planner_cls, option)
     if out is not None and out.exists() and not force:
         raise UsageError(f"result file {out} exists; choose another name or pass --force")

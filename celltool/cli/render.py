@@ -103,7 +103,8 @@ def render_command(
     if not 0 <= plan < len(rf.plans):
         raise UsageError(f"--plan {plan} is out of range: {path} holds {len(rf.plans)} plan(s)")
     record = rf.plans[plan]
-    if not record.has_trajectory:
+    t, q, segment_start = record.t, record.q, record.segment_start
+    if not record.has_trajectory or t is None or q is None or segment_start is None:
         raise ResultFileError(f"plan {record.name} of {path} has no trajectory (status: {record.status})")
     if "scene" not in rf.inputs or "robot" not in rf.inputs:
         raise ResultFileError(f"{path} lacks the stored scene or robot")
@@ -112,12 +113,12 @@ def render_command(
     except Exception as exc:  # a SceneError or a malformed dict
         raise ResultFileError(f"the stored scene of {path} is invalid: {exc}") from None
     robot = robot_from_description(rf.inputs["robot"])
-    if robot.nq != record.q.shape[1]:
-        raise ResultFileError(f"the stored robot has {robot.nq} joints, the trajectory {record.q.shape[1]}")
-    carried = carried_per_sample(scene, len(record.t), record.segment_start)
-    frames = render_motion(scene, robot, record.t, record.q, carried, fps=fps, width=width, height=height)
+    if robot.nq != q.shape[1]:
+        raise ResultFileError(f"the stored robot has {robot.nq} joints, the trajectory {q.shape[1]}")
+    carried = carried_per_sample(scene, len(t), segment_start)
+    frames = render_motion(scene, robot, t, q, carried, fps=fps, width=width, height=height)
     save_gif(frames, out, fps=fps)
-    info(state, f"wrote {out} ({len(frames)} frames, {record.t[-1]:.2f} s of motion)")
+    info(state, f"wrote {out} ({len(frames)} frames, {t[-1]:.2f} s of motion)")
 
 
 def register(app: typer.Typer) -> None:
