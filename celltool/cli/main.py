@@ -50,6 +50,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "plan",
     "show",
     "render",
+    "metrics",
 )
 
 ENV_DEBUG = "CELLTOOL_DEBUG"
