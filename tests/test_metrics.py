@@ -235,7 +235,8 @@ def test_cli_metrics_json_and_result_file(run_cli, tmp_path) -> None:
     assert data["reference"] == "near-optimal" and data["variants"] == ["spline"]
     report = data["reports"]["spline"]
     assert report["consistency"] is None
-    assert report["robustness"]["n_total"] in (0, 1)
+    assert report["robustness"]["n_total"] == data["reference_summary"]["n_solved"]
+    assert report["time_gain"]["n"] == 1 and report["optimality"]["n_total"] == 1
     assert len(data["plans"]) == 2 and len(data["samples"]) == 1
     stored = read_results(out)
     assert len(stored.plans) == 2
