@@ -10,7 +10,8 @@ derive their generator with :func:`celltool.hashing.derive_rng` from the user's 
 content key), and :meth:`LocalExecutor.map` returns results in job order, so the same jobs and seed give
 the same numbers whatever the worker count, chunk size or completion order.
 
-Example::
+Example (in a script, behind ``if __name__ == "__main__":``, since worker processes import the main
+module)::
 
     with LocalExecutor(2) as executor:
         costs = executor.map(plan_one, jobs)
