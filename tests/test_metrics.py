@@ -6,6 +6,7 @@ reference and the spline variant at reduced settings (as in tests/test_planners.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -187,6 +188,22 @@ def test_study_numbers_do_not_depend_on_the_worker_count(samples, study) -> None
         assert a.cost == b.cost and a.segments == b.segments
         assert a.lower_bound == b.lower_bound
     assert again.reports["spline"].optimality == study.reports["spline"].optimality
+
+
+def test_a_plan_run_alone_reproduces_its_study_result(samples, study) -> None:
+    from celltool.metrics import resolve_options, run_plan_job, study_jobs
+    from celltool.plugins import get_plugin_manager
+
+    options = resolve_options(["near-optimal", "spline"], OPTIONS, get_plugin_manager())
+    jobs = study_jobs(samples, "near-optimal", ["spline"], options, seed=SEED, repeats=2)
+    last = jobs[-1]  # sample 1, spline, repeat 1: run first and alone instead of last
+    alone = run_plan_job(last)
+    ref = next(
+        o for o in study.outcomes if (o.sample, o.planner, o.repeat) == (last.sample, "spline", last.repeat)
+    )
+    assert (alone.cost, alone.segments, alone.plan_seed) == (ref.cost, ref.segments, ref.plan_seed)
+    other_seed = run_plan_job(dataclasses.replace(last, seed=SEED + 1))
+    assert other_seed.plan_seed != ref.plan_seed
 
 
 def test_study_rejects_bad_settings(samples) -> None:
