@@ -12,36 +12,28 @@ AIT* plans in a real vector space whose bounds contain both end points, so the c
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
-from pydantic import Field
 
 import celltool
-from celltool.api import MotionProblem, MotionResult, Options, parse_options
+from celltool.api import MotionProblem, MotionResult, parse_options
 from celltool.motion.aitstar import AITOptions
-from celltool.motion.ik import IKOptions
+from celltool.motion.graph import GreedyOptions
 from celltool.motion.retime import RetimeOptions
 
 
-class OMPL10Options(Options):
-    """Options of the ``ompl10`` planner.
+class OMPL10Options(GreedyOptions):
+    """Options of the ``ompl10`` planner: those of every greedy planner (``ik``, ``sort``,
+    ``max_candidates``, ``max_nodes``; see :class:`celltool.motion.graph.GreedyOptions`), and:
 
     Attributes:
-        ik: IK settings (None: the plan context's).
         ait: AIT* settings (nested: ``-o ait.time_limit=2``); the paper's limit is 10 s per connection.
         retime: TOPP-RA settings (nested: ``-o retime.gridpoints=300``).
-        sort: the SortDistance metric: ``euclidean`` (the default) or ``min-time``.
-        max_candidates: try at most this many candidates per segment (None: all, as in the paper).
-        max_nodes: use at most this many IK nodes per task pose (None: all).
     """
 
-    ik: IKOptions | None = None
     ait: AITOptions = AITOptions()
     retime: RetimeOptions = RetimeOptions()
-    sort: Literal["euclidean", "min-time"] = "euclidean"
-    max_candidates: int | None = Field(None, ge=1)
-    max_nodes: int | None = Field(None, ge=1)
 
 
 class OMPL10Planner:
@@ -88,14 +80,7 @@ class OMPL10Planner:
             ait_iterations.append(int(ev.extra.get("iterations", 0)))
             return ev if ev.valid else None
 
-        result = plan_greedy(
-            ctx,
-            connect,
-            ik_options=options.ik,
-            sort=options.sort,
-            max_candidates=options.max_candidates,
-            max_nodes=options.max_nodes,
-        )
+        result = plan_greedy(ctx, connect, **options.search_arguments())
         result.stats["planner"] = self.name
         result.stats["ait_iterations"] = ait_iterations
         return result

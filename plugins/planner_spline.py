@@ -15,14 +15,13 @@ The chosen trajectory of every segment is confirmed by the dense validator (carr
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
-from pydantic import Field
 
 import celltool
-from celltool.api import MotionProblem, MotionResult, Options, parse_options
-from celltool.motion.ik import IKOptions
+from celltool.api import MotionProblem, MotionResult, parse_options
+from celltool.motion.graph import GreedyOptions
 from celltool.motion.vpsto import VPSTOOptions
 
 #: Stage 1: a short feasibility run (assumption after the paper: pop 25, <= 30 iterations, sigma 10-30).
@@ -35,24 +34,17 @@ STAGE1 = VPSTOOptions(
 STAGE2 = VPSTOOptions(n_via=5, n_eval=100, pop_size=50, max_iter=300, sigma_init=1.0)
 
 
-class SplineOptions(Options):
-    """Options of the ``spline`` planner.
+class SplineOptions(GreedyOptions):
+    """Options of the ``spline`` planner: those of every greedy planner (``ik``, ``sort``,
+    ``max_candidates``, ``max_nodes``; see :class:`celltool.motion.graph.GreedyOptions`), and:
 
     Attributes:
-        ik: IK settings (None: the plan context's).
         stage1: VP-STO settings of the feasibility run (nested: ``-o stage1.max_iter=20``).
         stage2: VP-STO settings of the optimizing run (nested: ``-o stage2.max_iter=300``).
-        sort: the SortDistance metric: ``euclidean`` (the default) or ``min-time``.
-        max_candidates: try at most this many candidates per segment (None: all, as in the paper).
-        max_nodes: use at most this many IK nodes per task pose (None: all).
     """
 
-    ik: IKOptions | None = None
     stage1: VPSTOOptions = STAGE1
     stage2: VPSTOOptions = STAGE2
-    sort: Literal["euclidean", "min-time"] = "euclidean"
-    max_candidates: int | None = Field(None, ge=1)
-    max_nodes: int | None = Field(None, ge=1)
 
 
 class SplinePlanner:
@@ -96,14 +88,7 @@ class SplinePlanner:
                 return second
             return first
 
-        result = plan_greedy(
-            ctx,
-            connect,
-            ik_options=options.ik,
-            sort=options.sort,
-            max_candidates=options.max_candidates,
-            max_nodes=options.max_nodes,
-        )
+        result = plan_greedy(ctx, connect, **options.search_arguments())
         result.stats["planner"] = self.name
         return result
 

@@ -28,7 +28,7 @@ import heapq
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field
@@ -577,6 +577,31 @@ def order_candidates(
     else:
         raise UsageError(f"unknown sort metric {metric!r} (known: euclidean, min-time)")
     return np.argsort(dist, kind="stable")
+
+
+class GreedyOptions(Options):
+    """Options shared by the greedy planners (``spline`` and ``ompl10``).
+
+    Attributes:
+        ik: IK settings (None: the plan context's).
+        sort: the SortDistance metric: ``euclidean`` (the default) or ``min-time``.
+        max_candidates: try at most this many candidates per segment (None: all, as in the paper).
+        max_nodes: use at most this many IK nodes per task pose (None: all).
+    """
+
+    ik: IKOptions | None = None
+    sort: Literal["euclidean", "min-time"] = "euclidean"
+    max_candidates: int | None = Field(None, ge=1)
+    max_nodes: int | None = Field(None, ge=1)
+
+    def search_arguments(self) -> dict[str, Any]:
+        """The keyword arguments of :func:`plan_greedy` these options set."""
+        return {
+            "ik_options": self.ik,
+            "sort": self.sort,
+            "max_candidates": self.max_candidates,
+            "max_nodes": self.max_nodes,
+        }
 
 
 def plan_greedy(
