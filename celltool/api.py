@@ -129,7 +129,15 @@ class Optimizer(Protocol):
     Options: ClassVar[type[Options]]
 
     def optimize(
-        self, space: Any, scene: Any, evaluate: Any, options: Any, *, executor: Any, rng: np.random.Generator, context: Any
+        self,
+        space: Any,
+        scene: Any,
+        evaluate: Any,
+        options: Any,
+        *,
+        executor: Any,
+        rng: np.random.Generator,
+        context: Any,
     ) -> Any: ...
 
 

@@ -60,7 +60,9 @@ def _normalise(obj: Any) -> Any:
 
 def canonical_json(obj: Any) -> str:
     """The canonical JSON text of ``obj`` (see the module docstring)."""
-    return json.dumps(_normalise(obj), sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+    return json.dumps(
+        _normalise(obj), sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False
+    )
 
 
 def content_hash(obj: Any) -> str:
