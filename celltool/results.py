@@ -28,6 +28,7 @@ An existing file is never overwritten unless ``overwrite=True``, so no results a
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -41,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from celltool.errors import ResultFileError, UsageError
+from celltool.fileio import check_output, display, exists_message
 from celltool.hashing import canonical_json
 
 #: The result file schema version written; the reader accepts this version only.
@@ -219,6 +221,8 @@ class ResultWriter:
         request: the resolved request (JSON-able dict) the results answer.
         plugins: component provenance (e.g. ``pm.provenance()``), stored as JSON.
         overwrite: replace an existing file; without it an existing file is an error.
+        make_parents: create missing parent directories (the command line never does: a missing
+            directory there is a typo).
 
     Raises:
         UsageError: ``path`` exists and ``overwrite`` is False.
@@ -239,34 +243,112 @@ class ResultWriter:
         request: Mapping[str, Any],
         plugins: Sequence[Mapping[str, Any]] | None = None,
         overwrite: bool = False,
+        make_parents: bool = False,
     ) -> None:
         self.path = Path(path)
         self.command = command if isinstance(command, str) else shlex.join(str(c) for c in command)
         self.request_json = canonical_json(dict(request))
         self.plugins_json = canonical_json([dict(p) for p in plugins or []])
         self.overwrite = overwrite
+        self._make_parents = make_parents
         self._count = 0
         self._created = False
+        self._lock_fd: int | None = None
+        self._created_new = False
 
     def __enter__(self) -> ResultWriter:
         self.create()
         return self
 
     def __exit__(self, *exc: object) -> None:
-        return None
+        self.close()
+
+    def close(self) -> None:
+        """Release the file (the lock that keeps another run from writing to it); idempotent."""
+        fd, self._lock_fd = self._lock_fd, None
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    def __del__(self) -> None:
+        self.close()
+
+    def abandon(self) -> None:
+        """Remove the file again if this writer created it new and stored no plan in it (a run that
+        failed or was interrupted before its first plan); then release it."""
+        if self._created and self._count == 0 and self._created_new:
+            with contextlib.suppress(OSError):
+                self.path.unlink()
+        self.close()
+
+    def _lock(self) -> None:
+        """Create (or, with ``overwrite``, take over) the file and hold a lock on it for this writer.
+
+        Without ``overwrite`` the file is created with O_EXCL: of two runs racing for one name exactly
+        one gets it, the other fails at once. The lock (``flock``, released when the process ends, also
+        on SIGKILL) keeps a second run with ``overwrite`` from truncating a file another run is still
+        writing: taking over needs an exclusive lock, a writer holds a shared one while it runs (so
+        HDF5 readers, which take shared locks, can still read the finished records).
+        """
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_EXCL, 0o666)
+            self._created_new = True
+        except FileExistsError:
+            if not self.overwrite:
+                raise UsageError(exists_message(self.path, "result file")) from None
+            try:
+                fd = os.open(self.path, os.O_RDWR)
+            except OSError as exc:
+                raise ResultFileError(f"cannot create result file {display(self.path)}: {exc}") from None
+        except OSError as exc:
+            raise ResultFileError(f"cannot create result file {display(self.path)}: {exc}") from None
+        self._lock_fd = fd
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX: the O_EXCL creation is the only guard
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.close()
+            raise ResultFileError(
+                f"result file {display(self.path)} is being written by another celltool run; "
+                "choose another name or wait for it to finish"
+            ) from None
+
+    def _share_lock(self) -> None:
+        if self._lock_fd is None:
+            return
+        try:
+            import fcntl
+
+            fcntl.flock(self._lock_fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except (ImportError, OSError):  # pragma: no cover - keep the exclusive lock
+            pass
 
     def create(self) -> None:
-        """Create the file with its root attributes (done by ``with``; idempotent)."""
+        """Create the file with its root attributes (done by ``with``; idempotent).
+
+        Call it before any work so that an output that cannot be written fails at once: the path is
+        checked (:func:`celltool.fileio.check_output`) and the file is created and locked for this writer.
+
+        Raises:
+            UsageError: the path exists without ``overwrite``, is a directory, is not valid UTF-8, or its
+                directory is missing or not writable.
+            ResultFileError: the file cannot be created, or another run is writing it.
+        """
         if self._created:
             return
-        if self.path.exists() and not self.overwrite:
-            raise UsageError(f"result file {self.path} exists; choose another name or allow overwriting")
+        if self._make_parents:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        check_output(self.path, force=self.overwrite, what="result file")
         from celltool import __version__
 
         h5py = _h5py()
+        self._lock()
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            with h5py.File(self.path, "w" if self.overwrite else "w-") as f:
+            # truncates the file this writer holds (same inode); the writer's own lock guards it
+            with h5py.File(self.path, "w", locking=False) as f:
                 f.attrs["format"] = FORMAT_NAME
                 f.attrs["schema_version"] = SCHEMA_VERSION
                 f.attrs["celltool_version"] = __version__
@@ -276,18 +358,16 @@ class ResultWriter:
                 f.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")
                 f.create_group("inputs")
                 f.create_group("plans")
-        except FileExistsError:
-            raise UsageError(
-                f"result file {self.path} exists; choose another name or allow overwriting"
-            ) from None
         except OSError as exc:
-            raise ResultFileError(f"cannot create result file {self.path}: {exc}") from None
+            self.close()
+            raise ResultFileError(f"cannot create result file {display(self.path)}: {exc}") from None
+        self._share_lock()
         self._created = True
 
     def _open(self) -> Any:
         self.create()
         try:
-            return _h5py().File(self.path, "a")
+            return _h5py().File(self.path, "a", locking=False)
         except OSError as exc:
             raise ResultFileError(f"cannot write result file {self.path}: {exc}") from None
 

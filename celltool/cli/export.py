@@ -25,20 +25,21 @@ def export_command(
         typer.Option("--modules", help="Alternative library (celltool folder/JSON or Timor modules.json)."),
     ] = None,
     endless: Annotated[bool, typer.Option("--endless", help="Treat revolute joints as endless.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing output file.")] = False,
 ) -> None:
     """Write the robot of a composition (or URDF robot) as URDF or MJCF."""
+    from celltool.fileio import check_output, write_text
     from celltool.robot import resolve_robot
     from celltool.robot.export import to_mjcf, to_urdf
 
     fmt = fmt.lower()
     if fmt not in ("urdf", "mjcf"):
         raise UsageError(f"unknown export format {fmt!r} (urdf or mjcf)")
+    inputs = (robot, modules)
+    check_output(output, force=force, inputs=inputs)
     r = resolve_robot(composition=composition, robot=robot, modules=modules, endless=endless)
     text = to_urdf(r) if fmt == "urdf" else to_mjcf(r, name=r.name)
-    try:
-        output.write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise UsageError(f"cannot write {str(output)!r}: {exc.strerror}") from None
+    write_text(output, text, force=force, inputs=inputs)
 
 
 def register(app: typer.Typer) -> None:

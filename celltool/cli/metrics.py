@@ -192,8 +192,10 @@ def metrics_command(
     classes = {name: pm.get_planner(name) for name in dict.fromkeys(planners)}
     grouped = split_planner_options(option, list(classes))
     options = {name: planner_options(cls, grouped[name]) for name, cls in classes.items()}
-    if out is not None and out.exists() and not force:
-        raise UsageError(f"result file {out} exists; choose another name or pass --force")
+    if out is not None:
+        from celltool.fileio import check_output
+
+        check_output(out, force=force, what="result file", inputs=(population, modules))
     executor = LocalExecutor(workers)
     samples, source = _samples(population, environments, seed, boxes, scenario, comps, pm)
     plan_seed = 0 if seed is None else int(seed)

@@ -240,8 +240,24 @@ def plan_command(
     )
     planner_cls: Any = pm.get_planner(planner)
     options = planner_options(planner_cls, option)
-    if out is not None and out.exists() and not force:
-        raise UsageError(f"result file {out} exists; choose another name or pass --force")
+    writer = None
+    if out is not None:  # created (and locked) now: an output that cannot be written fails before planning
+        request = {
+            "command": "plan",
+            "scene": spec,
+            "seed": plan_seed,
+            "boxes": boxes,
+            "composition": composition,
+            "robot": None if robot_file is None else str(robot_file),
+            "modules": None if modules is None else str(modules),
+            "planner": planner_cls.name,
+            "options": options,
+        }
+        provenance = pm.provenance() if hasattr(pm, "provenance") else None
+        writer = ResultWriter(
+            out, command=["celltool", *sys.argv[1:]], request=request, plugins=provenance, overwrite=force
+        )
+        writer.create()
 
     job = f"{planner_cls.name} {Path(spec).name if scene_file is not None else spec}"
     cache = open_cache_for(state)
@@ -269,25 +285,15 @@ def plan_command(
                 cache_misses=misses,
             )
             events.extra["cache"] = {"hits": hits, "misses": misses}
+    except BaseException:
+        if writer is not None:
+            writer.abandon()  # a result file this run created and never wrote a plan to goes again
+        raise
     finally:
         cache.close()
 
-    if out is not None:
-        request = {
-            "command": "plan",
-            "scene": spec,
-            "seed": plan_seed,
-            "boxes": boxes,
-            "composition": composition,
-            "robot": None if robot_file is None else str(robot_file),
-            "modules": None if modules is None else str(modules),
-            "planner": planner_cls.name,
-            "options": options,
-        }
-        provenance = pm.provenance() if hasattr(pm, "provenance") else None
-        with ResultWriter(
-            out, command=["celltool", *sys.argv[1:]], request=request, plugins=provenance, overwrite=force
-        ) as writer:
+    if writer is not None:
+        with writer:
             writer.write_inputs(scene=scene.to_dict(), robot=robot.description)
             writer.add_plan(
                 PlanRecord.from_result(

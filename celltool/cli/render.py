@@ -8,6 +8,7 @@ carry it. Set ``MUJOCO_GL=egl`` (or ``osmesa``) on a machine without a display.
 from __future__ import annotations
 
 import json
+import math
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -88,15 +89,23 @@ def render_command(
     fps: float = typer.Option(20.0, "--fps", help="Frames per second."),
     width: int = typer.Option(480, "--width", help="Picture width [pixels]."),
     height: int = typer.Option(360, "--height", help="Picture height [pixels]."),
+    force: bool = typer.Option(False, "--force", help="Replace an existing output file."),
 ) -> None:
     """Render the motion of a result file as an animated GIF."""
+    from celltool.fileio import atomic_output, check_output, display
     from celltool.render import render_motion, save_gif
     from celltool.results import read_results
     from celltool.scene import Scene
 
     state = get_state(ctx)
-    if fps <= 0 or width < 16 or height < 16:
-        raise UsageError("--fps must be positive and --width/--height at least 16 pixels")
+    check_output(out, force=force, what="animation", inputs=(path,))
+    if out.suffix.lower() != ".gif":
+        raise UsageError(
+            f"render writes an animated GIF: name the output *.gif, not {display(out)} "
+            "(a still picture of the cell: 'celltool scenario render SCENE --composition C --q Q -o x.png')"
+        )
+    if not (math.isfinite(fps) and 0 < fps <= 100) or not (16 <= width <= 4096 and 16 <= height <= 4096):
+        raise UsageError("--fps must be in (0, 100] and --width/--height 16 to 4096 pixels")
     rf = read_results(path)
     if not rf.plans:
         raise ResultFileError(f"{path} holds no complete plan")
@@ -117,7 +126,8 @@ def render_command(
         raise ResultFileError(f"the stored robot has {robot.nq} joints, the trajectory {q.shape[1]}")
     carried = carried_per_sample(scene, len(t), segment_start)
     frames = render_motion(scene, robot, t, q, carried, fps=fps, width=width, height=height)
-    save_gif(frames, out, fps=fps)
+    with atomic_output(out, force=force, what="animation", inputs=(path,)) as tmp:
+        save_gif(frames, tmp, fps=fps)
     info(state, f"wrote {out} ({len(frames)} frames, {t[-1]:.2f} s of motion)")
 
 

@@ -25,11 +25,7 @@ BoxesOpt = Annotated[
 ]
 
 
-def _write_text(path: Path, text: str) -> None:
-    try:
-        path.write_text(text, encoding="utf-8")
-    except OSError as exc:
-        raise UsageError(f"cannot write '{path}': {exc.strerror or exc}") from None
+ForceOpt = Annotated[bool, typer.Option("--force", help="Replace an existing output file.")]
 
 
 def generate_command(
@@ -46,16 +42,20 @@ def generate_command(
         Path | None,
         typer.Option("-o", "--output", help="Scene file to write (default: print the JSON on stdout)."),
     ] = None,
+    force: ForceOpt = False,
 ) -> None:
     """Generate a random scene and write it as a scene file."""
+    from celltool.fileio import check_output, write_text
     from celltool.scene import resolve_scene
 
     state = get_state(ctx)
+    if output is not None:
+        check_output(output, force=force, what="scene file")
     scene = resolve_scene(f"{scenario}:{kind}", seed=seed, boxes=boxes, pm=get_pm(state))
     if output is None:
         sys.stdout.write(scene.to_json())
         return
-    _write_text(output, scene.to_json())
+    write_text(output, scene.to_json(), force=force, what="scene file")
     info(
         state,
         f"wrote {output} ({scene.kind}, {len(scene.boxes)} boxes, {scene.n_poses} task poses, key {scene.key})",
@@ -119,12 +119,18 @@ def render_command(
         float, typer.Option("--elevation", help="Camera elevation [deg], negative looks down.")
     ] = -35.0,
     frames: Annotated[bool, typer.Option("--frames/--no-frames", help="Draw the task frames.")] = True,
+    force: ForceOpt = False,
 ) -> None:
     """Draw the cell offscreen (MuJoCo) as a PNG picture, with the robot when a composition is given."""
+    from celltool.fileio import atomic_output, check_output
     from celltool.render import auto_camera, render_scene, save_png
     from celltool.scene import resolve_scene
 
     state = get_state(ctx)
+    inputs = (scene_spec, robot, modules)
+    check_output(output, force=force, what="picture", inputs=inputs)
+    if width < 16 or height < 16 or width > 8192 or height > 8192:
+        raise UsageError("--width and --height must be 16 to 8192 pixels")
     scene = resolve_scene(scene_spec, seed=seed, boxes=boxes, pm=get_pm(state))
     model = None
     if composition is not None or robot is not None:
@@ -137,10 +143,8 @@ def render_command(
     img = render_scene(
         scene, model, _parse_q(q), width=width, height=height, camera=camera, show_frames=frames
     )
-    try:
-        save_png(img, output)
-    except OSError as exc:
-        raise UsageError(f"cannot write '{output}': {exc.strerror or exc}") from None
+    with atomic_output(output, force=force, what="picture", inputs=inputs) as tmp:
+        save_png(img, tmp)
     info(state, f"wrote {output} ({width}x{height})")
 
 
@@ -158,13 +162,18 @@ def population_command(
     ] = 40,
     boxes: BoxesOpt = None,
     scenario: Annotated[str, typer.Option("--scenario", help="The scenario plugin.")] = "palletization",
+    force: ForceOpt = False,
 ) -> None:
     """Generate a population of scenes, half simple and half complex (as in the paper's study)."""
+    from celltool.fileio import check_output, write_text
     from celltool.scene import build_population
 
     state = get_state(ctx)
+    check_output(output, force=force, what="population file")
     population = build_population(environments, seed, boxes=boxes, scenario=scenario, pm=get_pm(state))
-    _write_text(output, json.dumps(population, indent=1, sort_keys=True) + "\n")
+    write_text(
+        output, json.dumps(population, indent=1, sort_keys=True) + "\n", force=force, what="population file"
+    )
     kinds = [e["kind"] for e in population["scenes"]]
     info(
         state,
