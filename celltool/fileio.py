@@ -17,11 +17,13 @@ Every refusal is a :class:`celltool.errors.UsageError` (exit code 2) naming the 
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
+from typing import Any
 
 from celltool.errors import UsageError
 
@@ -153,3 +155,44 @@ def write_text(
     with atomic_output(path, force=force, what=what, inputs=inputs) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return Path(path)
+
+
+# --------------------------------------------------------------------------------------------------
+# reading JSON input files
+
+#: The deepest nesting of a JSON input file celltool reads (scene, module library, population,
+#: ``-o`` value); real files are less than 10 levels deep.
+MAX_JSON_DEPTH = 64
+
+
+class JSONDepthError(ValueError):
+    """A JSON text nested deeper than :data:`MAX_JSON_DEPTH` levels."""
+
+    def __init__(self) -> None:
+        super().__init__(f"JSON nested deeper than {MAX_JSON_DEPTH} levels")
+
+
+def loads_json(text: str) -> Any:
+    """``json.loads`` that refuses texts nested deeper than :data:`MAX_JSON_DEPTH` levels.
+
+    Raises:
+        json.JSONDecodeError: not JSON.
+        JSONDepthError: nested too deeply (also where the parser itself would run out of stack).
+    """
+    try:
+        data = json.loads(text)
+    except RecursionError:
+        raise JSONDepthError() from None
+    stack = [(data, 1)]
+    while stack:  # iterative: the check itself never recurses
+        obj, depth = stack.pop()
+        if isinstance(obj, dict):
+            children: Iterable[Any] = obj.values()
+        elif isinstance(obj, list):
+            children = obj
+        else:
+            continue
+        if depth > MAX_JSON_DEPTH:
+            raise JSONDepthError()
+        stack.extend((c, depth + 1) for c in children if isinstance(c, dict | list))
+    return data

@@ -75,9 +75,35 @@ def seed_from(*parts: Any) -> int:
     return int(hashlib.sha256(canonical_json(list(parts)).encode("utf-8")).hexdigest()[:16], 16)
 
 
+#: The largest seed celltool accepts (seeds are stored as signed 64-bit integers in result files).
+MAX_SEED = 2**63 - 1
+
+
+def check_seed(seed: Any, what: str = "seed") -> int:
+    """``seed`` as an int if it is a valid seed: an integer from 0 to :data:`MAX_SEED`.
+
+    Every seed a user gives goes through here (:func:`derive_rng` calls it), so an out-of-range seed is
+    refused instead of being silently reduced to another one.
+
+    Raises:
+        UsageError: not an integer, negative, or above :data:`MAX_SEED`.
+    """
+    from celltool.errors import UsageError
+
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise UsageError(f"{what} must be an integer from 0 to 2**63-1, not {seed!r}")
+    value = int(seed)
+    if not 0 <= value <= MAX_SEED:
+        raise UsageError(f"{what} {value} is out of range: seeds are integers from 0 to 2**63-1 ({MAX_SEED})")
+    return value
+
+
 def derive_rng(seed: int, *key: Any) -> np.random.Generator:
     """A generator for one job, derived from the user's ``seed`` and the job's content ``key``.
 
     The same seed and key give the same stream in any process, whatever the worker count or order.
+
+    Raises:
+        UsageError: ``seed`` is not an integer from 0 to :data:`MAX_SEED` (see :func:`check_seed`).
     """
-    return np.random.default_rng(np.random.SeedSequence([int(seed) & (2**63 - 1), seed_from(*key)]))
+    return np.random.default_rng(np.random.SeedSequence([check_seed(seed), seed_from(*key)]))

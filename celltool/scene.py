@@ -427,12 +427,16 @@ class Scene:
             raise SceneError(f"scene file '{p}' does not exist") from None
         except (OSError, UnicodeDecodeError) as exc:
             raise SceneError(f"cannot read scene file '{p}': {exc}") from None
+        from celltool.fileio import JSONDepthError, loads_json
+
         try:
-            data = json.loads(text)
+            data = loads_json(text)
         except json.JSONDecodeError as exc:
             raise SceneError(
                 f"{p}: not valid JSON (line {exc.lineno} column {exc.colno}: {exc.msg})"
             ) from None
+        except JSONDepthError as exc:
+            raise SceneError(f"{p}: {exc}") from None
         return cls.from_dict(data, source=str(p))
 
     @cached_property
@@ -889,8 +893,11 @@ def build_population(
         ``{"format", "version", "seed", "scenario", "boxes", "scenes": [{"index", "kind", "spec", "seed",
         "key", "scene"}]}`` where ``scene`` is the full scene JSON.
     """
+    from celltool.hashing import check_seed
+
     if not 1 <= int(environments) <= 10000:
         raise UsageError(f"the number of environments must be between 1 and 10000, not {environments}")
+    seed = check_seed(seed, "the population seed")
     n_simple = (int(environments) + 1) // 2
     entries = []
     for i in range(int(environments)):
@@ -921,15 +928,21 @@ def build_population(
 def load_population(path: str | Path, *, pm: Any = None) -> list[Scene]:
     """The scenes of a population file (validated), in file order.
 
-    An entry holds its full scene (``scene``), or only ``spec`` and ``seed`` (then it is generated again with
-    the scenario plugin, through ``pm``).
+    An entry holds its full scene (``scene``), or only ``spec`` and ``seed``: then it is generated again with
+    the scenario plugin (through ``pm``) with the entry's ``boxes``, else the file's top-level ``boxes``
+    (null or absent: the scenario draws the number of boxes from the seed, as ``celltool scenario
+    population`` without ``--boxes`` did).
 
     Raises:
         SceneError: an unreadable or malformed file, naming the file and the bad entry.
     """
+    from celltool.fileio import JSONDepthError, loads_json
+
     p = Path(path)
     try:
-        data = json.loads(p.read_text(encoding="utf-8"))
+        data = loads_json(p.read_text(encoding="utf-8"))
+    except JSONDepthError as exc:
+        raise SceneError(f"{p}: {exc}") from None
     except FileNotFoundError:
         raise SceneError(f"population file '{p}' does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -945,12 +958,23 @@ def load_population(path: str | Path, *, pm: Any = None) -> list[Scene]:
     scenes = data.get("scenes")
     if not isinstance(scenes, list) or not scenes:
         raise SceneError(f"{p}: scenes must be a non-empty list")
+
+    def boxes_of(value: Any, where: str) -> int | None:
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int)):
+            raise SceneError(f"{p}: {where} must be a number of boxes or null, not {value!r}")
+        return value
+
+    default_boxes = boxes_of(data.get("boxes"), "boxes")
     out = []
     for i, e in enumerate(scenes):
         if isinstance(e, dict) and "scene" in e:
             out.append(Scene.from_dict(e["scene"], source=f"{p}: scenes[{i}].scene"))
         elif isinstance(e, dict) and isinstance(e.get("spec"), str) and type(e.get("seed")) is int:
-            out.append(resolve_scene(e["spec"], seed=e["seed"], pm=pm))
+            n_boxes = boxes_of(e["boxes"], f"scenes[{i}].boxes") if "boxes" in e else default_boxes
+            try:
+                out.append(resolve_scene(e["spec"], seed=e["seed"], boxes=n_boxes, pm=pm))
+            except UsageError as exc:
+                raise SceneError(f"{p}: scenes[{i}]: {exc.message}") from None
         else:
             raise SceneError(f"{p}: scenes[{i}] must hold a 'scene', or a 'spec' and an integer 'seed'")
     return out

@@ -40,10 +40,14 @@ SAMPLE_DT = 0.01
 
 def parse_value(text: str) -> Any:
     """A ``-o`` value: JSON when it parses (numbers, booleans, null, lists, objects), else the string."""
+    from celltool.fileio import JSONDepthError, loads_json
+
     try:
-        return json.loads(text)
+        return loads_json(text)
     except json.JSONDecodeError:
         return text
+    except JSONDepthError as exc:
+        raise OptionsError(f"option value {text[:40]!r}...: {exc}") from None
 
 
 def _model_of(annotation: Any) -> Any:

@@ -249,7 +249,7 @@ class ModuleLibrary:
         for f in files:
             data = _read_json(f)
             items = data["modules"] if isinstance(data, dict) and "modules" in data else [data]
-            modules.extend(parse_celltool_module(d, where=str(f)) for d in items)
+            modules.extend(_parse_items(items, str(f)))
         return cls(modules, name=name, source=str(folder))
 
     @classmethod
@@ -260,7 +260,7 @@ class ModuleLibrary:
 
             return load_timor_library(f, endless=endless, data=data)
         items = data["modules"] if isinstance(data, dict) and "modules" in data else [data]
-        return cls([parse_celltool_module(d, where=str(f)) for d in items], name=f.stem, source=str(f))
+        return cls(_parse_items(items, str(f)), name=f.stem, source=str(f))
 
     def __contains__(self, module_id: object) -> bool:
         return module_id in self._modules
@@ -301,12 +301,37 @@ def _read_json(path: Path) -> Any:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ModuleLibraryError(f"cannot read module file {str(path)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ModuleLibraryError(f"module file {str(path)!r} is not UTF-8 text") from None
+    from celltool.fileio import JSONDepthError, loads_json
+
     try:
-        return json.loads(text)
+        return loads_json(text)
+    except JSONDepthError as exc:
+        raise ModuleLibraryError(f"module file {str(path)!r}: {exc}") from None
     except json.JSONDecodeError as exc:
         raise ModuleLibraryError(
             f"module file {str(path)!r} is not valid JSON: {exc.msg} at line {exc.lineno}"
         ) from None
+
+
+def _parse_items(items: Any, where: str) -> list[Module]:
+    """The modules of one celltool JSON file; a structure the validator did not foresee (a list where
+    an object belongs, ...) is still one error naming the file and the module."""
+    if not isinstance(items, list):
+        raise ModuleLibraryError(f"{where}: 'modules' must be a list of module objects")
+    out = []
+    for k, d in enumerate(items):
+        try:
+            out.append(parse_celltool_module(d, where=where))
+        except ModuleLibraryError:
+            raise
+        except (AttributeError, TypeError, KeyError, IndexError, ValueError) as exc:
+            mid = d.get("id") if isinstance(d, Mapping) else None
+            raise ModuleLibraryError(
+                f"{where}: module {mid if mid is not None else k!r} is malformed ({type(exc).__name__}: {exc})"
+            ) from None
+    return out
 
 
 def _is_timor(data: Any) -> bool:
@@ -316,7 +341,49 @@ def _is_timor(data: Any) -> bool:
     return isinstance(first, dict) and "header" in first and "bodies" in first
 
 
-def _num(d: Mapping[str, Any], key: str, where: str, default: float | None = None) -> float:
+def check_number(
+    value: float,
+    where: str,
+    key: str,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    inf: bool = False,
+    error: type[Exception] = ModuleLibraryError,
+) -> float:
+    """``value`` if it is a number in range, else one ``error`` naming ``where`` and ``key``.
+
+    Every number read from a module library, a Timor database or a URDF goes through here: NaN is
+    never accepted, infinities only where ``inf`` is true (limits that do not exist), and the bounds
+    ``ge`` (>=) and ``gt`` (>) are checked.
+    """
+    x = float(value)
+    if math.isnan(x):
+        raise error(f"{where}: {key} is NaN; it must be a number")
+    if math.isinf(x) and not inf:
+        raise error(f"{where}: {key} must be finite, got {x}")
+    if ge is not None and not x >= ge:
+        raise error(f"{where}: {key} must be >= {ge:g}, got {x}")
+    if gt is not None and not x > gt:
+        raise error(
+            f"{where}: {key} must be positive, got {x}"
+            if gt == 0
+            else f"{where}: {key} must be > {gt:g}, got {x}"
+        )
+    return x
+
+
+def _num(
+    d: Mapping[str, Any],
+    key: str,
+    where: str,
+    default: float | None = None,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    inf: bool = False,
+    label: str | None = None,
+) -> float:
     if key not in d or d[key] is None:
         if default is not None:
             return default
@@ -325,9 +392,10 @@ def _num(d: Mapping[str, Any], key: str, where: str, default: float | None = Non
     if isinstance(v, bool) or not isinstance(v, int | float | str):
         raise ModuleLibraryError(f"{where}: {key!r} must be a number, got {v!r}")
     try:
-        return float(v)
+        x = float(v)
     except ValueError:
         raise ModuleLibraryError(f"{where}: {key!r} must be a number, got {v!r}") from None
+    return check_number(x, where, label or repr(key), ge=ge, gt=gt, inf=inf)
 
 
 def _vec(v: Any, n: int, where: str, key: str) -> np.ndarray:
@@ -385,9 +453,7 @@ def _capsules(items: Any, where: str) -> tuple[Capsule, ...]:
         w = f"{where} collision[{k}]"
         if not isinstance(g, Mapping):
             raise ModuleLibraryError(f"{w}: must be an object")
-        r = _num(g, "radius", w)
-        if r <= 0:
-            raise ModuleLibraryError(f"{w}: radius must be positive, got {r}")
+        r = _num(g, "radius", w, gt=0.0)
         if g.get("type") == "capsule":
             a, b = _vec(g.get("a"), 3, w, "a"), _vec(g.get("b"), 3, w, "b")
         elif g.get("type") == "sphere":
@@ -404,11 +470,14 @@ def _visuals(items: Any, where: str) -> tuple[Visual, ...]:
         w = f"{where} visual[{k}]"
         kind = g.get("type") if isinstance(g, Mapping) else None
         if kind == "cylinder" or kind == "capsule":
-            params = {"radius": _num(g, "radius", w), "length": _num(g, "length", w)}
+            params = {"radius": _num(g, "radius", w, gt=0.0), "length": _num(g, "length", w, ge=0.0)}
         elif kind == "box":
-            params = {"size": _vec(g.get("size"), 3, w, "size").tolist()}
+            size = _vec(g.get("size"), 3, w, "size")
+            if not np.all(size > 0):
+                raise ModuleLibraryError(f"{w}: 'size' must be 3 positive numbers, got {size.tolist()}")
+            params = {"size": size.tolist()}
         elif kind == "sphere":
-            params = {"radius": _num(g, "radius", w)}
+            params = {"radius": _num(g, "radius", w, gt=0.0)}
         else:
             raise ModuleLibraryError(f"{w}: type must be cylinder, capsule, box or sphere, got {kind!r}")
         rgba = tuple(_vec(g.get("rgba", [0.7, 0.7, 0.72, 1.0]), 4, w, "rgba"))
@@ -458,9 +527,7 @@ def parse_celltool_module(d: Any, *, where: str = "module") -> Module:
         if not isinstance(inert, Mapping):
             raise ModuleLibraryError(f"{wb}: needs an 'inertial' object (mass, com, inertia)")
         _provenance(inert, f"{wb} inertial")
-        mass = _num(inert, "mass", f"{wb} inertial")
-        if mass < 0:
-            raise ModuleLibraryError(f"{wb}: mass must be >= 0, got {mass}")
+        mass = _num(inert, "mass", f"{wb} inertial", ge=0.0)
         com = _vec(inert.get("com", [0, 0, 0]), 3, wb, "com")
         inertia = _inertia(inert.get("inertia", [0, 0, 0]), wb)
         bodies.append(
@@ -490,16 +557,16 @@ def parse_celltool_module(d: Any, *, where: str = "module") -> Module:
             if not isinstance(lim, Mapping):
                 raise ModuleLibraryError(f"{wj}: 'limits' must be an object")
             _provenance(lim, f"{wj} limits")
-        lo = -math.inf if jtype == "continuous" else _num(lim, "lower", wj, -math.inf)
-        hi = math.inf if jtype == "continuous" else _num(lim, "upper", wj, math.inf)
+        lo = -math.inf if jtype == "continuous" else _num(lim, "lower", wj, -math.inf, inf=True)
+        hi = math.inf if jtype == "continuous" else _num(lim, "upper", wj, math.inf, inf=True)
         vals = {}
         for key in ("velocity", "acceleration", "torque"):
-            vals[key] = math.inf if jtype == "fixed" else _num(lim, key, wj)
-            if not vals[key] > 0:
-                raise ModuleLibraryError(f"{wj}: {key} limit must be positive, got {vals[key]}")
+            vals[key] = (
+                math.inf if jtype == "fixed" else _num(lim, key, wj, gt=0.0, inf=True, label=f"{key} limit")
+            )
         if lo >= hi:
             raise ModuleLibraryError(f"{wj}: lower limit {lo} must be below upper limit {hi}")
-        armature = _num(j, "gear_ratio", wj, 1.0) ** 2 * _num(j, "rotor_inertia", wj, 0.0)
+        armature = _num(j, "gear_ratio", wj, 1.0, gt=0.0) ** 2 * _num(j, "rotor_inertia", wj, 0.0, ge=0.0)
         joints.append(
             Joint(
                 str(j.get("id", f"j{k}")),

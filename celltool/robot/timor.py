@@ -29,7 +29,18 @@ import numpy as np
 
 from celltool.errors import InputError, ModuleLibraryError
 from celltool.robot.meshes import capsule_from_points, read_mesh_vertices
-from celltool.robot.modules import Body, Capsule, Connector, Joint, Module, ModuleLibrary, Visual, parse_pose
+from celltool.robot.modules import (
+    Body,
+    Capsule,
+    Connector,
+    Joint,
+    Module,
+    ModuleLibrary,
+    Visual,
+    _inertia,
+    check_number,
+    parse_pose,
+)
 
 _KIND_COLOURS = {"motor": (0.16, 0.32, 0.62, 1.0), "tool": (0.95, 0.55, 0.1, 1.0)}
 
@@ -47,15 +58,23 @@ def load_timor_library(path: str | Path, *, endless: bool = False, data: Any = N
     """
     path = Path(path)
     if data is None:
-        import json
+        from celltool.fileio import loads_json
 
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
+            data = loads_json(path.read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
             raise ModuleLibraryError(f"cannot read Timor module database {str(path)!r}: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("modules"), list):
         raise ModuleLibraryError(f"{str(path)!r}: a Timor database needs a 'modules' list")
-    modules = [_module(d, path.parent, endless, f"{path}: module {k}") for k, d in enumerate(data["modules"])]
+    modules = []
+    for k, d in enumerate(data["modules"]):
+        where = f"{path}: module {k}"
+        try:
+            modules.append(_module(d, path.parent, endless, where))
+        except ModuleLibraryError:
+            raise
+        except (AttributeError, TypeError, KeyError, IndexError, ValueError) as exc:
+            raise ModuleLibraryError(f"{where} is malformed ({type(exc).__name__}: {exc})") from None
     lib = ModuleLibrary(modules, name=path.parent.name or "timor", source=str(path))
     lib.endless = endless
     return lib
@@ -75,11 +94,14 @@ def _module(d: Any, folder: Path, endless: bool, where: str) -> Module:
         bid = str(b.get("ID"))
         wb = f"{where} body {bid!r}"
         try:
-            mass = float(b.get("mass", 0.0))
+            mass = _number(b.get("mass", 0.0), wb, "mass", ge=0.0)
             com = np.asarray(b.get("r_com", [0, 0, 0]), dtype=float).reshape(3)
             inertia = np.asarray(b.get("inertia", np.zeros((3, 3))), dtype=float).reshape(3, 3)
         except (TypeError, ValueError):
             raise ModuleLibraryError(f"{wb}: mass, r_com and inertia must be numbers") from None
+        if not np.all(np.isfinite(com)):
+            raise ModuleLibraryError(f"{wb}: r_com must be 3 finite numbers, got {com.tolist()}")
+        inertia = _inertia(inertia, wb)
         caps = tuple(c for g in b.get("collision") or [] for c in _capsules(g, folder, f"{wb} collision"))
         vis = tuple(v for g in b.get("visual") or [] for v in _visual(g, wb))
         bodies[bid] = Body(bid, mass, com, inertia, caps, vis)
@@ -133,10 +155,19 @@ def _joint(j: dict, endless: bool, where: str) -> Joint:
     if jtype not in ("revolute", "continuous", "prismatic", "fixed"):
         raise ModuleLibraryError(f"{where}: unknown joint type {jtype!r}")
     lim = j.get("limits") or {}
-    lo = float(lim.get("positionLower", -math.inf))
-    hi = float(lim.get("positionUpper", math.inf))
+    if not isinstance(lim, dict):
+        raise ModuleLibraryError(f"{where}: 'limits' must be an object")
+    lo = _number(lim.get("positionLower", -math.inf), where, "positionLower", inf=True)
+    hi = _number(lim.get("positionUpper", math.inf), where, "positionUpper", inf=True)
     if jtype == "continuous" or (endless and jtype == "revolute"):
         jtype, lo, hi = "continuous", -math.inf, math.inf
+    if jtype != "fixed" and not lo < hi:
+        raise ModuleLibraryError(f"{where}: positionLower {lo} must be below positionUpper {hi}")
+    velocity = _number(lim.get("velocity", math.inf), where, "velocity", gt=0.0, inf=True)
+    acceleration = _number(lim.get("acceleration", math.inf), where, "acceleration", gt=0.0, inf=True)
+    torque = _number(lim.get("peakTorque", math.inf), where, "peakTorque", gt=0.0, inf=True)
+    gear = _number(j.get("gearRatio", 1.0), where, "gearRatio", gt=0.0)
+    rotor = _number(j.get("motorInertia", 0.0), where, "motorInertia", ge=0.0)
     return Joint(
         str(j.get("ID", "")),
         str(j.get("parent")),
@@ -146,11 +177,22 @@ def _joint(j: dict, endless: bool, where: str) -> Joint:
         parse_pose(j.get("poseChild"), where),
         lo,
         hi,
-        float(lim.get("velocity", math.inf)),
-        float(lim.get("acceleration", math.inf)),
-        float(lim.get("peakTorque", math.inf)),
-        float(j.get("gearRatio", 1.0)) ** 2 * float(j.get("motorInertia", 0.0)),
+        velocity,
+        acceleration,
+        torque,
+        gear**2 * rotor,
     )
+
+
+def _number(value: Any, where: str, key: str, **bounds: Any) -> float:
+    """A number of the database, checked (NaN never; infinity only with ``inf=True``; bounds)."""
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        raise ModuleLibraryError(f"{where}: {key} must be a number, got {value!r}")
+    try:
+        x = float(value)
+    except ValueError:
+        raise ModuleLibraryError(f"{where}: {key} must be a number, got {value!r}") from None
+    return check_number(x, where, key, **bounds)
 
 
 def _capsules(g: dict, folder: Path, where: str) -> list[Capsule]:
@@ -163,9 +205,14 @@ def _capsules(g: dict, folder: Path, where: str) -> list[Capsule]:
         return (float(v[0]), float(v[1]), float(v[2]))
 
     try:
-        return _capsule_of(kind, p, T, world, folder, where)
+        caps = _capsule_of(kind, p, T, world, folder, where)
     except (KeyError, TypeError, ValueError):
         raise ModuleLibraryError(f"{where}: malformed {kind} parameters {p!r}") from None
+    for c in caps:
+        check_number(c.radius, where, f"{kind} size", gt=0.0)
+        if not np.all(np.isfinite([*c.a, *c.b])):
+            raise ModuleLibraryError(f"{where}: {kind} parameters must be finite, got {p!r}")
+    return caps
 
 
 def _capsule_of(kind: Any, p: dict, T: np.ndarray, world: Any, folder: Path, where: str) -> list[Capsule]:
@@ -195,9 +242,19 @@ def _capsule_of(kind: Any, p: dict, T: np.ndarray, world: Any, folder: Path, whe
 
 
 def _visual(g: dict, where: str) -> list[Visual]:
+    try:
+        return _visual_of(g, where)
+    except (KeyError, TypeError, ValueError):
+        raise ModuleLibraryError(f"{where}: malformed visual {g.get('type')} parameters") from None
+
+
+def _visual_of(g: dict, where: str) -> list[Visual]:
     T = parse_pose(g.get("pose"), where)
     p = g.get("parameters") or {}
     kind = g.get("type")
+    for key, v in p.items() if isinstance(p, dict) else ():
+        if key in ("r", "x", "y", "z"):
+            check_number(float(v), f"{where} visual", key, gt=0.0)
     if kind == "sphere":
         return [Visual("sphere", {"radius": float(p["r"])}, T)]
     if kind == "cylinder":

@@ -22,7 +22,7 @@ from celltool.errors import InputError, RobotFileError
 from celltool.geometry import pose_from_xyz_rpy
 from celltool.robot.meshes import capsule_from_points, read_mesh_vertices
 from celltool.robot.model import ChainSpec, LinkSpec, RobotModel
-from celltool.robot.modules import Body, Capsule, Joint, Visual
+from celltool.robot.modules import Body, Capsule, Joint, Visual, check_number
 
 DEFAULT_ACCELERATION = 10.0  #: joint acceleration limit for URDF robots [rad/s^2] (assumed)
 
@@ -34,9 +34,24 @@ def _floats(text: str | None, n: int, where: str, default: tuple[float, ...]) ->
         v = np.array([float(x) for x in text.split()])
     except ValueError:
         raise RobotFileError(f"{where}: expected {n} numbers, got {text!r}") from None
-    if v.shape != (n,):
-        raise RobotFileError(f"{where}: expected {n} numbers, got {text!r}")
+    if v.shape != (n,) or not np.all(np.isfinite(v)):
+        raise RobotFileError(f"{where}: expected {n} finite numbers, got {text!r}")
     return v
+
+
+def _attr(
+    el: ET.Element, key: str, where: str, default: float, label: str | None = None, **bounds: object
+) -> float:
+    """A numeric attribute of ``el``, checked (see :func:`celltool.robot.modules.check_number`)."""
+    text = el.get(key)
+    if text is None:
+        return default
+    name = label or key
+    try:
+        x = float(text)
+    except ValueError:
+        raise RobotFileError(f"{where}: {name}={text!r} is not a number") from None
+    return check_number(x, where, name, error=RobotFileError, **bounds)  # type: ignore[arg-type]
 
 
 def _origin(el: ET.Element | None, where: str) -> np.ndarray:
@@ -77,8 +92,8 @@ def _resolve(filename: str, urdf: Path) -> Path:
 def _link_body(link: ET.Element, urdf: Path) -> Body:
     try:
         return _parse_link_body(link, urdf)
-    except ValueError as exc:
-        raise RobotFileError(f"{urdf}: link {link.get('name')!r}: malformed number ({exc})") from None
+    except (ValueError, TypeError, IndexError) as exc:
+        raise RobotFileError(f"{urdf}: link {link.get('name')!r}: malformed ({exc})") from None
 
 
 def _parse_link_body(link: ET.Element, urdf: Path) -> Body:
@@ -89,10 +104,12 @@ def _parse_link_body(link: ET.Element, urdf: Path) -> Body:
     if inert is not None:
         T = _origin(inert.find("origin"), where)
         m_el = inert.find("mass")
-        mass = float(m_el.get("value", 0.0)) if m_el is not None else 0.0
+        mass = _attr(m_el, "value", f"{where} mass", 0.0, ge=0.0) if m_el is not None else 0.0
         i_el = inert.find("inertia")
         if i_el is not None:
-            g = {k: float(i_el.get(k, 0.0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+            g = {
+                k: _attr(i_el, k, f"{where} inertia", 0.0) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+            }
             I_local = np.array(
                 [
                     [g["ixx"], g["ixy"], g["ixz"]],
@@ -100,6 +117,8 @@ def _parse_link_body(link: ET.Element, urdf: Path) -> Body:
                     [g["ixz"], g["iyz"], g["izz"]],
                 ]
             )
+            if np.linalg.eigvalsh(I_local).min() < -1e-9 * max(1.0, float(np.abs(I_local).max())):
+                raise RobotFileError(f"{where}: inertia is not positive semi-definite")
             inertia = T[:3, :3] @ I_local @ T[:3, :3].T
         com = T[:3, 3].copy()
     caps: list[Capsule] = []
@@ -116,13 +135,16 @@ def _parse_link_body(link: ET.Element, urdf: Path) -> Body:
             return (float(v[0]), float(v[1]), float(v[2]))
 
         if shape.tag == "sphere":
-            r = float(shape.get("radius", 0))
+            r = _attr(shape, "radius", f"{where} collision sphere", 0.0, gt=0.0)
             caps.append(Capsule(w(np.zeros(3)), w(np.zeros(3)), r))
         elif shape.tag == "cylinder":
-            r, h = float(shape.get("radius", 0)), 0.5 * float(shape.get("length", 0))
+            r = _attr(shape, "radius", f"{where} collision cylinder", 0.0, gt=0.0)
+            h = 0.5 * _attr(shape, "length", f"{where} collision cylinder", 0.0, ge=0.0)
             caps.append(Capsule(w(np.array([0, 0, -h])), w(np.array([0, 0, h])), r))
         elif shape.tag == "box":
             ext = _floats(shape.get("size"), 3, where, (0, 0, 0))
+            if not np.all(ext > 0):
+                raise RobotFileError(f"{where}: collision box size must be 3 positive numbers")
             ax = int(np.argmax(ext))
             e = np.zeros(3)
             e[ax] = 0.5 * ext[ax]
@@ -178,8 +200,8 @@ def load_urdf_robot(
     if root.tag != "robot":
         raise RobotFileError(f"URDF file {str(path)!r}: the root element must be <robot>")
     acc = DEFAULT_ACCELERATION if acceleration is None else float(acceleration)
-    if not acc > 0:
-        raise RobotFileError(f"acceleration limit must be positive, got {acc}")
+    if not (acc > 0 and math.isfinite(acc)):
+        raise RobotFileError(f"acceleration limit must be positive and finite, got {acc}")
     links: dict[str, ET.Element] = {}
     for el in root.findall("link"):
         lname = el.get("name")
@@ -256,16 +278,20 @@ def load_urdf_robot(
             R[:3, :3] = _align_z(axis)
             lim = j.find("limit")
 
-            def limit(key: str, default: float, lim: ET.Element | None = lim, where: str = where) -> float:
-                text = lim.get(key) if lim is not None else None
-                if text is None:
+            def limit(
+                key: str,
+                default: float,
+                lim: ET.Element | None = lim,
+                where: str = where,
+                **bounds: object,
+            ) -> float:
+                if lim is None:
                     return default
-                try:
-                    return float(text)
-                except ValueError:
-                    raise RobotFileError(f"{where}: limit {key}={text!r} is not a number") from None
+                return _attr(lim, key, where, default, f"limit {key}", inf=True, **bounds)
 
             lo, hi = limit("lower", -math.inf), limit("upper", math.inf)
+            if not lo < hi and jtype == "revolute" and not endless:
+                raise RobotFileError(f"{where}: limit lower={lo} must be below upper={hi}")
             if jtype == "continuous" or endless:
                 jtype, lo, hi = "continuous", -math.inf, math.inf
             elif lim is None:
@@ -279,9 +305,9 @@ def load_urdf_robot(
                 np.linalg.inv(R),
                 lo,
                 hi,
-                limit("velocity", math.inf),
+                limit("velocity", math.inf, gt=0.0),
                 acc,
-                limit("effort", math.inf),
+                limit("effort", math.inf, gt=0.0),
             )
             specs.append(LinkSpec(name, joint, T @ origin @ R))
             T = np.linalg.inv(R)
