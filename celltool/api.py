@@ -25,9 +25,11 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 class Options(BaseModel):
-    """Base of every component's options: frozen, and unknown keys are errors."""
+    """Base of every component's options: frozen, unknown keys are errors, and a float option must be
+    finite (NaN and infinities are refused) unless its field opts in with ``Field(allow_inf_nan=True)``;
+    give ranges with ``Field(gt=..., ge=..., le=...)``."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 def parse_options(cls: type[Options], values: Mapping[str, Any] | None, *, component: str = "") -> Options:

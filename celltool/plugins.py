@@ -366,7 +366,8 @@ class PluginManager(pluggy.PluginManager):
     # -- loading ------------------------------------------------------------------------------
 
     def _record_failure(self, name: str, origin: str, exc: BaseException) -> None:
-        failure = PluginFailure(name=name, origin=origin, message=_one_line(exc))
+        text = f"its import called sys.exit({exc.code!r})" if isinstance(exc, SystemExit) else _one_line(exc)
+        failure = PluginFailure(name=name, origin=origin, message=text)
         self.failures.append(failure)
         warnings.warn(
             f"plugin {name!r} ({origin}) failed to load and is skipped: {failure.message}",
@@ -386,7 +387,7 @@ class PluginManager(pluggy.PluginManager):
                 continue
             try:
                 plugin = importlib.import_module(module)
-            except Exception as exc:
+            except (Exception, SystemExit) as exc:  # an import that calls sys.exit failed to load too
                 self._record_failure(name, "builtin", exc)
                 continue
             self.add_plugin(plugin, name, origin="builtin")
@@ -402,7 +403,7 @@ class PluginManager(pluggy.PluginManager):
                 continue
             try:
                 plugin = ep.load()
-            except Exception as exc:
+            except (Exception, SystemExit) as exc:  # an import that calls sys.exit failed to load too
                 self._record_failure(ep.name, origin, exc)
                 continue
             self.add_plugin(plugin, ep.name, origin=origin, distribution=dist_name)
@@ -415,7 +416,7 @@ class PluginManager(pluggy.PluginManager):
             origin = f"module {module}"
             try:
                 plugin = importlib.import_module(module)
-            except Exception as exc:
+            except (Exception, SystemExit) as exc:  # an import that calls sys.exit failed to load too
                 self._record_failure(module, origin, exc)
                 continue
             self.add_plugin(plugin, module, origin=origin)

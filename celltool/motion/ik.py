@@ -69,8 +69,8 @@ class IKOptions(Options):
     n_seeds: int = Field(default=48, ge=1, le=100_000)
     max_iter: int = Field(default=100, ge=1, le=100_000)
     tol: float = Field(default=1e-4, gt=0.0, le=1e-1)
-    damping: float = Field(default=1e-6, ge=0.0)
-    max_step: float = Field(default=1.0, gt=0.0)
+    damping: float = Field(default=1e-6, ge=0.0, le=1.0)
+    max_step: float = Field(default=1.0, gt=0.0, le=2 * np.pi)
     patience: int = Field(default=20, ge=0)
     dedup_tol: float = Field(default=1e-3, gt=0.0, lt=np.pi)
 

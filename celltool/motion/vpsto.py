@@ -104,14 +104,14 @@ class VPSTOOptions(Options):
     n_eval: int = Field(default=100, ge=2, le=100_000)
     pop_size: int = Field(default=25, ge=2, le=10_000)
     max_iter: int = Field(default=1000, ge=1)
-    sigma_init: float = Field(default=0.5, gt=0.0)
-    tolfun: float = Field(default=1e-6, ge=0.0)
-    tolfunhist: float = Field(default=1e-4, ge=0.0)
+    sigma_init: float = Field(default=0.5, gt=0.0, le=1e3)
+    tolfun: float = Field(default=1e-6, ge=0.0, le=1e3)
+    tolfunhist: float = Field(default=1e-4, ge=0.0, le=1e3)
     cma_active: bool = True
     stop_at_first_feasible: bool = False
     dense_factor: int = Field(default=10, ge=1, le=1000)
     dense_every: int = Field(default=10, ge=1)
-    violation_weight: float = Field(default=100.0, gt=0.0)
+    violation_weight: float = Field(default=100.0, gt=0.0, le=1e9)
     blas_threads: int | None = Field(default=1, ge=1)
 
     @model_validator(mode="after")

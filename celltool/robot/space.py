@@ -25,6 +25,11 @@ def _key(c: Connector) -> tuple[str, tuple, str]:
     return (c.type, tuple(c.size), c.gender)
 
 
+#: The largest ``max_modules`` (and ``max_motors``) of a design space: far beyond any real arm (the
+#: paper's bound is 10), and small enough for the counting recursion.
+MAX_SPACE_MODULES = 100
+
+
 class DesignSpace:
     """All valid compositions of ``library`` with at most ``max_modules`` modules (base and tool
     included) and at most ``max_motors`` motors (actuated joints).
@@ -44,10 +49,14 @@ class DesignSpace:
         max_motors: int = DEFAULT_MAX_MOTORS,
         min_motors: int = 0,
     ) -> None:
-        if max_modules < 2:
-            raise UsageError(f"max_modules must be at least 2 (a base and a tool), got {max_modules}")
-        if max_motors < 0 or min_motors < 0 or min_motors > max_motors:
-            raise UsageError(f"need 0 <= min_motors <= max_motors, got {min_motors} and {max_motors}")
+        if not 2 <= max_modules <= MAX_SPACE_MODULES:
+            raise UsageError(
+                f"max_modules must be from 2 (a base and a tool) to {MAX_SPACE_MODULES}, got {max_modules}"
+            )
+        if not 0 <= min_motors <= max_motors <= MAX_SPACE_MODULES:
+            raise UsageError(
+                f"need 0 <= min_motors <= max_motors <= {MAX_SPACE_MODULES}, got {min_motors} and {max_motors}"
+            )
         self.library = library if library is not None else ModuleLibrary.load()
         self.max_modules = int(max_modules)
         self.max_motors = int(max_motors)
@@ -261,10 +270,25 @@ class DesignSpace:
         picked: list[int] = []
         seen: set[int] = set()
         while len(picked) < n:  # rejection of repeats: cheap since n << total in practice
-            for i in rng.integers(0, total, size=n - len(picked)).tolist():
+            draws = (
+                rng.integers(0, total, size=n - len(picked)).tolist()
+                if total <= 2**62
+                else [_randbelow(rng, total) for _ in range(n - len(picked))]
+            )
+            for i in draws:
                 if i not in seen:
                     seen.add(i)
                     picked.append(i)
                     if len(picked) == n:
                         break
         return [self.unrank(i) for i in picked]
+
+
+def _randbelow(rng: np.random.Generator, total: int) -> int:
+    """A uniform integer in [0, total) for spaces beyond numpy's int64 range (rejection sampling)."""
+    bits = total.bit_length()
+    nbytes = (bits + 7) // 8
+    while True:
+        value = int.from_bytes(rng.bytes(nbytes), "big") >> (8 * nbytes - bits)
+        if value < total:
+            return value
