@@ -8,17 +8,26 @@ and ``clear(namespace)`` can remove one namespace. Values are any picklable obje
 dataclasses).
 
 The store is a :class:`diskcache.Cache` (SQLite plus files), safe for many processes at once.
-An entry that cannot be read back (a corrupt database row or value file, a value whose class no
-longer exists) counts as a miss: it is deleted and a :class:`CacheWarning` is issued.
+An entry that cannot be read back (a corrupt value file, a value whose class no longer exists)
+counts as a miss: it is deleted and a :class:`CacheWarning` says so. A damaged database (SQLite
+reports it malformed, or not a database) is reported once per cache object, with the fix (``celltool
+cache clear``), and the cache is not used for the rest of the run: every get misses, every set is
+skipped. :func:`rebuild_cache` (what ``celltool cache clear`` does with a damaged database) removes
+the store's files and starts a new, empty one.
 
-Location: the ``directory`` argument, else ``CELLTOOL_CACHE_DIR``, else the user cache directory
-of platformdirs (``~/.cache/celltool`` on Linux). Nothing is created until :func:`open_cache`.
+Location: the ``directory`` argument, else ``CELLTOOL_CACHE_DIR`` (an empty value counts as unset),
+else the user cache directory of platformdirs (``~/.cache/celltool`` on Linux). Nothing is created
+until :func:`open_cache`. A location that exists and is not a directory is a :class:`CacheError`
+(exit code 6) when a command opens the cache; commands that do not use the cache, and every command
+with ``--no-cache``, never look at it.
 """
 
 from __future__ import annotations
 
 import os
 import re
+import shutil
+import sqlite3
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,6 +50,23 @@ _NAMESPACE_RE = re.compile(r"^[a-z0-9][a-z0-9_.-]*$")
 
 class CacheWarning(UserWarning):
     """A cache entry could not be read (it is treated as a miss) or written (it is skipped)."""
+
+
+def is_damage(exc: BaseException) -> bool:
+    """Whether ``exc`` says the SQLite database itself is damaged (corrupt, or not a database), as
+    opposed to a passing condition (locked, busy) or one bad entry."""
+    if not isinstance(exc, sqlite3.DatabaseError):
+        return False
+    name = getattr(exc, "sqlite_errorname", "")
+    if name:
+        return name in ("SQLITE_CORRUPT", "SQLITE_NOTADB")
+    return not isinstance(exc, sqlite3.OperationalError)
+
+
+def damage_message(directory: Path | None, exc: BaseException, *, skipped: bool = True) -> str:
+    """The one line that reports a damaged cache database and its fix."""
+    also = "; the cache is not used" if skipped else ""
+    return f"the cache database in {directory} is damaged ({exc}){also} (run 'celltool cache clear' to rebuild it)"
 
 
 class _Missing:
@@ -156,6 +182,20 @@ class Cache:
         self.directory = directory
         self.refresh = refresh
         self.stats = CacheStats()
+        self.damaged: str | None = None  #: why the database was found damaged (then it is not used)
+
+    def _damaged(self, exc: BaseException) -> None:
+        """Stop using a damaged database, reporting it once."""
+        self.stats.errors += 1
+        if self.damaged is None:
+            self.damaged = str(exc)
+            warnings.warn(damage_message(self.directory, exc), CacheWarning, stacklevel=3)
+        store, self._store = self._store, None
+        if store is not None:
+            try:
+                store.close()
+            except Exception:  # a damaged store may fail to close; nothing is lost
+                pass
 
     @property
     def enabled(self) -> bool:
@@ -173,16 +213,20 @@ class Cache:
             return MISSING
         try:
             value = self._store.get(stored_key, default=MISSING, retry=True)
-        except Exception as exc:  # corrupt row or value file, unpicklable class, ...
-            self.stats.errors += 1
+        except Exception as exc:  # damaged database, corrupt value file, unpicklable class, ...
             self.stats.misses += 1
+            if is_damage(exc):
+                self._damaged(exc)
+                return MISSING
+            self.stats.errors += 1
+            removed = self._discard(stored_key)
             warnings.warn(
-                f"unreadable cache entry {stored_key} in {self.directory} is ignored and removed: "
+                f"unreadable cache entry {stored_key} in {self.directory} is ignored"
+                f"{' and removed' if removed else ' (it could not be removed)'}: "
                 f"{type(exc).__name__}: {exc}",
                 CacheWarning,
                 stacklevel=2,
             )
-            self._discard(stored_key)
             return MISSING
         if value is MISSING:
             self.stats.misses += 1
@@ -190,11 +234,15 @@ class Cache:
             self.stats.hits += 1
         return value
 
-    def _discard(self, stored_key: str) -> None:
+    def _discard(self, stored_key: str) -> bool:
+        """Delete an unreadable entry; whether it is gone."""
         try:
             self._store.delete(stored_key, retry=True)
-        except Exception:  # the row itself may be unreadable; the next clear() removes it
-            pass
+        except Exception as exc:  # the row itself may be unreadable
+            if is_damage(exc):
+                self._damaged(exc)
+            return False
+        return True
 
     def set(self, namespace: str, key: Any, value: Any) -> None:
         """Store ``value`` for ``key`` in ``namespace`` (overwriting). A failed write only warns."""
@@ -204,6 +252,9 @@ class Cache:
         try:
             self._store.set(stored_key, value, retry=True)
         except Exception as exc:  # disk full, read-only directory, unpicklable value
+            if is_damage(exc):
+                self._damaged(exc)
+                return
             self.stats.errors += 1
             warnings.warn(
                 f"cache entry {stored_key} not stored in {self.directory}: {type(exc).__name__}: {exc}",
@@ -225,7 +276,13 @@ class Cache:
         namespace, key = item
         if self._store is None:
             return False
-        return make_key(namespace, key) in self._store
+        try:
+            return make_key(namespace, key) in self._store
+        except Exception as exc:
+            if not is_damage(exc):
+                raise
+            self._damaged(exc)
+            return False
 
     def info(self) -> CacheInfo:
         """Entries per namespace, stale entries, disk size and directory."""
@@ -234,15 +291,21 @@ class Cache:
         namespaces: dict[str, int] = {}
         stale = 0
         current = f"v{CACHE_FORMAT}"
-        for stored_key in self._store.iterkeys():
-            parts = str(stored_key).split("/")
-            if len(parts) == 3 and parts[1] == current:
-                namespaces[parts[0]] = namespaces.get(parts[0], 0) + 1
-            else:
-                stale += 1
+        try:
+            for stored_key in self._store.iterkeys():
+                parts = str(stored_key).split("/")
+                if len(parts) == 3 and parts[1] == current:
+                    namespaces[parts[0]] = namespaces.get(parts[0], 0) + 1
+                else:
+                    stale += 1
+            volume = int(self._store.volume())
+        except Exception as exc:
+            if is_damage(exc):
+                raise CacheError(damage_message(self.directory, exc, skipped=False)) from None
+            raise
         return CacheInfo(
             directory=self.directory,
-            size_bytes=int(self._store.volume()),
+            size_bytes=volume,
             entries=sum(namespaces.values()),
             namespaces=namespaces,
             stale=stale,
@@ -252,19 +315,29 @@ class Cache:
         """Remove every entry (of every format), or those of one namespace; returns the count."""
         if self._store is None:
             return 0
-        if namespace is None:
-            return int(self._store.clear(retry=True))
-        prefix = f"{check_namespace(namespace)}/"
-        removed = 0
-        for stored_key in list(self._store.iterkeys()):
-            if str(stored_key).startswith(prefix) and self._store.delete(stored_key, retry=True):
-                removed += 1
-        return removed
+        try:
+            if namespace is None:
+                return int(self._store.clear(retry=True))
+            prefix = f"{check_namespace(namespace)}/"
+            removed = 0
+            for stored_key in list(self._store.iterkeys()):
+                if str(stored_key).startswith(prefix) and self._store.delete(stored_key, retry=True):
+                    removed += 1
+            return removed
+        except Exception as exc:  # a damaged database: reported, see ``damaged``
+            if not is_damage(exc):
+                raise
+            self._damaged(exc)
+            return 0
 
     def close(self) -> None:
         """Close the store's database connections (the cache can be reopened later)."""
         if self._store is not None:
-            self._store.close()
+            try:
+                self._store.close()
+            except Exception as exc:
+                if not is_damage(exc):
+                    raise
 
     def __enter__(self) -> Cache:
         return self
@@ -283,6 +356,7 @@ def open_cache(
     enabled: bool = True,
     refresh: bool = False,
     size_limit: int = DEFAULT_SIZE_LIMIT,
+    tolerate_damage: bool = True,
 ) -> Cache:
     """Open (creating it if needed) the cache in ``directory``.
 
@@ -291,21 +365,81 @@ def open_cache(
         enabled: False gives a disabled cache (every get misses, set stores nothing, no disk use).
         refresh: gets miss and sets overwrite: recompute everything and store the new values.
         size_limit: size limit of the store [bytes].
+        tolerate_damage: a damaged database gives a cache that is not used (reported once, see the
+            module docstring); False makes it a CacheError.
 
     Raises:
-        CacheError: the directory cannot be created or opened.
+        CacheError: the directory cannot be created or opened (or is damaged, without
+            ``tolerate_damage``).
     """
     if not enabled:
         return Cache(None, None, refresh=refresh)
-    path = Path(directory).expanduser() if directory is not None else default_cache_dir()
+    path = cache_path(directory)
     import diskcache
 
     try:
         path.mkdir(parents=True, exist_ok=True)
         store = diskcache.Cache(str(path), size_limit=size_limit, eviction_policy="least-recently-stored")
     except Exception as exc:
+        if is_damage(exc):
+            if not tolerate_damage:
+                raise CacheError(damage_message(path, exc, skipped=False)) from None
+            cache = Cache(None, path, refresh=refresh)
+            cache._damaged(exc)
+            return cache
         raise CacheError(
             f"cannot open cache directory {path}: {type(exc).__name__}: {exc} "
             "(remove it, or choose another with --cache-dir or CELLTOOL_CACHE_DIR, or use --no-cache)"
         ) from None
     return Cache(store, path, refresh=refresh)
+
+
+def cache_path(directory: str | os.PathLike[str] | None = None) -> Path:
+    """The cache directory ``directory`` (or the default) names, checked.
+
+    Raises:
+        CacheError: it exists and is not a directory.
+    """
+    text = "" if directory is None else os.fspath(directory)
+    path = Path(text).expanduser() if str(text).strip() else default_cache_dir()
+    if path.exists() and not path.is_dir():
+        raise CacheError(
+            f"cache directory {path} is not a directory (remove the file, or choose another with "
+            "--cache-dir or CELLTOOL_CACHE_DIR, or use --no-cache)"
+        )
+    return path
+
+
+#: The files and folders of a diskcache store inside the cache directory (the database with its
+#: journal files, and the value files in two-hex-digit folders).
+_STORE_FILE_RE = re.compile(r"^(cache\.db(-wal|-shm|-journal)?|[0-9a-f]{2})$")
+
+
+def rebuild_cache(directory: str | os.PathLike[str] | None = None) -> tuple[Path, int]:
+    """Remove the store's files in the cache directory (nothing else in it) and create a new, empty
+    store: the recovery from a damaged database.
+
+    Returns:
+        ``(directory, number of files and folders removed)``.
+
+    Raises:
+        CacheError: the directory is not usable, or the files cannot be removed.
+    """
+    path = cache_path(directory)
+    removed = 0
+    if path.is_dir():
+        for item in sorted(path.iterdir()):
+            if not _STORE_FILE_RE.match(item.name):
+                continue
+            try:
+                if item.is_dir() and not item.is_symlink():
+                    shutil.rmtree(item)
+                else:
+                    item.unlink()
+            except OSError as exc:
+                raise CacheError(
+                    f"cannot remove {item} from the cache directory: {exc.strerror or exc}"
+                ) from None
+            removed += 1
+    open_cache(path, tolerate_damage=False).close()
+    return path, removed

@@ -223,9 +223,12 @@ def test_cli_cache_dir_from_environment(cache_dir, monkeypatch, run_cli):
 def test_garbage_database_is_a_cache_error(cache_dir, run_cli):
     (cache_dir / "cache.db").write_bytes(bytes(range(256)) * 16)
     with pytest.raises(CacheError, match="file is not a database"):
-        open_cache(cache_dir)
+        open_cache(cache_dir, tolerate_damage=False)
+    with pytest.warns(CacheWarning, match="is damaged .*celltool cache clear") as caught:
+        cache = open_cache(cache_dir)  # a run goes on without the cache, told once how to fix it
+    assert len(caught) == 1 and not cache.enabled and cache.damaged
+    assert cache.get("ik", {"k": 1}) is MISSING
     result = run_cli(["--cache-dir", str(cache_dir), "cache", "info"])
     assert result.code == ExitCode.CACHE
-    assert len(result.err_lines) == 1 and result.err_lines[0].startswith(
-        "celltool: error: cannot open cache directory"
-    )
+    assert len(result.err_lines) == 1 and "is damaged" in result.err_lines[0]
+    assert "celltool cache clear" in result.err_lines[0]

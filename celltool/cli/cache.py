@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import sys
+import warnings
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from celltool.cache import Cache, check_namespace, open_cache
+from celltool.cache import Cache, CacheWarning, check_namespace, open_cache, rebuild_cache
 from celltool.cli.common import echo_json, get_state
 from celltool.errors import UsageError
 
@@ -19,7 +21,7 @@ cache_app = typer.Typer(
 
 CacheDirOption = Annotated[
     Path | None,
-    typer.Option("--cache-dir", file_okay=False, help="Cache directory (overrides the global --cache-dir)."),
+    typer.Option("--cache-dir", help="Cache directory (overrides the global --cache-dir)."),
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print JSON on stdout.")]
 NamespaceOption = Annotated[
@@ -29,7 +31,7 @@ NamespaceOption = Annotated[
 
 def _open(ctx: typer.Context, cache_dir: Path | None) -> Cache:
     state = get_state(ctx)
-    return open_cache(cache_dir if cache_dir is not None else state.cache_dir)
+    return open_cache(cache_dir if cache_dir is not None else state.cache_dir, tolerate_damage=False)
 
 
 def _check(namespace: str | None) -> str | None:
@@ -86,13 +88,37 @@ def clear_command(
     as_json: JsonOption = False,
     cache_dir: CacheDirOption = None,
 ) -> None:
-    """Remove every cache entry, or those of one namespace."""
+    """Remove every cache entry, or those of one namespace.
+
+    A damaged cache database is rebuilt: its files are removed (nothing else in the directory) and a
+    new, empty cache is created, whatever the namespace.
+    """
     namespace = _check(namespace)
-    with _open(ctx, cache_dir) as cache:
-        removed = cache.clear(namespace)
-        directory = cache.directory
+    state = get_state(ctx)
+    with warnings.catch_warnings():  # a damaged database is reported below, once
+        warnings.simplefilter("ignore", CacheWarning)
+        cache = open_cache(cache_dir if cache_dir is not None else state.cache_dir)
+        try:
+            removed = cache.clear(namespace)
+            directory = cache.directory
+            damaged = cache.damaged
+        finally:
+            cache.close()
+    rebuilt = False
+    if damaged is not None:
+        sys.stderr.write(
+            f"celltool: the cache database in {directory} is damaged ({damaged}): "
+            "removing its files and starting an empty cache\n"
+        )
+        directory, files = rebuild_cache(directory)
+        removed, rebuilt = 0, True
     if as_json:
-        echo_json({"directory": str(directory), "namespace": namespace, "removed": removed})
+        echo_json(
+            {"directory": str(directory), "namespace": namespace, "removed": removed, "rebuilt": rebuilt}
+        )
+        return
+    if rebuilt:
+        typer.echo(f"rebuilt the cache in {directory}: removed {files} damaged store files; it is empty now")
         return
     what = f"namespace {namespace!r}" if namespace else "all namespaces"
     typer.echo(f"removed {removed} entries ({what}) from {directory}")

@@ -76,8 +76,8 @@ def _root(
         typer.Option(
             "--cache-dir",
             envvar="CELLTOOL_CACHE_DIR",
-            file_okay=False,
-            help="Cache directory (default: the user cache directory, e.g. ~/.cache/celltool).",
+            help="Cache directory (default: the user cache directory, e.g. ~/.cache/celltool; "
+            "an empty CELLTOOL_CACHE_DIR counts as unset).",
         ),
     ] = None,
     no_cache: Annotated[
