@@ -147,7 +147,7 @@ def test_spheres_cover_the_capsules(lib: ModuleLibrary) -> None:
 
 
 def test_sphere_count_and_self_pairs(robot) -> None:
-    assert 20 <= len(robot.sphere_radius) <= 40
+    assert 20 <= len(robot.sphere_radius) <= 60
     assert robot.sphere_center.shape == (len(robot.sphere_radius), 3)
     i, j = robot.self_pairs.T
     assert np.all(np.abs(robot.sphere_joint[i] - robot.sphere_joint[j]) >= 2)
@@ -155,9 +155,12 @@ def test_sphere_count_and_self_pairs(robot) -> None:
     P = robot.sphere_positions(np.zeros((1, robot.nq)))[0]
     d = np.linalg.norm(P[i] - P[j], axis=1)
     assert np.all(d > robot.sphere_radius[i] + robot.sphere_radius[j])
-    # base spheres stay above the floor
+    # the base's spheres contain its foot on the floor, so they reach below z = 0: they are never
+    # tested against obstacles (both are static), only against the arm's spheres
     base = robot.sphere_joint == 0
-    assert np.all(robot.sphere_center[base, 2] - robot.sphere_radius[base] > 0)
+    assert base.any() and np.all(robot.sphere_center[base, 2] > 0)
+    # only the gripper's spheres may touch the carried box
+    assert robot.sphere_contact.any() and np.all(robot.sphere_joint[robot.sphere_contact] == robot.nq)
 
 
 def test_collision_model_matches_spheres(robot) -> None:

@@ -6,6 +6,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from celltool.errors import CompositionError, ModuleLibraryError
@@ -43,9 +44,96 @@ def test_every_number_has_a_source(lib: ModuleLibrary) -> None:
             assert j["limits"].get("assumed") is True or j["limits"].get("source")
 
 
-def test_base_geometry_stays_above_the_floor(lib: ModuleLibrary) -> None:
-    for cap in lib["base"].bodies[0].capsules:
-        assert min(cap.a[2], cap.b[2]) - cap.radius > 0.0
+def _surface(vis, n: int = 32) -> np.ndarray:
+    """Points on the surface of a visual shape (rims, faces and sides), in the body frame."""
+    k, p = vis.kind, vis.params
+    th = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    ring = np.c_[np.cos(th), np.sin(th), np.zeros(n)]
+    pts = []
+    if k in ("cylinder", "capsule"):
+        r, half = p["radius"], p["length"] / 2
+        for z in np.linspace(-half, half, 9):
+            pts.append(r * ring + [0, 0, z])
+        for z in (-half, half):
+            for rr in np.linspace(0.0, r, 5):
+                if k == "cylinder":
+                    pts.append(rr * ring + [0, 0, z])
+                else:  # the hemispherical caps
+                    zz = np.sqrt(max(r * r - rr * rr, 0.0))
+                    pts.append(rr * ring + [0, 0, z + np.sign(z) * zz])
+    elif k == "sphere":
+        u = np.random.default_rng(0).normal(size=(500, 3))
+        pts.append(p["radius"] * u / np.linalg.norm(u, axis=1, keepdims=True))
+    else:  # box: a grid on each face
+        h = np.asarray(p["size"]) / 2
+        g = np.linspace(-1, 1, 9)
+        A, B = (x.ravel() for x in np.meshgrid(g, g))
+        for ax in range(3):
+            o = [i for i in range(3) if i != ax]
+            for sgn in (-1, 1):
+                P = np.zeros((A.size, 3))
+                P[:, ax], P[:, o[0]], P[:, o[1]] = sgn * h[ax], A * h[o[0]], B * h[o[1]]
+                pts.append(P)
+    P = np.vstack(pts)
+    return P @ vis.pose[:3, :3].T + vis.pose[:3, 3]
+
+
+def _outside(P: np.ndarray, caps: list[tuple[np.ndarray, np.ndarray, float]]) -> np.ndarray:
+    """How far each point lies outside the union of capsules (<= 0: inside) [m]."""
+    best = np.full(len(P), np.inf)
+    for a, b, r in caps:
+        ab = b - a
+        L2 = float(ab @ ab)
+        t = np.clip((P - a) @ ab / L2, 0.0, 1.0) if L2 > 0 else np.zeros(len(P))
+        best = np.minimum(best, np.linalg.norm(P - (a + t[:, None] * ab), axis=1) - r)
+    return best
+
+
+def _rz(q: float) -> np.ndarray:
+    T = np.eye(4)
+    T[:2, :2] = [[np.cos(q), -np.sin(q)], [np.sin(q), np.cos(q)]]
+    return T
+
+
+def test_every_part_lies_inside_the_collision_geometry(lib: ModuleLibrary) -> None:
+    """Every visual shape of every module (the physical parts, the suction cup of the tool included) is
+    inside the module's collision capsules, at any angle of the module's own joints."""
+    rng = np.random.default_rng(7)
+    for m in lib:
+        for q in [np.zeros(len(m.joints)), *rng.uniform(-np.pi, np.pi, (6, len(m.joints)))]:
+            T = [np.eye(4)]
+            for k, j in enumerate(m.joints):
+                T.append(
+                    T[-1] @ j.pose_parent @ (_rz(q[k]) if j.type != "fixed" else np.eye(4)) @ j.pose_child
+                )
+            caps = [
+                (Tb[:3, :3] @ np.array(c.a) + Tb[:3, 3], Tb[:3, :3] @ np.array(c.b) + Tb[:3, 3], c.radius)
+                for Tb, b in zip(T, m.bodies, strict=True)
+                for c in b.capsules
+            ]
+            for Tb, b in zip(T, m.bodies, strict=True):
+                for i, vis in enumerate(b.visuals):
+                    P = _surface(vis) @ Tb[:3, :3].T + Tb[:3, 3]
+                    out = float(_outside(P, caps).max())
+                    assert out <= 1e-6, (
+                        f"{m.id} body {b.id} visual[{i}] ({vis.kind}) is {out * 1e3:.1f} mm outside"
+                    )
+
+
+def test_the_tool_reaches_only_a_little_beyond_the_tcp(lib: ModuleLibrary) -> None:
+    """The cup's collision geometry ends within TOOL_OVERHANG beyond the TCP along the tool axis: a box
+    TOOL_OVERHANG below the TCP (default clearance 0.02 m) is touched by nothing at a pick pose."""
+    from celltool.robot.modules import TOOL_OVERHANG
+
+    for m in lib.tools():
+        tcp = m.out.pose
+        axis, origin = tcp[:3, 2], tcp[:3, 3]
+        body = m.bodies[-1]
+        reach = max(
+            max(float((np.array(p) - origin) @ axis) for p in (c.a, c.b)) + c.radius for c in body.capsules
+        )
+        assert 0.0 < reach <= TOOL_OVERHANG + 1e-4
+        assert reach < 0.02  # the default task pose clearance
 
 
 def _write(tmp_path: Path, d: dict) -> Path:

@@ -11,8 +11,9 @@ a matrix ``Q`` of shape (B, nq) with vectorized numpy geometry and one batched p
   the floor would always touch it);
 * **carried box vs obstacles**: the payload box hanging below the TCP against every obstacle box
   (exact separating-axis test on the 15 axes);
-* **carried box vs robot**: the payload box against the robot spheres, except the spheres of the body
-  that holds it (the TCP's joint: gripper and flange touch the box by design);
+* **carried box vs robot**: the payload box against the robot spheres, except the gripper's
+  (``robot.sphere_contact``: the tool module, whose cup touches the box by design; robots without
+  the attribute: every sphere on the TCP's joint);
 * **torques**: inverse dynamics (RNEA with the payload's inertia at the TCP, ``pin.rneaInParallel``)
   against ``robot.tau_max``;
 * **position limits**: joints with finite limits.
@@ -142,6 +143,10 @@ class BatchChecker:
         self.tcp_joint = int(tcp.parentJoint)
 
         sj = np.asarray(robot.sphere_joint, dtype=int).reshape(-1)
+        # the grasp contact: only the gripper's spheres may touch the carried box (robots without the
+        # attribute: every sphere on the TCP's joint)
+        contact = getattr(robot, "sphere_contact", None)
+        contact = sj == self.tcp_joint if contact is None else np.asarray(contact, dtype=bool).reshape(-1)
         sc = np.asarray(robot.sphere_center, dtype=float).reshape(-1, 3)
         sr = np.asarray(robot.sphere_radius, dtype=float).reshape(-1)
         if not (len(sj) == len(sc) == len(sr)):
@@ -152,17 +157,19 @@ class BatchChecker:
         ns = len(sr)
 
         # Clusters of nearby spheres on one body, each with a bounding sphere: the broad phase.
-        members, cl_joint, cl_centre, cl_bound = [], [], [], []
+        members, cl_joint, cl_centre, cl_bound, cl_contact = [], [], [], [], []
         for j in range(self.nq + 1):
-            idx = np.flatnonzero(sj == j)
-            for group in _clusters(sc[idx], CLUSTER_SIZE):
-                g = idx[group]
-                lo, hi = sc[g].min(axis=0), sc[g].max(axis=0)
-                centre = 0.5 * (lo + hi)
-                members.append(g)
-                cl_joint.append(j)
-                cl_centre.append(centre)
-                cl_bound.append(float(np.max(np.linalg.norm(sc[g] - centre, axis=1) + sr[g])))
+            for touching in (False, True):  # a cluster never mixes gripper and other spheres
+                idx = np.flatnonzero((sj == j) & (contact == touching))
+                for group in _clusters(sc[idx], CLUSTER_SIZE) if len(idx) else ():
+                    g = idx[group]
+                    lo, hi = sc[g].min(axis=0), sc[g].max(axis=0)
+                    centre = 0.5 * (lo + hi)
+                    members.append(g)
+                    cl_joint.append(j)
+                    cl_contact.append(touching)
+                    cl_centre.append(centre)
+                    cl_bound.append(float(np.max(np.linalg.norm(sc[g] - centre, axis=1) + sr[g])))
         nc = len(members)
         self._n_spheres = ns
         self._cl_joint = np.array(cl_joint, dtype=int)
@@ -233,8 +240,8 @@ class BatchChecker:
             if np.any(self._pl_h <= 0.0):
                 raise UsageError("payload size must be positive")
             self._pl_h_grown = self._pl_h + m
-            self._pl_spheres = np.flatnonzero(sj != self.tcp_joint)
-            self._pl_clusters = np.flatnonzero(self._cl_joint != self.tcp_joint)
+            self._pl_spheres = np.flatnonzero(~contact)
+            self._pl_clusters = np.flatnonzero(~np.array(cl_contact, dtype=bool))
             self._o_reach_payload = (self._o_aabb + float(np.linalg.norm(self._pl_h_grown))).T[:, :, None]
         self._pool: Any = None
         self._tau_pool: Any = None

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from celltool.errors import UsageError
 from celltool.robot.composition import DEFAULT_MAX_MODULES, DEFAULT_MAX_MOTORS, Composition
-from celltool.robot.model import RobotModel, chain_from_modules
+from celltool.robot.model import MODEL_VERSION, RobotModel, chain_from_modules
 from celltool.robot.modules import Module, ModuleLibrary
 from celltool.robot.space import DesignSpace
 from celltool.robot.urdf import load_urdf_robot
@@ -39,6 +39,7 @@ def build_robot(composition: Composition | str, library: ModuleLibrary | None = 
     for m in mods:
         seen.setdefault(m.id, m)
     description = {
+        "model_version": MODEL_VERSION,
         "kind": "composition",
         "composition": composition.text,
         "modules": {mid: m.data for mid, m in seen.items()},

@@ -29,6 +29,10 @@ from celltool.geometry import Box, Payload
 from celltool.hashing import content_hash
 from celltool.robot.modules import ROT_X_PI, Body, Joint, Visual
 
+#: Version of how a robot description becomes a robot model (collision spheres, the grasp contact); part
+#: of every robot's description, so of every cache key. 2: every module's collision geometry contains
+#: its visual shapes (the tool's cup included) and only the tool touches the carried box.
+MODEL_VERSION = 2
 SPHERE_SPACING = 1.5  #: capsule sphere spacing as a multiple of the capsule radius (radius grows <= 25 %)
 PAIR_SAMPLES = 256  #: configurations used to find self pairs that are always in contact
 POSITION_LIMIT_ENDLESS = 1e10  #: pinocchio model position limit used for endless joints [rad]
@@ -60,6 +64,9 @@ class ChainSpec:
     name: str
     links: list[LinkSpec]
     tcp_pose: np.ndarray
+    #: owners (module ids, URDF link names) of the gripping parts: the only parts that touch the box
+    #: the robot carries (see :attr:`RobotModel.sphere_contact`)
+    contact_owners: frozenset[str] = frozenset()
 
 
 def chain_from_modules(modules: tuple | list, name: str) -> ChainSpec:
@@ -85,7 +92,8 @@ def chain_from_modules(modules: tuple | list, name: str) -> ChainSpec:
         prev = m
     if prev is None:
         raise ValueError("a chain needs at least one module")
-    return ChainSpec(name, links, T @ prev.out.pose)
+    tools = frozenset(m.id for m in modules if m.is_tool)
+    return ChainSpec(name, links, T @ prev.out.pose, tools)
 
 
 def _capsule_spheres(a: np.ndarray, b: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
@@ -115,6 +123,8 @@ class RobotModel:
         sphere_joint: (m,) joint index of each collision sphere (0 = fixed to the base).
         sphere_center: (m, 3) sphere centres in their joint frame [m].
         sphere_radius: (m,) radii [m].
+        sphere_contact: (m,) bool: the sphere belongs to the gripper (the tool module; for a URDF robot
+            the TCP link), the only part allowed to touch the carried box (the grasp contact).
         self_pairs: (k, 2) sphere index pairs checked for self-collision.
         visuals: (joint index, (4, 4) pose in the joint frame, Visual) triples for export and rendering.
         joint_names: names of joints 1..nq.
@@ -140,7 +150,7 @@ class RobotModel:
         self.joint_names: list[str] = []
         self.visuals: list[tuple[int, np.ndarray, Visual]] = []
         self.body_owners: list[tuple[int, str, str]] = []
-        centers, radii, joints = [], [], []
+        centers, radii, joints, contact = [], [], [], []
         for k, link in enumerate(chain.links):
             if k > 0:
                 j = link.joint
@@ -177,6 +187,7 @@ class RobotModel:
                     centers.append(c)
                     radii.append(r)
                     joints.append(np.full(len(r), k))
+                    contact.append(np.full(len(r), owner in chain.contact_owners))
                 for vis in body.visuals:
                     self.visuals.append((k, T @ vis.pose, vis))
         self.tcp_placement = np.asarray(chain.tcp_pose, dtype=float).copy()
@@ -187,6 +198,7 @@ class RobotModel:
         self.sphere_center = np.concatenate(centers) if centers else np.zeros((0, 3))
         self.sphere_radius = np.concatenate(radii) if radii else np.zeros(0)
         self.sphere_joint = np.concatenate(joints).astype(int) if joints else np.zeros(0, dtype=int)
+        self.sphere_contact = np.concatenate(contact).astype(bool) if contact else np.zeros(0, dtype=bool)
         self._placements = (
             np.stack([np.asarray(model.jointPlacements[k].homogeneous) for k in range(1, n + 1)])
             if n

@@ -605,3 +605,55 @@ def parse_celltool_module(d: Any, *, where: str = "module") -> Module:
         raise ModuleLibraryError(f"{w}: kind 'motor' must have a joint, other kinds none")
     name = str(d.get("name", mid))
     return Module(mid, name, kind, tuple(bodies), tuple(joints), inp, out, copy.deepcopy(dict(d)))
+
+
+# --------------------------------------------------------------------------------------------------
+# collision geometry that contains the visual shapes
+
+#: How far the tool's collision geometry may reach beyond the TCP along the tool axis [m]: less than
+#: the default task pose clearance (0.02 m), so at a pick or place pose the cup's geometry stays clear
+#: of the box below it; the carried box touches only the tool (see docs/scenes.md).
+TOOL_OVERHANG = 0.015
+
+
+def covering_capsule(vis: Visual, *, cap_face: float | None = None) -> Capsule:
+    """A capsule that contains the visual shape ``vis`` (in the body frame).
+
+    A cylinder or box becomes the capsule along its long axis whose end caps pass through the rims
+    (corners) of its end faces, set in by ``delta = min(half length, rim radius / 2)``: radius
+    ``sqrt(rim^2 + delta^2)``; a sphere stays a sphere, a capsule stays itself.
+
+    Args:
+        vis: the visual shape.
+        cap_face: for a cylinder along z whose +z face is the contact face (the suction cup at the
+            TCP): the largest reach [m] of the capsule beyond that face; the capsule then ends in a
+            sphere through the face's rim that reaches no further.
+    """
+    k, p = vis.kind, vis.params
+    R, t = vis.pose[:3, :3], vis.pose[:3, 3]
+    if k == "sphere":
+        c = tuple(float(v) for v in t)
+        return Capsule(c, c, float(p["radius"]))  # type: ignore[arg-type]
+    if k == "box":
+        h = np.asarray(p["size"], dtype=float) / 2
+        ax = int(np.argmax(h))
+        half, rim = float(h[ax]), float(np.linalg.norm(np.delete(h, ax)))
+        axis = R[:, ax]
+    else:
+        half, rim = float(p["length"]) / 2, float(p["radius"])
+        axis = R[:, 2]
+        if k == "capsule":
+            a, b = t - half * axis, t + half * axis
+            return Capsule(tuple(a.tolist()), tuple(b.tolist()), rim)  # type: ignore[arg-type]
+    if cap_face is not None:
+        # centre d behind the face with sqrt(rim^2 + d^2) - d = cap_face: d = (rim^2 - o^2) / (2 o)
+        d = (rim * rim - cap_face * cap_face) / (2 * cap_face)
+        radius = math.hypot(rim, d)
+        top = t - half * axis
+        end = t + (half - d) * axis
+        # the far (top) rim must be inside too: extend the segment back to it if needed
+        a = top + min(rim / 2, half) * axis if half - d > min(rim / 2, half) else end
+        return Capsule(tuple(a.tolist()), tuple(end.tolist()), radius)  # type: ignore[arg-type]
+    delta = min(half, rim / 2)
+    a, b = t - (half - delta) * axis, t + (half - delta) * axis
+    return Capsule(tuple(a.tolist()), tuple(b.tolist()), math.hypot(rim, delta))  # type: ignore[arg-type]

@@ -21,7 +21,7 @@ import numpy as np
 from celltool.errors import InputError, RobotFileError
 from celltool.geometry import pose_from_xyz_rpy
 from celltool.robot.meshes import capsule_from_points, read_mesh_vertices
-from celltool.robot.model import ChainSpec, LinkSpec, RobotModel
+from celltool.robot.model import MODEL_VERSION, ChainSpec, LinkSpec, RobotModel
 from celltool.robot.modules import Body, Capsule, Joint, Visual, check_number
 
 DEFAULT_ACCELERATION = 10.0  #: joint acceleration limit for URDF robots [rad/s^2] (assumed)
@@ -319,6 +319,7 @@ def load_urdf_robot(
         raise RobotFileError(f"{path}: no revolute or continuous joint on the chain to {tcp_link!r}")
     name = root.get("name", path.stem)
     description = {
+        "model_version": MODEL_VERSION,
         "kind": "urdf",
         "urdf": text,
         "tcp_frame": tcp_link,
@@ -326,4 +327,4 @@ def load_urdf_robot(
         "acceleration": acc,
     }
     rebuild = ("urdf", str(path.resolve()), bool(endless), tcp_frame, acceleration)
-    return RobotModel(ChainSpec(name, specs, tcp_pose), description, rebuild)
+    return RobotModel(ChainSpec(name, specs, tcp_pose, frozenset({tcp_link})), description, rebuild)
