@@ -1,6 +1,6 @@
-"""The content-addressed disk cache (IK sets, edge evaluations, plan results).
+"""The content-addressed disk cache (IK sets, edge evaluations).
 
-Entries are addressed by a *namespace* (what kind of value: ``"ik"``, ``"edge"``, ``"plan"``...)
+Entries are addressed by a *namespace* (what kind of value: ``"ik"``, ``"edge"``)
 and a *key*: a description object (dicts, lists, numbers, strings, numpy arrays; see
 :mod:`celltool.hashing`) hashed with :func:`celltool.hashing.content_hash`. The stored key is
 ``"<namespace>/v<CACHE_FORMAT>/<hash>"``, so bumping :data:`CACHE_FORMAT` invalidates every entry

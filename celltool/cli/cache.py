@@ -15,7 +15,7 @@ from celltool.errors import UsageError
 
 cache_app = typer.Typer(
     name="cache",
-    help="Inspect and empty the disk cache (IK sets, edge evaluations, plans).",
+    help="Inspect and empty the disk cache (IK sets, edge evaluations).",
     no_args_is_help=True,
 )
 
@@ -25,7 +25,7 @@ CacheDirOption = Annotated[
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print JSON on stdout.")]
 NamespaceOption = Annotated[
-    str | None, typer.Option("--namespace", "-n", help="Only this namespace (e.g. ik, edge, plan).")
+    str | None, typer.Option("--namespace", "-n", help="Only this namespace (ik or edge).")
 ]
 
 

@@ -111,6 +111,27 @@ def _root(
     )
 
 
+def _plain_flags() -> None:
+    """Show boolean flags as plain flags in ``--help`` (``--force``, not ``--force <bool>``).
+
+    typer's help labels every option with its type; a flag takes no value, so its label is dropped
+    (options that take a value keep theirs).
+    """
+    from typer.core import TyperOption
+
+    if getattr(TyperOption, "_celltool_plain_flags", False):
+        return
+    shown = TyperOption.display_type_rich
+
+    def display_type_rich(self: Any, ctx: Any) -> str | None:
+        if getattr(self, "is_flag", False) and self.metavar is None:
+            return None
+        return shown(self, ctx)
+
+    TyperOption.display_type_rich = display_type_rich  # type: ignore[method-assign]
+    TyperOption._celltool_plain_flags = True  # type: ignore[attr-defined]
+
+
 def build_app() -> typer.Typer:
     """A new application with the global options, the command modules and the plugins' commands.
 
@@ -125,6 +146,7 @@ def build_app() -> typer.Typer:
         pretty_exceptions_enable=False,
         context_settings={"help_option_names": ["-h", "--help"]},
     )
+    _plain_flags()
     application.callback()(_root)
     for name in COMMAND_MODULES:
         module = importlib.import_module(f"celltool.cli.{name}")

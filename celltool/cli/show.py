@@ -67,10 +67,26 @@ def summarize(path: Path) -> dict[str, Any]:
             "poses": len(scene.get("poses", [])),
             "obstacles": len(scene.get("obstacles", [])),
         },
-        "robot": robot.get("composition") or robot.get("kind") or "?",
+        "robot": _robot_label(robot, rf.attrs.get("request") or {}),
         "plans": plans,
         "incomplete": list(rf.incomplete),
     }
+
+
+def _robot_label(robot: dict[str, Any], request: dict[str, Any]) -> str:
+    """The robot(s) of a file: the stored robot (plan files), else the request's compositions (study
+    files plan several), else the URDF name."""
+    if robot.get("composition"):
+        return str(robot["composition"])
+    if robot.get("kind") == "urdf":
+        return f"URDF robot ({robot.get('tcp_frame', '?')} as TCP)"
+    comps = request.get("compositions")
+    if isinstance(comps, list) and comps:
+        return f"{len(comps)} compositions: " + ", ".join(str(c) for c in comps)
+    for key in ("composition", "robot"):
+        if request.get(key):
+            return str(request[key])
+    return "(not stored)"
 
 
 def _print(summary: dict[str, Any]) -> None:
