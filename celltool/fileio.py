@@ -86,11 +86,24 @@ def check_output(
     if not parent.is_dir():
         reason = "is not a directory" if parent.exists() else "does not exist"
         raise UsageError(f"cannot write {what} {name}: directory {display(parent)} {reason}")
-    if not os.access(parent, os.W_OK | os.X_OK):
+    if not os.access(parent, os.W_OK | os.X_OK) or not _can_create(parent):
         raise UsageError(f"cannot write {what} {name}: directory {display(parent)} is not writable")
     if p.exists() and not p.is_file():
         raise UsageError(f"{what} {name} exists and is not a regular file")
     return p
+
+
+def _can_create(directory: Path) -> bool:
+    """Whether a file can really be created in ``directory`` (a read-only file system, or a place
+    where even root cannot write, passes ``os.access``)."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".celltool-probe.", dir=directory)
+    except OSError:
+        return False
+    os.close(fd)
+    with suppress(OSError):
+        os.unlink(name)
+    return True
 
 
 def _mode() -> int:

@@ -33,6 +33,8 @@ from celltool.robot.modules import ROT_X_PI, Body, Joint, Visual
 #: of every robot's description, so of every cache key. 2: every module's collision geometry contains
 #: its visual shapes (the tool's cup included) and only the tool touches the carried box.
 MODEL_VERSION = 2
+MAX_CAPSULE_SPHERES = 1000  #: the most covering spheres of one capsule (a thinner one is an input error)
+MAX_ROBOT_SPHERES = 4000  #: the most covering spheres of one robot (the default arm has 46)
 SPHERE_SPACING = 1.5  #: capsule sphere spacing as a multiple of the capsule radius (radius grows <= 25 %)
 PAIR_SAMPLES = 256  #: configurations used to find self pairs that are always in contact
 POSITION_LIMIT_ENDLESS = 1e10  #: pinocchio model position limit used for endless joints [rad]
@@ -183,6 +185,15 @@ class RobotModel:
                 for cap in body.capsules:
                     a = T[:3, :3] @ np.asarray(cap.a) + T[:3, 3]
                     b = T[:3, :3] @ np.asarray(cap.b) + T[:3, 3]
+                    length = float(np.linalg.norm(b - a))
+                    if not (cap.radius > 0 and length <= MAX_CAPSULE_SPHERES * SPHERE_SPACING * cap.radius):
+                        from celltool.errors import InputError
+
+                        raise InputError(
+                            f"{owner} body {body.id!r}: a collision capsule of radius {cap.radius:g} m and "
+                            f"length {length:g} m is too thin for its length (it would need more than "
+                            f"{MAX_CAPSULE_SPHERES} covering spheres)"
+                        )
                     c, r = _capsule_spheres(a, b, cap.radius)
                     centers.append(c)
                     radii.append(r)
@@ -195,6 +206,13 @@ class RobotModel:
             pin.Frame("tcp", n, 0, pin.SE3(self.tcp_placement), pin.FrameType.OP_FRAME)
         )
         self.model = model
+        if sum(len(r) for r in radii) > MAX_ROBOT_SPHERES:
+            from celltool.errors import InputError
+
+            raise InputError(
+                f"robot {chain.name!r}: its collision geometry needs {sum(len(r) for r in radii)} covering "
+                f"spheres, more than {MAX_ROBOT_SPHERES} (capsules far too thin for their length)"
+            )
         self.sphere_center = np.concatenate(centers) if centers else np.zeros((0, 3))
         self.sphere_radius = np.concatenate(radii) if radii else np.zeros(0)
         self.sphere_joint = np.concatenate(joints).astype(int) if joints else np.zeros(0, dtype=int)

@@ -398,13 +398,24 @@ def _num(
     return check_number(x, where, label or repr(key), ge=ge, gt=gt, inf=inf)
 
 
-def _vec(v: Any, n: int, where: str, key: str) -> np.ndarray:
+#: The largest distance [m] a module's geometry may span from its body frames (a coordinate, a size):
+#: far beyond any module, small enough that nothing downstream overflows.
+MAX_MODULE_LENGTH = 10.0
+#: The largest mass of one body [kg].
+MAX_BODY_MASS = 1e5
+
+
+def _vec(v: Any, n: int, where: str, key: str, *, length: bool = False) -> np.ndarray:
     try:
         a = np.asarray(v, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         raise ModuleLibraryError(f"{where}: {key!r} must be {n} numbers, got {v!r}") from None
     if a.shape != (n,) or not np.all(np.isfinite(a)):
         raise ModuleLibraryError(f"{where}: {key!r} must be {n} finite numbers, got {v!r}")
+    if length and np.abs(a).max(initial=0.0) > MAX_MODULE_LENGTH:
+        raise ModuleLibraryError(
+            f"{where}: {key!r} must lie within {MAX_MODULE_LENGTH:g} m, got {a.tolist()}"
+        )
     return a
 
 
@@ -413,15 +424,17 @@ def parse_pose(v: Any, where: str) -> np.ndarray:
     if v is None:
         return np.eye(4)
     if isinstance(v, Mapping):
-        xyz = _vec(v.get("xyz", [0, 0, 0]), 3, where, "xyz")
+        xyz = _vec(v.get("xyz", [0, 0, 0]), 3, where, "xyz", length=True)
         rpy = _vec(v.get("rpy", [0, 0, 0]), 3, where, "rpy")
         return pose_from_xyz_rpy(xyz, rpy)
     try:
         T = np.asarray(v, dtype=float)
     except (TypeError, ValueError):
         raise ModuleLibraryError(f"{where}: pose must be {{xyz, rpy}} or a 4x4 matrix") from None
-    if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]):
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1]):
         raise ModuleLibraryError(f"{where}: pose must be {{xyz, rpy}} or a 4x4 homogeneous matrix")
+    if np.abs(T[:3, 3]).max() > MAX_MODULE_LENGTH:
+        raise ModuleLibraryError(f"{where}: pose translation must lie within {MAX_MODULE_LENGTH:g} m")
     R = T[:3, :3]
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise ModuleLibraryError(f"{where}: pose rotation is not a proper rotation")
@@ -447,6 +460,10 @@ def _inertia(v: Any, where: str) -> np.ndarray:
     return a
 
 
+#: The smallest collision radius [m] (thinner capsules would need a huge number of covering spheres).
+MIN_RADIUS = 1e-3
+
+
 def _capsules(items: Any, where: str) -> tuple[Capsule, ...]:
     out = []
     for k, g in enumerate(items or []):
@@ -454,10 +471,14 @@ def _capsules(items: Any, where: str) -> tuple[Capsule, ...]:
         if not isinstance(g, Mapping):
             raise ModuleLibraryError(f"{w}: must be an object")
         r = _num(g, "radius", w, gt=0.0)
+        if not MIN_RADIUS <= r <= MAX_MODULE_LENGTH:
+            raise ModuleLibraryError(
+                f"{w}: radius must be {MIN_RADIUS:g} to {MAX_MODULE_LENGTH:g} m, got {r}"
+            )
         if g.get("type") == "capsule":
-            a, b = _vec(g.get("a"), 3, w, "a"), _vec(g.get("b"), 3, w, "b")
+            a, b = _vec(g.get("a"), 3, w, "a", length=True), _vec(g.get("b"), 3, w, "b", length=True)
         elif g.get("type") == "sphere":
-            a = b = _vec(g.get("center"), 3, w, "center")
+            a = b = _vec(g.get("center"), 3, w, "center", length=True)
         else:
             raise ModuleLibraryError(f"{w}: type must be 'capsule' or 'sphere', got {g.get('type')!r}")
         out.append(Capsule(tuple(a), tuple(b), r))  # type: ignore[arg-type]
@@ -471,13 +492,17 @@ def _visuals(items: Any, where: str) -> tuple[Visual, ...]:
         kind = g.get("type") if isinstance(g, Mapping) else None
         if kind == "cylinder" or kind == "capsule":
             params = {"radius": _num(g, "radius", w, gt=0.0), "length": _num(g, "length", w, ge=0.0)}
+            if max(params.values()) > MAX_MODULE_LENGTH:
+                raise ModuleLibraryError(f"{w}: radius and length must be at most {MAX_MODULE_LENGTH:g} m")
         elif kind == "box":
-            size = _vec(g.get("size"), 3, w, "size")
+            size = _vec(g.get("size"), 3, w, "size", length=True)
             if not np.all(size > 0):
                 raise ModuleLibraryError(f"{w}: 'size' must be 3 positive numbers, got {size.tolist()}")
             params = {"size": size.tolist()}
         elif kind == "sphere":
             params = {"radius": _num(g, "radius", w, gt=0.0)}
+            if params["radius"] > MAX_MODULE_LENGTH:
+                raise ModuleLibraryError(f"{w}: radius must be at most {MAX_MODULE_LENGTH:g} m")
         else:
             raise ModuleLibraryError(f"{w}: type must be cylinder, capsule, box or sphere, got {kind!r}")
         rgba = tuple(_vec(g.get("rgba", [0.7, 0.7, 0.72, 1.0]), 4, w, "rgba"))
@@ -528,7 +553,11 @@ def parse_celltool_module(d: Any, *, where: str = "module") -> Module:
             raise ModuleLibraryError(f"{wb}: needs an 'inertial' object (mass, com, inertia)")
         _provenance(inert, f"{wb} inertial")
         mass = _num(inert, "mass", f"{wb} inertial", ge=0.0)
-        com = _vec(inert.get("com", [0, 0, 0]), 3, wb, "com")
+        if mass > MAX_BODY_MASS:
+            raise ModuleLibraryError(
+                f"{wb} inertial: 'mass' must be at most {MAX_BODY_MASS:g} kg, got {mass}"
+            )
+        com = _vec(inert.get("com", [0, 0, 0]), 3, wb, "com", length=True)
         inertia = _inertia(inert.get("inertia", [0, 0, 0]), wb)
         bodies.append(
             Body(
