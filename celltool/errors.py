@@ -21,7 +21,7 @@ class ExitCode(IntEnum):
     PLUGIN = 5  #: a plugin failed to load or registered a conflicting name
     CACHE = 6  #: the cache directory cannot be used
     RESULTS = 7  #: a result file is unreadable or has an unknown schema
-    INTERRUPTED = 130  #: Ctrl-C; results finished so far are kept
+    INTERRUPTED = 130  #: Ctrl-C or SIGTERM; results finished so far are kept
 
 
 class CelltoolError(Exception):
@@ -91,3 +91,9 @@ class ResultFileError(CelltoolError):
     """A result file that is unreadable, corrupt or of an unknown schema version."""
 
     exit_code = ExitCode.RESULTS
+
+
+class RunInterrupted(CelltoolError):
+    """A run stopped by Ctrl-C or SIGTERM; the message says where the finished results are."""
+
+    exit_code = ExitCode.INTERRUPTED

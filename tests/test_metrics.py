@@ -15,16 +15,15 @@ import pytest
 
 from celltool.errors import UsageError
 from celltool.metrics import (
-    Sample,
     consistency,
     optimality,
     physical_gap,
     robustness,
-    run_study,
     time_gain,
 )
 from celltool.parallel import LocalExecutor
 from celltool.robot import DEFAULT_COMPOSITION_5AXIS
+from celltool.study import Sample, run_study
 
 INF = math.inf
 
@@ -191,8 +190,8 @@ def test_study_numbers_do_not_depend_on_the_worker_count(samples, study) -> None
 
 
 def test_a_plan_run_alone_reproduces_its_study_result(samples, study) -> None:
-    from celltool.metrics import resolve_options, run_plan_job, study_jobs
     from celltool.plugins import get_plugin_manager
+    from celltool.study import resolve_options, run_plan_job, study_jobs
 
     options = resolve_options(["near-optimal", "spline"], OPTIONS, get_plugin_manager())
     jobs = study_jobs(samples, "near-optimal", ["spline"], options, seed=SEED, repeats=2)

@@ -7,7 +7,8 @@ runs it, and turns every failure into one line on stderr and an exit code
 
 - a :class:`~celltool.errors.CelltoolError`: ``celltool: error: <message>`` and its exit code;
 - a bad command line (unknown option, missing argument): one line, ``ExitCode.USAGE``;
-- Ctrl-C: ``ExitCode.INTERRUPTED``;
+- Ctrl-C or SIGTERM: ``celltool: interrupted`` (with where the finished results are, when a command
+  wrote any) and ``ExitCode.INTERRUPTED``;
 - anything else (a bug): ``celltool: internal error: <type>: <message>``, ``ExitCode.FAILURE``.
 
 ``CELLTOOL_DEBUG=1`` prints the traceback too. Warnings are printed as
@@ -21,7 +22,9 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import sys
+import threading
 import traceback
 import warnings
 from collections.abc import Sequence
@@ -37,7 +40,7 @@ except ImportError:  # pragma: no cover - older typer on top of click
 
 from celltool import __version__
 from celltool.cli.common import AppState, get_pm
-from celltool.errors import CelltoolError, ExitCode, UsageError
+from celltool.errors import CelltoolError, ExitCode, RunInterrupted, UsageError
 
 #: Command modules under ``celltool.cli``; each defines ``register(app: typer.Typer) -> None``.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -169,8 +172,23 @@ def _debug() -> bool:
     return os.environ.get(ENV_DEBUG, "").strip() not in ("", "0", "false", "no")
 
 
+def _terminate(signum: int, frame: Any) -> None:
+    """SIGTERM ends a run the way Ctrl-C does: finished results are kept, workers are stopped."""
+    raise KeyboardInterrupt
+
+
 def run(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``) and return the exit code."""
+    if threading.current_thread() is not threading.main_thread():
+        return _run(argv)
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return _run(argv)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     debug = _debug()
     with warnings.catch_warnings():
@@ -179,6 +197,11 @@ def run(argv: Sequence[str] | None = None) -> int:
             command = typer.main.get_command(get_app())
             rv = command.main(args=args, prog_name="celltool", standalone_mode=False)
             return int(rv) if isinstance(rv, int) and not isinstance(rv, bool) else int(ExitCode.OK)
+        except RunInterrupted as exc:
+            if debug:
+                traceback.print_exc()
+            sys.stderr.write(f"celltool: interrupted; {_one_line(exc.message)}\n")
+            return int(ExitCode.INTERRUPTED)
         except CelltoolError as exc:
             if debug:
                 traceback.print_exc()

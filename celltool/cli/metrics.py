@@ -19,7 +19,7 @@ from typing import Any
 import typer
 
 from celltool.cli.common import echo_json, get_pm, get_state, info, session
-from celltool.errors import OptionsError, UsageError
+from celltool.errors import OptionsError, RunInterrupted, UsageError
 
 DEFAULT_REFERENCE = "near-optimal"
 DEFAULT_VARIANTS = "astar,spline,ompl10"
@@ -65,8 +65,8 @@ def _samples(
     compositions: list[str],
     pm: Any,
 ) -> tuple[list[Any], dict[str, Any]]:
-    from celltool.metrics import Sample
     from celltool.scene import Scene, build_population, load_population
+    from celltool.study import Sample
 
     if population is not None and environments is not None:
         raise UsageError("give either --population or --environments, not both")
@@ -164,17 +164,28 @@ def metrics_command(
     option: list[str] | None = typer.Option(
         None, "--option", "-o", help="Planner option PLANNER.KEY=VALUE, e.g. near-optimal.max_nodes=2."
     ),
-    workers: int = typer.Option(1, "--workers", help="Worker processes (the numbers do not depend on it)."),
+    workers: int = typer.Option(
+        1, "--workers", help="Local worker processes (the numbers do not depend on it)."
+    ),
+    scheduler: str | None = typer.Option(
+        None,
+        "--scheduler",
+        help="Run on the Dask cluster of this scheduler, e.g. tcp://host:8786 (default: $CELLTOOL_SCHEDULER).",
+    ),
+    dask_local: int | None = typer.Option(
+        None, "--dask-local", help="Run on a Dask LocalCluster of N worker processes on this machine."
+    ),
     out: Path | None = typer.Option(None, "--out", help="Write every plan to this HDF5 result file."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing result file."),
     json_output: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
 ) -> None:
     """Compare planner variants with the near-optimal reference: optimality, time gain, robustness, consistency."""
     from celltool.cli.plan import planner_options
-    from celltool.metrics import check_study, run_study
-    from celltool.parallel import LocalExecutor
+    from celltool.evaluate import init_worker
+    from celltool.parallel import make_executor
     from celltool.results import ResultWriter
     from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot
+    from celltool.study import check_study, run_study
 
     state = get_state(ctx)
     pm = get_pm(state)
@@ -194,7 +205,7 @@ def metrics_command(
     options = {name: planner_options(cls, grouped[name]) for name, cls in classes.items()}
     if out is not None and out.exists() and not force:
         raise UsageError(f"result file {out} exists; choose another name or pass --force")
-    executor = LocalExecutor(workers)
+    executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
     samples, source = _samples(population, environments, seed, boxes, scenario, comps, pm)
     plan_seed = 0 if seed is None else int(seed)
     n_jobs = len(samples) * (1 + len(variant_names) * max(1, repeats))
@@ -217,7 +228,14 @@ def metrics_command(
             out, command=["celltool", *sys.argv[1:]], request=request, plugins=provenance, overwrite=force
         )
         writer.create()
-    info(state, f"celltool: metrics: {len(samples)} samples, {n_jobs} plans, {workers} worker(s)")
+    engine = executor.describe()
+    where = f"{engine['workers']} worker(s)" + (
+        f" on Dask ({engine.get('dashboard') or engine.get('address', '')})"
+        if engine["engine"] == "dask"
+        else ""
+    )
+    info(state, f"celltool: metrics: {len(samples)} samples, {n_jobs} plans, {where}")
+    written = [0]
     try:
         with session(state, "metrics", total=n_jobs) as events:
 
@@ -229,6 +247,7 @@ def metrics_command(
                 )
                 if writer is not None and outcome.record is not None:
                     writer.add_plan(outcome.record)
+                    written[0] += 1
 
             result = run_study(
                 samples,
@@ -244,6 +263,10 @@ def metrics_command(
                 on_result=on_result,
             )
             events.extra["reports"] = {k: r.as_dict() for k, r in result.reports.items()}
+    except KeyboardInterrupt:
+        if out is None:
+            raise
+        raise RunInterrupted(f"the {written[0]} plans finished so far are in {out}") from None
     finally:
         executor.close()
     if json_output:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import sys
-import time
 import typing
 from pathlib import Path
 from typing import Any
@@ -34,8 +33,6 @@ DEFAULT_SEED = 5
 DEFAULT_PLANNER = "spline"
 #: The seed of the planners when neither ``--seed`` nor a generated scene gives one.
 DEFAULT_PLAN_SEED = 0
-#: The largest sampling step of the stored trajectory [s].
-SAMPLE_DT = 0.01
 
 
 def parse_value(text: str) -> Any:
@@ -121,33 +118,6 @@ def planner_options(planner_cls: Any, items: list[str] | None) -> Any:
     return parse_options(planner_cls.Options, _merge(defaults, overrides), component=component)
 
 
-def run_plan(
-    *,
-    scene: Any,
-    robot: Any,
-    planner_cls: Any,
-    options: Any,
-    seed: int,
-    cache: Any,
-    pm: Any = None,
-) -> tuple[Any, Any, float]:
-    """Plan once: build the context, run the planner, time it.
-
-    Returns:
-        ``(result, context, wall_time_s)``.
-    """
-    from celltool.api import MotionProblem
-    from celltool.hashing import derive_rng
-    from celltool.motion.context import PlanContext
-
-    problem = MotionProblem(robot=robot, scene=scene)
-    context = PlanContext(problem, cache=cache, seed=seed, pm=pm)
-    rng = derive_rng(seed, "plan", planner_cls.name)
-    start = time.perf_counter()
-    result = planner_cls().plan(problem, options, rng=rng, context=context)
-    return result, context, time.perf_counter() - start
-
-
 def _table(result: Any, scene: Any, summary: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -164,7 +134,10 @@ def _table(result: Any, scene: Any, summary: dict[str, Any]) -> None:
     cost = "inf" if not math.isfinite(result.cost) else f"{result.cost:.4f} s"
     console.print(f"status      {summary['status']}" + (f" ({result.message})" if result.message else ""))
     console.print(f"total cost  {cost}")
-    console.print(f"wall time   {summary['wall_time_s']:.2f} s")
+    lower = summary.get("lower_bound", math.nan)
+    if math.isfinite(lower):
+        console.print(f"lower bound {lower:.4f} s (exact minimum time through the IK graph)")
+    console.print(f"wall time   {summary['wall_time_s']:.2f} s ({summary['cpu_time_s']:.2f} s CPU)")
     console.print(f"cache       {summary['cache']['hits']} hits, {summary['cache']['misses']} misses")
     stats = result.stats
     figures = [
@@ -212,7 +185,8 @@ def plan_command(
     json_output: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
 ) -> None:
     """Plan the motion of one robot design through the task poses of one scene."""
-    from celltool.results import PlanRecord, ResultWriter
+    from celltool.evaluate import EvalJob, RobotSpec, evaluate
+    from celltool.results import ResultWriter
     from celltool.robot import resolve_robot
     from celltool.scene import resolve_scene
 
@@ -243,28 +217,32 @@ def plan_command(
     if out is not None and out.exists() and not force:
         raise UsageError(f"result file {out} exists; choose another name or pass --force")
 
-    job = f"{planner_cls.name} {Path(spec).name if scene_file is not None else spec}"
+    job_name = f"{planner_cls.name} {Path(spec).name if scene_file is not None else spec}"
+    job = EvalJob(
+        robot=RobotSpec(
+            composition=composition,
+            urdf=None if robot_file is None else str(robot_file),
+            modules=None if modules is None else str(modules),
+            endless=endless,
+        ),
+        scene=scene.to_dict(),
+        planner=planner_cls.name,
+        options=options,
+        seed=plan_seed,
+        keep_trajectory=out is not None,
+    )
     cache = open_cache_for(state)
     try:
         with session(state, "plan", total=1) as events:
-            events.job_start(job, 0)
-            result, context, wall = run_plan(
-                scene=scene,
-                robot=robot,
-                planner_cls=planner_cls,
-                options=options,
-                seed=plan_seed,
-                cache=cache,
-                pm=pm,
-            )
-            hits = int(context.stats["cache_hits"])
-            misses = int(context.stats["cache_misses"])
+            events.job_start(job_name, 0)
+            outcome = evaluate(job, pm=pm, cache=cache, robot=robot, catch=False)
+            hits, misses = outcome.cache["hits"], outcome.cache["misses"]
             events.job_finish(
-                job,
+                job_name,
                 0,
-                status=result.status.value,
-                cost=result.cost,
-                wall_time_s=wall,
+                status=outcome.status,
+                cost=outcome.cost,
+                wall_time_s=outcome.wall_s,
                 cache_hits=hits,
                 cache_misses=misses,
             )
@@ -272,7 +250,7 @@ def plan_command(
     finally:
         cache.close()
 
-    if out is not None:
+    if out is not None and outcome.record is not None:
         request = {
             "command": "plan",
             "scene": spec,
@@ -289,23 +267,15 @@ def plan_command(
             out, command=["celltool", *sys.argv[1:]], request=request, plugins=provenance, overwrite=force
         ) as writer:
             writer.write_inputs(scene=scene.to_dict(), robot=robot.description)
-            writer.add_plan(
-                PlanRecord.from_result(
-                    result,
-                    planner=planner_cls.name,
-                    planner_version=planner_cls.version,
-                    options=options,
-                    seed=plan_seed,
-                    wall_time_s=wall,
-                    dt=SAMPLE_DT,
-                )
-            )
+            writer.add_plan(outcome.record)
 
     summary = {
-        "status": result.status.value,
-        "cost": float(result.cost),
-        "segments": [float(s) for s in result.segments],
-        "wall_time_s": float(wall),
+        "status": outcome.status,
+        "cost": float(outcome.cost),
+        "segments": [float(s) for s in outcome.segments],
+        "lower_bound": float(outcome.lower_bound),
+        "wall_time_s": float(outcome.wall_s),
+        "cpu_time_s": float(outcome.cpu_s),
         "cache": {"hits": hits, "misses": misses},
         "out": None if out is None else str(out),
         "planner": planner_cls.name,
@@ -313,15 +283,15 @@ def plan_command(
         "scene": spec,
         "seed": plan_seed,
         "robot": robot.name,
-        "message": result.message,
-        "stats": result.stats,
+        "message": outcome.message,
+        "stats": outcome.stats,
     }
     if json_output:
         echo_json(summary)
     else:
-        _table(result, scene, summary)
-    if not result.ok:
-        info(state, f"celltool: no solution: {result.message}")
+        _table(outcome, scene, summary)
+    if not outcome.ok:
+        info(state, f"celltool: no solution: {outcome.message}")
         raise typer.Exit(code=int(ExitCode.NO_SOLUTION))
 
 
