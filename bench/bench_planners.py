@@ -27,7 +27,7 @@ import numpy as np
 
 
 def _run(cls: Any, options: Any, problem: Any, seed: int) -> tuple[Any, float]:
-    from celltool.motion.context import PlanContext
+    from celltool.planning.context import PlanContext
 
     ctx = PlanContext(problem, cache=None, seed=seed)
     start = time.perf_counter()

@@ -96,7 +96,7 @@ class Planner(Protocol):
     """A motion-level planner: g(x, theta).
 
     ``plan`` never raises for "no motion": it returns ``MotionResult.no_solution(...)``.
-    ``context`` is a :class:`celltool.motion.context.PlanContext` (cached IK sets and edge evaluations,
+    ``context`` is a :class:`celltool.planning.context.PlanContext` (cached IK sets and edge evaluations,
     batched checkers per segment, progress events).
     """
 

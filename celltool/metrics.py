@@ -420,8 +420,8 @@ def _preload() -> None:
     import importlib
 
     for name in (
-        "celltool.motion.context",
-        "celltool.motion.graph",
+        "celltool.planning.context",
+        "celltool.planning.search",
         "celltool.motion.vpsto",
         "celltool.motion.ik",
         "celltool.motion.check",
@@ -444,13 +444,13 @@ def sequence_lower_bound(context: Any, options: Any) -> float:
     torque): no motion through those IK nodes is faster.
 
     Args:
-        context: the plan's :class:`celltool.motion.context.PlanContext` (its IK sets are memoized).
+        context: the plan's :class:`celltool.planning.context.PlanContext` (its IK sets are memoized).
         options: the planner options; their ``ik`` settings and ``max_nodes`` cap select the layers.
 
     Returns:
         LB_seq [s]; inf when a task pose has no IK node; nan when the options have no ``ik`` settings.
     """
-    from celltool.motion.graph import backward_heuristic, layer_lower_bounds
+    from celltool.planning.search import backward_heuristic, layer_lower_bounds
 
     if not hasattr(options, "ik"):
         return math.nan
@@ -484,7 +484,7 @@ def run_plan_job(job: PlanJob) -> PlanOutcome:
     """
     from celltool.api import MotionProblem
     from celltool.hashing import derive_rng
-    from celltool.motion.context import PlanContext
+    from celltool.planning.context import PlanContext
     from celltool.scene import Scene
 
     _preload()

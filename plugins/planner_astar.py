@@ -16,12 +16,12 @@ import numpy as np
 
 import celltool
 from celltool.api import MotionProblem, MotionResult
-from celltool.motion.graph import IKGraphOptions, run_ik_graph_planner
+from celltool.planning.search import IKGraphOptions, run_ik_graph_planner
 
 
 class AStarOptions(IKGraphOptions):
     """Options of the ``astar`` planner: those of every IK-graph planner (``ik``, ``vpsto``,
-    ``prune_ways``, ``max_nodes``; see :class:`celltool.motion.graph.IKGraphOptions`), and:
+    ``prune_ways``, ``max_nodes``; see :class:`celltool.planning.search.IKGraphOptions`), and:
 
     Attributes:
         heuristic: ``velocity`` (the paper's) or ``min-time`` (the exact minimum-time bound).
@@ -46,7 +46,7 @@ class AStarPlanner:
             problem: the robot and the scene.
             options: :class:`AStarOptions` (or a mapping of them).
             rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.motion.context.PlanContext`, or None.
+            context: the :class:`celltool.planning.context.PlanContext`, or None.
 
         Returns:
             The :class:`MotionResult`; stats include ``visited_nodes`` and ``evaluated_edges``.

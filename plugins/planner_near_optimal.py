@@ -22,12 +22,12 @@ import numpy as np
 
 import celltool
 from celltool.api import MotionProblem, MotionResult
-from celltool.motion.graph import IKGraphOptions, run_ik_graph_planner
+from celltool.planning.search import IKGraphOptions, run_ik_graph_planner
 
 
 class NearOptimalOptions(IKGraphOptions):
     """Options of the ``near-optimal`` planner: those of every IK-graph planner (``ik``, ``vpsto``,
-    ``prune_ways``, ``max_nodes``; see :class:`celltool.motion.graph.IKGraphOptions`)."""
+    ``prune_ways``, ``max_nodes``; see :class:`celltool.planning.search.IKGraphOptions`)."""
 
 
 class NearOptimalPlanner:
@@ -46,7 +46,7 @@ class NearOptimalPlanner:
             problem: the robot and the scene.
             options: :class:`NearOptimalOptions` (or a mapping of them).
             rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.motion.context.PlanContext` (cache, seed), or None.
+            context: the :class:`celltool.planning.context.PlanContext` (cache, seed), or None.
 
         Returns:
             The :class:`MotionResult`; stats include ``visited_nodes``, ``evaluated_edges``,

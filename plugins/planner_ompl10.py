@@ -19,13 +19,13 @@ import numpy as np
 import celltool
 from celltool.api import MotionProblem, MotionResult, parse_options
 from celltool.motion.aitstar import AITOptions
-from celltool.motion.graph import GreedyOptions
+from celltool.planning.search import GreedyOptions
 from celltool.motion.retime import RetimeOptions
 
 
 class OMPL10Options(GreedyOptions):
     """Options of the ``ompl10`` planner: those of every greedy planner (``ik``, ``sort``,
-    ``max_candidates``, ``max_nodes``; see :class:`celltool.motion.graph.GreedyOptions`), and:
+    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.search.GreedyOptions`), and:
 
     Attributes:
         ait: AIT* settings (nested: ``-o ait.time_limit=2``); the paper's limit is 10 s per connection.
@@ -52,14 +52,14 @@ class OMPL10Planner:
             problem: the robot and the scene.
             options: :class:`OMPL10Options` (or a mapping of them).
             rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.motion.context.PlanContext`, or None.
+            context: the :class:`celltool.planning.context.PlanContext`, or None.
 
         Returns:
             The :class:`MotionResult`; stats include ``candidates`` and ``tried`` per segment,
             ``connections`` (AIT* + TOPP-RA runs computed), ``ait_iterations`` and ``ik_solutions``.
         """
-        from celltool.motion.context import context_for
-        from celltool.motion.graph import plan_greedy
+        from celltool.planning.context import context_for
+        from celltool.planning.search import plan_greedy
 
         if not isinstance(options, OMPL10Options):
             options = parse_options(OMPL10Options, options, component=self.name)
@@ -91,7 +91,7 @@ def _connect(
 ) -> Any:
     """One AIT* + TOPP-RA connection of segment ``k`` (an :class:`EdgeEvaluation`)."""
     from celltool.motion import aitstar, retime
-    from celltool.motion.context import EdgeEvaluation
+    from celltool.planning.context import EdgeEvaluation
 
     checker = ctx.checker(k)
     seed = int(rng.integers(1, 2**31 - 1))

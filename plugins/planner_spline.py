@@ -21,7 +21,7 @@ import numpy as np
 
 import celltool
 from celltool.api import MotionProblem, MotionResult, parse_options
-from celltool.motion.graph import GreedyOptions
+from celltool.planning.search import GreedyOptions
 from celltool.motion.vpsto import VPSTOOptions
 
 #: Stage 1: a short feasibility run (assumption after the paper: pop 25, <= 30 iterations, sigma 10-30).
@@ -36,7 +36,7 @@ STAGE2 = VPSTOOptions(n_via=5, n_eval=100, pop_size=50, max_iter=300, sigma_init
 
 class SplineOptions(GreedyOptions):
     """Options of the ``spline`` planner: those of every greedy planner (``ik``, ``sort``,
-    ``max_candidates``, ``max_nodes``; see :class:`celltool.motion.graph.GreedyOptions`), and:
+    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.search.GreedyOptions`), and:
 
     Attributes:
         stage1: VP-STO settings of the feasibility run (nested: ``-o stage1.max_iter=20``).
@@ -63,14 +63,14 @@ class SplinePlanner:
             problem: the robot and the scene.
             options: :class:`SplineOptions` (or a mapping of them).
             rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.motion.context.PlanContext`, or None.
+            context: the :class:`celltool.planning.context.PlanContext`, or None.
 
         Returns:
             The :class:`MotionResult`; stats include ``candidates`` and ``tried`` per segment,
             ``vpsto_runs`` and ``ik_solutions``.
         """
-        from celltool.motion.context import context_for
-        from celltool.motion.graph import plan_greedy
+        from celltool.planning.context import context_for
+        from celltool.planning.search import plan_greedy
 
         if not isinstance(options, SplineOptions):
             options = parse_options(SplineOptions, options, component=self.name)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from celltool.errors import UsageError
-from celltool.motion.graph import (
+from celltool.planning.search import (
     backward_heuristic,
     edge_ways,
     greedy_search,
@@ -218,7 +218,7 @@ class _FakeContext:
         return self.layers[i]
 
     def vpsto_edge(self, k, qs, q_end, options, *, stage, planner):
-        from celltool.motion.context import EdgeEvaluation
+        from celltool.planning.context import EdgeEvaluation
 
         self.runs += 1
         # Duration: the exact bound |dq| / v plus a deterministic, way-dependent surcharge.
@@ -243,7 +243,7 @@ class _FakeContext:
 
 
 def test_plan_ik_graph_prunes_neutrally_and_repairs_rejected_ways() -> None:
-    from celltool.motion.graph import plan_ik_graph
+    from celltool.planning.search import plan_ik_graph
 
     layers = [[0.0, 2.0], [1.0, -2.5, 3.0], [0.5, -1.0]]
     full = _FakeContext(layers)

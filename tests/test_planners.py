@@ -22,7 +22,7 @@ from celltool_plugins.planner_spline import SplineOptions, SplinePlanner
 from celltool.api import MotionProblem, Status
 from celltool.cache import open_cache
 from celltool.motion.aitstar import AITOptions
-from celltool.motion.context import PlanContext
+from celltool.planning.context import PlanContext
 from celltool.motion.ik import IKOptions
 from celltool.motion.retime import RetimeOptions
 from celltool.motion.validate import validate_trajectory

@@ -7,7 +7,7 @@ import pytest
 from celltool_plugins.planner_near_optimal import NearOptimalOptions, NearOptimalPlanner
 
 from celltool.api import MotionProblem
-from celltool.motion.context import PlanContext
+from celltool.planning.context import PlanContext
 from celltool.motion.ik import IKOptions
 from celltool.motion.vpsto import VPSTOOptions
 from celltool.robot import DEFAULT_COMPOSITION, resolve_robot

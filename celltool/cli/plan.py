@@ -138,7 +138,7 @@ def run_plan(
     """
     from celltool.api import MotionProblem
     from celltool.hashing import derive_rng
-    from celltool.motion.context import PlanContext
+    from celltool.planning.context import PlanContext
 
     problem = MotionProblem(robot=robot, scene=scene)
     context = PlanContext(problem, cache=cache, seed=seed, pm=pm)

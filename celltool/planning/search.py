@@ -378,10 +378,10 @@ def run_ik_graph_planner(
         problem: the :class:`celltool.api.MotionProblem`.
         options: an instance of ``planner.Options`` (an :class:`IKGraphOptions`) or a mapping of them.
         rng: seeds a fresh context when ``context`` is None.
-        context: the :class:`celltool.motion.context.PlanContext`, or None.
+        context: the :class:`celltool.planning.context.PlanContext`, or None.
         heuristic: None (Dijkstra), ``"velocity"`` or ``"min-time"`` (A*).
     """
-    from celltool.motion.context import context_for
+    from celltool.planning.context import context_for
 
     if not isinstance(options, planner.Options):
         options = parse_options(planner.Options, options, component=planner.name)
@@ -430,7 +430,7 @@ def plan_ik_graph(
     without pruning; only fewer VP-STO runs are made.
 
     Args:
-        context: the :class:`celltool.motion.context.PlanContext`.
+        context: the :class:`celltool.planning.context.PlanContext`.
         vpsto_options: :class:`celltool.motion.vpsto.VPSTOOptions` of every way.
         ik_options: :class:`celltool.motion.ik.IKOptions`, or None for the context's.
         heuristic: None (Dijkstra), ``"velocity"`` (A* with the paper's heuristic) or ``"min-time"`` (A*
@@ -623,7 +623,7 @@ def plan_greedy(
     connecting candidate ends the plan with NO_SOLUTION.
 
     Args:
-        context: the :class:`celltool.motion.context.PlanContext`.
+        context: the :class:`celltool.planning.context.PlanContext`.
         connect: the connection (see :data:`Connect`).
         ik_options: :class:`celltool.motion.ik.IKOptions`, or None for the context's.
         sort: ``"euclidean"`` or ``"min-time"``.
