@@ -216,13 +216,13 @@ def sequence_lower_bound(context: Any, options: Any) -> float:
     torque): no motion through those IK nodes is faster.
 
     Args:
-        context: the plan's :class:`celltool.motion.context.PlanContext` (its IK sets are memoized).
+        context: the plan's :class:`celltool.planning.context.PlanContext` (its IK sets are memoized).
         options: the planner options; their ``ik`` settings and ``max_nodes`` cap select the layers.
 
     Returns:
         LB_seq [s]; inf when a task pose has no IK node; nan when the options have no ``ik`` settings.
     """
-    from celltool.motion.graph import backward_heuristic, layer_lower_bounds
+    from celltool.planning.search import backward_heuristic, layer_lower_bounds
 
     if not hasattr(options, "ik"):
         return math.nan
