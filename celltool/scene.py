@@ -45,6 +45,8 @@ OBSTACLE_KINDS = ("floor", "conveyor", "pallet", "obstacle")
 POSE_KINDS = ("pick", "place")
 #: Full sides [m] (x, y, z) of the tool column: the free volume the gripper and wrist need above a task pose.
 TOOL_COLUMN = (0.10, 0.10, 0.25)
+#: The largest magnitude of any number of a scene file (a coordinate [m], a size [m], a mass [kg]).
+MAX_SCENE_NUMBER = 1e4
 RIGID_TOL = 1e-6  #: tolerance on rotation orthonormality and on frame consistency
 FRAME_TOL = 1e-6  #: [m] tolerance on the position of a task frame relative to its box
 POPULATION_FORMAT = "celltool-scene-population"  #: the ``format`` field of a population file
@@ -604,6 +606,8 @@ class _SceneReader:
         x = float(v)
         if not math.isfinite(x):
             raise self.fail(path, f"must be finite, not {x}")
+        if abs(x) > MAX_SCENE_NUMBER:
+            raise self.fail(path, f"must be within ±{MAX_SCENE_NUMBER:g} (m or kg), not {x:g}")
         if positive and x <= 0:
             raise self.fail(path, f"must be positive, not {x}")
         if nonnegative and x < 0:

@@ -370,6 +370,30 @@ CASES = [
         _scene(lambda d: _set(d, "obstacles/0/pose/0/3", INF)),
     ),
     Case(
+        "scene-huge-size",
+        ["scenario", "show", "{w}/scene.json"],
+        4,
+        ["obstacles[0].size[0]", "within"],
+        _scene(lambda d: _set(d, "obstacles/0/size/0", 1e300)),
+    ),
+    Case(
+        "plan-out-then-cache-file",
+        ["--cache-dir", "{w}/afile", "plan", "--scene", "{w}/scene.json", "--out", "{w}/new.h5"],
+        6,
+        ["afile"],
+    ),
+    Case(
+        "urdf-thin-capsule",
+        ["export", "--robot", "{w}/robot.urdf", "-o", "{w}/r.urdf"],
+        4,
+        ["too thin"],
+        lambda w: (w / "robot.urdf").write_text(
+            URDF.format(mass=1, effort=40, velocity=2).replace(
+                'radius="0.04" length="0.4"', 'radius="1e-9" length="1"'
+            )
+        ),
+    ),
+    Case(
         "scene-deep-json",
         ["scenario", "show", "{w}/scene.json"],
         4,

@@ -251,7 +251,12 @@ def plan_command(
         seed=plan_seed,
         keep_trajectory=out is not None,
     )
-    cache = open_cache_for(state)
+    try:
+        cache = open_cache_for(state)
+    except BaseException:
+        if writer is not None:
+            writer.abandon()
+        raise
     try:
         with session(state, "plan", total=1) as events:
             events.job_start(job_name, 0)
