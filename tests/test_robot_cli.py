@@ -57,7 +57,9 @@ def test_export(run_cli, tmp_path: Path) -> None:
     urdf = tmp_path / "robot.urdf"
     assert run_cli(["export", "--format", "urdf", "-o", str(urdf)]).code == 0
     assert urdf.read_text().count('type="continuous"') == 6
-    bad = run_cli(["export", "--composition", "base-ml-ms-vac", "--format", "urdf", "-o", str(tmp_path / "bad.urdf")])
+    bad = run_cli(
+        ["export", "--composition", "base-ml-ms-vac", "--format", "urdf", "-o", str(tmp_path / "bad.urdf")]
+    )
     assert bad.code == 2 and len(bad.err_lines) == 1 and "does not fit on 'ml'" in bad.err_lines[0]
     bad = run_cli(["export", "--format", "step", "-o", str(urdf)])
     assert bad.code == 2 and "unknown export format 'step'" in bad.err_lines[0]
