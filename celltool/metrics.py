@@ -422,6 +422,8 @@ def _preload() -> None:
     for name in (
         "celltool.planning.context",
         "celltool.planning.search",
+        "celltool.planning.ik_graph",
+        "celltool.planning.greedy",
         "celltool.motion.vpsto",
         "celltool.motion.ik",
         "celltool.motion.check",
@@ -437,45 +439,6 @@ def _preload() -> None:
             pass
 
 
-def sequence_lower_bound(context: Any, options: Any) -> float:
-    """LB_seq: the exact rest-to-rest minimum time through the plan's IK graph [s].
-
-    A backward dynamic program over the IK layers with edge bounds ``max_j T_j(D_j)`` (no obstacles, no
-    torque): no motion through those IK nodes is faster.
-
-    Args:
-        context: the plan's :class:`celltool.planning.context.PlanContext` (its IK sets are memoized).
-        options: the planner options; their ``ik`` settings and ``max_nodes`` cap select the layers.
-
-    Returns:
-        LB_seq [s]; inf when a task pose has no IK node; nan when the options have no ``ik`` settings.
-    """
-    from celltool.planning.search import backward_heuristic, layer_lower_bounds
-
-    if not hasattr(options, "ik"):
-        return math.nan
-    robot = context.robot
-    n_p = context.scene.n_poses
-    if n_p < 2:
-        return math.nan
-    max_nodes = getattr(options, "max_nodes", None)
-    layers = []
-    for i in range(n_p):
-        Q = context.ik(i, options.ik)
-        if max_nodes is not None:
-            Q = Q[: int(max_nodes)]
-        if Q.shape[0] == 0:
-            return math.inf
-        layers.append(Q)
-    v = np.asarray(robot.v_max, dtype=float)
-    a = np.asarray(robot.a_max, dtype=float)
-    lbs = [
-        layer_lower_bounds(layers[i], layers[i + 1], v, a, context.endless, "min-time")
-        for i in range(n_p - 1)
-    ]
-    return float(np.min(backward_heuristic(lbs)[0]))
-
-
 def run_plan_job(job: PlanJob) -> PlanOutcome:
     """Run one plan of a study (in a worker or in-process).
 
@@ -484,6 +447,7 @@ def run_plan_job(job: PlanJob) -> PlanOutcome:
     """
     from celltool.api import MotionProblem
     from celltool.hashing import derive_rng
+    from celltool.planning.bounds import sequence_lower_bound
     from celltool.planning.context import PlanContext
     from celltool.scene import Scene
 

@@ -16,12 +16,12 @@ import numpy as np
 
 import celltool
 from celltool.api import MotionProblem, MotionResult
-from celltool.planning.search import IKGraphOptions, run_ik_graph_planner
+from celltool.planning.ik_graph import IKGraphOptions, run_ik_graph_planner
 
 
 class AStarOptions(IKGraphOptions):
     """Options of the ``astar`` planner: those of every IK-graph planner (``ik``, ``vpsto``,
-    ``prune_ways``, ``max_nodes``; see :class:`celltool.planning.search.IKGraphOptions`), and:
+    ``prune_ways``, ``max_nodes``; see :class:`celltool.planning.ik_graph.IKGraphOptions`), and:
 
     Attributes:
         heuristic: ``velocity`` (the paper's) or ``min-time`` (the exact minimum-time bound).

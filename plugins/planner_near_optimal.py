@@ -22,12 +22,12 @@ import numpy as np
 
 import celltool
 from celltool.api import MotionProblem, MotionResult
-from celltool.planning.search import IKGraphOptions, run_ik_graph_planner
+from celltool.planning.ik_graph import IKGraphOptions, run_ik_graph_planner
 
 
 class NearOptimalOptions(IKGraphOptions):
     """Options of the ``near-optimal`` planner: those of every IK-graph planner (``ik``, ``vpsto``,
-    ``prune_ways``, ``max_nodes``; see :class:`celltool.planning.search.IKGraphOptions`)."""
+    ``prune_ways``, ``max_nodes``; see :class:`celltool.planning.ik_graph.IKGraphOptions`)."""
 
 
 class NearOptimalPlanner:

@@ -19,13 +19,13 @@ import numpy as np
 import celltool
 from celltool.api import MotionProblem, MotionResult, parse_options
 from celltool.motion.aitstar import AITOptions
-from celltool.planning.search import GreedyOptions
 from celltool.motion.retime import RetimeOptions
+from celltool.planning.greedy import GreedyOptions
 
 
 class OMPL10Options(GreedyOptions):
     """Options of the ``ompl10`` planner: those of every greedy planner (``ik``, ``sort``,
-    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.search.GreedyOptions`), and:
+    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.greedy.GreedyOptions`), and:
 
     Attributes:
         ait: AIT* settings (nested: ``-o ait.time_limit=2``); the paper's limit is 10 s per connection.
@@ -59,7 +59,7 @@ class OMPL10Planner:
             ``connections`` (AIT* + TOPP-RA runs computed), ``ait_iterations`` and ``ik_solutions``.
         """
         from celltool.planning.context import context_for
-        from celltool.planning.search import plan_greedy
+        from celltool.planning.greedy import plan_greedy
 
         if not isinstance(options, OMPL10Options):
             options = parse_options(OMPL10Options, options, component=self.name)

@@ -21,8 +21,8 @@ import numpy as np
 
 import celltool
 from celltool.api import MotionProblem, MotionResult, parse_options
-from celltool.planning.search import GreedyOptions
 from celltool.motion.vpsto import VPSTOOptions
+from celltool.planning.greedy import GreedyOptions
 
 #: Stage 1: a short feasibility run (assumption after the paper: pop 25, <= 30 iterations, sigma 10-30).
 STAGE1 = VPSTOOptions(
@@ -36,7 +36,7 @@ STAGE2 = VPSTOOptions(n_via=5, n_eval=100, pop_size=50, max_iter=300, sigma_init
 
 class SplineOptions(GreedyOptions):
     """Options of the ``spline`` planner: those of every greedy planner (``ik``, ``sort``,
-    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.search.GreedyOptions`), and:
+    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.greedy.GreedyOptions`), and:
 
     Attributes:
         stage1: VP-STO settings of the feasibility run (nested: ``-o stage1.max_iter=20``).
@@ -70,7 +70,7 @@ class SplinePlanner:
             ``vpsto_runs`` and ``ik_solutions``.
         """
         from celltool.planning.context import context_for
-        from celltool.planning.search import plan_greedy
+        from celltool.planning.greedy import plan_greedy
 
         if not isinstance(options, SplineOptions):
             options = parse_options(SplineOptions, options, component=self.name)

@@ -10,10 +10,10 @@ import pytest
 from celltool.api import MotionProblem
 from celltool.cache import open_cache
 from celltool.hashing import content_hash
-from celltool.planning.context import EdgeEvaluation, OffsetTrajectory, PlanContext, dedupe_wrapped, key_array
 from celltool.motion.ik import IKOptions
 from celltool.motion.trajectory import SplineTrajectory, SynchronizedTrapezoid
 from celltool.motion.vpsto import VPSTOOptions
+from celltool.planning.context import EdgeEvaluation, OffsetTrajectory, PlanContext, dedupe_wrapped, key_array
 from celltool.robot import DEFAULT_COMPOSITION, resolve_robot
 from celltool.scene import resolve_scene
 

@@ -8,7 +8,6 @@ import math
 import numpy as np
 import pytest
 
-from celltool.errors import UsageError
 from celltool.planning.search import (
     backward_heuristic,
     edge_ways,
@@ -124,7 +123,7 @@ def test_backward_heuristic_values() -> None:
     np.testing.assert_allclose(H[2], [0.0])
     np.testing.assert_allclose(H[1], [2.0, 0.25])
     np.testing.assert_allclose(H[0], [min(1 + 2, 2 + 0.25), min(3 + 2, 0.5 + 0.25)])
-    with pytest.raises(UsageError):
+    with pytest.raises(ValueError):
         backward_heuristic([np.zeros((2, 3)), np.zeros((2, 1))])
 
 
@@ -150,7 +149,7 @@ def test_layer_lower_bounds_velocity_and_min_time() -> None:
     limited[0] = False
     T2 = layer_lower_bounds(qa, qb, v, a, limited, "min-time")
     assert T2[0, 1] > T2[0, 0]
-    with pytest.raises(UsageError):
+    with pytest.raises(ValueError):
         layer_lower_bounds(qa, qb, v, a, endless, "bogus")
 
 
@@ -243,7 +242,7 @@ class _FakeContext:
 
 
 def test_plan_ik_graph_prunes_neutrally_and_repairs_rejected_ways() -> None:
-    from celltool.planning.search import plan_ik_graph
+    from celltool.planning.ik_graph import plan_ik_graph
 
     layers = [[0.0, 2.0], [1.0, -2.5, 3.0], [0.5, -1.0]]
     full = _FakeContext(layers)

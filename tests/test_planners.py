@@ -22,12 +22,12 @@ from celltool_plugins.planner_spline import SplineOptions, SplinePlanner
 from celltool.api import MotionProblem, Status
 from celltool.cache import open_cache
 from celltool.motion.aitstar import AITOptions
-from celltool.planning.context import PlanContext
 from celltool.motion.ik import IKOptions
 from celltool.motion.retime import RetimeOptions
 from celltool.motion.validate import validate_trajectory
 from celltool.motion.vpsto import VPSTOOptions
 from celltool.motion.ways import wrap
+from celltool.planning.context import PlanContext
 from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot
 from celltool.scene import resolve_scene
 

@@ -7,9 +7,9 @@ import pytest
 from celltool_plugins.planner_near_optimal import NearOptimalOptions, NearOptimalPlanner
 
 from celltool.api import MotionProblem
-from celltool.planning.context import PlanContext
 from celltool.motion.ik import IKOptions
 from celltool.motion.vpsto import VPSTOOptions
+from celltool.planning.context import PlanContext
 from celltool.robot import DEFAULT_COMPOSITION, resolve_robot
 from celltool.scene import resolve_scene
 

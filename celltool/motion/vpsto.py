@@ -52,8 +52,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -63,6 +62,7 @@ from pydantic import Field, model_validator
 
 from celltool.api import Options
 from celltool.errors import UsageError
+from celltool.motion.blas import blas_thread_limit, blas_threads  # noqa: F401 (re-exported)
 from celltool.motion.trajectory import SplineTrajectory, Trajectory
 
 T_FLOOR = 1e-3  #: the shortest duration VP-STO returns [s] (a move of (nearly) zero length)
@@ -464,68 +464,6 @@ class _Tracker:
                 if cost is not None and iteration == self.iteration:
                     cost[row] = penalized
         return self.feas_W is not None
-
-
-@lru_cache(maxsize=1)
-def _numpy_openblas() -> tuple[Any, Any] | None:
-    """The (get, set) thread-count functions of the OpenBLAS bundled with numpy, or None."""
-    import ctypes
-    import glob
-    import os
-
-    import numpy
-
-    root = os.path.dirname(os.path.abspath(numpy.__file__))
-    paths = sorted(glob.glob(os.path.join(root, os.pardir, "numpy.libs", "*openblas*")))
-    paths += sorted(glob.glob(os.path.join(root, ".dylibs", "*openblas*")))
-    for path in paths:
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for pattern in (
-            "scipy_openblas_{}_num_threads64_",
-            "scipy_openblas_{}_num_threads",
-            "openblas_{}_num_threads",
-        ):
-            get = getattr(lib, pattern.format("get"), None)
-            put = getattr(lib, pattern.format("set"), None)
-            if get is not None and put is not None:
-                get.restype = ctypes.c_int
-                get.argtypes = []
-                put.restype = None
-                put.argtypes = [ctypes.c_int]
-                return get, put
-    return None
-
-
-def blas_threads() -> int | None:
-    """The current thread count of numpy's bundled OpenBLAS, or None when it cannot be found."""
-    lib = _numpy_openblas()
-    return None if lib is None else int(lib[0]())
-
-
-@contextmanager
-def blas_thread_limit(n: int | None) -> Iterator[None]:
-    """Run a block with numpy's bundled OpenBLAS limited to ``n`` threads, then restore the count.
-
-    A no-op when ``n`` is None or numpy uses another BLAS. The limit is process-wide while the block
-    runs (BLAS has one thread pool per process).
-    """
-    lib = _numpy_openblas() if n is not None else None
-    if lib is None or n is None:
-        yield
-        return
-    get, put = lib
-    old = int(get())
-    if old == n:
-        yield
-        return
-    put(int(n))
-    try:
-        yield
-    finally:
-        put(old)
 
 
 def optimize(

@@ -1,0 +1,235 @@
+"""The IK-graph planner body: the near-optimal planner (Dijkstra) and its A* variant.
+
+:func:`plan_ik_graph` builds the layered IK graph of a task-pose sequence from the plan context's
+filtered IK sets and searches it with :func:`celltool.planning.search.search`, evaluating edges lazily
+through the context (one VP-STO run per admissible way, cached). :class:`IKGraphOptions` and
+:func:`run_ik_graph_planner` are the options and the ``plan`` body the two planners share.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pydantic import Field
+
+from celltool.api import Options, parse_options
+from celltool.motion.ik import IKOptions
+from celltool.motion.vpsto import VPSTOOptions
+from celltool.planning.search import backward_heuristic, edge_ways, layer_lower_bounds, search
+
+if TYPE_CHECKING:  # pragma: no cover
+    pass
+
+
+#: Label and version under which the graph planners evaluate edges (part of every "edge" key). The
+#: near-optimal planner and its A* variant share it: an edge evaluation depends on its content, not on
+#: the search that asked for it, so both planners reuse each other's cached evaluations.
+GRAPH_EDGE_LABEL = "ik-graph/1"
+
+#: Default VP-STO settings of every way of the graph planners (an assumption: the paper gives none; a
+#: single run from the smoothness prior needs a large step size to get around obstacles). Shared by
+#: ``near-optimal`` and ``astar`` so that they evaluate the same edges the same way.
+GRAPH_VPSTO_DEFAULTS: dict[str, Any] = {
+    "n_via": 5,
+    "n_eval": 100,
+    "pop_size": 25,
+    "max_iter": 300,
+    "sigma_init": 10.0,
+}
+
+
+class IKGraphOptions(Options):
+    """Options shared by the IK-graph planners (``near-optimal`` and ``astar``).
+
+    Attributes:
+        ik: IK settings (None: the plan context's, i.e. the defaults of :class:`IKOptions`).
+        vpsto: VP-STO settings of every way (nested: ``-o vpsto.max_iter=100``).
+        prune_ways: evaluate ways in ascending lower bound and skip those that cannot win
+            (result-neutral); false evaluates every way (paper-faithful timing).
+        max_nodes: keep at most this many IK nodes per task pose (None: all).
+    """
+
+    ik: IKOptions | None = None
+    vpsto: VPSTOOptions = VPSTOOptions(**GRAPH_VPSTO_DEFAULTS)
+    prune_ways: bool = True
+    max_nodes: int | None = Field(None, ge=1)
+
+
+def run_ik_graph_planner(
+    planner: Any, problem: Any, options: Any, *, rng: np.random.Generator, context: Any, heuristic: str | None
+) -> Any:
+    """The body of an IK-graph planner's ``plan``: validate its options, then :func:`plan_ik_graph`.
+
+    Args:
+        planner: the planner instance (its ``name`` and ``Options`` are used).
+        problem: the :class:`celltool.api.MotionProblem`.
+        options: an instance of ``planner.Options`` (an :class:`IKGraphOptions`) or a mapping of them.
+        rng: seeds a fresh context when ``context`` is None.
+        context: the :class:`celltool.planning.context.PlanContext`, or None.
+        heuristic: None (Dijkstra), ``"velocity"`` or ``"min-time"`` (A*).
+    """
+    from celltool.planning.context import context_for
+
+    if not isinstance(options, planner.Options):
+        options = parse_options(planner.Options, options, component=planner.name)
+    ctx = context_for(problem, context, rng)
+    result = plan_ik_graph(
+        ctx,
+        vpsto_options=options.vpsto,
+        ik_options=options.ik,
+        heuristic=heuristic,
+        prune_ways=options.prune_ways,
+        max_nodes=options.max_nodes,
+    )
+    result.stats["planner"] = planner.name
+    return result
+
+
+@dataclass
+class _ChosenEdge:
+    evaluation: Any
+    start: np.ndarray
+    end: np.ndarray
+    way: int
+
+
+def plan_ik_graph(
+    context: Any,
+    *,
+    vpsto_options: Any,
+    ik_options: Any = None,
+    heuristic: str | None = None,
+    prune_ways: bool = True,
+    max_nodes: int | None = None,
+) -> Any:
+    """Plan through every task pose by searching the IK graph (Dijkstra or A*).
+
+    Layers are the filtered IK sets of the task poses (:meth:`PlanContext.ik`), optionally capped at
+    ``max_nodes`` per layer (the first ones in the solver's order). The cost of an edge (v, u) is the
+    shortest duration ``T`` over its admissible ways (:func:`edge_ways`) of a valid VP-STO motion from
+    v to the way's end value (:meth:`PlanContext.vpsto_edge`, stage ``"graph"``); inf when no way is
+    valid. Ways are evaluated in ascending exact lower bound ``T*(way)`` (ties by way index).
+
+    Way pruning (``prune_ways``): stop evaluating the ways of an edge once ``T*(next way)`` is no
+    better than the best valid ``T`` found, or no better than the largest cost that could still improve
+    the head node (``dist[u] - dist[v]``). VP-STO's ``T`` is never below ``T*`` and every way's result is
+    a deterministic function of its content key, so the returned path and cost are exactly those
+    without pruning; only fewer VP-STO runs are made.
+
+    Args:
+        context: the :class:`celltool.planning.context.PlanContext`.
+        vpsto_options: :class:`celltool.motion.vpsto.VPSTOOptions` of every way.
+        ik_options: :class:`celltool.motion.ik.IKOptions`, or None for the context's.
+        heuristic: None (Dijkstra), ``"velocity"`` (A* with the paper's heuristic) or ``"min-time"`` (A*
+            with the exact minimum-time bound).
+        prune_ways: see above.
+        max_nodes: keep at most this many IK nodes per layer (None: all).
+
+    Returns:
+        A :class:`celltool.api.MotionResult`; stats: ``visited_nodes``, ``evaluated_edges``,
+        ``vpsto_runs``, ``ways_evaluated``, ``pruned_ways``, ``nodes_per_layer``, ``ik_solutions``, ...
+    """
+    from celltool.motion.bounds import min_time
+
+    robot = context.robot
+    scene = context.scene
+    n_p = scene.n_poses
+    layers = []
+    for i in range(n_p):
+        Q = context.ik(i, ik_options)
+        if max_nodes is not None:
+            Q = Q[: int(max_nodes)]
+        layers.append(Q)
+    sizes = [int(Q.shape[0]) for Q in layers]
+    stats: dict[str, Any] = {
+        "nodes_per_layer": sizes,
+        "visited_nodes": 0,
+        "evaluated_edges": 0,
+        "ways_evaluated": 0,
+        "pruned_ways": 0,
+        "heuristic": heuristic or "none",
+        "prune_ways": bool(prune_ways),
+    }
+    empty = [i for i, n in enumerate(sizes) if n == 0]
+    if empty:
+        names = ", ".join(scene.poses[i].name for i in empty)
+        return context.no_solution(f"no valid IK solution for task pose(s) {names}", stats)
+    if n_p < 2:
+        return context.no_solution("a motion needs at least two task poses", stats)
+
+    lo = np.asarray(robot.q_lower, dtype=float)
+    hi = np.asarray(robot.q_upper, dtype=float)
+    v = np.asarray(robot.v_max, dtype=float)
+    a = np.asarray(robot.a_max, dtype=float)
+    H = None
+    if heuristic is not None:
+        lbs = [
+            layer_lower_bounds(layers[i], layers[i + 1], v, a, context.endless, heuristic)
+            for i in range(n_p - 1)
+        ]
+        H = backward_heuristic(lbs)
+    chosen: dict[tuple[int, int, int], _ChosenEdge] = {}
+    seen_edges: set[tuple[int, int, int]] = set()
+    seen_ways: set[tuple[int, int, int, int]] = set()
+    rejected_ways: set[tuple[int, int, int, int]] = set()
+
+    def edge_cost(layer: int, tail: int, head: int, limit: float) -> float:
+        first_time = (layer, tail, head) not in seen_edges
+        seen_edges.add((layer, tail, head))
+        qs = layers[layer][tail]
+        qe = layers[layer + 1][head]
+        ends, index = edge_ways(qs, qe, lo, hi)
+        if ends.shape[0] == 0:
+            return math.inf
+        bounds = np.atleast_1d(np.asarray(min_time(ends - qs[None, :], v, a), dtype=float))
+        order = np.argsort(bounds, kind="stable")
+        best = math.inf
+        for pos, j in enumerate(order):
+            if prune_ways and (bounds[j] >= best or bounds[j] >= limit):
+                if first_time:
+                    stats["pruned_ways"] += int(order.shape[0] - pos)
+                break
+            ev = context.vpsto_edge(
+                layer, qs, ends[j], vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
+            )
+            seen_ways.add((layer, tail, head, int(index[j])))
+            if (layer, tail, head, int(index[j])) in rejected_ways:
+                continue
+            if ev.valid and ev.T < best:
+                best = float(ev.T)
+                chosen[(layer, tail, head)] = _ChosenEdge(ev, qs, ends[j], int(index[j]))
+        return best
+
+    # Search; confirm the chosen edges with the dense validator; a rejected way is infeasible from then on
+    # (its evaluation is marked invalid) and the search runs again over the memoized evaluations. The
+    # final path is optimal for the validated costs: every edge on it is validated, and every other
+    # edge's cost can only have been underestimated.
+    searches = 0
+    rejected = 0
+    visited = 0
+    while True:
+        res = search(sizes, edge_cost, H)
+        searches += 1
+        visited += res.visited_nodes
+        if res.path is None:
+            picks = []
+            break
+        picks = [chosen[(i, res.path[i], res.path[i + 1])] for i in range(n_p - 1)]
+        bad = [i for i, p in enumerate(picks) if not context.accept(i, p.evaluation)]
+        if not bad:
+            break
+        rejected += len(bad)
+        rejected_ways.update((i, res.path[i], res.path[i + 1], picks[i].way) for i in bad)
+    stats["visited_nodes"] = visited
+    stats["evaluated_edges"] = len(seen_edges)
+    stats["ways_evaluated"] = len(seen_ways)
+    stats["searches"] = searches
+    stats["rejected_ways"] = rejected
+    if res.path is None:
+        return context.no_solution("no valid motion through all task poses in the IK graph", stats)
+    stats["path"] = [int(j) for j in res.path]
+    stats["ways"] = [p.way for p in picks]
+    return context.result([(p.evaluation, p.start) for p in picks], layers[0][res.path[0]], stats)
