@@ -23,15 +23,13 @@ import math
 import time
 from typing import Any
 
-import numpy as np
-
 
 def _run(cls: Any, options: Any, problem: Any, seed: int) -> tuple[Any, float]:
     from celltool.planning.context import PlanContext
 
     ctx = PlanContext(problem, cache=None, seed=seed)
     start = time.perf_counter()
-    result = cls().plan(problem, options, rng=np.random.default_rng(seed), context=ctx)
+    result = cls().plan(problem, options, context=ctx)
     return result, time.perf_counter() - start
 
 

@@ -1,39 +1,92 @@
 """celltool: robot work cell design by bilevel optimization.
 
-The facade plugins import: ``hookimpl`` and the contracts of :mod:`celltool.api`.
-Nothing runs at import time.
+The facade plugin authors import. A planner plugin needs nothing else than these names and
+:mod:`celltool.hookspecs`:
+
+- ``hookimpl``: the marker of hook implementations; ``Register``: the ``register`` callable's type;
+- the contracts of :mod:`celltool.api`: ``Planner``, ``Scenario``, ``Optimizer``, ``Options``,
+  ``parse_options``, ``MotionProblem``, ``MotionResult``, ``Status``;
+- the plan context a planner receives and its result types: ``PlanContext``, ``EdgeEvaluation``
+  (:mod:`celltool.planning.context`), and the ``Trajectory`` protocol
+  (:mod:`celltool.motion.trajectory`) a ``MotionResult`` and an ``EdgeEvaluation`` carry;
+- ``CelltoolError``, ``ExitCode``.
+
+Nothing runs at import time, and ``import celltool`` imports only pluggy: every other name is
+imported on first use (so ``celltool --help`` and registering plugins stay cheap).
 """
 
 from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 import pluggy
 
-from celltool.api import (
-    MotionProblem,
-    MotionResult,
-    Optimizer,
-    Options,
-    Planner,
-    Scenario,
-    Status,
-    parse_options,
-)
 from celltool.errors import CelltoolError, ExitCode
+
+if TYPE_CHECKING:  # pragma: no cover
+    from celltool.api import (
+        MotionProblem,
+        MotionResult,
+        Optimizer,
+        Options,
+        Planner,
+        Scenario,
+        Status,
+        parse_options,
+    )
+    from celltool.hookspecs import Register
+    from celltool.motion.trajectory import Trajectory
+    from celltool.planning.context import EdgeEvaluation, PlanContext
 
 __version__ = "0.1.0"
 
 hookimpl = pluggy.HookimplMarker("celltool")
 
+#: name -> the module that defines it (imported on first access).
+_LAZY: dict[str, str] = {
+    "MotionProblem": "celltool.api",
+    "MotionResult": "celltool.api",
+    "Optimizer": "celltool.api",
+    "Options": "celltool.api",
+    "Planner": "celltool.api",
+    "Scenario": "celltool.api",
+    "Status": "celltool.api",
+    "parse_options": "celltool.api",
+    "Register": "celltool.hookspecs",
+    "Trajectory": "celltool.motion.trajectory",
+    "EdgeEvaluation": "celltool.planning.context",
+    "PlanContext": "celltool.planning.context",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'celltool' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
+
 __all__ = [
     "CelltoolError",
+    "EdgeEvaluation",
     "ExitCode",
     "MotionProblem",
     "MotionResult",
     "Optimizer",
     "Options",
+    "PlanContext",
     "Planner",
+    "Register",
     "Scenario",
     "Status",
+    "Trajectory",
     "__version__",
     "hookimpl",
     "parse_options",

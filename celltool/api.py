@@ -3,7 +3,16 @@
 A registered component is a class with a ``name`` (kebab-case), a ``version`` (bumped whenever its
 outputs change: it is part of every cache key) and an ``Options`` model (pydantic, unknown keys are
 errors). Planners, optimizers and scenarios are registered through the hooks in
-:mod:`celltool.hookspecs`.
+:mod:`celltool.hookspecs`; the kinds are the table :data:`celltool.components.KINDS`.
+
+Randomness (the one rule): a planner draws every random number from its plan context. The context's
+``seed`` is the plan seed (``celltool plan --seed``); the context derives one generator per job from
+it and the job's content (IK sets, edge evaluations), and ``context.rng(label, ...)`` gives a
+planner's own stochastic parts theirs. There is no other generator: the same problem, options and
+seed give the same plan, whatever the evaluation order, worker count or cache state.
+
+pydantic is imported here because :class:`Options` is a pydantic model; ``import celltool`` alone does
+not import this module (its names are loaded on first use).
 """
 
 from __future__ import annotations
@@ -14,12 +23,16 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from celltool.components import COMPONENT_KINDS, check_component
 from celltool.errors import OptionsError
 
 if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+
+    from celltool.motion.trajectory import Trajectory
+    from celltool.planning.context import PlanContext
     from celltool.robot.model import RobotModel
     from celltool.scene import Scene
 
@@ -69,7 +82,7 @@ class MotionResult:
         segments: duration of each segment between consecutive task poses [s] (n_p - 1 values when OK).
         waypoints: (n_p, nq) joint values at the task poses [rad], unwrapped (the end of one segment is
             the start of the next), or None.
-        trajectory: the timed motion, or None (see :class:`celltool.motion.trajectory.Trajectory`).
+        trajectory: the timed motion (a :class:`celltool.Trajectory`), or None.
         stats: planner figures: ``visited_nodes``, ``evaluated_edges``, ``vpsto_runs``, ... (JSON-able).
         message: a human-readable reason when no motion was found.
     """
@@ -78,7 +91,7 @@ class MotionResult:
     cost: float
     segments: list[float] = field(default_factory=list)
     waypoints: np.ndarray | None = None
-    trajectory: Any = None
+    trajectory: Trajectory | None = None
     stats: dict[str, Any] = field(default_factory=dict)
     message: str = ""
 
@@ -95,18 +108,25 @@ class MotionResult:
 class Planner(Protocol):
     """A motion-level planner: g(x, theta).
 
-    ``plan`` never raises for "no motion": it returns ``MotionResult.no_solution(...)``.
-    ``context`` is a :class:`celltool.planning.context.PlanContext` (cached IK sets and edge evaluations,
-    batched checkers per segment, progress events).
+    ``plan(problem, options, *, context)``:
+
+    - ``problem``: the robot and the scene (also ``context.problem``);
+    - ``options``: an instance of the planner's ``Options`` (the host validates them first);
+    - ``context``: the :class:`celltool.PlanContext` the host built for this plan: the plan seed, the
+      cache, the plugin manager, cached IK sets (``context.ik(i)``), batched checkers per segment,
+      cached edge evaluations and the random generators (see the module docstring: randomness comes
+      from the context only).
+
+    ``plan`` never raises for "no motion": it returns ``MotionResult.no_solution(...)`` (or
+    ``context.no_solution(...)``). Bad arguments are ``ValueError``/``TypeError``; anything a plan
+    raises is reported as a failure of the planner's plugin.
     """
 
     name: ClassVar[str]
     version: ClassVar[str]
     Options: ClassVar[type[Options]]
 
-    def plan(
-        self, problem: MotionProblem, options: Any, *, rng: np.random.Generator, context: Any
-    ) -> MotionResult: ...
+    def plan(self, problem: MotionProblem, options: Options, *, context: PlanContext) -> MotionResult: ...
 
 
 @runtime_checkable
@@ -117,7 +137,7 @@ class Scenario(Protocol):
     version: ClassVar[str]
     Options: ClassVar[type[Options]]
 
-    def generate(self, options: Any, seed: int) -> Scene: ...
+    def generate(self, options: Options, seed: int) -> Scene: ...
 
 
 @runtime_checkable
@@ -141,19 +161,15 @@ class Optimizer(Protocol):
     ) -> Any: ...
 
 
-COMPONENT_KINDS = ("planner", "optimizer", "scenario")
-
-
-def check_component(kind: str, component: Any) -> None:
-    """Raise TypeError unless ``component`` (a class) fulfils the contract of ``kind``."""
-    method = {"planner": "plan", "optimizer": "optimize", "scenario": "generate"}[kind]
-    name = getattr(component, "name", None)
-    if not isinstance(name, str) or not name or name != name.lower() or " " in name:
-        raise TypeError(f"{kind} {component!r} needs a kebab-case string 'name'")
-    if not isinstance(getattr(component, "version", None), str):
-        raise TypeError(f"{kind} {name!r} needs a string 'version'")
-    opts = getattr(component, "Options", None)
-    if not (isinstance(opts, type) and issubclass(opts, BaseModel)):
-        raise TypeError(f"{kind} {name!r} needs an 'Options' pydantic model (subclass celltool.Options)")
-    if not callable(getattr(component, method, None)):
-        raise TypeError(f"{kind} {name!r} needs a '{method}' method")
+__all__ = [
+    "COMPONENT_KINDS",
+    "MotionProblem",
+    "MotionResult",
+    "Optimizer",
+    "Options",
+    "Planner",
+    "Scenario",
+    "Status",
+    "check_component",
+    "parse_options",
+]

@@ -8,10 +8,13 @@ implementations even without the marker, so a misspelled name is caught by
 There are two kinds of hooks:
 
 Registration hooks
-    Called once per plugin while the registries are built (the first time a component is looked up).
-    Each receives a ``register`` callable; the plugin calls ``register(SomeClass)`` once per
-    component. The class must satisfy :func:`celltool.api.check_component` for that kind. Two
-    components of one kind with one name are an error naming both plugins.
+    One per component kind of :data:`celltool.components.KINDS` (``celltool_register_planners``,
+    ``celltool_register_optimizers``, ``celltool_register_scenarios``), generated from that table.
+    Called through pluggy once per plugin while the registries are built (the first time a
+    component is looked up). Each receives a ``register`` callable; the plugin calls
+    ``register(SomeClass)`` once per component. The class must satisfy
+    :func:`celltool.components.check_component` for that kind. Two components of one kind with one
+    name are an error naming both plugins.
 
 Event hooks
     Observers called by commands while they run (return values are ignored). The built-in
@@ -22,9 +25,14 @@ Event hooks
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pluggy
+
+from celltool.components import KINDS, ComponentKind
+
+if TYPE_CHECKING:  # pragma: no cover
+    import typer
 
 hookspec = pluggy.HookspecMarker("celltool")
 
@@ -35,41 +43,34 @@ Register = Callable[[type], None]
 # --- registration hooks -----------------------------------------------------------------------
 
 
-@hookspec
-def celltool_register_planners(register: Register) -> None:
-    """Register motion-level planners.
+def _registration_spec(entry: ComponentKind) -> Callable[[Register], None]:
+    """The specification of ``celltool_register_<plural>(register)`` for one component kind."""
 
-    Args:
-        register: call ``register(PlannerClass)`` for each planner. The class has ``name``
-            (kebab-case), ``version`` (a string, bumped whenever its results change: it is part of
-            every cache key), ``Options`` (a :class:`celltool.Options` model) and
-            ``plan(problem, options, *, rng, context) -> MotionResult``
-            (see :class:`celltool.api.Planner`).
-    """
+    def spec(register: Register) -> None:
+        pass
 
-
-@hookspec
-def celltool_register_optimizers(register: Register) -> None:
-    """Register high-level design optimizers.
-
-    Args:
-        register: call ``register(OptimizerClass)`` for each optimizer
-            (see :class:`celltool.api.Optimizer`).
-    """
+    spec.__name__ = spec.__qualname__ = entry.hook
+    spec.__module__ = __name__
+    spec.__doc__ = (
+        f"Register {entry.summary}.\n\n"
+        "    Args:\n"
+        f"        register: call ``register({entry.protocol}Class)`` once per {entry.kind}. The class has\n"
+        "            ``name`` (kebab-case), ``version`` (a string, bumped whenever its results change: it is\n"
+        "            part of every cache key), ``Options`` (a :class:`celltool.Options` model) and\n"
+        f"            ``{entry.method}(...)`` (see :class:`celltool.api.{entry.protocol}`).\n"
+    )
+    return hookspec(spec)
 
 
-@hookspec
-def celltool_register_scenarios(register: Register) -> None:
-    """Register scenario generators (fixed parameters theta: scenes with task poses).
-
-    Args:
-        register: call ``register(ScenarioClass)`` for each scenario; ``generate(options, seed)``
-            must be pure and deterministic (see :class:`celltool.api.Scenario`).
-    """
+# One registration hook per component kind of the table (celltool_register_planners,
+# celltool_register_optimizers, celltool_register_scenarios, ...).
+for _entry in KINDS.values():
+    globals()[_entry.hook] = _registration_spec(_entry)
+del _entry
 
 
 @hookspec
-def celltool_register_commands(app: Any) -> None:
+def celltool_register_commands(app: typer.Typer) -> None:
     """Add commands to the ``celltool`` command line.
 
     Called once when the command line application is built, after the built-in commands.

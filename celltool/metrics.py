@@ -460,7 +460,7 @@ def run_plan_job(job: PlanJob) -> PlanOutcome:
     problem = MotionProblem(robot=robot, scene=scene)
     context = PlanContext(problem, cache=None, seed=plan_seed)
     start = time.perf_counter()
-    result = planner_cls().plan(problem, job.options, rng=rng, context=context)
+    result = planner_cls().plan(problem, job.options, context=context)
     wall = time.perf_counter() - start
     lower = sequence_lower_bound(context, job.options)
     record = None

@@ -42,13 +42,16 @@ import os
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pluggy
 
 from celltool import hookspecs
-from celltool.api import COMPONENT_KINDS, check_component
+from celltool.components import COMPONENT_KINDS, KINDS, check_component, kind_of
 from celltool.errors import CelltoolError, PluginError, UnknownComponentError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import typer
 
 #: Built-in plugin modules, registered first, in this order.
 DEFAULT_PLUGINS: tuple[str, ...] = (
@@ -66,12 +69,6 @@ ENTRY_POINT_GROUP = "celltool"
 ENV_LOAD = "CELLTOOL_LOAD_PLUGINS"
 ENV_DISABLE = "CELLTOOL_DISABLE_PLUGINS"
 ENV_NO_AUTOLOAD = "CELLTOOL_DISABLE_PLUGIN_AUTOLOAD"
-
-_REGISTER_HOOKS = {
-    "planner": "celltool_register_planners",
-    "optimizer": "celltool_register_optimizers",
-    "scenario": "celltool_register_scenarios",
-}
 
 
 class PluginLoadWarning(UserWarning):
@@ -203,6 +200,13 @@ class PluginManager(pluggy.PluginManager):
         """
         if self.is_blocked(name):
             return False
+        try:
+            hash(plugin)
+        except TypeError:
+            raise PluginError(
+                f"plugin {name!r} is a {type(plugin).__name__}, which is not hashable; "
+                "a plugin is a module, a class or a hashable object (pluggy keeps plugins in sets)"
+            ) from None
         info = PluginInfo(
             name=name,
             module=_module_of(plugin),
@@ -258,25 +262,45 @@ class PluginManager(pluggy.PluginManager):
     # -- component registries ------------------------------------------------------------------
 
     def _build_registries(self) -> dict[str, dict[str, ComponentInfo]]:
-        registries: dict[str, dict[str, ComponentInfo]] = {kind: {} for kind in COMPONENT_KINDS}
-        for kind in COMPONENT_KINDS:
-            hook_name = _REGISTER_HOOKS[kind]
-            caller = getattr(self.hook, hook_name)
-            for impl in caller.get_hookimpls():
-                info = self._infos.get(impl.plugin_name) or PluginInfo(
-                    name=impl.plugin_name,
-                    module=_module_of(impl.plugin),
-                    origin=f"module {_module_of(impl.plugin)}",
-                )
-                register = self._make_register(kind, info, registries[kind])
-                kwargs = {"register": register}
-                try:
-                    impl.function(**{arg: kwargs[arg] for arg in impl.argnames})
-                except CelltoolError:
-                    raise
-                except Exception as exc:
-                    raise PluginError(f"{info.describe()} failed in {hook_name}: {_one_line(exc)}") from exc
+        """One registry per component kind of :data:`celltool.components.KINDS`.
+
+        Each plugin's registration hook is called through pluggy (a hook caller restricted to that
+        plugin), so the registered components are attributed to the plugin that registered them.
+        """
+        registries: dict[str, dict[str, ComponentInfo]] = {kind: {} for kind in KINDS}
+        for entry in KINDS.values():
+            registry = registries[entry.kind]
+            self._call_each(
+                entry.hook,
+                lambda info, r=registry, k=entry.kind: {"register": self._make_register(k, info, r)},
+            )
         return registries
+
+    def _call_each(self, hook_name: str, arguments: Callable[[PluginInfo], dict[str, Any]]) -> None:
+        """Call hook ``hook_name`` of each plugin in registration order, through pluggy.
+
+        Each call goes through a pluggy hook caller restricted to one plugin, so what a plugin does
+        (the components it registers, an exception it raises) is attributed to it.
+
+        Raises:
+            PluginError: a plugin's hook raised (not a CelltoolError), naming the plugin.
+        """
+        plugins = [plugin for _, plugin in self.list_name_plugin()]
+        for impl in getattr(self.hook, hook_name).get_hookimpls():
+            info = self._infos.get(impl.plugin_name) or PluginInfo(
+                name=impl.plugin_name,
+                module=_module_of(impl.plugin),
+                origin=f"module {_module_of(impl.plugin)}",
+            )
+            only_this = self.subset_hook_caller(
+                hook_name, remove_plugins=[p for p in plugins if p is not impl.plugin]
+            )
+            try:
+                only_this(**arguments(info))
+            except CelltoolError:
+                raise
+            except Exception as exc:
+                raise PluginError(f"{info.describe()} failed in {hook_name}: {_one_line(exc)}") from exc
 
     def _make_register(
         self, kind: str, info: PluginInfo, registry: dict[str, ComponentInfo]
@@ -316,8 +340,7 @@ class PluginManager(pluggy.PluginManager):
         Raises:
             UnknownComponentError: ``unknown planner 'x' (known: a, b)``.
         """
-        if kind not in COMPONENT_KINDS:
-            raise ValueError(f"unknown component kind {kind!r} (known: {', '.join(COMPONENT_KINDS)})")
+        kind_of(kind)
         registry = self._registry(kind)
         if name not in registry:
             known = ", ".join(sorted(registry)) or "none"
@@ -341,18 +364,9 @@ class PluginManager(pluggy.PluginManager):
         self.get_component(kind, name)
         return self._registry(kind)[name]
 
-    def register_commands(self, app: Any) -> None:
+    def register_commands(self, app: typer.Typer) -> None:
         """Call every plugin's ``celltool_register_commands(app)``, naming the plugin on failure."""
-        for impl in self.hook.celltool_register_commands.get_hookimpls():
-            info = self._infos.get(impl.plugin_name)
-            who = info.describe() if info else f"plugin {impl.plugin_name!r}"
-            kwargs = {"app": app}
-            try:
-                impl.function(**{arg: kwargs[arg] for arg in impl.argnames})
-            except CelltoolError:
-                raise
-            except Exception as exc:
-                raise PluginError(f"{who} failed in celltool_register_commands: {_one_line(exc)}") from exc
+        self._call_each("celltool_register_commands", lambda info: {"app": app})
 
     def components(self, kind: str | None = None) -> list[ComponentInfo]:
         """Every registered component (of ``kind``, if given), by kind then name."""

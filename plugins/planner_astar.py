@@ -10,13 +10,14 @@ label, so they reuse each other's cached edge evaluations.
 
 from __future__ import annotations
 
-from typing import Any, Literal
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Literal
 
 import celltool
 from celltool.api import MotionProblem, MotionResult
 from celltool.planning.ik_graph import IKGraphOptions, run_ik_graph_planner
+
+if TYPE_CHECKING:  # pragma: no cover
+    from celltool.planning.context import PlanContext
 
 
 class AStarOptions(IKGraphOptions):
@@ -38,24 +39,21 @@ class AStarPlanner:
     Options = AStarOptions
 
     def plan(
-        self, problem: MotionProblem, options: Any, *, rng: np.random.Generator, context: Any
+        self, problem: MotionProblem, options: celltool.Options, *, context: PlanContext
     ) -> MotionResult:
         """Plan the motion through every task pose of ``problem.scene``.
 
         Args:
             problem: the robot and the scene.
             options: :class:`AStarOptions` (or a mapping of them).
-            rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.planning.context.PlanContext`, or None.
+            context: the :class:`celltool.PlanContext` of this plan (seed, cache, IK sets, edges).
 
         Returns:
             The :class:`MotionResult`; stats include ``visited_nodes`` and ``evaluated_edges``.
         """
         if not isinstance(options, AStarOptions):
             options = celltool.parse_options(AStarOptions, options, component=self.name)
-        return run_ik_graph_planner(
-            self, problem, options, rng=rng, context=context, heuristic=options.heuristic
-        )
+        return run_ik_graph_planner(self, problem, options, context=context, heuristic=options.heuristic)
 
 
 @celltool.hookimpl

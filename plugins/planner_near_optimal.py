@@ -16,13 +16,14 @@ The full planner is very expensive (up to 64 ways per edge at nq = 6, up to 16 I
 
 from __future__ import annotations
 
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 import celltool
 from celltool.api import MotionProblem, MotionResult
 from celltool.planning.ik_graph import IKGraphOptions, run_ik_graph_planner
+
+if TYPE_CHECKING:  # pragma: no cover
+    from celltool.planning.context import PlanContext
 
 
 class NearOptimalOptions(IKGraphOptions):
@@ -38,21 +39,20 @@ class NearOptimalPlanner:
     Options = NearOptimalOptions
 
     def plan(
-        self, problem: MotionProblem, options: Any, *, rng: np.random.Generator, context: Any
+        self, problem: MotionProblem, options: celltool.Options, *, context: PlanContext
     ) -> MotionResult:
         """Plan the motion through every task pose of ``problem.scene``.
 
         Args:
             problem: the robot and the scene.
             options: :class:`NearOptimalOptions` (or a mapping of them).
-            rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.planning.context.PlanContext` (cache, seed), or None.
+            context: the :class:`celltool.PlanContext` of this plan (seed, cache, IK sets, edges).
 
         Returns:
             The :class:`MotionResult`; stats include ``visited_nodes``, ``evaluated_edges``,
             ``vpsto_runs``, ``ways_evaluated``, ``pruned_ways`` and ``ik_solutions``.
         """
-        return run_ik_graph_planner(self, problem, options, rng=rng, context=context, heuristic=None)
+        return run_ik_graph_planner(self, problem, options, context=context, heuristic=None)
 
 
 @celltool.hookimpl

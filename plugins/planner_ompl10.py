@@ -12,7 +12,7 @@ AIT* plans in a real vector space whose bounds contain both end points, so the c
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from celltool.api import MotionProblem, MotionResult, parse_options
 from celltool.motion.aitstar import AITOptions
 from celltool.motion.retime import RetimeOptions
 from celltool.planning.greedy import GreedyOptions
+
+if TYPE_CHECKING:  # pragma: no cover
+    from celltool.planning.context import PlanContext
 
 
 class OMPL10Options(GreedyOptions):
@@ -44,26 +47,25 @@ class OMPL10Planner:
     Options = OMPL10Options
 
     def plan(
-        self, problem: MotionProblem, options: Any, *, rng: np.random.Generator, context: Any
+        self, problem: MotionProblem, options: celltool.Options, *, context: PlanContext
     ) -> MotionResult:
         """Plan the motion through every task pose of ``problem.scene``.
 
         Args:
             problem: the robot and the scene.
             options: :class:`OMPL10Options` (or a mapping of them).
-            rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.planning.context.PlanContext`, or None.
+            context: the :class:`celltool.PlanContext` of this plan (seed, cache, IK sets, edges).
 
         Returns:
             The :class:`MotionResult`; stats include ``candidates`` and ``tried`` per segment,
             ``connections`` (AIT* + TOPP-RA runs computed), ``ait_iterations`` and ``ik_solutions``.
         """
-        from celltool.planning.context import context_for
+        from celltool.planning.context import require_context
         from celltool.planning.greedy import plan_greedy
 
         if not isinstance(options, OMPL10Options):
             options = parse_options(OMPL10Options, options, component=self.name)
-        ctx = context_for(problem, context, rng)
+        ctx = require_context(context)
         label = f"{self.name}/{self.version}"
         ait_iterations: list[int] = []
 

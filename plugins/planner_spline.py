@@ -15,7 +15,7 @@ The chosen trajectory of every segment is confirmed by the dense validator (carr
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +23,9 @@ import celltool
 from celltool.api import MotionProblem, MotionResult, parse_options
 from celltool.motion.vpsto import VPSTOOptions
 from celltool.planning.greedy import GreedyOptions
+
+if TYPE_CHECKING:  # pragma: no cover
+    from celltool.planning.context import EdgeEvaluation, PlanContext
 
 #: Stage 1: a short feasibility run (assumption after the paper: pop 25, <= 30 iterations, sigma 10-30).
 STAGE1 = VPSTOOptions(
@@ -55,29 +58,28 @@ class SplinePlanner:
     Options = SplineOptions
 
     def plan(
-        self, problem: MotionProblem, options: Any, *, rng: np.random.Generator, context: Any
+        self, problem: MotionProblem, options: celltool.Options, *, context: PlanContext
     ) -> MotionResult:
         """Plan the motion through every task pose of ``problem.scene``.
 
         Args:
             problem: the robot and the scene.
             options: :class:`SplineOptions` (or a mapping of them).
-            rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.planning.context.PlanContext`, or None.
+            context: the :class:`celltool.PlanContext` of this plan (seed, cache, IK sets, edges).
 
         Returns:
             The :class:`MotionResult`; stats include ``candidates`` and ``tried`` per segment,
             ``vpsto_runs`` and ``ik_solutions``.
         """
-        from celltool.planning.context import context_for
+        from celltool.planning.context import require_context
         from celltool.planning.greedy import plan_greedy
 
         if not isinstance(options, SplineOptions):
             options = parse_options(SplineOptions, options, component=self.name)
-        ctx = context_for(problem, context, rng)
+        ctx = require_context(context)
         label = f"{self.name}/{self.version}"
 
-        def connect(k: int, qs: np.ndarray, q_end: np.ndarray) -> Any:
+        def connect(k: int, qs: np.ndarray, q_end: np.ndarray) -> EdgeEvaluation | None:
             first = ctx.vpsto_edge(k, qs, q_end, options.stage1, stage="feasibility", planner=label)
             if not first.valid:
                 return None

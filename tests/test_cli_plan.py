@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from celltool_plugins.planner_spline import SplinePlanner
 
-from celltool.cli.plan import parse_overrides, parse_value, planner_options
 from celltool.errors import ExitCode, OptionsError
+from celltool.overrides import parse_overrides, parse_value, planner_options
 from celltool.results import read_results
 from celltool.scene import build_task_poses, resolve_scene
 

@@ -78,7 +78,7 @@ def runs(request, scene, tmp_path_factory):
     out = {}
     for name, (cls, options) in PLANNERS.items():
         ctx = PlanContext(problem, cache=cache, seed=SEED)
-        result = cls().plan(problem, options, rng=np.random.default_rng(0), context=ctx)
+        result = cls().plan(problem, options, context=ctx)
         out[name] = (result, ctx)
     yield {"robot": robot, "problem": problem, "cache": cache, "results": out}
     cache.close()
@@ -151,7 +151,7 @@ def test_a_repeated_run_is_served_from_the_cache(runs) -> None:
         first, _ = runs["results"][name]
         cls, options = PLANNERS[name]
         ctx = PlanContext(problem, cache=runs["cache"], seed=SEED)
-        again = cls().plan(problem, options, rng=np.random.default_rng(0), context=ctx)
+        again = cls().plan(problem, options, context=ctx)
         assert ctx.stats["cache_hits"] > 0, name
         assert ctx.stats["cache_misses"] == 0, name
         assert ctx.stats["vpsto_runs"] == 0 and ctx.stats["connections"] == 0
@@ -175,7 +175,7 @@ def test_an_unreachable_pose_gives_no_solution(runs) -> None:
     for name in ("near-optimal", "astar", "spline", "ompl10"):
         cls, options = PLANNERS[name]
         ctx = PlanContext(problem, cache=None, seed=SEED)
-        res = cls().plan(problem, options, rng=np.random.default_rng(0), context=ctx)
+        res = cls().plan(problem, options, context=ctx)
         assert res.status is Status.NO_SOLUTION, name
         assert math.isinf(res.cost) and res.trajectory is None
         assert far.name in res.message

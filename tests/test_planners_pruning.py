@@ -25,9 +25,7 @@ def test_pruning_changes_nothing_but_the_number_of_vpsto_runs() -> None:
         options = NearOptimalOptions(ik=IKOptions(n_seeds=16), vpsto=VP, max_nodes=2, prune_ways=prune)
         # Separate contexts without a disk cache: every VP-STO run is computed afresh in both.
         ctx = PlanContext(problem, cache=None, seed=4)
-        results[prune] = NearOptimalPlanner().plan(
-            problem, options, rng=np.random.default_rng(0), context=ctx
-        )
+        results[prune] = NearOptimalPlanner().plan(problem, options, context=ctx)
     on, off = results[True], results[False]
     assert on.ok and off.ok
     assert on.cost == off.cost

@@ -22,13 +22,19 @@ def planner_class(name: str, version: str = "1.0") -> type:
     class _Opts(Options):
         pass
 
-    def plan(self, problem, options, *, rng, context):  # pragma: no cover - never planned here
+    def plan(self, problem, options, *, context):  # pragma: no cover - never planned here
         raise AssertionError
 
     return type(f"Planner_{name}", (), {"name": name, "version": version, "Options": _Opts, "plan": plan})
 
 
-def planner_plugin(*names: str) -> types.SimpleNamespace:
+class PluginObject(types.SimpleNamespace):
+    """A plugin object with the given hook functions (hashable, as pluggy needs its plugins)."""
+
+    __hash__ = object.__hash__
+
+
+def planner_plugin(*names: str) -> PluginObject:
     """A plugin object registering one planner per name."""
 
     @hookimpl
@@ -36,7 +42,7 @@ def planner_plugin(*names: str) -> types.SimpleNamespace:
         for name in names:
             register(planner_class(name))
 
-    return types.SimpleNamespace(celltool_register_planners=celltool_register_planners)
+    return PluginObject(celltool_register_planners=celltool_register_planners)
 
 
 def write_distribution(
@@ -63,7 +69,7 @@ GOOD_PLUGIN = """
         version = "2.1"
         Options = GoodOptions
 
-        def plan(self, problem, options, *, rng, context):
+        def plan(self, problem, options, *, context):
             raise NotImplementedError("registration test only")
 
     @hookimpl
@@ -135,7 +141,7 @@ def test_misspelled_hook_fails_loudly(make_pm):
     with pytest.raises(
         PluginError, match=r"plugin 'typo'.*unknown hook 'celltool_register_planer'.*did you mean"
     ):
-        make_pm(("typo", types.SimpleNamespace(celltool_register_planer=celltool_register_planer)))
+        make_pm(("typo", PluginObject(celltool_register_planer=celltool_register_planer)))
 
 
 def test_unmarked_misspelled_hook_is_caught_too(make_pm):
@@ -151,7 +157,7 @@ def test_hook_with_unknown_argument_is_rejected(make_pm):
         pass
 
     with pytest.raises(PluginError, match="plugin 'badargs'"):
-        make_pm(("badargs", types.SimpleNamespace(celltool_register_planners=celltool_register_planners)))
+        make_pm(("badargs", PluginObject(celltool_register_planners=celltool_register_planners)))
 
 
 def test_duplicate_component_names_name_both_origins(make_pm):
@@ -175,7 +181,7 @@ def test_invalid_component_is_rejected(make_pm):
     def celltool_register_planners(register):
         register(bad)
 
-    pm = make_pm(("badcomp", types.SimpleNamespace(celltool_register_planners=celltool_register_planners)))
+    pm = make_pm(("badcomp", PluginObject(celltool_register_planners=celltool_register_planners)))
     with pytest.raises(PluginError, match="plugin 'badcomp'.*invalid planner.*kebab-case"):
         pm.components()
 
@@ -286,7 +292,7 @@ def test_event_hooks_reach_plugins_in_order(make_pm, monkeypatch):
     from celltool.cli import common
 
     events: list[tuple[str, dict]] = []
-    recorder = types.SimpleNamespace(
+    recorder = PluginObject(
         celltool_session_start=hookimpl(lambda session: events.append(("start", session))),
         celltool_job_start=hookimpl(lambda job: events.append(("job_start", job))),
         celltool_job_finish=hookimpl(lambda job: events.append(("job_finish", job))),
@@ -405,9 +411,7 @@ def test_example_straight_line_planner(example_plugin, make_pm):
     ]
     scene = types.SimpleNamespace(n_poses=3)
     problem = types.SimpleNamespace(robot=_Robot(), scene=scene)
-    result = planner_cls().plan(
-        problem, planner_cls.Options(), rng=np.random.default_rng(0), context=_Context(sets)
-    )
+    result = planner_cls().plan(problem, planner_cls.Options(), context=_Context(sets))
     assert result.ok
     expected_q = np.array([[0.1, 0.0], [0.15, 1.0], [-2.9, -1.0]])
     expected_q[2, 0] = 0.15 + np.angle(np.exp(1j * (-2.9 - 0.15)))  # nearest turn of an endless joint
@@ -429,7 +433,7 @@ def test_example_straight_line_planner(example_plugin, make_pm):
     np.testing.assert_allclose(np.abs(qd[[0, -1]]), 0.0, atol=1e-9)
 
     empty = _Context([sets[0], np.zeros((0, 2)), sets[2]])
-    failed = planner_cls().plan(problem, planner_cls.Options(), rng=np.random.default_rng(0), context=empty)
+    failed = planner_cls().plan(problem, planner_cls.Options(), context=empty)
     assert not failed.ok and math.isinf(failed.cost) and "task pose 1" in failed.message
 
 

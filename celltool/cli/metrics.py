@@ -19,7 +19,7 @@ from typing import Any
 import typer
 
 from celltool.cli.common import echo_json, get_pm, get_state, info, session
-from celltool.errors import OptionsError, UsageError
+from celltool.errors import UsageError
 
 DEFAULT_REFERENCE = "near-optimal"
 DEFAULT_VARIANTS = "astar,spline,ompl10"
@@ -32,28 +32,6 @@ def split_list(text: str, what: str) -> list[str]:
     if not items or any(not t for t in items):
         raise UsageError(f"{what} must be names separated by commas, not {text!r}")
     return items
-
-
-def split_planner_options(items: list[str] | None, planners: list[str]) -> dict[str, list[str]]:
-    """Group ``-o PLANNER.KEY=VALUE`` items by planner: ``{planner: ["KEY=VALUE", ...]}``.
-
-    Raises:
-        OptionsError: an item without a planner prefix, or for a planner that is not in the study.
-    """
-    out: dict[str, list[str]] = {p: [] for p in planners}
-    for item in items or []:
-        key, sep, _ = item.partition("=")
-        planner, dot, rest = key.partition(".")
-        if not sep or not dot or not planner.strip() or not rest.strip():
-            raise OptionsError(f"option {item!r} must be PLANNER.KEY=VALUE, e.g. near-optimal.max_nodes=2")
-        planner = planner.strip()
-        if planner not in out:
-            raise OptionsError(
-                f"option {item!r} is for planner {planner!r}, which is not in the study "
-                f"(planners: {', '.join(planners)})"
-            )
-        out[planner].append(item.strip()[len(planner) + 1 :])
-    return out
 
 
 def _samples(
@@ -170,8 +148,8 @@ def metrics_command(
     json_output: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
 ) -> None:
     """Compare planner variants with the near-optimal reference: optimality, time gain, robustness, consistency."""
-    from celltool.cli.plan import planner_options
     from celltool.metrics import check_study, run_study
+    from celltool.overrides import planner_options, split_planner_options
     from celltool.parallel import LocalExecutor
     from celltool.results import ResultWriter
     from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot

@@ -15,18 +15,16 @@ files.
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
-import typing
 from pathlib import Path
 from typing import Any
 
 import typer
 
 from celltool.cli.common import echo_json, get_pm, get_state, info, open_cache_for, session
-from celltool.errors import ExitCode, OptionsError, UsageError
+from celltool.errors import ExitCode, UsageError
 
 #: The embedded default scene, its seed and the default planner.
 DEFAULT_SCENARIO = "palletization:complex"
@@ -36,89 +34,6 @@ DEFAULT_PLANNER = "spline"
 DEFAULT_PLAN_SEED = 0
 #: The largest sampling step of the stored trajectory [s].
 SAMPLE_DT = 0.01
-
-
-def parse_value(text: str) -> Any:
-    """A ``-o`` value: JSON when it parses (numbers, booleans, null, lists, objects), else the string."""
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def _model_of(annotation: Any) -> Any:
-    """The pydantic model class inside a field annotation (``Model`` or ``Model | None``), or None."""
-    from pydantic import BaseModel
-
-    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        return annotation
-    for arg in typing.get_args(annotation):
-        found = _model_of(arg)
-        if found is not None:
-            return found
-    return None
-
-
-def parse_overrides(items: list[str] | None, options_cls: Any, component: str) -> dict[str, Any]:
-    """Parse ``-o KEY=VALUE`` items into a nested dict, checking every key against the options model.
-
-    Dotted keys address nested option models: ``stage2.max_iter=300`` sets ``max_iter`` of the
-    ``stage2`` VP-STO settings.
-
-    Raises:
-        OptionsError: a malformed item or an unknown key (the message names the known keys).
-    """
-    out: dict[str, Any] = {}
-    for item in items or []:
-        key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise OptionsError(f"option {item!r} for {component} must be KEY=VALUE")
-        parts = key.split(".")
-        model = options_cls
-        node = out
-        for depth, part in enumerate(parts):
-            fields = getattr(model, "model_fields", None)
-            if fields is None or part not in fields:
-                prefix = ".".join(parts[:depth])
-                known = (
-                    ", ".join((f"{prefix}." if prefix else "") + k for k in sorted(fields or {})) or "none"
-                )
-                raise OptionsError(f"unknown option {key!r} for {component} (known: {known})")
-            if depth == len(parts) - 1:
-                node[part] = parse_value(raw.strip())
-            else:
-                model = _model_of(fields[part].annotation)
-                child = node.setdefault(part, {})
-                if not isinstance(child, dict):
-                    raise OptionsError(
-                        f"option {key!r} for {component} conflicts with {'.'.join(parts[: depth + 1])!r}"
-                    )
-                node = child
-    return out
-
-
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    merged = dict(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(merged.get(k), dict | type(None)):
-            merged[k] = _merge(merged.get(k) or {}, v)
-        else:
-            merged[k] = v
-    return merged
-
-
-def planner_options(planner_cls: Any, items: list[str] | None) -> Any:
-    """The validated options of a planner: its defaults with the ``-o`` overrides merged in.
-
-    Nested defaults are kept: ``-o stage2.max_iter=300`` changes only that value of ``stage2``.
-    """
-    from celltool.api import parse_options
-
-    component = f"planner {planner_cls.name!r}"
-    overrides = parse_overrides(items, planner_cls.Options, component)
-    defaults = planner_cls.Options().model_dump(mode="python")
-    return parse_options(planner_cls.Options, _merge(defaults, overrides), component=component)
 
 
 def run_plan(
@@ -137,14 +52,12 @@ def run_plan(
         ``(result, context, wall_time_s)``.
     """
     from celltool.api import MotionProblem
-    from celltool.hashing import derive_rng
     from celltool.planning.context import PlanContext
 
     problem = MotionProblem(robot=robot, scene=scene)
     context = PlanContext(problem, cache=cache, seed=seed, pm=pm)
-    rng = derive_rng(seed, "plan", planner_cls.name)
     start = time.perf_counter()
-    result = planner_cls().plan(problem, options, rng=rng, context=context)
+    result = planner_cls().plan(problem, options, context=context)
     return result, context, time.perf_counter() - start
 
 
@@ -212,6 +125,7 @@ def plan_command(
     json_output: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
 ) -> None:
     """Plan the motion of one robot design through the task poses of one scene."""
+    from celltool.overrides import planner_options
     from celltool.results import PlanRecord, ResultWriter
     from celltool.robot import resolve_robot
     from celltool.scene import resolve_scene

@@ -16,9 +16,12 @@ rad, so one node always hashes the same), the segment environment (:meth:`BatchC
 solver options, the stage, the evaluating planner's label and version, and the seed. A repeated plan is
 therefore served from the cache.
 
-Determinism. Every IK set and edge evaluation draws its random numbers from its own generator,
-``derive_rng(seed, namespace, key)``: a result never depends on evaluation order, pruning or worker
-count, only on its content. This is what makes the way pruning of the graph planners result-neutral.
+Determinism (the one randomness rule of planners). The context's ``seed`` is the plan seed
+(``celltool plan --seed``, or the seed a study or elimination records for the plan). Every IK set and
+edge evaluation draws its random numbers from its own generator, ``derive_rng(seed, namespace, key)``:
+a result never depends on evaluation order, pruning or worker count, only on its content. This is
+what makes the way pruning of the graph planners result-neutral. A planner's own stochastic parts use
+:meth:`PlanContext.rng` (``derive_rng(seed, "plan", *labels)``); a planner has no other generator.
 
 Counters (``stats``): ``connections_requested`` (edge evaluations asked for, cached or not), ``vpsto_runs`` (VP-STO runs
 actually computed, not served from the cache), ``connections`` (other connections computed),
@@ -31,12 +34,23 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from celltool.api import MotionProblem, MotionResult, Status
 from celltool.hashing import content_hash, derive_rng
+
+if TYPE_CHECKING:  # pragma: no cover
+    from celltool.cache import Cache
+    from celltool.motion.check import BatchChecker
+    from celltool.motion.ik import IKOptions
+    from celltool.motion.trajectory import Trajectory
+    from celltool.motion.validate import ValidationReport
+    from celltool.motion.vpsto import VPSTOOptions
+    from celltool.plugins import PluginManager
+    from celltool.robot.model import RobotModel
+    from celltool.scene import Scene
 
 #: Version of the IK set computation (IK solve + filtering); part of every "ik" key.
 IK_VERSION = "1"
@@ -63,7 +77,7 @@ class EdgeEvaluation:
         valid: True when the connection is feasible: the solver found a valid motion *and* it passed the
             dense validator (collision with the carried box, torque, limits).
         trajectory: the timed motion from the start to the end configuration (a
-            :class:`celltool.motion.trajectory.Trajectory`), or None.
+            :class:`celltool.Trajectory`), or None.
         via_points: (n_via - 1, nq) interior VP-STO nodes [rad] (warm starts), or None.
         iterations: solver iterations.
         evaluations: candidates evaluated (VP-STO) or validity checks (AIT*).
@@ -77,7 +91,7 @@ class EdgeEvaluation:
     cost: float
     n_c: int
     valid: bool
-    trajectory: Any = None
+    trajectory: Trajectory | None = None
     via_points: np.ndarray | None = None
     iterations: int = 0
     evaluations: int = 0
@@ -99,7 +113,7 @@ class OffsetTrajectory:
         offset: (nq,) constant added to every position [rad]; velocities and accelerations are unchanged.
     """
 
-    def __init__(self, base: Any, offset: np.ndarray) -> None:
+    def __init__(self, base: Trajectory, offset: np.ndarray) -> None:
         self.base = base
         self.offset = np.asarray(offset, dtype=float).reshape(int(base.nq))
 
@@ -141,7 +155,7 @@ def dedupe_wrapped(Q: np.ndarray, tol: float = 1e-3) -> np.ndarray:
     return Q[keep]
 
 
-def static_violations(checker: Any, Q: np.ndarray) -> np.ndarray:
+def static_violations(checker: BatchChecker, Q: np.ndarray) -> np.ndarray:
     """Which configurations collide, leave their limits or need more than ``tau_max`` at rest.
 
     Args:
@@ -166,7 +180,7 @@ class PlanContext:
         problem: the robot and the scene.
         cache: a :class:`celltool.cache.Cache`, or None for no disk cache (results are still memoized
             within this context).
-        seed: the user's seed (every IK set and edge evaluation derives its generator from it).
+        seed: the plan seed (every IK set, edge evaluation and :meth:`rng` derives its generator from it).
         ik_options: :class:`celltool.motion.ik.IKOptions` used when a planner asks for IK without its own
             (None: the defaults).
         pm: the plugin manager of the calling command (planners may look other components up in it), or None.
@@ -180,21 +194,23 @@ class PlanContext:
         self,
         problem: MotionProblem,
         *,
-        cache: Any = None,
+        cache: Cache | None = None,
         seed: int = 0,
-        ik_options: Any = None,
-        pm: Any = None,
+        ik_options: IKOptions | None = None,
+        pm: PluginManager | None = None,
         n_threads: int = 1,
     ) -> None:
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+            raise TypeError(f"the plan seed must be an integer, not {type(seed).__name__}")
         self.problem = problem
-        self.robot = problem.robot
-        self.scene = problem.scene
+        self.robot: RobotModel = problem.robot
+        self.scene: Scene = problem.scene
         self.cache = cache
         self.seed = int(seed)
         self.ik_options = ik_options
         self.pm = pm
         self.n_threads = int(n_threads)
-        self._checkers: dict[int, Any] = {}
+        self._checkers: dict[int, BatchChecker] = {}
         self._ik: dict[str, np.ndarray] = {}
         self._edges: dict[str, EdgeEvaluation] = {}
         self._verdicts: dict[str, dict[str, Any]] = {}
@@ -238,6 +254,14 @@ class PlanContext:
         """The generator of one job: ``derive_rng(seed, namespace, content_hash(key))``."""
         return derive_rng(self.seed, namespace, content_hash(key))
 
+    def rng(self, *labels: str | int) -> np.random.Generator:
+        """A generator for a planner's own stochastic part: ``derive_rng(seed, "plan", *labels)``.
+
+        Give each independent part its own labels (e.g. the planner name and a stage); the same
+        labels always give the same stream for the same plan seed.
+        """
+        return derive_rng(self.seed, "plan", *labels)
+
     # ------------------------------------------------------------------ checkers
 
     @property
@@ -245,7 +269,7 @@ class PlanContext:
         """(nq,) bool: joints without position limits."""
         return ~(np.isfinite(self.robot.q_lower) | np.isfinite(self.robot.q_upper))
 
-    def checker(self, k: int) -> Any:
+    def checker(self, k: int) -> BatchChecker:
         """The :class:`celltool.motion.check.BatchChecker` of segment ``k`` (memoized).
 
         Its obstacles are ``scene.segment_obstacles(k)`` and its payload ``scene.payload(k)``.
@@ -265,14 +289,14 @@ class PlanContext:
 
     # ------------------------------------------------------------------ IK
 
-    def _ik_options(self, options: Any) -> Any:
+    def _ik_options(self, options: IKOptions | None) -> IKOptions:
         from celltool.motion.ik import IKOptions
 
         if options is not None:
             return options
         return self.ik_options if self.ik_options is not None else IKOptions()
 
-    def ik_key(self, i: int, options: Any = None) -> dict[str, Any]:
+    def ik_key(self, i: int, options: IKOptions | None = None) -> dict[str, Any]:
         """The content key of the IK set of task pose ``i``."""
         pose = self.scene.poses[int(i)]
         return {
@@ -284,7 +308,7 @@ class PlanContext:
             "version": IK_VERSION,
         }
 
-    def ik(self, i: int, options: Any = None) -> np.ndarray:
+    def ik(self, i: int, options: IKOptions | None = None) -> np.ndarray:
         """The filtered IK nodes of task pose ``i``.
 
         Args:
@@ -359,7 +383,7 @@ class PlanContext:
             "version": EDGE_VERSION,
         }
 
-    def validate(self, k: int, trajectory: Any) -> Any:
+    def validate(self, k: int, trajectory: Trajectory) -> ValidationReport:
         """Dense validation of a trajectory of segment ``k`` (carried box included), not cached.
 
         Returns:
@@ -402,7 +426,7 @@ class PlanContext:
         k: int,
         qs: np.ndarray,
         q_end: np.ndarray,
-        options: Any,
+        options: VPSTOOptions,
         *,
         stage: str,
         planner: str,
@@ -540,11 +564,16 @@ class PlanContext:
         return {k: (list(v) if isinstance(v, list) else v) for k, v in self.stats.items()}
 
 
-def context_for(problem: MotionProblem, context: Any, rng: np.random.Generator) -> PlanContext:
-    """The context a planner works with: the given one, or a fresh cache-less one seeded from ``rng``."""
-    if isinstance(context, PlanContext):
-        return context
-    if context is not None:
-        raise TypeError(f"context must be a PlanContext or None, got {type(context).__name__}")
-    seed = int(rng.integers(0, 2**63 - 1))
-    return PlanContext(problem, cache=None, seed=seed)
+def require_context(context: object) -> PlanContext:
+    """``context`` itself when it is a :class:`PlanContext` (what a planner's ``plan`` receives).
+
+    Raises:
+        TypeError: anything else (a planner needs the context the host builds: it holds the plan
+            seed and the cache).
+    """
+    if not isinstance(context, PlanContext):
+        raise TypeError(
+            f"a planner needs a celltool.PlanContext (its seed, cache and plugin manager), "
+            f"got {type(context).__name__}; build one with PlanContext(problem, seed=...)"
+        )
+    return context

@@ -14,16 +14,16 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from pydantic import Field
 
-from celltool.api import Options
+from celltool.api import MotionResult, Options
 from celltool.motion.ik import IKOptions
 from celltool.planning.search import greedy_search
 
 if TYPE_CHECKING:  # pragma: no cover
-    pass
+    from celltool.planning.context import EdgeEvaluation, PlanContext
 
 
 #: ``connect(k, qs, q_end) -> EdgeEvaluation | None``: a valid connection of segment k, or None.
-Connect = Callable[[int, np.ndarray, np.ndarray], Any]
+Connect = Callable[[int, np.ndarray, np.ndarray], "EdgeEvaluation | None"]
 
 
 def order_candidates(
@@ -79,14 +79,14 @@ class GreedyOptions(Options):
 
 
 def plan_greedy(
-    context: Any,
+    context: PlanContext,
     connect: Connect,
     *,
-    ik_options: Any = None,
+    ik_options: IKOptions | None = None,
     sort: str = "euclidean",
     max_candidates: int | None = None,
     max_nodes: int | None = None,
-) -> Any:
+) -> MotionResult:
     """The greedy motion of the spline and OMPL-10 variants (the paper's Algorithm 2).
 
     Start at the IK node of the first task pose with the smallest Euclidean norm. For every next pose,

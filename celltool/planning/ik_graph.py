@@ -15,13 +15,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pydantic import Field
 
-from celltool.api import Options, parse_options
+from celltool.api import MotionProblem, MotionResult, Options, Planner, parse_options
 from celltool.motion.ik import IKOptions
 from celltool.motion.vpsto import VPSTOOptions
 from celltool.planning.search import backward_heuristic, edge_ways, layer_lower_bounds, search
 
 if TYPE_CHECKING:  # pragma: no cover
-    pass
+    from celltool.planning.context import EdgeEvaluation, PlanContext
 
 
 #: Label and version under which the graph planners evaluate edges (part of every "edge" key). The
@@ -59,30 +59,30 @@ class IKGraphOptions(Options):
 
 
 def run_ik_graph_planner(
-    planner: Any, problem: Any, options: Any, *, rng: np.random.Generator, context: Any, heuristic: str | None
-) -> Any:
+    planner: Planner, problem: MotionProblem, options: Options, *, context: PlanContext, heuristic: str | None
+) -> MotionResult:
     """The body of an IK-graph planner's ``plan``: validate its options, then :func:`plan_ik_graph`.
 
     Args:
         planner: the planner instance (its ``name`` and ``Options`` are used).
-        problem: the :class:`celltool.api.MotionProblem`.
+        problem: the :class:`celltool.api.MotionProblem` (the context's).
         options: an instance of ``planner.Options`` (an :class:`IKGraphOptions`) or a mapping of them.
-        rng: seeds a fresh context when ``context`` is None.
-        context: the :class:`celltool.planning.context.PlanContext`, or None.
+        context: the :class:`celltool.planning.context.PlanContext` the host built for this plan.
         heuristic: None (Dijkstra), ``"velocity"`` or ``"min-time"`` (A*).
     """
-    from celltool.planning.context import context_for
+    from celltool.planning.context import require_context
 
-    if not isinstance(options, planner.Options):
-        options = parse_options(planner.Options, options, component=planner.name)
-    ctx = context_for(problem, context, rng)
+    opts = options if isinstance(options, planner.Options) else parse_options(planner.Options, options, component=planner.name)
+    if not isinstance(opts, IKGraphOptions):
+        raise TypeError(f"{planner.name}: its Options must derive from IKGraphOptions")
+    ctx = require_context(context)
     result = plan_ik_graph(
         ctx,
-        vpsto_options=options.vpsto,
-        ik_options=options.ik,
+        vpsto_options=opts.vpsto,
+        ik_options=opts.ik,
         heuristic=heuristic,
-        prune_ways=options.prune_ways,
-        max_nodes=options.max_nodes,
+        prune_ways=opts.prune_ways,
+        max_nodes=opts.max_nodes,
     )
     result.stats["planner"] = planner.name
     return result
@@ -90,21 +90,21 @@ def run_ik_graph_planner(
 
 @dataclass
 class _ChosenEdge:
-    evaluation: Any
+    evaluation: EdgeEvaluation
     start: np.ndarray
     end: np.ndarray
     way: int
 
 
 def plan_ik_graph(
-    context: Any,
+    context: PlanContext,
     *,
-    vpsto_options: Any,
-    ik_options: Any = None,
+    vpsto_options: VPSTOOptions,
+    ik_options: IKOptions | None = None,
     heuristic: str | None = None,
     prune_ways: bool = True,
     max_nodes: int | None = None,
-) -> Any:
+) -> MotionResult:
     """Plan through every task pose by searching the IK graph (Dijkstra or A*).
 
     Layers are the filtered IK sets of the task poses (:meth:`PlanContext.ik`), optionally capped at

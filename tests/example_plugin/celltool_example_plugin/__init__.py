@@ -20,12 +20,10 @@ It ignores obstacles and torque limits: it shows the plugin API, it is not a pla
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from pydantic import Field
 
-from celltool import MotionProblem, MotionResult, Options, Status, hookimpl
+from celltool import MotionProblem, MotionResult, Options, PlanContext, Register, Status, hookimpl
 
 __version__ = "0.1.0"
 
@@ -118,10 +116,14 @@ class StraightLinePlanner:
     version = __version__
     Options = StraightLineOptions
 
-    def plan(
-        self, problem: MotionProblem, options: StraightLineOptions, *, rng: np.random.Generator, context: Any
-    ) -> MotionResult:
-        """Plan through every task pose of ``problem.scene``; no IK solution for a pose is no motion."""
+    def plan(self, problem: MotionProblem, options: Options, *, context: PlanContext) -> MotionResult:
+        """Plan through every task pose of ``problem.scene``; no IK solution for a pose is no motion.
+
+        The IK solutions come from the context the host passes (``context.ik(i)``: cached, filtered for
+        collisions and static torques, drawn from the plan seed), so the plan is deterministic in it.
+        """
+        if not isinstance(options, StraightLineOptions):
+            raise TypeError(f"straight-line needs StraightLineOptions, not {type(options).__name__}")
         from celltool.motion.bounds import min_time
 
         robot = problem.robot
@@ -158,6 +160,6 @@ class StraightLinePlanner:
 
 
 @hookimpl
-def celltool_register_planners(register: Any) -> None:
+def celltool_register_planners(register: Register) -> None:
     """Register the ``straight-line`` planner."""
     register(StraightLinePlanner)

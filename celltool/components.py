@@ -1,0 +1,94 @@
+"""The component kinds of celltool: the one table every registry, hook and check is built from.
+
+A *component* is a class a plugin registers: a planner, an optimizer, a scenario. Each kind is one
+:class:`ComponentKind` entry in :data:`KINDS`:
+
+- ``hook``: the registration hook plugins implement (``celltool_register_<plural>(register)``); its
+  specification in :mod:`celltool.hookspecs` is generated from this table;
+- ``method``: the method every component of the kind must have (``plan``, ``optimize``, ...);
+- ``protocol``: the name of its :mod:`celltool.api` protocol (for messages and docs);
+- ``summary``: one line for the hook's documentation.
+
+The plugin manager keeps one registry per entry (``pm.get_component(kind, name)``,
+``pm.components(kind)``). Adding a kind is adding one entry here and its protocol in
+:mod:`celltool.api`.
+
+This module imports nothing outside the standard library, so registering plugins stays cheap.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class ComponentKind:
+    """One kind of component.
+
+    Attributes:
+        kind: its name, e.g. ``"planner"``.
+        plural: e.g. ``"planners"`` (the hook is ``celltool_register_<plural>``).
+        method: the method a component of this kind must have.
+        protocol: the :mod:`celltool.api` protocol it implements.
+        summary: what the kind is, one line.
+    """
+
+    kind: str
+    plural: str
+    method: str
+    protocol: str
+    summary: str
+
+    @property
+    def hook(self) -> str:
+        """The registration hook's name: ``celltool_register_<plural>``."""
+        return f"celltool_register_{self.plural}"
+
+
+#: Every component kind, by name. Registration order of kinds follows this order.
+KINDS: dict[str, ComponentKind] = {
+    k.kind: k
+    for k in (
+        ComponentKind(
+            "planner", "planners", "plan", "Planner", "motion-level planners: g(x, theta) for one design"
+        ),
+        ComponentKind(
+            "optimizer", "optimizers", "optimize", "Optimizer", "high-level design optimizers over a design space"
+        ),
+        ComponentKind(
+            "scenario", "scenarios", "generate", "Scenario", "scenario generators: scenes with task poses (theta)"
+        ),
+    )
+}
+
+#: The kind names, in table order.
+COMPONENT_KINDS: tuple[str, ...] = tuple(KINDS)
+
+
+def kind_of(kind: str) -> ComponentKind:
+    """The table entry of ``kind`` (ValueError for an unknown kind)."""
+    try:
+        return KINDS[kind]
+    except KeyError:
+        raise ValueError(f"unknown component kind {kind!r} (known: {', '.join(KINDS)})") from None
+
+
+def check_component(kind: str, component: object) -> None:
+    """Raise TypeError unless ``component`` (a class) fulfils the contract of ``kind``.
+
+    The contract: a kebab-case string ``name``, a string ``version``, an ``Options`` pydantic model
+    (a subclass of :class:`celltool.Options`) and a callable ``<method>`` (see :data:`KINDS`).
+    """
+    entry = kind_of(kind)
+    name = getattr(component, "name", None)
+    if not isinstance(name, str) or not name or name != name.lower() or " " in name:
+        raise TypeError(f"{kind} {component!r} needs a kebab-case string 'name'")
+    if not isinstance(getattr(component, "version", None), str):
+        raise TypeError(f"{kind} {name!r} needs a string 'version'")
+    from pydantic import BaseModel
+
+    opts = getattr(component, "Options", None)
+    if not (isinstance(opts, type) and issubclass(opts, BaseModel)):
+        raise TypeError(f"{kind} {name!r} needs an 'Options' pydantic model (subclass celltool.Options)")
+    if not callable(getattr(component, entry.method, None)):
+        raise TypeError(f"{kind} {name!r} needs a '{entry.method}' method")
