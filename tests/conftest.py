@@ -7,7 +7,6 @@ directory under ``tmp_path`` and no plugin selection variables from the caller's
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,15 +23,6 @@ _ENV_CLEARED = (
 )
 
 
-def _forget_cli_singletons() -> None:
-    common = sys.modules.get("celltool.cli.common")
-    if common is not None:
-        common.reset_pm()
-    main = sys.modules.get("celltool.cli.main")
-    if main is not None:
-        main._APP = None
-
-
 @pytest.fixture(autouse=True)
 def isolated_environment(
     monkeypatch: pytest.MonkeyPatch, tmp_path_factory: pytest.TempPathFactory
@@ -42,9 +32,7 @@ def isolated_environment(
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("CELLTOOL_DISABLE_PLUGIN_AUTOLOAD", "1")
     monkeypatch.setenv("CELLTOOL_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
-    _forget_cli_singletons()
     yield
-    _forget_cli_singletons()
 
 
 @pytest.fixture
@@ -98,7 +86,6 @@ def run_cli(capsys: pytest.CaptureFixture[str]) -> Callable[[Sequence[str]], Cli
     from celltool.cli.main import main
 
     def run(args: Sequence[str]) -> CliResult:
-        _forget_cli_singletons()
         capsys.readouterr()
         code = main(list(args))
         captured = capsys.readouterr()

@@ -17,12 +17,14 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
-from celltool.cache import Cache, open_cache
-from celltool.plugins import ENV_DISABLE, ENV_LOAD, ENV_NO_AUTOLOAD, PluginManager, get_plugin_manager
+from celltool.plugins import PluginManager, get_plugin_manager
+
+if TYPE_CHECKING:  # pragma: no cover
+    from celltool.cache import Cache
 
 ENV_PROGRESS = "CELLTOOL_PROGRESS"
 
@@ -39,6 +41,7 @@ class AppState:
         progress: ``--progress`` / ``CELLTOOL_PROGRESS=1``: show progress even when stderr is not
             a terminal.
         extra: free room for a command group's own shared options (set in its callback).
+        pm: the plugin manager of this invocation (built on first use by :func:`get_pm`).
     """
 
     cache_dir: Path | None = None
@@ -47,6 +50,7 @@ class AppState:
     quiet: bool = False
     progress: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
+    pm: PluginManager | None = field(default=None, repr=False, compare=False)
 
     @property
     def show_progress(self) -> bool:
@@ -73,29 +77,24 @@ def open_cache_for(state: AppState, *, force_enabled: bool = False) -> Cache:
         state: the global options.
         force_enabled: open the cache directory even with ``--no-cache`` (``cache info|clear``).
     """
+    from celltool.cache import open_cache
+
     return open_cache(state.cache_dir, enabled=force_enabled or not state.no_cache, refresh=state.refresh)
 
 
-_PM_CACHE: dict[tuple[str, str, str], PluginManager] = {}
-
-
 def get_pm(state: AppState | None = None) -> PluginManager:
-    """The plugin manager, built once per process (per plugin environment variables).
+    """The plugin manager of this invocation.
 
     Args:
-        state: the global options (reserved: the plugin set does not depend on them today).
+        state: the global options; the manager is built on first use and kept in ``state.pm`` (one
+            per ``celltool`` run, read from the plugin environment variables when it is built).
+            Without a state, a new manager is built.
     """
-    key = tuple(os.environ.get(name, "") for name in (ENV_LOAD, ENV_DISABLE, ENV_NO_AUTOLOAD))
-    pm = _PM_CACHE.get(key)  # type: ignore[arg-type]
-    if pm is None:
-        pm = get_plugin_manager()
-        _PM_CACHE[key] = pm  # type: ignore[index]
-    return pm
-
-
-def reset_pm() -> None:
-    """Forget the plugin managers built so far (tests that change the installed plugins)."""
-    _PM_CACHE.clear()
+    if state is None:
+        return get_plugin_manager()
+    if state.pm is None:
+        state.pm = get_plugin_manager()
+    return state.pm
 
 
 def _json_default(obj: Any) -> Any:

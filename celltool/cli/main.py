@@ -13,8 +13,9 @@ runs it, and turns every failure into one line on stderr and an exit code
 ``CELLTOOL_DEBUG=1`` prints the traceback too. Warnings are printed as
 ``celltool: warning: <message>`` lines on stderr.
 
-``app`` (the ``typer.Typer`` application, built on first access) is importable for tests:
-``from celltool.cli.main import app``.
+Each run builds its own plugin manager and application (:func:`build_app`), so nothing is kept
+between runs in one process. ``app`` (a new ``typer.Typer`` application on every access) is
+importable for tests: ``from celltool.cli.main import app``.
 """
 
 from __future__ import annotations
@@ -29,15 +30,26 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-
-try:  # typer >= 0.26 vendors click
-    from typer._click import exceptions as click_exceptions
-except ImportError:  # pragma: no cover - older typer on top of click
-    from click import exceptions as click_exceptions  # type: ignore[no-redef]
+import typer.main
 
 from celltool import __version__
 from celltool.cli.common import AppState, get_pm
 from celltool.errors import CelltoolError, ExitCode, UsageError
+from celltool.plugins import PluginManager
+
+
+def _base(cls: type, name: str) -> type:
+    """The base class called ``name`` of ``cls`` (click's exception classes, reached through typer's
+    public ``BadParameter`` so that no private typer module is imported)."""
+    for base in cls.__mro__:
+        if base.__name__ == name:
+            return base
+    raise ImportError(f"{cls.__name__} has no base class {name!r}")  # pragma: no cover
+
+
+#: click's exception classes as typer uses them: ``BadParameter`` < ``UsageError`` < ``ClickException``.
+ClickUsageError = _base(typer.BadParameter, "UsageError")
+ClickException = _base(typer.BadParameter, "ClickException")
 
 #: Command modules under ``celltool.cli``; each defines ``register(app: typer.Typer) -> None``.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -106,13 +118,17 @@ def _root(
 ) -> None:
     if no_cache and refresh:
         raise UsageError("--no-cache and --refresh exclude each other (--refresh recomputes and stores)")
+    pm = ctx.obj.pm if isinstance(ctx.obj, AppState) else None
     ctx.obj = AppState(
-        cache_dir=cache_dir, no_cache=no_cache, refresh=refresh, quiet=quiet, progress=progress
+        cache_dir=cache_dir, no_cache=no_cache, refresh=refresh, quiet=quiet, progress=progress, pm=pm
     )
 
 
-def build_app() -> typer.Typer:
+def build_app(pm: PluginManager | None = None) -> typer.Typer:
     """A new application with the global options, the command modules and the plugins' commands.
+
+    Args:
+        pm: the plugin manager whose plugins add commands (default: a new one).
 
     Raises:
         PluginError: a plugin fails to load or to add its commands.
@@ -123,30 +139,20 @@ def build_app() -> typer.Typer:
         no_args_is_help=True,
         add_completion=False,
         pretty_exceptions_enable=False,
+        rich_markup_mode=None,  # plain help text: the help needs no rich (and starts faster)
         context_settings={"help_option_names": ["-h", "--help"]},
     )
     application.callback()(_root)
     for name in COMMAND_MODULES:
         module = importlib.import_module(f"celltool.cli.{name}")
         module.register(application)
-    get_pm().register_commands(application)
+    (pm if pm is not None else get_pm()).register_commands(application)
     return application
-
-
-_APP: typer.Typer | None = None
-
-
-def get_app() -> typer.Typer:
-    """The application, built once per process."""
-    global _APP
-    if _APP is None:
-        _APP = build_app()
-    return _APP
 
 
 def __getattr__(name: str) -> Any:
     if name == "app":
-        return get_app()
+        return build_app()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
@@ -176,26 +182,27 @@ def run(argv: Sequence[str] | None = None) -> int:
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
         try:
-            command = typer.main.get_command(get_app())
-            rv = command.main(args=args, prog_name="celltool", standalone_mode=False)
+            state = AppState(pm=get_pm())
+            command = typer.main.get_command(build_app(state.pm))
+            rv = command.main(args=args, prog_name="celltool", standalone_mode=False, obj=state)
             return int(rv) if isinstance(rv, int) and not isinstance(rv, bool) else int(ExitCode.OK)
         except CelltoolError as exc:
             if debug:
                 traceback.print_exc()
             _error(exc.message)
             return int(exc.exit_code)
-        except click_exceptions.NoArgsIsHelpError as exc:
-            text = exc.format_message().strip()  # typer has printed the help already when empty
-            if text:
-                sys.stderr.write(text + "\n")
-            return int(ExitCode.USAGE)
-        except click_exceptions.UsageError as exc:
+        except ClickUsageError as exc:
+            if type(exc).__name__ == "NoArgsIsHelpError":
+                text = exc.format_message().strip()  # typer has printed the help already when empty
+                if text:
+                    sys.stderr.write(text + "\n")
+                return int(ExitCode.USAGE)
             if debug:
                 traceback.print_exc()
             hint = f" (see '{exc.ctx.command_path} --help')" if exc.ctx is not None else ""
             _error(exc.format_message() + hint)
             return int(ExitCode.USAGE)
-        except click_exceptions.ClickException as exc:
+        except ClickException as exc:
             if debug:
                 traceback.print_exc()
             _error(exc.format_message())
