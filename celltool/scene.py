@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from celltool.errors import SceneError, UsageError
-from celltool.geometry import Box, Payload
+from celltool.geometry import Box, Payload, boxes_overlap, overlap_matrix, points_in_box  # noqa: F401 (re-exported)
 from celltool.hashing import canonical_json, content_hash, seed_from
 
 FORMAT = "celltool-scene"  #: the ``format`` field of every scene file
@@ -85,80 +85,6 @@ def _normalise_zero(a: np.ndarray) -> np.ndarray:
     out = np.array(a, dtype=float)
     out[out == 0.0] = 0.0  # -0.0 -> 0.0, so files do not depend on the sign of zero
     return out
-
-
-def points_in_box(points: np.ndarray, box: Box, margin: float = 0.0) -> np.ndarray:
-    """Which points lie strictly inside ``box`` grown by ``margin`` on every side.
-
-    Args:
-        points: (n, 3) world points [m].
-        box: the box.
-        margin: [m] added to each half extent (negative shrinks).
-
-    Returns:
-        (n,) bool.
-    """
-    P = np.atleast_2d(np.asarray(points, dtype=float))
-    T = np.asarray(box.pose, dtype=float)
-    local = (P - T[:3, 3]) @ T[:3, :3]
-    return np.all(np.abs(local) < box.half_extents + margin, axis=1)
-
-
-def boxes_overlap(a: Box, b: Box, margin: float = 0.0, tol: float = 1e-9) -> bool:
-    """Whether two oriented boxes overlap (separating axis test over the 15 candidate axes).
-
-    Args:
-        a, b: the boxes.
-        margin: [m] grows ``a`` by this much on every side (a conservative, square-cornered inflation).
-        tol: [m] penetration below this counts as touching, not overlapping (stacked boxes touch).
-
-    Returns:
-        True when the boxes penetrate by more than ``tol`` along every axis.
-    """
-    return bool(overlap_matrix([a], [b], margin=margin, tol=tol)[0, 0])
-
-
-def overlap_matrix(a: Sequence[Box], b: Sequence[Box], margin: float = 0.0, tol: float = 1e-9) -> np.ndarray:
-    """Batched :func:`boxes_overlap` of every box of ``a`` with every box of ``b``.
-
-    Args:
-        a: N boxes (grown by ``margin`` [m] on every side).
-        b: M boxes.
-        margin: [m].
-        tol: [m] penetration below this counts as touching.
-
-    Returns:
-        (N, M) bool.
-    """
-    if not a or not b:
-        return np.zeros((len(a), len(b)), dtype=bool)
-    Ta = np.array([np.asarray(x.pose, dtype=float) for x in a])  # (N, 4, 4)
-    Tb = np.array([np.asarray(x.pose, dtype=float) for x in b])  # (M, 4, 4)
-    A = np.swapaxes(Ta[:, :3, :3], 1, 2)  # (N, 3, 3): rows are the box axes
-    B = np.swapaxes(Tb[:, :3, :3], 1, 2)
-    ea = np.array([x.half_extents for x in a]) + margin  # (N, 3)
-    eb = np.array([x.half_extents for x in b])  # (M, 3)
-    x = A[:, None, :, None, :]  # (N, 1, 3, 1, 3)
-    y = B[None, :, None, :, :]  # (1, M, 1, 3, 3)
-    i, j = [1, 2, 0], [2, 0, 1]
-    cross = (x[..., i] * y[..., j] - x[..., j] * y[..., i]).reshape(len(a), len(b), 9, 3)
-    axes = np.concatenate(
-        [
-            np.broadcast_to(A[:, None], (len(a), len(b), 3, 3)),
-            np.broadcast_to(B[None], (len(a), len(b), 3, 3)),
-            cross,
-        ],
-        axis=2,
-    )  # (N, M, 15, 3)
-    norms = np.linalg.norm(axes, axis=-1)
-    usable = norms > 1e-9  # parallel edge pairs give no axis
-    axes = axes / np.where(usable, norms, 1.0)[..., None]
-    proj_a = np.einsum("nmki,ni->nmk", np.abs(np.einsum("nmkj,nij->nmki", axes, A)), ea)
-    proj_b = np.einsum("nmki,mi->nmk", np.abs(np.einsum("nmkj,mij->nmki", axes, B)), eb)
-    d = Tb[None, :, :3, 3] - Ta[:, None, :3, 3]  # (N, M, 3)
-    dist = np.abs(np.einsum("nmkj,nmj->nmk", axes, d))
-    separated = usable & (dist >= proj_a + proj_b - tol)
-    return ~np.any(separated, axis=-1)
 
 
 def horizontal_distance_to_axis(box: Box) -> float:

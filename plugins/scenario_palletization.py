@@ -27,7 +27,7 @@ import numpy as np
 from pydantic import Field
 
 import celltool
-from celltool.geometry import Box
+from celltool.geometry import Box, obb_overlap
 from celltool.hashing import derive_rng
 from celltool.scene import (
     DEFAULT_CLEARANCE,
@@ -415,7 +415,11 @@ def rects_overlap(
     h2: np.ndarray,
     margin: float,
 ) -> np.ndarray:
-    """Which pairs of rotated rectangles in the xy plane overlap (separating axis test), batched.
+    """Which pairs of rotated rectangles in the xy plane overlap, batched.
+
+    The rectangles are the footprints of upright boxes: two footprints overlap exactly when the
+    boxes, extruded over one common height, overlap, so this is :func:`celltool.geometry.obb_overlap`
+    (the one separating-axis test) on those prisms.
 
     Args:
         c1, yaw1, h1: (N, 2) centres [m], (N,) yaws [rad], (N, 2) half sides [m] of the first rectangles.
@@ -425,22 +429,21 @@ def rects_overlap(
     Returns:
         (N, M) bool: True where the rectangles overlap by more than 1e-9 m.
     """
-    a1 = np.stack([np.cos(yaw1), np.sin(yaw1)], axis=-1)  # (N, 2) local x axes
-    a2 = np.stack([np.cos(yaw2), np.sin(yaw2)], axis=-1)
-    ax1 = np.stack([a1, np.stack([-a1[:, 1], a1[:, 0]], axis=-1)], axis=1)  # (N, 2 axes, 2)
-    ax2 = np.stack([a2, np.stack([-a2[:, 1], a2[:, 0]], axis=-1)], axis=1)  # (M, 2, 2)
-    e1 = np.asarray(h1, dtype=float) + margin
-    e2 = np.asarray(h2, dtype=float)
-    d = c2[None, :, :] - c1[:, None, :]  # (N, M, 2)
-    separated = np.zeros(d.shape[:2], dtype=bool)
-    for axes in (ax1[:, None], ax2[None, :]):
-        for k in range(2):
-            n = np.broadcast_to(axes[:, :, k, :], d.shape)  # (N, M, 2): candidate separating axis per pair
-            p1 = np.abs(np.einsum("nmj,naj->nma", n, ax1)) * e1[:, None, :]
-            p2 = np.abs(np.einsum("nmj,maj->nma", n, ax2)) * e2[None, :, :]
-            dist = np.abs(np.einsum("nmj,nmj->nm", n, d))
-            separated |= dist >= p1.sum(-1) + p2.sum(-1) - 1e-9
-    return ~separated
+
+    def prisms(c: np.ndarray, yaw: np.ndarray, h: np.ndarray, grow: float) -> tuple[np.ndarray, ...]:
+        yaw = np.asarray(yaw, dtype=float).reshape(-1)
+        cos, sin = np.cos(yaw), np.sin(yaw)
+        R = np.zeros((len(yaw), 3, 3))
+        R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = cos, -sin, sin, cos, 1.0
+        p = np.zeros((len(yaw), 3))
+        p[:, :2] = np.asarray(c, dtype=float).reshape(-1, 2)
+        half = np.ones((len(yaw), 3))
+        half[:, :2] = np.asarray(h, dtype=float).reshape(-1, 2) + grow
+        return R, p, half
+
+    RA, pA, hA = prisms(c1, yaw1, h1, margin)
+    RB, pB, hB = prisms(c2, yaw2, h2, 0.0)
+    return obb_overlap(RA[:, None], pA[:, None], hA[:, None], RB[None], pB[None], hB[None], tol=1e-9)
 
 
 def _rect_params(boxes: list[Box]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

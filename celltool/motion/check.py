@@ -41,6 +41,7 @@ import numpy as np
 
 from celltool.errors import UsageError
 from celltool.geometry import Box, Payload
+from celltool.geometry import obb_overlap as boxes_overlap
 from celltool.motion.kinematics import SerialChain
 
 #: Configurations processed per vectorized chunk (keeps the temporaries in cache).
@@ -598,42 +599,3 @@ class BatchChecker:
             self.n_threads, self._pool, np.ascontiguousarray(Q).T, True, False
         )
         return np.asarray(res, dtype=bool).reshape(len(Q))
-
-
-def boxes_overlap(
-    RA: np.ndarray, pA: np.ndarray, hA: np.ndarray, RB: np.ndarray, pB: np.ndarray, hB: np.ndarray
-) -> np.ndarray:
-    """Exact overlap test of oriented box pairs (separating-axis theorem, all 15 axes), vectorized.
-
-    Args:
-        RA: (n, 3, 3) rotations of boxes A (columns: box axes in the world frame).
-        pA: (n, 3) centres of boxes A [m].
-        hA: (3,) or (n, 3) half extents of boxes A [m].
-        RB, pB, hB: the same for boxes B.
-
-    Returns:
-        (n,) bool, True where the boxes overlap (touching counts as separated).
-    """
-    hA = np.broadcast_to(hA, pA.shape)
-    hB = np.broadcast_to(hB, pB.shape)
-    Rm = np.einsum("nji,njk->nik", RA, RB)  # B's axes in A's frame
-    t = np.einsum("nji,nj->ni", RA, pB - pA)  # B's centre in A's frame
-    absR = np.abs(Rm) + 1e-12  # guards the edge-edge axes of (nearly) parallel edges
-    sep = np.zeros(len(pA), dtype=bool)
-    # Face axes of A: L = a_i.
-    rB = np.einsum("nij,nj->ni", absR, hB)
-    sep |= np.any(np.abs(t) > hA + rB, axis=1)
-    # Face axes of B: L = b_j.
-    rA = np.einsum("nij,ni->nj", absR, hA)
-    tB = np.einsum("nij,ni->nj", Rm, t)
-    sep |= np.any(np.abs(tB) > rA + hB, axis=1)
-    # Edge-edge axes: L = a_i x b_j.
-    for i in range(3):
-        i1, i2 = (i + 1) % 3, (i + 2) % 3
-        for j in range(3):
-            j1, j2 = (j + 1) % 3, (j + 2) % 3
-            ra = hA[:, i1] * absR[:, i2, j] + hA[:, i2] * absR[:, i1, j]
-            rb = hB[:, j1] * absR[:, i, j2] + hB[:, j2] * absR[:, i, j1]
-            tl = np.abs(t[:, i2] * Rm[:, i1, j] - t[:, i1] * Rm[:, i2, j])
-            sep |= tl > ra + rb
-    return ~sep
