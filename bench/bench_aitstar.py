@@ -25,7 +25,7 @@ from celltool.motion.aitstar import AITOptions, plan_path  # noqa: E402
 from celltool.motion.check import BatchChecker  # noqa: E402
 from celltool.motion.retime import retime_checked  # noqa: E402
 from celltool.robot import resolve_robot  # noqa: E402
-from celltool.scene import resolve_scene  # noqa: E402
+from celltool.scenarios import resolve_scene  # noqa: E402
 
 
 def main() -> None:

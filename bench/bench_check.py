@@ -49,7 +49,7 @@ def cases():
     from motion_fixtures import UR5Robot, carried_box, cluttered_scene
 
     from celltool.robot import resolve_robot
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     robot = resolve_robot()
     scene = resolve_scene("palletization:complex", seed=1, boxes=4)

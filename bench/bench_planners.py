@@ -57,7 +57,7 @@ def main() -> None:
     from celltool.motion.ik import IKOptions
     from celltool.motion.vpsto import VPSTOOptions
     from celltool.robot import DEFAULT_COMPOSITION, resolve_robot
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", default="palletization:complex", help="SCENARIO:KIND or a scene file")

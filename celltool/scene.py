@@ -19,6 +19,9 @@ exactly ``clearance`` above where it rests.
 
 Scene files are JSON (see docs/scenes.md); :meth:`Scene.to_json` is byte-stable and :meth:`Scene.from_dict`
 validates everything, raising one :class:`celltool.errors.SceneError` that names the offending field.
+
+Scenes are data: this module never looks at plugins. Scenes named on a command line (files or
+``SCENARIO:KIND``) and populations are resolved by :mod:`celltool.scenarios`.
 """
 
 from __future__ import annotations
@@ -33,9 +36,9 @@ from typing import Any
 
 import numpy as np
 
-from celltool.errors import SceneError, UsageError
+from celltool.errors import SceneError
 from celltool.geometry import Box, Payload, boxes_overlap, overlap_matrix, points_in_box  # noqa: F401 (re-exported)
-from celltool.hashing import canonical_json, content_hash, seed_from
+from celltool.hashing import canonical_json, content_hash
 
 FORMAT = "celltool-scene"  #: the ``format`` field of every scene file
 FORMAT_VERSION = 1  #: the ``version`` field this celltool writes and reads
@@ -749,134 +752,3 @@ def _json_type(v: Any) -> str:
     if isinstance(v, Mapping):
         return "an object"
     return type(v).__name__
-
-
-# --------------------------------------------------------------------------------------------------------------
-# resolving a scene argument
-
-
-def resolve_scene(spec: str, *, seed: int | None = None, boxes: int | None = None, pm: Any = None) -> Scene:
-    """The scene a command argument names: a scene file, or ``SCENARIO:KIND`` generated with ``seed``.
-
-    Args:
-        spec: a path to a scene file, or e.g. ``palletization:complex``.
-        seed: the generator seed (required for ``SCENARIO:KIND``; ignored for files, where it is the planners').
-        boxes: number of boxes to generate (``SCENARIO:KIND`` only; None lets the scenario draw it).
-        pm: the plugin manager (default: :func:`celltool.plugins.get_plugin_manager`).
-
-    Raises:
-        SceneError: a missing or invalid scene file, or a spec that is neither a file nor ``SCENARIO:KIND``.
-        UsageError: ``SCENARIO:KIND`` without a seed, or ``boxes`` with a file.
-        UnknownComponentError: an unknown scenario name; OptionsError: an unknown kind or bad box count.
-    """
-    text = str(spec).strip()
-    path = Path(text)
-    if path.is_file():
-        if boxes is not None:
-            raise UsageError(f"--boxes applies to generated scenes only, not to the scene file '{text}'")
-        return Scene.load(path)
-    name, sep, kind = text.partition(":")
-    if not sep or not name or not kind or "/" in name or "\\" in name or text.endswith(".json"):
-        if text.endswith(".json") or "/" in text or "\\" in text:
-            raise SceneError(f"scene file '{text}' does not exist")
-        raise SceneError(f"'{text}' is neither a scene file nor SCENARIO:KIND (e.g. palletization:complex)")
-    if seed is None:
-        raise UsageError(f"the generated scene '{text}' needs a seed (--seed)")
-    if pm is None:
-        from celltool.plugins import get_plugin_manager
-
-        pm = get_plugin_manager()
-    scenario_cls = pm.get_scenario(name)
-    from celltool.api import parse_options
-
-    values: dict[str, Any] = {"kind": kind}
-    if boxes is not None:
-        values["boxes"] = boxes
-    options = parse_options(scenario_cls.Options, values, component=f"scenario {name!r}")
-    scene = scenario_cls().generate(options, int(seed))
-    if not isinstance(scene, Scene):
-        raise TypeError(f"scenario {name!r} returned a {type(scene).__name__}, not a Scene")
-    return scene
-
-
-# --------------------------------------------------------------------------------------------------------------
-# populations
-
-
-def build_population(
-    environments: int, seed: int, *, boxes: int | None = None, scenario: str = "palletization", pm: Any = None
-) -> dict[str, Any]:
-    """The content of a population file: ``environments`` scenes, the first ceil(n/2) simple, the rest complex.
-
-    Scene i of kind K gets the seed ``seed_from(seed, "population", i, K) mod 2**32``, so each scene can be
-    regenerated alone with ``SCENARIO:K --seed <its seed>``.
-
-    Returns:
-        ``{"format", "version", "seed", "scenario", "boxes", "scenes": [{"index", "kind", "spec", "seed",
-        "key", "scene"}]}`` where ``scene`` is the full scene JSON.
-    """
-    if not 1 <= int(environments) <= 10000:
-        raise UsageError(f"the number of environments must be between 1 and 10000, not {environments}")
-    n_simple = (int(environments) + 1) // 2
-    entries = []
-    for i in range(int(environments)):
-        kind = "simple" if i < n_simple else "complex"
-        scene_seed = seed_from(int(seed), "population", i, kind) % 2**32
-        spec = f"{scenario}:{kind}"
-        scene = resolve_scene(spec, seed=scene_seed, boxes=boxes, pm=pm)
-        entries.append(
-            {
-                "index": i,
-                "kind": kind,
-                "spec": spec,
-                "seed": scene_seed,
-                "key": scene.key,
-                "scene": scene.to_dict(),
-            }
-        )
-    return {
-        "format": POPULATION_FORMAT,
-        "version": POPULATION_VERSION,
-        "seed": int(seed),
-        "scenario": scenario,
-        "boxes": boxes,
-        "scenes": entries,
-    }
-
-
-def load_population(path: str | Path, *, pm: Any = None) -> list[Scene]:
-    """The scenes of a population file (validated), in file order.
-
-    An entry holds its full scene (``scene``), or only ``spec`` and ``seed`` (then it is generated again with
-    the scenario plugin, through ``pm``).
-
-    Raises:
-        SceneError: an unreadable or malformed file, naming the file and the bad entry.
-    """
-    p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SceneError(f"population file '{p}' does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f"cannot read population file '{p}': {exc}") from None
-    except json.JSONDecodeError as exc:
-        raise SceneError(f"{p}: not valid JSON (line {exc.lineno} column {exc.colno}: {exc.msg})") from None
-    if not isinstance(data, dict) or data.get("format") != POPULATION_FORMAT:
-        raise SceneError(f"{p}: not a celltool scene population (missing 'format': '{POPULATION_FORMAT}')")
-    if data.get("version") != POPULATION_VERSION:
-        raise SceneError(
-            f"{p}: population version {data.get('version')!r}; this celltool reads {POPULATION_VERSION}"
-        )
-    scenes = data.get("scenes")
-    if not isinstance(scenes, list) or not scenes:
-        raise SceneError(f"{p}: scenes must be a non-empty list")
-    out = []
-    for i, e in enumerate(scenes):
-        if isinstance(e, dict) and "scene" in e:
-            out.append(Scene.from_dict(e["scene"], source=f"{p}: scenes[{i}].scene"))
-        elif isinstance(e, dict) and isinstance(e.get("spec"), str) and type(e.get("seed")) is int:
-            out.append(resolve_scene(e["spec"], seed=e["seed"], pm=pm))
-        else:
-            raise SceneError(f"{p}: scenes[{i}] must hold a 'scene', or a 'spec' and an integer 'seed'")
-    return out

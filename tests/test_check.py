@@ -169,7 +169,7 @@ def test_bad_input_is_reported(robot: UR5Robot) -> None:
 def test_default_composition_in_the_complex_scenario() -> None:
     """The same agreement for the shipped 6-axis composition in a generated palletization cell."""
     from celltool.robot import resolve_robot
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     robot = resolve_robot()
     scene = resolve_scene("palletization:complex", seed=1, boxes=4)

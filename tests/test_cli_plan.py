@@ -14,7 +14,8 @@ from celltool_plugins.planner_spline import SplinePlanner
 from celltool.errors import ExitCode, OptionsError
 from celltool.overrides import parse_overrides, parse_value, planner_options
 from celltool.results import read_results
-from celltool.scene import build_task_poses, resolve_scene
+from celltool.scenarios import resolve_scene
+from celltool.scene import build_task_poses
 
 #: Reduced spline settings (see docs/planners.md) so one plan takes a few seconds.
 QUICK = [

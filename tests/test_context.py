@@ -15,7 +15,7 @@ from celltool.motion.trajectory import SplineTrajectory, SynchronizedTrapezoid
 from celltool.motion.vpsto import VPSTOOptions
 from celltool.planning.context import EdgeEvaluation, OffsetTrajectory, PlanContext, dedupe_wrapped, key_array
 from celltool.robot import DEFAULT_COMPOSITION, resolve_robot
-from celltool.scene import resolve_scene
+from celltool.scenarios import resolve_scene
 
 VP = VPSTOOptions(n_via=4, n_eval=30, pop_size=8, max_iter=10, sigma_init=2.0)
 IK = IKOptions(n_seeds=16)

@@ -138,7 +138,7 @@ def test_local_executor_rejects_bad_worker_counts(workers) -> None:
 
 @pytest.fixture(scope="module")
 def samples():
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     return [
         Sample(
@@ -224,7 +224,7 @@ def test_study_rejects_bad_settings(samples) -> None:
 
 def test_cli_metrics_json_and_result_file(run_cli, tmp_path) -> None:
     from celltool.results import read_results
-    from celltool.scene import build_population
+    from celltool.scenarios import build_population
 
     population = tmp_path / "population.json"
     population.write_text(json.dumps(build_population(1, 5, boxes=1)), encoding="utf-8")

@@ -29,7 +29,7 @@ from celltool.motion.vpsto import VPSTOOptions
 from celltool.motion.ways import wrap
 from celltool.planning.context import PlanContext
 from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot
-from celltool.scene import resolve_scene
+from celltool.scenarios import resolve_scene
 
 SEED = 1
 SPREAD = 0.15  #: relative VP-STO spread under one seed at the reduced settings

@@ -11,7 +11,7 @@ from celltool.motion.ik import IKOptions
 from celltool.motion.vpsto import VPSTOOptions
 from celltool.planning.context import PlanContext
 from celltool.robot import DEFAULT_COMPOSITION, resolve_robot
-from celltool.scene import resolve_scene
+from celltool.scenarios import resolve_scene
 
 VP = VPSTOOptions(n_via=4, n_eval=30, pop_size=8, max_iter=15, sigma_init=2.0)
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 
 from celltool.errors import ExitCode
-from celltool.scene import Scene, load_population
+from celltool.scenarios import load_population
+from celltool.scene import Scene
 
 
 def test_generate_is_byte_identical_for_a_seed(run_cli, tmp_path: Path):

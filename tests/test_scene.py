@@ -14,16 +14,14 @@ from celltool_plugins.scenario_palletization import PalletizationScenario
 
 from celltool.errors import OptionsError, SceneError, UnknownComponentError, UsageError
 from celltool.geometry import Box, pose_from_xyz_rpy
+from celltool.scenarios import build_population, load_population, resolve_scene
 from celltool.scene import (
     CarriedBox,
     Scene,
     boxes_overlap,
-    build_population,
     build_task_poses,
     horizontal_distance_to_axis,
-    load_population,
     points_in_box,
-    resolve_scene,
     tcp_frames,
 )
 

@@ -44,7 +44,8 @@ def _samples(
     pm: Any,
 ) -> tuple[list[Any], dict[str, Any]]:
     from celltool.metrics import Sample
-    from celltool.scene import Scene, build_population, load_population
+    from celltool.scenarios import build_population, load_population
+    from celltool.scene import Scene
 
     if population is not None and environments is not None:
         raise UsageError("give either --population or --environments, not both")

@@ -128,7 +128,7 @@ def plan_command(
     from celltool.overrides import planner_options
     from celltool.results import PlanRecord, ResultWriter
     from celltool.robot import resolve_robot
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     state = get_state(ctx)
     pm = get_pm(state)

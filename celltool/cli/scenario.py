@@ -48,7 +48,7 @@ def generate_command(
     ] = None,
 ) -> None:
     """Generate a random scene and write it as a scene file."""
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     state = get_state(ctx)
     scene = resolve_scene(f"{scenario}:{kind}", seed=seed, boxes=boxes, pm=get_pm(state))
@@ -72,7 +72,7 @@ def show_command(
     ] = False,
 ) -> None:
     """Print a readable summary of a scene: obstacles, boxes, task poses, segments and any problems."""
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     state = get_state(ctx)
     scene = resolve_scene(scene_spec, seed=seed, boxes=boxes, pm=get_pm(state))
@@ -122,7 +122,7 @@ def render_command(
 ) -> None:
     """Draw the cell offscreen (MuJoCo) as a PNG picture, with the robot when a composition is given."""
     from celltool.render import auto_camera, render_scene, save_png
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     state = get_state(ctx)
     scene = resolve_scene(scene_spec, seed=seed, boxes=boxes, pm=get_pm(state))
@@ -160,7 +160,7 @@ def population_command(
     scenario: Annotated[str, typer.Option("--scenario", help="The scenario plugin.")] = "palletization",
 ) -> None:
     """Generate a population of scenes, half simple and half complex (as in the paper's study)."""
-    from celltool.scene import build_population
+    from celltool.scenarios import build_population
 
     state = get_state(ctx)
     population = build_population(environments, seed, boxes=boxes, scenario=scenario, pm=get_pm(state))
