@@ -50,13 +50,25 @@ KINDS: dict[str, ComponentKind] = {
     k.kind: k
     for k in (
         ComponentKind(
-            "planner", "planners", "plan", "Planner", "motion-level planners: g(x, theta) for one design"
+            kind="planner",
+            plural="planners",
+            method="plan",
+            protocol="Planner",
+            summary="motion-level planners: g(x, theta) for one design",
         ),
         ComponentKind(
-            "optimizer", "optimizers", "optimize", "Optimizer", "high-level design optimizers over a design space"
+            kind="optimizer",
+            plural="optimizers",
+            method="optimize",
+            protocol="Optimizer",
+            summary="high-level design optimizers over a design space",
         ),
         ComponentKind(
-            "scenario", "scenarios", "generate", "Scenario", "scenario generators: scenes with task poses (theta)"
+            kind="scenario",
+            plural="scenarios",
+            method="generate",
+            protocol="Scenario",
+            summary="scenario generators: scenes with task poses (theta)",
         ),
     )
 }

@@ -72,7 +72,11 @@ def run_ik_graph_planner(
     """
     from celltool.planning.context import require_context
 
-    opts = options if isinstance(options, planner.Options) else parse_options(planner.Options, options, component=planner.name)
+    opts = (
+        options
+        if isinstance(options, planner.Options)
+        else parse_options(planner.Options, options, component=planner.name)
+    )
     if not isinstance(opts, IKGraphOptions):
         raise TypeError(f"{planner.name}: its Options must derive from IKGraphOptions")
     ctx = require_context(context)
