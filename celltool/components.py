@@ -31,6 +31,8 @@ class ComponentKind:
         method: the method a component of this kind must have.
         protocol: the :mod:`celltool.api` protocol it implements.
         summary: what the kind is, one line.
+        keywords: the keyword-only arguments the host passes to ``method`` (a component's method
+            must accept them and may require no other keyword-only argument).
     """
 
     kind: str
@@ -38,6 +40,7 @@ class ComponentKind:
     method: str
     protocol: str
     summary: str
+    keywords: tuple[str, ...] = ()
 
     @property
     def hook(self) -> str:
@@ -55,6 +58,7 @@ KINDS: dict[str, ComponentKind] = {
             method="plan",
             protocol="Planner",
             summary="motion-level planners: g(x, theta) for one design",
+            keywords=("context",),
         ),
         ComponentKind(
             kind="optimizer",
@@ -62,6 +66,7 @@ KINDS: dict[str, ComponentKind] = {
             method="optimize",
             protocol="Optimizer",
             summary="high-level design optimizers over a design space",
+            keywords=("executor", "rng", "context"),
         ),
         ComponentKind(
             kind="scenario",
@@ -102,5 +107,33 @@ def check_component(kind: str, component: object) -> None:
     opts = getattr(component, "Options", None)
     if not (isinstance(opts, type) and issubclass(opts, BaseModel)):
         raise TypeError(f"{kind} {name!r} needs an 'Options' pydantic model (subclass celltool.Options)")
-    if not callable(getattr(component, entry.method, None)):
+    method = getattr(component, entry.method, None)
+    if not callable(method):
         raise TypeError(f"{kind} {name!r} needs a '{entry.method}' method")
+    _check_keywords(kind, name, entry, method)
+
+
+def _check_keywords(kind: str, name: str, entry: ComponentKind, method: object) -> None:
+    """The method accepts the host's keyword arguments and requires no other keyword-only one."""
+    import inspect
+
+    try:
+        params = inspect.signature(method).parameters  # type: ignore[arg-type]
+    except (TypeError, ValueError):  # pragma: no cover - a builtin or C callable: nothing to check
+        return
+    var_kw = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    missing = [k for k in entry.keywords if k not in params and not var_kw]
+    extra = [
+        p.name
+        for p in params.values()
+        if p.kind is inspect.Parameter.KEYWORD_ONLY
+        and p.default is inspect.Parameter.empty
+        and p.name not in entry.keywords
+    ]
+    if missing or extra:
+        expected = ", ".join(entry.keywords) or "none"
+        what = f"does not accept {', '.join(missing)}" if missing else f"requires {', '.join(extra)}"
+        raise TypeError(
+            f"{kind} {name!r}: {entry.method}() {what}; the host passes the keyword arguments {expected} "
+            f"(see celltool.api.{entry.protocol})"
+        )

@@ -142,7 +142,7 @@ RAISING = """
         version = "1"
         Options = RaiserOptions
 
-        def plan(self, problem, options, *, rng, context):
+        def plan(self, problem, options, *, context):
             raise ZeroDivisionError("the plugin's own bug")
 
     @hookimpl
