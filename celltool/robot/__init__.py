@@ -45,7 +45,9 @@ def build_robot(composition: Composition | str, library: ModuleLibrary | None = 
     }
     # a library read from files can be re-read in another process; an in-memory one cannot
     src = composition.library.source
-    rebuild = ("composition", composition.text, src, bool(composition.library.endless)) if src else None
+    rebuild = (
+        (_rebuild_composition, (composition.text, src, bool(composition.library.endless))) if src else None
+    )
     return RobotModel(chain_from_modules(mods, composition.text), description, rebuild)
 
 
@@ -82,16 +84,10 @@ def resolve_robot(
     return build_robot(Composition.parse(composition, library), library)
 
 
-def _rebuild_robot(kind: str, *args: object) -> RobotModel:
-    """Rebuild a robot in another process (pickling); see :meth:`RobotModel.__reduce__`."""
-    if kind == "composition":
-        text, source, endless = args
-        library = ModuleLibrary.load(source, endless=bool(endless))  # type: ignore[arg-type]
-        return build_robot(Composition.parse(str(text), library), library)
-    if kind == "urdf":
-        path, endless, tcp_frame, acceleration = args
-        return load_urdf_robot(path, endless=bool(endless), tcp_frame=tcp_frame, acceleration=acceleration)  # type: ignore[arg-type]
-    raise ValueError(f"unknown robot kind {kind!r}")
+def _rebuild_composition(text: str, source: str, endless: bool) -> RobotModel:
+    """Rebuild a composition's robot in another process (pickling; see :meth:`RobotModel.__reduce__`)."""
+    library = ModuleLibrary.load(source, endless=bool(endless))
+    return build_robot(Composition.parse(str(text), library), library)
 
 
 __all__ = [

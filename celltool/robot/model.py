@@ -210,7 +210,7 @@ class RobotModel:
             raise TypeError(
                 f"robot {self.name!r} comes from an in-memory module library and cannot be pickled"
             )
-        return (_rebuild, self._rebuild_args)
+        return self._rebuild_args
 
     # ------------------------------------------------------------------ geometry
     def _self_pairs(self) -> np.ndarray:
@@ -448,9 +448,3 @@ class RobotModel:
             return float(np.linalg.norm(self.tcp_placement[:3, 3]))
         d = sum(float(np.linalg.norm(self._placements[k][:3, 3])) for k in range(1, self.nq))
         return d + float(np.linalg.norm(self.tcp_placement[:3, 3]))
-
-
-def _rebuild(*args: Any) -> RobotModel:
-    from celltool.robot import _rebuild_robot
-
-    return _rebuild_robot(*args)

@@ -299,5 +299,10 @@ def load_urdf_robot(
         "endless": bool(endless),
         "acceleration": acc,
     }
-    rebuild = ("urdf", str(path.resolve()), bool(endless), tcp_frame, acceleration)
+    rebuild = (_rebuild_urdf, (str(path.resolve()), bool(endless), tcp_frame, acceleration))
     return RobotModel(ChainSpec(name, specs, tcp_pose), description, rebuild)
+
+
+def _rebuild_urdf(path: str, endless: bool, tcp_frame: str | None, acceleration: float | None) -> RobotModel:
+    """Rebuild a URDF robot in another process (pickling; see :meth:`RobotModel.__reduce__`)."""
+    return load_urdf_robot(path, endless=endless, tcp_frame=tcp_frame, acceleration=acceleration)
