@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from celltool.errors import UsageError
 from celltool.motion import bounds, ways
 from celltool.motion.trajectory import SynchronizedTrapezoid
 
@@ -30,9 +29,9 @@ def test_infinite_limits() -> None:
     v = np.array([1.0, 4.0, np.inf, np.inf, 1.0])
     a = np.array([np.inf, np.inf, 2.0, np.inf, 1.0])
     np.testing.assert_allclose(bounds.joint_min_time(D, v, a), [0.0, 0.5, 2.0, 0.0, np.inf])
-    with pytest.raises(UsageError, match="velocity"):
+    with pytest.raises(ValueError, match="velocity"):
         bounds.joint_min_time(1.0, 0.0, 1.0)
-    with pytest.raises(UsageError, match="acceleration"):
+    with pytest.raises(ValueError, match="acceleration"):
         bounds.min_time(np.ones(2), np.ones(2), np.array([1.0, -1.0]))
 
 

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from celltool.errors import UsageError
 from celltool.motion.ik import IKOptions, IKRobot, InverseKinematics, log3
 from celltool.motion.ways import wrap
 
@@ -195,13 +194,13 @@ def test_log3_inverts_exp3_near_zero_and_pi() -> None:
 
 def test_bad_poses_raise_usage_errors(ur5: IKRobot) -> None:
     ik = InverseKinematics(ur5)
-    with pytest.raises(UsageError, match="4x4"):
+    with pytest.raises(ValueError, match="4x4"):
         ik.solve(np.eye(3), np.random.default_rng(0))
     skewed = np.eye(4)
     skewed[0, 1] = 0.5
-    with pytest.raises(UsageError, match="rigid"):
+    with pytest.raises(ValueError, match="rigid"):
         ik.solve(skewed, np.random.default_rng(0))
-    with pytest.raises(UsageError, match="generators"):
+    with pytest.raises(ValueError, match="generators"):
         ik.solve_many([np.eye(4), np.eye(4)], [np.random.default_rng(0)])
 
 

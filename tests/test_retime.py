@@ -7,7 +7,7 @@ import pytest
 from motion_fixtures import UR5Robot, carried_box
 
 from celltool.api import parse_options
-from celltool.errors import OptionsError, UsageError
+from celltool.errors import OptionsError
 from celltool.geometry import Payload
 from celltool.motion.bounds import min_time
 from celltool.motion.check import BatchChecker
@@ -119,9 +119,9 @@ def test_options_and_bad_paths(robot: UR5Robot) -> None:
         parse_options(RetimeOptions, {"gridpoints": 10})
     with pytest.raises(OptionsError, match="unknown option"):
         parse_options(RetimeOptions, {"grid": 500})
-    with pytest.raises(UsageError, match="finite"):
+    with pytest.raises(ValueError, match="finite"):
         retime(np.array([[0.0] * 6, [np.nan] * 6]), robot)
-    with pytest.raises(UsageError, match="joints"):
+    with pytest.raises(ValueError, match="joints"):
         retime(np.zeros((3, 5)), robot)
 
 

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy.interpolate import CubicSpline
 
-from celltool.errors import UsageError
 from celltool.motion.trajectory import (
     PiecewiseTrajectory,
     SplineTrajectory,
@@ -62,17 +61,17 @@ def test_sampling_clips_time_and_rejects_bad_input() -> None:
     q, qd, _ = tr.sample(np.array([-1.0, 99.0]))
     np.testing.assert_allclose(q, tr.nodes[[0, -1]])
     np.testing.assert_allclose(qd, 0.0, atol=1e-12)
-    with pytest.raises(UsageError):
+    with pytest.raises(ValueError):
         tr.sample(np.array([np.nan]))
-    with pytest.raises(UsageError):
+    with pytest.raises(ValueError):
         SplineTrajectory(np.zeros((1, 3)), 1.0)
-    with pytest.raises(UsageError):
+    with pytest.raises(ValueError):
         SplineTrajectory(np.zeros((3, 3)), 0.0)
 
 
 def test_trapezoid_rejects_durations_below_the_minimum_and_slows_down() -> None:
     v, a = np.array([1.0, 2.0]), np.array([2.0, 4.0])
-    with pytest.raises(UsageError, match="below the minimum"):
+    with pytest.raises(ValueError, match="below the minimum"):
         SynchronizedTrapezoid(np.zeros(2), np.ones(2), v, a, T=0.5)
     slow = SynchronizedTrapezoid(np.zeros(2), np.array([1.0, -1.0]), v, a, T=3.0)
     q, qd, qdd = slow.sample(np.linspace(0, 3.0, 3001))
@@ -107,7 +106,7 @@ def test_piecewise_rejects_gaps() -> None:
     v, a = np.ones(2), np.ones(2)
     s1 = SynchronizedTrapezoid(np.zeros(2), np.ones(2), v, a)
     s2 = SynchronizedTrapezoid(np.zeros(2), np.ones(2), v, a)
-    with pytest.raises(UsageError, match="segment 1"):
+    with pytest.raises(ValueError, match="segment 1"):
         PiecewiseTrajectory([s1, s2])
-    with pytest.raises(UsageError):
+    with pytest.raises(ValueError):
         PiecewiseTrajectory([])

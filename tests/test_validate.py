@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from motion_fixtures import UR5Robot
 
-from celltool.errors import UsageError
 from celltool.geometry import Box, Payload, pose_from_xyz_rpy
 from celltool.motion.check import BatchChecker
 from celltool.motion.trajectory import SynchronizedTrapezoid
@@ -73,7 +72,7 @@ def test_heavy_payload_breaks_torque(robot: UR5Robot) -> None:
 
 def test_bad_sampling_request(robot: UR5Robot) -> None:
     traj = SynchronizedTrapezoid(Q_A, Q_B, robot.v_max, robot.a_max)
-    with pytest.raises(UsageError, match="at least 2 samples"):
+    with pytest.raises(ValueError, match="at least 2 samples"):
         validate_trajectory(traj, BatchChecker(robot, []), n=1)
-    with pytest.raises(UsageError, match="dt"):
+    with pytest.raises(ValueError, match="dt"):
         validate_trajectory(traj, BatchChecker(robot, []), dt=0.0)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from celltool.errors import UsageError
 from celltool.motion import ways
 
 TWO_PI = 2.0 * np.pi
@@ -89,9 +88,9 @@ def test_extend_many_concatenates_extend() -> None:
 
 
 def test_bad_shapes_raise_usage_errors() -> None:
-    with pytest.raises(UsageError, match="extend"):
+    with pytest.raises(ValueError, match="extend"):
         ways.extend(np.zeros(3), np.zeros(4))
-    with pytest.raises(UsageError, match="q_lower"):
+    with pytest.raises(ValueError, match="q_lower"):
         ways.extend(np.zeros(3), np.ones(3), q_lower=np.zeros(2))
-    with pytest.raises(UsageError):
+    with pytest.raises(ValueError):
         ways.way_table(40)

@@ -24,14 +24,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from celltool.errors import UsageError
 from celltool.motion.ways import allowed_directions, wrap
 
 
 def _positive_limits(x: np.ndarray | float, what: str) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
     if np.any(np.isnan(arr)) or np.any(arr <= 0.0):
-        raise UsageError(f"{what} limits must be positive (inf allowed), got {arr.tolist()}")
+        raise ValueError(f"{what} limits must be positive (inf allowed), got {arr.tolist()}")
     return arr
 
 

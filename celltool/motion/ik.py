@@ -44,7 +44,6 @@ import numpy as np
 from pydantic import Field
 
 from celltool.api import Options
-from celltool.errors import UsageError
 from celltool.motion.ways import wrap
 
 IK_VERSION = "1"  #: bumped whenever the solver's output for given inputs changes (part of cache keys)
@@ -181,9 +180,9 @@ def _as_frames(frames: Any, what: str = "frames") -> np.ndarray:
     if arr.shape == (4, 4):
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[1:] != (4, 4) or arr.shape[0] < 1:
-        raise UsageError(f"{what}: expected a 4x4 pose or a list of 4x4 poses, got shape {arr.shape}")
+        raise ValueError(f"{what}: expected a 4x4 pose or a list of 4x4 poses, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise UsageError(f"{what}: pose contains non-finite values")
+        raise ValueError(f"{what}: pose contains non-finite values")
     R = arr[:, :3, :3]
     ortho = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
     det = np.linalg.det(R)
@@ -191,7 +190,7 @@ def _as_frames(frames: Any, what: str = "frames") -> np.ndarray:
         (ortho > 1e-6) | (det < 0.0) | np.any(np.abs(arr[:, 3] - [0, 0, 0, 1]) > 1e-9, axis=1)
     )
     if bad.size:
-        raise UsageError(
+        raise ValueError(
             f"{what}: alternative {int(bad[0])} is not a rigid transform (rotation not orthonormal)"
         )
     return arr
@@ -388,17 +387,17 @@ class InverseKinematics:
         else:
             rngs = list(rng)
             if len(rngs) != len(frames):
-                raise UsageError(f"got {len(rngs)} generators for {len(frames)} poses")
+                raise ValueError(f"got {len(rngs)} generators for {len(frames)} poses")
         inits = list(q_init) if q_init is not None else [None] * len(frames)
         if len(inits) != len(frames):
-            raise UsageError(f"got {len(inits)} initial configuration sets for {len(frames)} poses")
+            raise ValueError(f"got {len(inits)} initial configuration sets for {len(frames)} poses")
         Q0s, Rds, pds, owner, alts = [], [], [], [], []
         for i, (F, g, extra) in enumerate(zip(frames, rngs, inits, strict=True)):
             S = self._seeds(g, self.options.n_seeds)
             if extra is not None:
                 E = np.atleast_2d(np.asarray(extra, dtype=float))
                 if E.ndim != 2 or E.shape[1] != self.nq:
-                    raise UsageError(f"q_init of pose {i} must have shape (m, {self.nq}), got {E.shape}")
+                    raise ValueError(f"q_init of pose {i} must have shape (m, {self.nq}), got {E.shape}")
                 S = np.vstack([S, E])
             m = F.shape[0]
             Q0s.append(np.tile(S, (m, 1)))

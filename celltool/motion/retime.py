@@ -36,7 +36,6 @@ import numpy as np
 from pydantic import Field
 
 from celltool.api import Options
-from celltool.errors import UsageError
 
 #: Stand-in for an infinite velocity [rad/s], acceleration [rad/s^2] or torque [N m] limit.
 UNLIMITED = 1e4
@@ -85,9 +84,9 @@ def clean_path(path: Any) -> tuple[np.ndarray, np.ndarray]:
     """
     P = np.asarray(path, dtype=float)
     if P.ndim != 2 or P.shape[0] < 1 or P.shape[1] < 1:
-        raise UsageError(f"a path must have shape (m, nq) with m >= 1, got {P.shape}")
+        raise ValueError(f"a path must have shape (m, nq) with m >= 1, got {P.shape}")
     if not np.all(np.isfinite(P)):
-        raise UsageError("a path must contain finite joint values")
+        raise ValueError("a path must contain finite joint values")
     keep = [0]
     for k in range(1, len(P)):
         if np.linalg.norm(P[k] - P[keep[-1]]) > DUPLICATE_TOL:
@@ -100,7 +99,7 @@ def clean_path(path: Any) -> tuple[np.ndarray, np.ndarray]:
 def _limits(values: Any, nq: int, what: str) -> np.ndarray:
     arr = np.broadcast_to(np.asarray(values, dtype=float), (nq,)).copy()
     if np.any(np.isnan(arr)) or np.any(arr <= 0.0):
-        raise UsageError(f"{what} limits must be positive (inf allowed), got {arr.tolist()}")
+        raise ValueError(f"{what} limits must be positive (inf allowed), got {arr.tolist()}")
     return np.where(np.isfinite(arr), arr, UNLIMITED)
 
 
@@ -208,7 +207,7 @@ def retime(
     W, s = clean_path(path)
     nq = W.shape[1]
     if nq != int(robot.model.nq):
-        raise UsageError(f"path has {nq} joints, the robot {robot.model.nq}")
+        raise ValueError(f"path has {nq} joints, the robot {robot.model.nq}")
     if len(W) == 1:
         return RetimedTrajectory.at_rest(W[0])
     v = _limits(robot.v_max if velocity is None else velocity, nq, "velocity")

@@ -24,8 +24,6 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from celltool.errors import UsageError
-
 
 @runtime_checkable
 class Trajectory(Protocol):
@@ -57,9 +55,9 @@ class Trajectory(Protocol):
 def _times(t: np.ndarray | float, duration: float) -> np.ndarray:
     arr = np.atleast_1d(np.asarray(t, dtype=float))
     if arr.ndim != 1:
-        raise UsageError(f"sample times must be a 1-D array, got shape {arr.shape}")
+        raise ValueError(f"sample times must be a 1-D array, got shape {arr.shape}")
     if np.any(np.isnan(arr)):
-        raise UsageError("sample times contain NaN")
+        raise ValueError("sample times contain NaN")
     return np.clip(arr, 0.0, duration)
 
 
@@ -93,12 +91,12 @@ class SplineTrajectory:
 
         nodes = np.array(nodes, dtype=float)
         if nodes.ndim != 2 or nodes.shape[0] < 2:
-            raise UsageError(f"spline nodes must have shape (N + 1, nq) with N >= 1, got {nodes.shape}")
+            raise ValueError(f"spline nodes must have shape (N + 1, nq) with N >= 1, got {nodes.shape}")
         if not np.all(np.isfinite(nodes)):
-            raise UsageError("spline nodes must be finite")
+            raise ValueError("spline nodes must be finite")
         T = float(T)
         if not np.isfinite(T) or T <= 0.0:
-            raise UsageError(f"spline duration must be positive and finite, got {T}")
+            raise ValueError(f"spline duration must be positive and finite, got {T}")
         nq = nodes.shape[1]
         qd0 = np.zeros(nq) if qd0 is None else np.asarray(qd0, dtype=float).reshape(nq)
         qdT = np.zeros(nq) if qdT is None else np.asarray(qdT, dtype=float).reshape(nq)
@@ -161,14 +159,14 @@ class SynchronizedTrapezoid:
         self.q0 = np.asarray(q0, dtype=float).copy()
         self.q1 = np.asarray(q1, dtype=float).copy()
         if self.q0.ndim != 1 or self.q1.shape != self.q0.shape:
-            raise UsageError(
+            raise ValueError(
                 f"trapezoid needs two (nq,) configurations, got {self.q0.shape}, {self.q1.shape}"
             )
         dq = self.q1 - self.q0
         t_min = float(min_time(dq, v, a))
         T = t_min if T is None else float(T)
         if T < t_min * (1.0 - 1e-12) - 1e-15:
-            raise UsageError(f"trapezoid duration {T} s is below the minimum {t_min} s")
+            raise ValueError(f"trapezoid duration {T} s is below the minimum {t_min} s")
         self.T = T
         D = np.abs(dq)
         self._sign = np.sign(dq)
@@ -232,10 +230,10 @@ class PiecewiseTrajectory:
     def __init__(self, segments: Sequence[Trajectory]) -> None:
         self.segments = list(segments)
         if not self.segments:
-            raise UsageError("a piecewise trajectory needs at least one segment")
+            raise ValueError("a piecewise trajectory needs at least one segment")
         nqs = {int(s.nq) for s in self.segments}
         if len(nqs) != 1:
-            raise UsageError(f"segments have different joint counts {sorted(nqs)}")
+            raise ValueError(f"segments have different joint counts {sorted(nqs)}")
         self.segment_durations = np.array([float(s.duration) for s in self.segments])
         self.segment_starts = np.concatenate([[0.0], np.cumsum(self.segment_durations)[:-1]])
         for k in range(len(self.segments) - 1):
@@ -243,7 +241,7 @@ class PiecewiseTrajectory:
             start = self.segments[k + 1].sample(np.array([0.0]))[0][0]
             gap = float(np.max(np.abs(end - start)))
             if gap > 1e-6:
-                raise UsageError(f"segment {k + 1} starts {gap:.3g} rad away from where segment {k} ends")
+                raise ValueError(f"segment {k + 1} starts {gap:.3g} rad away from where segment {k} ends")
 
     @property
     def duration(self) -> float:
@@ -283,7 +281,7 @@ class PiecewiseTrajectory:
         """
         dt = float(dt)
         if not np.isfinite(dt) or dt <= 0.0:
-            raise UsageError(f"sample step dt must be positive, got {dt}")
+            raise ValueError(f"sample step dt must be positive, got {dt}")
         ts, qs, qds, qdds, first = [], [], [], [], []
         count = 0
         last = len(self.segments) - 1

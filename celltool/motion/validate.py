@@ -22,8 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from celltool.errors import UsageError
-
 #: Default smallest number of samples, and the default largest time step [s].
 DEFAULT_MIN_SAMPLES = 2000
 DEFAULT_DT = 1e-3
@@ -60,14 +58,14 @@ class ValidationReport:
 
 def _sample_times(duration: float, dt: float | None, n: int | None) -> np.ndarray:
     if not math.isfinite(duration) or duration < 0.0:
-        raise UsageError(f"trajectory duration must be finite and >= 0 s, got {duration}")
+        raise ValueError(f"trajectory duration must be finite and >= 0 s, got {duration}")
     if n is not None:
         if int(n) < 2:
-            raise UsageError(f"validation needs at least 2 samples, got n={n}")
+            raise ValueError(f"validation needs at least 2 samples, got n={n}")
         count = int(n)
     elif dt is not None:
         if not math.isfinite(dt) or dt <= 0.0:
-            raise UsageError(f"validation time step dt must be positive, got {dt}")
+            raise ValueError(f"validation time step dt must be positive, got {dt}")
         count = int(math.ceil(duration / dt - 1e-9)) + 1
     else:
         count = max(DEFAULT_MIN_SAMPLES, int(math.ceil(duration / DEFAULT_DT - 1e-9)) + 1)
@@ -110,7 +108,7 @@ def validate_trajectory(
     q, qd, qdd = (np.asarray(x, dtype=float) for x in trajectory.sample(t))
     nq = checker.nq
     if q.shape != (len(t), nq) or qd.shape != q.shape or qdd.shape != q.shape:
-        raise UsageError(f"trajectory samples must have shape ({len(t)}, {nq}), got {q.shape}")
+        raise ValueError(f"trajectory samples must have shape ({len(t)}, {nq}), got {q.shape}")
     bad = ~np.all(np.isfinite(q) & np.isfinite(qd) & np.isfinite(qdd), axis=1)
 
     v_ratio = _ratio(qd, np.asarray(robot.v_max, dtype=float))

@@ -29,8 +29,6 @@ from functools import cache
 
 import numpy as np
 
-from celltool.errors import UsageError
-
 TWO_PI = 2.0 * np.pi
 MAX_NQ = 16  #: the largest joint count a way table is built for (2^16 rows)
 
@@ -59,7 +57,7 @@ def way_table(nq: int) -> np.ndarray:
         in the negative direction (bit ``i`` of ``k``).
     """
     if not 0 <= int(nq) <= MAX_NQ:
-        raise UsageError(f"way table for nq={nq}: nq must be between 0 and {MAX_NQ}")
+        raise ValueError(f"way table for nq={nq}: nq must be between 0 and {MAX_NQ}")
     return _way_table(int(nq))
 
 
@@ -85,9 +83,9 @@ def _limits(nq: int, bound: np.ndarray | None, default: float, what: str) -> np.
         return np.full(nq, default)
     arr = np.asarray(bound, dtype=float)
     if arr.shape != (nq,):
-        raise UsageError(f"{what} must have shape ({nq},), got {arr.shape}")
+        raise ValueError(f"{what} must have shape ({nq},), got {arr.shape}")
     if np.any(np.isnan(arr)):
-        raise UsageError(f"{what} contains NaN")
+        raise ValueError(f"{what} contains NaN")
     return arr
 
 
@@ -157,7 +155,7 @@ def extend(
     qs = np.asarray(qs, dtype=float)
     qe = np.asarray(qe, dtype=float)
     if qs.ndim != 1 or qe.shape != qs.shape:
-        raise UsageError(f"extend needs two (nq,) configurations, got shapes {qs.shape} and {qe.shape}")
+        raise ValueError(f"extend needs two (nq,) configurations, got shapes {qs.shape} and {qe.shape}")
     nq = qs.shape[0]
     d_plus, d_minus, allowed = allowed_directions(qs, qe, q_lower, q_upper, eps)
     table = way_table(nq)
@@ -192,7 +190,7 @@ def extend_many(
     qs = np.asarray(qs, dtype=float)
     qe = np.atleast_2d(np.asarray(qe, dtype=float))
     if qs.ndim != 1 or qe.ndim != 2 or qe.shape[1] != qs.shape[0]:
-        raise UsageError(f"extend_many needs qs (nq,) and qe (m, nq), got {qs.shape} and {qe.shape}")
+        raise ValueError(f"extend_many needs qs (nq,) and qe (m, nq), got {qs.shape} and {qe.shape}")
     nq = qs.shape[0]
     d_plus, d_minus, allowed = allowed_directions(qs[None, :], qe, q_lower, q_upper, eps)
     table = way_table(nq)
