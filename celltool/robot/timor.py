@@ -29,13 +29,13 @@ import numpy as np
 
 from celltool.errors import InputError, ModuleLibraryError
 from celltool.robot.meshes import capsule_from_points, read_mesh_vertices
-from celltool.robot.modules import Body, Capsule, Connector, Joint, Module, ModuleLibrary, Visual, parse_pose
+from celltool.robot.parts import Body, Capsule, Connector, Joint, Module, Visual, parse_pose
 
 _KIND_COLOURS = {"motor": (0.16, 0.32, 0.62, 1.0), "tool": (0.95, 0.55, 0.1, 1.0)}
 
 
-def load_timor_library(path: str | Path, *, endless: bool = False, data: Any = None) -> ModuleLibrary:
-    """Read a Timor ``modules.json`` into a :class:`ModuleLibrary`.
+def read_timor_modules(path: str | Path, *, endless: bool = False, data: Any = None) -> list[Module]:
+    """Read the modules of a Timor ``modules.json`` (``ModuleLibrary.load`` makes the library of them).
 
     Args:
         path: the ``modules.json`` file (mesh paths are relative to its folder).
@@ -55,10 +55,7 @@ def load_timor_library(path: str | Path, *, endless: bool = False, data: Any = N
             raise ModuleLibraryError(f"cannot read Timor module database {str(path)!r}: {exc}") from None
     if not isinstance(data, dict) or not isinstance(data.get("modules"), list):
         raise ModuleLibraryError(f"{str(path)!r}: a Timor database needs a 'modules' list")
-    modules = [_module(d, path.parent, endless, f"{path}: module {k}") for k, d in enumerate(data["modules"])]
-    lib = ModuleLibrary(modules, name=path.parent.name or "timor", source=str(path))
-    lib.endless = endless
-    return lib
+    return [_module(d, path.parent, endless, f"{path}: module {k}") for k, d in enumerate(data["modules"])]
 
 
 def _module(d: Any, folder: Path, endless: bool, where: str) -> Module:
