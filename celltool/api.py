@@ -43,6 +43,10 @@ class Options(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+#: The type of a component's options in the protocols below (any :class:`Options` subclass).
+ComponentOptions = Options
+
+
 def parse_options(cls: type[Options], values: Mapping[str, Any] | None, *, component: str = "") -> Options:
     """Validate ``values`` into ``cls``; any problem becomes one :class:`OptionsError` line."""
     try:
@@ -126,7 +130,9 @@ class Planner(Protocol):
     version: ClassVar[str]
     Options: ClassVar[type[Options]]
 
-    def plan(self, problem: MotionProblem, options: Options, *, context: PlanContext) -> MotionResult: ...
+    def plan(
+        self, problem: MotionProblem, options: ComponentOptions, *, context: PlanContext
+    ) -> MotionResult: ...
 
 
 @runtime_checkable
@@ -137,7 +143,7 @@ class Scenario(Protocol):
     version: ClassVar[str]
     Options: ClassVar[type[Options]]
 
-    def generate(self, options: Options, seed: int) -> Scene: ...
+    def generate(self, options: ComponentOptions, seed: int) -> Scene: ...
 
 
 @runtime_checkable
@@ -163,6 +169,7 @@ class Optimizer(Protocol):
 
 __all__ = [
     "COMPONENT_KINDS",
+    "ComponentOptions",
     "MotionProblem",
     "MotionResult",
     "Optimizer",

@@ -42,7 +42,7 @@ import os
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import pluggy
 
@@ -52,6 +52,8 @@ from celltool.errors import CelltoolError, PluginError, UnknownComponentError
 
 if TYPE_CHECKING:  # pragma: no cover
     import typer
+
+    from celltool.api import Optimizer, Planner, Scenario
 
 #: Built-in plugin modules, registered first, in this order.
 DEFAULT_PLUGINS: tuple[str, ...] = (
@@ -270,10 +272,13 @@ class PluginManager(pluggy.PluginManager):
         registries: dict[str, dict[str, ComponentInfo]] = {kind: {} for kind in KINDS}
         for entry in KINDS.values():
             registry = registries[entry.kind]
-            self._call_each(
-                entry.hook,
-                lambda info, r=registry, k=entry.kind: {"register": self._make_register(k, info, r)},
-            )
+
+            def arguments(
+                info: PluginInfo, kind: str = entry.kind, into: dict[str, ComponentInfo] = registry
+            ) -> dict[str, Any]:
+                return {"register": self._make_register(kind, info, into)}
+
+            self._call_each(entry.hook, arguments)
         return registries
 
     def _call_each(self, hook_name: str, arguments: Callable[[PluginInfo], dict[str, Any]]) -> None:
@@ -347,17 +352,17 @@ class PluginManager(pluggy.PluginManager):
             raise UnknownComponentError(f"unknown {kind} {name!r} (known: {known})")
         return registry[name].cls
 
-    def get_planner(self, name: str) -> type:
+    def get_planner(self, name: str) -> type[Planner]:
         """The planner class registered under ``name`` (UnknownComponentError otherwise)."""
-        return self.get_component("planner", name)
+        return cast("type[Planner]", self.get_component("planner", name))
 
-    def get_optimizer(self, name: str) -> type:
+    def get_optimizer(self, name: str) -> type[Optimizer]:
         """The optimizer class registered under ``name`` (UnknownComponentError otherwise)."""
-        return self.get_component("optimizer", name)
+        return cast("type[Optimizer]", self.get_component("optimizer", name))
 
-    def get_scenario(self, name: str) -> type:
+    def get_scenario(self, name: str) -> type[Scenario]:
         """The scenario class registered under ``name`` (UnknownComponentError otherwise)."""
-        return self.get_component("scenario", name)
+        return cast("type[Scenario]", self.get_component("scenario", name))
 
     def component_info(self, kind: str, name: str) -> ComponentInfo:
         """The registry entry of one component (UnknownComponentError when not registered)."""

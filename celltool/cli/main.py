@@ -41,7 +41,7 @@ from celltool.errors import CelltoolError, ExitCode, RunInterrupted, UsageError
 from celltool.plugins import PluginManager
 
 
-def _base(cls: type, name: str) -> type:
+def _base(cls: type, name: str) -> Any:
     """The base class called ``name`` of ``cls`` (click's exception classes, reached through typer's
     public ``BadParameter`` so that no private typer module is imported)."""
     for base in cls.__mro__:

@@ -403,11 +403,12 @@ class PlanContext:
         evaluation's key, and an evaluation that fails is marked invalid in place (``valid = False``,
         ``T = inf``, ``message`` says why).
         """
-        if not evaluation.valid or evaluation.trajectory is None:
+        trajectory = evaluation.trajectory
+        if not evaluation.valid or trajectory is None:
             return False
 
         def compute() -> dict[str, Any]:
-            report = self.validate(k, evaluation.trajectory)
+            report = self.validate(k, trajectory)
             return {"ok": bool(report.ok), "message": str(report.message)}
 
         if evaluation.key:
@@ -532,11 +533,15 @@ class PlanContext:
 
         q = np.asarray(start, dtype=float).copy()
         waypoints = [q.copy()]
-        trajs = []
+        trajs: list[Trajectory] = []
         durations = []
-        for ev, q_from in segments:
+        for k, (ev, q_from) in enumerate(segments):
+            if ev.trajectory is None:
+                raise ValueError(f"segment {k} of the motion has no trajectory")
             offset = q - np.asarray(q_from, dtype=float)
-            traj = ev.trajectory if not np.any(offset) else OffsetTrajectory(ev.trajectory, offset)
+            traj: Trajectory = (
+                ev.trajectory if not np.any(offset) else OffsetTrajectory(ev.trajectory, offset)
+            )
             trajs.append(traj)
             durations.append(float(ev.T))
             q_end = traj.sample(np.array([traj.duration]))[0][0]

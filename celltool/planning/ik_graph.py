@@ -9,6 +9,7 @@ through the context (one VP-STO run per admissible way, cached). :class:`IKGraph
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -59,7 +60,12 @@ class IKGraphOptions(Options):
 
 
 def run_ik_graph_planner(
-    planner: Planner, problem: MotionProblem, options: Options, *, context: PlanContext, heuristic: str | None
+    planner: Planner,
+    problem: MotionProblem,
+    options: Options | Mapping[str, Any],
+    *,
+    context: PlanContext,
+    heuristic: str | None,
 ) -> MotionResult:
     """The body of an IK-graph planner's ``plan``: validate its options, then :func:`plan_ik_graph`.
 
@@ -72,11 +78,11 @@ def run_ik_graph_planner(
     """
     from celltool.planning.context import require_context
 
-    opts = (
-        options
-        if isinstance(options, planner.Options)
-        else parse_options(planner.Options, options, component=planner.name)
-    )
+    if isinstance(options, planner.Options):
+        opts: Options = options
+    else:
+        values = options if isinstance(options, Mapping) else options.model_dump()
+        opts = parse_options(planner.Options, values, component=planner.name)
     if not isinstance(opts, IKGraphOptions):
         raise TypeError(f"{planner.name}: its Options must derive from IKGraphOptions")
     ctx = require_context(context)
