@@ -139,6 +139,48 @@ def test_no_import_cycle_inside_celltool() -> None:
     assert _cycles(_internal(GRAPH)) == []
 
 
+#: The layers of docs/ARCHITECTURE.md: a module may import modules of its own layer or below.
+LAYERS: dict[str, int] = {
+    "celltool": 0,
+    "celltool.errors": 0,
+    "celltool.hashing": 0,
+    "celltool.components": 0,
+    "celltool.geometry": 0,
+    "celltool.api": 1,
+    "celltool.hookspecs": 1,
+    "celltool.scene": 1,
+    "celltool.robot": 1,
+    "celltool.cache": 1,
+    "celltool.results": 1,
+    "celltool.motion": 2,
+    "celltool.plugins": 3,
+    "celltool.overrides": 3,
+    "celltool.planning": 4,
+    "celltool.scenarios": 5,
+    "celltool.evaluate": 5,
+    "celltool.parallel": 5,
+    "celltool.study": 5,
+    "celltool.metrics": 5,
+    "celltool.render": 5,
+    "celltool.cli": 6,
+}
+
+
+def _layer(module: str) -> int:
+    parts = module.split(".")
+    for n in range(len(parts), 0, -1):
+        prefix = ".".join(parts[:n])
+        if prefix in LAYERS and (n > 1 or len(parts) == 1):
+            return LAYERS[prefix]
+    raise KeyError(f"{module} has no layer in LAYERS (add it, and to docs/ARCHITECTURE.md)")
+
+
+def test_every_module_imports_only_its_layer_or_below() -> None:
+    internal = _internal(GRAPH)
+    upward = sorted((m, d) for m, deps in internal.items() for d in deps if _layer(d) > _layer(m))
+    assert upward == []
+
+
 def test_the_motion_core_imports_no_upper_layer() -> None:
     motion = {m: deps for m, deps in GRAPH.items() if m.startswith("celltool.motion")}
     upper = (
