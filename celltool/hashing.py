@@ -14,12 +14,14 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import sys
 from collections.abc import Mapping
 from enum import Enum
 from pathlib import PurePath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
 
 HASH_PREFIX_LEN = 32  #: hex characters kept of the SHA-256 digest (128 bits)
 
@@ -29,16 +31,18 @@ def _normalise(obj: Any) -> Any:
         return obj
     if isinstance(obj, Enum):
         return _normalise(obj.value)
-    if isinstance(obj, int | np.integer):
+    # numpy values exist only once numpy is imported: no need to import it here (a fast start)
+    np = sys.modules.get("numpy")
+    if isinstance(obj, int) or (np is not None and isinstance(obj, np.integer)):
         return int(obj)
-    if isinstance(obj, float | np.floating):
+    if isinstance(obj, float) or (np is not None and isinstance(obj, np.floating)):
         x = float(obj)
         if math.isnan(x):
             return "nan"
         if math.isinf(x):
             return "inf" if x > 0 else "-inf"
         return 0.0 if x == 0.0 else x
-    if isinstance(obj, np.ndarray):
+    if np is not None and isinstance(obj, np.ndarray):
         return _normalise(obj.tolist())
     if isinstance(obj, Mapping):
         out = {}
@@ -80,4 +84,6 @@ def derive_rng(seed: int, *key: Any) -> np.random.Generator:
 
     The same seed and key give the same stream in any process, whatever the worker count or order.
     """
+    import numpy as np
+
     return np.random.default_rng(np.random.SeedSequence([int(seed) & (2**63 - 1), seed_from(*key)]))

@@ -22,6 +22,9 @@ Environment variables (comma-separated lists, spaces ignored):
 - ``CELLTOOL_LOAD_PLUGINS``: importable module paths registered as extra plugins;
 - ``CELLTOOL_DISABLE_PLUGIN_AUTOLOAD=1``: do not load entry point plugins at all.
 
+The built-in planners and the scenario are imported the first time one of their hooks is called
+(:data:`LAZY_BUILTINS`), so commands that need none of them start without importing the motion core.
+
 A plugin (built-in, third-party or extra) that fails to import is skipped with a
 :class:`PluginLoadWarning` naming it; everything else keeps working and ``pm.failures`` lists it
 (``celltool plugins`` shows it). Misspelled hooks, hooks with
@@ -35,6 +38,7 @@ component (``cache info``, ``--help``) keep working when a plugin registers a co
 from __future__ import annotations
 
 import difflib
+import functools
 import importlib
 import importlib.metadata
 import inspect
@@ -64,6 +68,19 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "celltool_plugins.scenario_palletization",
     "celltool_plugins.reporter_rich",
 )
+
+#: The hooks of the built-in plugins that are imported on first use: such a plugin is registered as a
+#: :class:`LazyPlugin` and imported the first time one of these hooks is called, so the commands that
+#: need no planner or scenario (``celltool --help``, ``modules list``) do not import the planners' option
+#: models (numpy, pydantic, the motion core). ``tests/test_architecture.py`` checks this table against
+#: the modules.
+LAZY_BUILTINS: dict[str, tuple[str, ...]] = {
+    "celltool_plugins.planner_near_optimal": ("celltool_register_planners",),
+    "celltool_plugins.planner_astar": ("celltool_register_planners",),
+    "celltool_plugins.planner_spline": ("celltool_register_planners",),
+    "celltool_plugins.planner_ompl10": ("celltool_register_planners",),
+    "celltool_plugins.scenario_palletization": ("celltool_register_scenarios",),
+}
 
 #: Entry point group of third-party plugins: ``[project.entry-points.celltool]``.
 ENTRY_POINT_GROUP = "celltool"
@@ -143,6 +160,8 @@ def _split_names(value: str | None) -> list[str]:
 
 
 def _module_of(plugin: Any) -> str:
+    if isinstance(plugin, LazyPlugin):
+        return plugin.module_name
     if inspect.ismodule(plugin):
         return plugin.__name__
     return f"{type(plugin).__module__}.{type(plugin).__qualname__}"
@@ -151,6 +170,58 @@ def _module_of(plugin: Any) -> str:
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+class LazyPlugin:
+    """A plugin module imported the first time one of its hooks is called.
+
+    It has one forwarding function per hook in ``hooks`` (with the hook specification's arguments), so
+    pluggy registers and calls it like the module itself; the first call imports the module. A module
+    that fails to import is reported through ``on_failure`` once, and its hooks then do nothing.
+
+    Args:
+        module: the dotted module path.
+        hooks: the hook names the module implements.
+        on_failure: called with the import exception.
+    """
+
+    def __init__(
+        self, module: str, hooks: Iterable[str], on_failure: Callable[[BaseException], None]
+    ) -> None:
+        self.module_name = module
+        self._module: Any = None
+        self._failed = False
+        self._on_failure = on_failure
+        for hook in hooks:
+            setattr(self, hook, self._forwarder(hook))
+
+    def __repr__(self) -> str:
+        return f"<LazyPlugin {self.module_name}{'' if self._module is None else ' (imported)'}>"
+
+    def load(self) -> Any:
+        """The module (imported on first use), or None when it failed to import."""
+        if self._module is None and not self._failed:
+            try:
+                self._module = importlib.import_module(self.module_name)
+            except Exception as exc:
+                self._failed = True
+                self._on_failure(exc)
+        return self._module
+
+    def _forwarder(self, hook: str) -> Callable[..., Any]:
+        spec = getattr(hookspecs, hook)
+        names = tuple(inspect.signature(spec).parameters)
+
+        def forward(*args: Any) -> Any:
+            module = self.load()
+            if module is None:
+                return None
+            function = getattr(module, hook)
+            given = dict(zip(names, args, strict=True))
+            return function(**{k: given[k] for k in inspect.signature(function).parameters})
+
+        functools.update_wrapper(forward, spec)
+        return forward
 
 
 class PluginManager(pluggy.PluginManager):
@@ -402,6 +473,13 @@ class PluginManager(pluggy.PluginManager):
         for module in modules:
             name = module.rsplit(".", 1)[-1]
             if self.is_blocked(name) or self.is_blocked(module):
+                continue
+            if module in LAZY_BUILTINS:
+
+                def failed(exc: BaseException, name: str = name) -> None:
+                    self._record_failure(name, "builtin", exc)
+
+                self.add_plugin(LazyPlugin(module, LAZY_BUILTINS[module], failed), name, origin="builtin")
                 continue
             try:
                 plugin = importlib.import_module(module)

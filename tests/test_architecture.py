@@ -391,6 +391,51 @@ def test_import_celltool_imports_only_pluggy() -> None:
     assert "pluggy" in top
 
 
+def test_help_imports_neither_numpy_nor_pydantic_nor_the_planners() -> None:
+    code, modules = _imported_by(["--help"])
+    assert code == 0
+    assert not _top(modules) & {"numpy", "pydantic", "rich", *HEAVY}
+    assert not {
+        m
+        for m in modules
+        if m.startswith(("celltool.motion", "celltool.planning", "celltool_plugins.planner"))
+    }
+
+
+def test_the_lazy_builtins_table_lists_exactly_the_hooks_of_those_modules() -> None:
+    import importlib
+    import inspect
+
+    from celltool.plugins import DEFAULT_PLUGINS, LAZY_BUILTINS
+
+    assert set(LAZY_BUILTINS) <= set(DEFAULT_PLUGINS)
+    for module, hooks in LAZY_BUILTINS.items():
+        mod = importlib.import_module(module)
+        found = {n for n, f in vars(mod).items() if n.startswith("celltool_") and inspect.isfunction(f)}
+        assert found == set(hooks), module
+
+
+def test_a_lazy_builtin_that_fails_to_import_is_skipped_with_a_warning(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from celltool import plugins
+
+    monkeypatch.setitem(
+        plugins.LAZY_BUILTINS, "celltool_plugins.no_such_planner", ("celltool_register_planners",)
+    )
+    pm = plugins.get_plugin_manager(
+        entry_points=False,
+        load=[],
+        disable=[],
+        builtins=("celltool_plugins.no_such_planner", "celltool_plugins.planner_spline"),
+    )
+    assert pm.failures == []  # nothing is imported before a planner is needed
+    with pytest.warns(plugins.PluginLoadWarning, match="no_such_planner"):
+        assert pm.get_planner("spline").name == "spline"
+    assert [f.name for f in pm.failures] == ["no_such_planner"]
+    assert [c.name for c in pm.components("planner")] == ["spline"]
+
+
 @pytest.mark.parametrize("args", [["--help"], ["plugins"], ["modules", "list"]], ids=" ".join)
 def test_light_commands_import_no_heavy_library(args: list[str]) -> None:
     code, modules = _imported_by(args)
@@ -398,4 +443,5 @@ def test_light_commands_import_no_heavy_library(args: list[str]) -> None:
     top = _top(modules)
     assert not top & set(HEAVY), sorted(top & set(HEAVY))
     assert "rich" not in top  # the help is plain text; only progress displays and tables use rich
-    assert "celltool_plugins.planner_spline" in modules or args == ["modules", "list"]
+    if args == ["plugins"]:  # listing the planners registers them: their modules are imported
+        assert "celltool_plugins.planner_spline" in modules

@@ -10,13 +10,15 @@ from __future__ import annotations
 import json
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import typer
 
 from celltool.cli.common import get_state, info
 from celltool.errors import ResultFileError, UsageError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
 
 
 def robot_from_description(description: dict[str, Any]) -> Any:
@@ -75,6 +77,8 @@ def carried_per_sample(scene: Any, n_samples: int, segment_start: np.ndarray) ->
         n_samples: number of samples.
         segment_start: (n_seg,) index of the first sample of every segment.
     """
+    import numpy as np
+
     idx = np.arange(n_samples)
     seg = np.clip(np.searchsorted(np.asarray(segment_start), idx, side="right") - 1, 0, scene.n_segments - 1)
     return [scene.carried_box(int(k)) for k in seg]
