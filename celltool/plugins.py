@@ -359,7 +359,8 @@ class PluginManager(pluggy.PluginManager):
         (the components it registers, an exception it raises) is attributed to it.
 
         Raises:
-            PluginError: a plugin's hook raised (not a CelltoolError), naming the plugin.
+            PluginError: a plugin's hook raised, naming the plugin (whatever it raised: a usage error
+                raised inside a plugin is a plugin failure, exit code 5, not the user's mistake).
         """
         plugins = [plugin for _, plugin in self.list_name_plugin()]
         for impl in getattr(self.hook, hook_name).get_hookimpls():
@@ -373,10 +374,11 @@ class PluginManager(pluggy.PluginManager):
             )
             try:
                 only_this(**arguments(info))
-            except CelltoolError:
+            except PluginError:
                 raise
-            except Exception as exc:
-                raise PluginError(f"{info.describe()} failed in {hook_name}: {_one_line(exc)}") from exc
+            except Exception as exc:  # a CelltoolError raised by a plugin is its failure, not the user's
+                message = exc.message if isinstance(exc, CelltoolError) else _one_line(exc)
+                raise PluginError(f"{info.describe()} failed in {hook_name}: {message}") from exc
 
     def _make_register(
         self, kind: str, info: PluginInfo, registry: dict[str, ComponentInfo]

@@ -445,3 +445,23 @@ def test_light_commands_import_no_heavy_library(args: list[str]) -> None:
     assert "rich" not in top  # the help is plain text; only progress displays and tables use rich
     if args == ["plugins"]:  # listing the planners registers them: their modules are imported
         assert "celltool_plugins.planner_spline" in modules
+
+
+def test_a_usage_error_raised_inside_a_plugin_is_a_plugin_error(make_pm) -> None:
+    import types
+
+    from celltool import hookimpl
+    from celltool.errors import ExitCode, PluginError, UsageError
+
+    @hookimpl
+    def celltool_register_planners(register):
+        raise UsageError("a check inside the plugin failed")
+
+    plugin = types.ModuleType("sloppy_plugin")
+    plugin.celltool_register_planners = celltool_register_planners  # type: ignore[attr-defined]
+    pm = make_pm(("sloppy", plugin))
+    with pytest.raises(
+        PluginError, match="plugin 'sloppy'.*celltool_register_planners: a check inside"
+    ) as info:
+        pm.get_planner("spline")
+    assert info.value.exit_code == ExitCode.PLUGIN
