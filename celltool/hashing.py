@@ -14,12 +14,14 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import sys
 from collections.abc import Mapping
 from enum import Enum
 from pathlib import PurePath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
 
 HASH_PREFIX_LEN = 32  #: hex characters kept of the SHA-256 digest (128 bits)
 
@@ -29,16 +31,18 @@ def _normalise(obj: Any) -> Any:
         return obj
     if isinstance(obj, Enum):
         return _normalise(obj.value)
-    if isinstance(obj, int | np.integer):
+    # numpy values exist only once numpy is imported: no need to import it here (a fast start)
+    np = sys.modules.get("numpy")
+    if isinstance(obj, int) or (np is not None and isinstance(obj, np.integer)):
         return int(obj)
-    if isinstance(obj, float | np.floating):
+    if isinstance(obj, float) or (np is not None and isinstance(obj, np.floating)):
         x = float(obj)
         if math.isnan(x):
             return "nan"
         if math.isinf(x):
             return "inf" if x > 0 else "-inf"
         return 0.0 if x == 0.0 else x
-    if isinstance(obj, np.ndarray):
+    if np is not None and isinstance(obj, np.ndarray):
         return _normalise(obj.tolist())
     if isinstance(obj, Mapping):
         out = {}
@@ -90,7 +94,10 @@ def check_seed(seed: Any, what: str = "seed") -> int:
     """
     from celltool.errors import UsageError
 
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+    np = sys.modules.get("numpy")  # a numpy integer exists only once numpy is imported
+    if isinstance(seed, bool) or not (
+        isinstance(seed, int) or (np is not None and isinstance(seed, np.integer))
+    ):
         raise UsageError(f"{what} must be an integer from 0 to 2**63-1, not {seed!r}")
     value = int(seed)
     if not 0 <= value <= MAX_SEED:
@@ -106,4 +113,6 @@ def derive_rng(seed: int, *key: Any) -> np.random.Generator:
     Raises:
         UsageError: ``seed`` is not an integer from 0 to :data:`MAX_SEED` (see :func:`check_seed`).
     """
+    import numpy as np
+
     return np.random.default_rng(np.random.SeedSequence([check_seed(seed), seed_from(*key)]))

@@ -56,7 +56,7 @@ def _snapshot(folder: Path) -> dict[str, bytes]:
 def assets(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """Valid inputs built once: a 1-box scene, a result file, a study-like result file."""
     from celltool.results import PlanRecord, ResultWriter
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     folder = tmp_path_factory.mktemp("assets")
     scene = resolve_scene("palletization:simple", seed=1, boxes=1)
@@ -691,7 +691,7 @@ def test_help_shows_plain_flags(run_cli: Any) -> None:
 
 
 def test_population_entry_uses_the_files_boxes(tmp_path: Path) -> None:
-    from celltool.scene import load_population
+    from celltool.scenarios import load_population
 
     path = tmp_path / "pop.json"
     entries = [{"spec": "palletization:simple", "seed": s} for s in (3, 4, 5)]
@@ -703,7 +703,7 @@ def test_population_entry_uses_the_files_boxes(tmp_path: Path) -> None:
     data = json.loads(path.read_text())
     data["boxes"] = None  # null: the scenario draws the number from the seed, as when generated
     path.write_text(json.dumps(data))
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     drawn = [len(resolve_scene("palletization:simple", seed=s).boxes) for s in (3, 4, 5)]
     assert [len(s.boxes) for s in load_population(path)][:3] == drawn
@@ -907,7 +907,7 @@ def test_mutated_module_libraries(
 )
 def test_mutated_option_sets(planner: str, key: str, value: str) -> None:
     """Every override either validates into finite, in-range options or is one OptionsError (exit 2)."""
-    from celltool.cli.plan import planner_options
+    from celltool.overrides import planner_options
     from celltool.errors import OptionsError
     from celltool.plugins import get_plugin_manager
 

@@ -46,7 +46,7 @@ def generate_command(
 ) -> None:
     """Generate a random scene and write it as a scene file."""
     from celltool.fileio import check_output, write_text
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     state = get_state(ctx)
     if output is not None:
@@ -72,7 +72,7 @@ def show_command(
     ] = False,
 ) -> None:
     """Print a readable summary of a scene: obstacles, boxes, task poses, segments and any problems."""
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     state = get_state(ctx)
     scene = resolve_scene(scene_spec, seed=seed, boxes=boxes, pm=get_pm(state))
@@ -124,7 +124,7 @@ def render_command(
     """Draw the cell offscreen (MuJoCo) as a PNG picture, with the robot when a composition is given."""
     from celltool.fileio import atomic_output, check_output
     from celltool.render import auto_camera, render_scene, save_png
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     state = get_state(ctx)
     inputs = (scene_spec, robot, modules)
@@ -166,7 +166,7 @@ def population_command(
 ) -> None:
     """Generate a population of scenes, half simple and half complex (as in the paper's study)."""
     from celltool.fileio import check_output, write_text
-    from celltool.scene import build_population
+    from celltool.scenarios import build_population
 
     state = get_state(ctx)
     check_output(output, force=force, what="population file")

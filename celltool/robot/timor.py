@@ -29,24 +29,14 @@ import numpy as np
 
 from celltool.errors import InputError, ModuleLibraryError
 from celltool.robot.meshes import capsule_from_points, read_mesh_vertices
-from celltool.robot.modules import (
-    Body,
-    Capsule,
-    Connector,
-    Joint,
-    Module,
-    ModuleLibrary,
-    Visual,
-    _inertia,
-    check_number,
-    parse_pose,
-)
+from celltool.robot.modules import _inertia, check_number
+from celltool.robot.parts import Body, Capsule, Connector, Joint, Module, Visual, parse_pose
 
 _KIND_COLOURS = {"motor": (0.16, 0.32, 0.62, 1.0), "tool": (0.95, 0.55, 0.1, 1.0)}
 
 
-def load_timor_library(path: str | Path, *, endless: bool = False, data: Any = None) -> ModuleLibrary:
-    """Read a Timor ``modules.json`` into a :class:`ModuleLibrary`.
+def read_timor_modules(path: str | Path, *, endless: bool = False, data: Any = None) -> list[Module]:
+    """Read the modules of a Timor ``modules.json`` (``ModuleLibrary.load`` makes the library of them).
 
     Args:
         path: the ``modules.json`` file (mesh paths are relative to its folder).
@@ -75,9 +65,7 @@ def load_timor_library(path: str | Path, *, endless: bool = False, data: Any = N
             raise
         except (AttributeError, TypeError, KeyError, IndexError, ValueError) as exc:
             raise ModuleLibraryError(f"{where} is malformed ({type(exc).__name__}: {exc})") from None
-    lib = ModuleLibrary(modules, name=path.parent.name or "timor", source=str(path))
-    lib.endless = endless
-    return lib
+    return modules
 
 
 def _module(d: Any, folder: Path, endless: bool, where: str) -> Module:
