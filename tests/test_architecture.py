@@ -144,6 +144,7 @@ LAYERS: dict[str, int] = {
     "celltool": 0,
     "celltool.errors": 0,
     "celltool.hashing": 0,
+    "celltool.fileio": 0,
     "celltool.components": 0,
     "celltool.geometry": 0,
     "celltool.api": 1,

@@ -907,8 +907,8 @@ def test_mutated_module_libraries(
 )
 def test_mutated_option_sets(planner: str, key: str, value: str) -> None:
     """Every override either validates into finite, in-range options or is one OptionsError (exit 2)."""
-    from celltool.overrides import planner_options
     from celltool.errors import OptionsError
+    from celltool.overrides import planner_options
     from celltool.plugins import get_plugin_manager
 
     cls = get_plugin_manager(entry_points=False).get_planner(planner)

@@ -43,8 +43,10 @@ from celltool.robot.parts import (  # noqa: F401 (the module types are re-export
     Joint,
     Module,
     Visual,
+    check_number,
     parse_pose,
 )
+from celltool.robot.parts import parse_inertia as _inertia
 from celltool.robot.parts import parse_vector as _vec
 
 CELLTOOL_SCHEMA = "celltool-module/1"
@@ -206,38 +208,6 @@ def _is_timor(data: Any) -> bool:
     return isinstance(first, dict) and "header" in first and "bodies" in first
 
 
-def check_number(
-    value: float,
-    where: str,
-    key: str,
-    *,
-    ge: float | None = None,
-    gt: float | None = None,
-    inf: bool = False,
-    error: type[Exception] = ModuleLibraryError,
-) -> float:
-    """``value`` if it is a number in range, else one ``error`` naming ``where`` and ``key``.
-
-    Every number read from a module library, a Timor database or a URDF goes through here: NaN is
-    never accepted, infinities only where ``inf`` is true (limits that do not exist), and the bounds
-    ``ge`` (>=) and ``gt`` (>) are checked.
-    """
-    x = float(value)
-    if math.isnan(x):
-        raise error(f"{where}: {key} is NaN; it must be a number")
-    if math.isinf(x) and not inf:
-        raise error(f"{where}: {key} must be finite, got {x}")
-    if ge is not None and not x >= ge:
-        raise error(f"{where}: {key} must be >= {ge:g}, got {x}")
-    if gt is not None and not x > gt:
-        raise error(
-            f"{where}: {key} must be positive, got {x}"
-            if gt == 0
-            else f"{where}: {key} must be > {gt:g}, got {x}"
-        )
-    return x
-
-
 def _num(
     d: Mapping[str, Any],
     key: str,
@@ -266,20 +236,6 @@ def _num(
 def _provenance(d: Mapping[str, Any], where: str) -> None:
     if not (isinstance(d.get("source"), str) and d["source"].strip()) and d.get("assumed") is not True:
         raise ModuleLibraryError(f"{where}: numbers need a 'source' or \"assumed\": true")
-
-
-def _inertia(v: Any, where: str) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
-    if a.shape == (3,):
-        a = np.diag(a)
-    elif a.shape == (6,):  # ixx iyy izz ixy ixz iyz
-        ixx, iyy, izz, ixy, ixz, iyz = a
-        a = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-    if a.shape != (3, 3) or not np.all(np.isfinite(a)) or not np.allclose(a, a.T, atol=1e-12):
-        raise ModuleLibraryError(f"{where}: inertia must be [ixx, iyy, izz], 6 values or a symmetric 3x3")
-    if np.linalg.eigvalsh(a).min() < -1e-12:
-        raise ModuleLibraryError(f"{where}: inertia is not positive semi-definite")
-    return a
 
 
 #: The smallest collision radius [m] (thinner capsules would need a huge number of covering spheres).

@@ -194,6 +194,52 @@ def parse_vector(v: Any, n: int, where: str, key: str, *, length: bool = False) 
     return a
 
 
+def check_number(
+    value: float,
+    where: str,
+    key: str,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    inf: bool = False,
+    error: type[Exception] = ModuleLibraryError,
+) -> float:
+    """``value`` if it is a number in range, else one ``error`` naming ``where`` and ``key``.
+
+    Every number read from a module library, a Timor database or a URDF goes through here: NaN is
+    never accepted, infinities only where ``inf`` is true (limits that do not exist), and the bounds
+    ``ge`` (>=) and ``gt`` (>) are checked.
+    """
+    x = float(value)
+    if math.isnan(x):
+        raise error(f"{where}: {key} is NaN; it must be a number")
+    if math.isinf(x) and not inf:
+        raise error(f"{where}: {key} must be finite, got {x}")
+    if ge is not None and not x >= ge:
+        raise error(f"{where}: {key} must be >= {ge:g}, got {x}")
+    if gt is not None and not x > gt:
+        raise error(
+            f"{where}: {key} must be positive, got {x}"
+            if gt == 0
+            else f"{where}: {key} must be > {gt:g}, got {x}"
+        )
+    return x
+
+
+def parse_inertia(v: Any, where: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.shape == (3,):
+        a = np.diag(a)
+    elif a.shape == (6,):  # ixx iyy izz ixy ixz iyz
+        ixx, iyy, izz, ixy, ixz, iyz = a
+        a = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    if a.shape != (3, 3) or not np.all(np.isfinite(a)) or not np.allclose(a, a.T, atol=1e-12):
+        raise ModuleLibraryError(f"{where}: inertia must be [ixx, iyy, izz], 6 values or a symmetric 3x3")
+    if np.linalg.eigvalsh(a).min() < -1e-12:
+        raise ModuleLibraryError(f"{where}: inertia is not positive semi-definite")
+    return a
+
+
 def parse_pose(v: Any, where: str) -> np.ndarray:
     """A pose from ``{"xyz": [...], "rpy": [...]}`` (R = Rz Ry Rx) or a 4x4 nested list."""
     if v is None:

@@ -29,8 +29,8 @@ import numpy as np
 
 from celltool.errors import InputError, ModuleLibraryError
 from celltool.robot.meshes import capsule_from_points, read_mesh_vertices
-from celltool.robot.modules import _inertia, check_number
-from celltool.robot.parts import Body, Capsule, Connector, Joint, Module, Visual, parse_pose
+from celltool.robot.parts import Body, Capsule, Connector, Joint, Module, Visual, check_number, parse_pose
+from celltool.robot.parts import parse_inertia as _inertia
 
 _KIND_COLOURS = {"motor": (0.16, 0.32, 0.62, 1.0), "tool": (0.95, 0.55, 0.1, 1.0)}
 

@@ -22,7 +22,7 @@ from celltool.errors import InputError, RobotFileError
 from celltool.geometry import pose_from_xyz_rpy
 from celltool.robot.meshes import capsule_from_points, read_mesh_vertices
 from celltool.robot.model import MODEL_VERSION, ChainSpec, LinkSpec, RobotModel
-from celltool.robot.modules import Body, Capsule, Joint, Visual, check_number
+from celltool.robot.parts import Body, Capsule, Joint, Visual, check_number
 
 DEFAULT_ACCELERATION = 10.0  #: joint acceleration limit for URDF robots [rad/s^2] (assumed)
 
