@@ -1,13 +1,22 @@
-"""The OMPL-10 motion-level planner: the greedy variant with AIT* and TOPP-RA.
+"""The OMPL-10 motion-level planner: the greedy variant with the direct path, AIT* and TOPP-RA.
 
 The source paper's OMPL-10 variant (de Mathelin, Hartl-Nesic, Kugi, IFAC 2025): the greedy loop of the
-spline planner (minimal-norm start, Extend, SortDistance), where a connection is a joint-space path
-found by AIT* (Strub & Gammell 2020, OMPL 1.7) within a time limit (10 s per connection, configurable),
-timed by TOPP-RA (Pham & Pham 2018) under velocity, acceleration and torque limits with the carried box.
-A candidate is omitted when AIT* finds no exact path in time, when TOPP-RA cannot time it, or when the
-timed motion collides (after the retimer's refinements) or fails the dense validator.
+spline planner (minimal-norm start, Extend, SortDistance), where a connection is a joint-space path timed
+by TOPP-RA (Pham & Pham 2018) under velocity, acceleration and torque limits with the carried box. The
+paper explains OMPL-10's consistency in free space by its construction: it "selects the direct
+joint-space solutions when available". A connection to the chosen way's end value is therefore:
 
-AIT* plans in a real vector space whose bounds contain both end points, so the chosen way is kept.
+1. **the direct path** (``direct``): the straight joint-space line from the start configuration to the
+   way's end value, checked with the segment's batched checker (carried box included) at most
+   ``direct_resolution`` apart; when it is free, TOPP-RA times it, the timed motion is re-checked every
+   ``retime.check_dt`` seconds and confirmed by the dense validator, and AIT* is not called;
+2. otherwise **AIT*** (Strub & Gammell 2020, OMPL 1.7) with its budget (by default a fixed number of
+   iterations, the reproducible equivalent of the paper's 10 s; ``ait.budget=time`` for the wall-clock
+   10 s), the exact solution shortened by deterministic shortcutting (``ait.simplify``), then timed by
+   TOPP-RA (if the shortened path cannot be timed collision-free, AIT*'s own path is).
+
+A candidate is omitted when neither gives a valid motion. AIT* plans in a real vector space whose bounds
+contain both end points, so the chosen way is kept.
 """
 
 from __future__ import annotations
@@ -15,6 +24,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from pydantic import Field
 
 import celltool
 from celltool.api import MotionProblem, MotionResult, parse_options
@@ -22,25 +32,33 @@ from celltool.motion.aitstar import AITOptions
 from celltool.motion.graph import GreedyOptions
 from celltool.motion.retime import RetimeOptions
 
+#: How a segment's motion was found (``stats["connection"]``).
+CONNECTION_KINDS = ("direct", "ait-first", "ait-improved")
+
 
 class OMPL10Options(GreedyOptions):
     """Options of the ``ompl10`` planner: those of every greedy planner (``ik``, ``sort``,
     ``max_candidates``, ``max_nodes``; see :class:`celltool.motion.graph.GreedyOptions`), and:
 
     Attributes:
-        ait: AIT* settings (nested: ``-o ait.time_limit=2``); the paper's limit is 10 s per connection.
+        direct: try the direct joint-space path of each candidate before AIT* (the paper's behaviour).
+        direct_resolution: largest joint-space distance between the checked samples of the direct path
+            [rad].
+        ait: AIT* settings (nested: ``-o ait.iterations=2000``, ``-o ait.budget=time``).
         retime: TOPP-RA settings (nested: ``-o retime.gridpoints=300``).
     """
 
+    direct: bool = True
+    direct_resolution: float = Field(default=0.005, gt=0.0, le=0.5)
     ait: AITOptions = AITOptions()
     retime: RetimeOptions = RetimeOptions()
 
 
 class OMPL10Planner:
-    """Greedy sequence of AIT* paths timed by TOPP-RA (the paper's OMPL-10 variant)."""
+    """Greedy sequence of direct or AIT* paths timed by TOPP-RA (the paper's OMPL-10 variant)."""
 
     name = "ompl10"
-    version = "1"
+    version = "2"
     Options = OMPL10Options
 
     def plan(
@@ -56,7 +74,11 @@ class OMPL10Planner:
 
         Returns:
             The :class:`MotionResult`; stats include ``candidates`` and ``tried`` per segment,
-            ``connections`` (AIT* + TOPP-RA runs computed), ``ait_iterations`` and ``ik_solutions``.
+            ``connection`` per segment (``"direct"``, ``"ait-first"``: AIT*'s first exact solution, or
+            ``"ait-improved"``: a shorter one AIT* found within its budget), ``simplified`` per segment
+            (the shortcutting shortened the AIT* path; false for direct paths), ``direct_tried`` and
+            ``direct_used`` (candidates whose direct path was tried / taken), ``ait_iterations`` and
+            ``ait_stopped_by`` per AIT* query made, ``connections`` and ``ik_solutions``.
         """
         from celltool.motion.context import context_for
         from celltool.motion.graph import plan_greedy
@@ -66,8 +88,26 @@ class OMPL10Planner:
         ctx = context_for(problem, context, rng)
         label = f"{self.name}/{self.version}"
         ait_iterations: list[int] = []
+        ait_stopped_by: list[str] = []
+        chosen: dict[int, Any] = {}
+        counts = {"direct_tried": 0, "direct_used": 0}
 
         def connect(k: int, qs: np.ndarray, q_end: np.ndarray) -> Any:
+            if options.direct:
+                counts["direct_tried"] += 1
+                key = ctx.edge_key(
+                    k,
+                    qs,
+                    q_end,
+                    {"resolution": options.direct_resolution, "retime": options.retime},
+                    stage="direct-toppra",
+                    planner=label,
+                )
+                ev = ctx.cached_edge(key, lambda _rng: _connect_direct(ctx, k, qs, q_end, options))
+                if ev.valid and ctx.accept(k, ev):
+                    counts["direct_used"] += 1
+                    chosen[k] = ev
+                    return ev
             key = ctx.edge_key(
                 k,
                 qs,
@@ -76,17 +116,57 @@ class OMPL10Planner:
                 stage="ait-toppra",
                 planner=label,
             )
-            ev = ctx.cached_edge(key, lambda edge_rng: _connect(ctx, k, qs, q_end, options, edge_rng))
+            ev = ctx.cached_edge(key, lambda edge_rng: _connect_ait(ctx, k, qs, q_end, options, edge_rng))
             ait_iterations.append(int(ev.extra.get("iterations", 0)))
-            return ev if ev.valid else None
+            ait_stopped_by.append(str(ev.extra.get("stopped_by", "")))
+            if ev.valid and ctx.accept(k, ev):
+                chosen[k] = ev
+                return ev
+            return None
 
         result = plan_greedy(ctx, connect, **options.search_arguments())
         result.stats["planner"] = self.name
         result.stats["ait_iterations"] = ait_iterations
+        result.stats["ait_stopped_by"] = ait_stopped_by
+        result.stats.update(counts)
+        if result.ok:
+            picks = [chosen[k] for k in range(problem.scene.n_segments)]
+            result.stats["connection"] = [str(ev.extra["connection"]) for ev in picks]
+            result.stats["simplified"] = [bool(ev.extra.get("simplified", False)) for ev in picks]
         return result
 
 
-def _connect(
+def _connect_direct(ctx: Any, k: int, qs: np.ndarray, q_end: np.ndarray, options: OMPL10Options) -> Any:
+    """The direct joint-space path of segment ``k`` timed by TOPP-RA (an :class:`EdgeEvaluation`)."""
+    from celltool.motion import aitstar, retime
+    from celltool.motion.context import EdgeEvaluation
+
+    checker = ctx.checker(k)
+    stage = "direct-toppra"
+    if float(np.linalg.norm(q_end - qs)) == 0.0:
+        traj = retime.RetimedTrajectory.at_rest(qs)
+        return EdgeEvaluation(0.0, 0.0, 0, True, trajectory=traj, stage=stage, extra={"connection": "direct"})
+    if not aitstar.segments_free(checker, qs[None, :], q_end[None, :], options.direct_resolution)[0]:
+        return EdgeEvaluation.infeasible("the direct path collides", stage=stage, connection="direct")
+    # A straight line stays straight however it is refined: a collision of the timed motion is final.
+    timing = options.retime.model_copy(update={"max_refinements": 0})
+    traj = retime.retime_checked(np.stack([qs, q_end]), ctx.robot, checker, checker.payload, timing)
+    if traj is None:
+        return EdgeEvaluation.infeasible(
+            "TOPP-RA could not time the direct path collision-free", stage=stage, connection="direct"
+        )
+    return EdgeEvaluation(
+        T=float(traj.duration),
+        cost=float(traj.duration),
+        n_c=0,
+        valid=True,
+        trajectory=traj,
+        stage=stage,
+        extra={"connection": "direct", "waypoints": 2},
+    )
+
+
+def _connect_ait(
     ctx: Any, k: int, qs: np.ndarray, q_end: np.ndarray, options: OMPL10Options, rng: np.random.Generator
 ) -> Any:
     """One AIT* + TOPP-RA connection of segment ``k`` (an :class:`EdgeEvaluation`)."""
@@ -96,12 +176,29 @@ def _connect(
     checker = ctx.checker(k)
     seed = int(rng.integers(1, 2**31 - 1))
     found = aitstar.plan_path(qs, q_end, checker, options.ait, seed)
-    extra = {"iterations": int(found.iterations), "seed": seed, "ait_time_s": float(found.time_s)}
-    path = found.path
-    if not (found.solved and found.exact) or path is None:
-        return EdgeEvaluation.infeasible("AIT* found no exact path in time", stage="ait-toppra", **extra)
-    path = np.asarray(path, dtype=float)
+    extra: dict[str, Any] = {
+        "iterations": int(found.iterations),
+        "seed": seed,
+        "ait_time_s": float(found.time_s),
+        "ait_cpu_s": float(found.cpu_s),
+        "stopped_by": found.stopped_by,
+        "connection": found.connection,
+        "first_cost": float(found.first_cost),
+        "first_iteration": int(found.first_iteration),
+        "raw_cost": float(found.raw_cost),
+        "cost": float(found.cost),
+        "simplified": bool(found.simplified),
+    }
+    if not (found.solved and found.exact) or found.path is None:
+        return EdgeEvaluation.infeasible(
+            "AIT* found no exact path within its budget", stage="ait-toppra", **extra
+        )
+    path = np.asarray(found.path, dtype=float)
     traj = retime.retime_checked(path, ctx.robot, checker, checker.payload, options.retime)
+    if traj is None and found.simplified and found.raw_path is not None:
+        path = np.asarray(found.raw_path, dtype=float)  # AIT*'s own path, when the shortened one fails
+        traj = retime.retime_checked(path, ctx.robot, checker, checker.payload, options.retime)
+        extra["simplified"] = False
     if traj is None:
         return EdgeEvaluation.infeasible(
             "TOPP-RA could not time the path collision-free", stage="ait-toppra", **extra
