@@ -53,7 +53,9 @@ def main() -> None:
     )
     for n, (qs, qe) in enumerate(queries):
         for simplify in (False, True):
-            options = AITOptions(time_limit=args.time_limit, simplify=simplify)
+            options = AITOptions(
+                budget="time", time_limit=args.time_limit, stop_at_first_solution=True, simplify=simplify
+            )
             print(
                 one_query(f"query {n}{' simplified' if simplify else ''}", qs, qe, robot, checker, options, n)
             )

@@ -89,12 +89,13 @@ def main() -> None:
             max_nodes=args.max_nodes,
         )
         ompl = OMPL10Options(
-            ik=ik, ait=AITOptions(time_limit=2.0), max_candidates=4, max_nodes=args.max_nodes
+            ik=ik, ait=AITOptions(iterations=400), max_candidates=4, max_nodes=args.max_nodes
         )
     else:
         spline = SplineOptions(ik=ik, max_nodes=args.max_nodes)
-        # The paper's 10 s per AIT* query, but at most 8 candidates per segment (a failing candidate
-        # costs the full 10 s).
+        # The default AIT* budget (10,000 iterations, the equivalent of the paper's 10 s), but at most 8
+        # candidates per segment (a candidate whose direct path collides and that AIT* cannot connect
+        # costs the whole budget).
         ompl = OMPL10Options(ik=ik, max_candidates=8, max_nodes=args.max_nodes)
 
     print(

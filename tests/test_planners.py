@@ -3,8 +3,8 @@
 Settings are reduced so the whole file runs in a few minutes on two cores (documented in
 docs/planners.md, "Settings for tests and quick studies"): 16 IK restarts, at most 3 IK nodes per task
 pose, VP-STO with 4 segments, 30 evaluation points, a population of 12 and 40 iterations, AIT* with a
-2 s limit and at most 4 candidates per segment. Under one seed, VP-STO at these settings spreads by
-about 10-15 % of the duration; :data:`SPREAD` is that tolerance.
+budget of 400 iterations and at most 4 candidates per segment. Under one seed, VP-STO at these settings
+spreads by about 10-15 % of the duration; :data:`SPREAD` is that tolerance.
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ PLANNERS = {
         OMPL10Planner,
         OMPL10Options(
             ik=IK,
-            ait=AITOptions(time_limit=2.0),
+            ait=AITOptions(iterations=400),
             retime=RetimeOptions(gridpoints=200),
             max_nodes=MAX_NODES,
             max_candidates=4,

@@ -452,7 +452,9 @@ def plan_path(
         seed: OMPL seed (e.g. drawn from the caller's numpy generator); None leaves OMPL unseeded.
 
     Returns:
-        A :class:`PathResult`. An invalid start or goal gives ``solved=False`` and no path.
+        A :class:`PathResult`; with ``options.simplify`` an exact path is shortened by
+        :func:`shortcut_path` (generator derived from ``seed``; ``raw_path`` keeps AIT*'s own). An
+        invalid start or goal gives ``solved=False`` and no path.
     """
     options = options or AITOptions()
     nq = int(checker.nq)
