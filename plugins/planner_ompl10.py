@@ -29,8 +29,8 @@ from pydantic import Field
 import celltool
 from celltool.api import MotionProblem, MotionResult, parse_options
 from celltool.motion.aitstar import AITOptions
-from celltool.motion.graph import GreedyOptions
 from celltool.motion.retime import RetimeOptions
+from celltool.planning.search import GreedyOptions
 
 #: How a segment's motion was found (``stats["connection"]``).
 CONNECTION_KINDS = ("direct", "ait-first", "ait-improved")
@@ -38,7 +38,7 @@ CONNECTION_KINDS = ("direct", "ait-first", "ait-improved")
 
 class OMPL10Options(GreedyOptions):
     """Options of the ``ompl10`` planner: those of every greedy planner (``ik``, ``sort``,
-    ``max_candidates``, ``max_nodes``; see :class:`celltool.motion.graph.GreedyOptions`), and:
+    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.search.GreedyOptions`), and:
 
     Attributes:
         direct: try the direct joint-space path of each candidate before AIT* (the paper's behaviour).
@@ -70,7 +70,7 @@ class OMPL10Planner:
             problem: the robot and the scene.
             options: :class:`OMPL10Options` (or a mapping of them).
             rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.motion.context.PlanContext`, or None.
+            context: the :class:`celltool.planning.context.PlanContext`, or None.
 
         Returns:
             The :class:`MotionResult`; stats include ``candidates`` and ``tried`` per segment,
@@ -80,8 +80,8 @@ class OMPL10Planner:
             ``direct_used`` (candidates whose direct path was tried / taken), ``ait_iterations`` and
             ``ait_stopped_by`` per AIT* query made, ``connections`` and ``ik_solutions``.
         """
-        from celltool.motion.context import context_for
-        from celltool.motion.graph import plan_greedy
+        from celltool.planning.context import context_for
+        from celltool.planning.search import plan_greedy
 
         if not isinstance(options, OMPL10Options):
             options = parse_options(OMPL10Options, options, component=self.name)
@@ -139,7 +139,7 @@ class OMPL10Planner:
 def _connect_direct(ctx: Any, k: int, qs: np.ndarray, q_end: np.ndarray, options: OMPL10Options) -> Any:
     """The direct joint-space path of segment ``k`` timed by TOPP-RA (an :class:`EdgeEvaluation`)."""
     from celltool.motion import aitstar, retime
-    from celltool.motion.context import EdgeEvaluation
+    from celltool.planning.context import EdgeEvaluation
 
     checker = ctx.checker(k)
     stage = "direct-toppra"
@@ -171,7 +171,7 @@ def _connect_ait(
 ) -> Any:
     """One AIT* + TOPP-RA connection of segment ``k`` (an :class:`EdgeEvaluation`)."""
     from celltool.motion import aitstar, retime
-    from celltool.motion.context import EdgeEvaluation
+    from celltool.planning.context import EdgeEvaluation
 
     checker = ctx.checker(k)
     seed = int(rng.integers(1, 2**31 - 1))

@@ -15,9 +15,9 @@ from celltool.api import MotionProblem, Status
 from celltool.geometry import Box, pose_from_xyz_rpy
 from celltool.motion.aitstar import AITOptions, densify
 from celltool.motion.bounds import joint_min_time, min_time
-from celltool.motion.context import PlanContext
 from celltool.motion.ik import IKOptions
 from celltool.motion.validate import validate_trajectory
+from celltool.planning.context import PlanContext
 from celltool.robot import resolve_robot
 from celltool.scene import CarriedBox, Scene, TaskPose
 
