@@ -373,8 +373,7 @@ def shortcut_path(
             continue
         pa = W[ia] + (u - cum[ia]) / max(seg_len[ia], 1e-300) * (W[ia + 1] - W[ia])
         pb = W[ib] + (v - cum[ib]) / max(seg_len[ib], 1e-300) * (W[ib + 1] - W[ib])
-        old = (cum[ib] - u) + (v - cum[ib])
-        if float(np.linalg.norm(pb - pa)) >= old * (1.0 - 1e-12):
+        if float(np.linalg.norm(pb - pa)) >= (v - u) * (1.0 - 1e-12):  # v - u: the path between them
             continue
         if segments_free(checker, pa[None, :], pb[None, :], resolution)[0]:
             rows = [W[: ia + 1], pa[None, :], pb[None, :], W[ib + 1 :]]
