@@ -23,15 +23,13 @@ import math
 import time
 from typing import Any
 
-import numpy as np
-
 
 def _run(cls: Any, options: Any, problem: Any, seed: int) -> tuple[Any, float]:
     from celltool.planning.context import PlanContext
 
     ctx = PlanContext(problem, cache=None, seed=seed)
     start = time.perf_counter()
-    result = cls().plan(problem, options, rng=np.random.default_rng(seed), context=ctx)
+    result = cls().plan(problem, options, context=ctx)
     return result, time.perf_counter() - start
 
 
@@ -59,7 +57,7 @@ def main() -> None:
     from celltool.motion.ik import IKOptions
     from celltool.motion.vpsto import VPSTOOptions
     from celltool.robot import DEFAULT_COMPOSITION, resolve_robot
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", default="palletization:complex", help="SCENARIO:KIND or a scene file")

@@ -9,9 +9,10 @@ serialisable: status, cost, segment durations, the sequence lower bound, wall an
 figures and, when asked, the sampled trajectory.
 
 The seed rule (one rule for every plan):
-    A plan with seed ``S`` runs its planner with ``PlanContext(problem, seed=S)`` (every IK solve and every
-    connection derives its generator from ``S`` and its content key) and
-    ``rng = derive_rng(S, "plan", planner name)``. ``celltool plan --scene FILE --seed S`` (or
+    A plan with seed ``S`` runs its planner with ``PlanContext(problem, seed=S)``: every IK solve and every
+    connection derives its generator from ``S`` and its content key, and a planner's own stochastic parts
+    use ``context.rng(...)`` (``derive_rng(S, "plan", ...)``); a planner has no other generator.
+    ``celltool plan --scene FILE --seed S`` (or
     ``--scenario SCENARIO:KIND --seed S``, where S also seeds the scene) is exactly that plan. A study or an
     elimination gives each of its plans the seed :func:`plan_seed` ``(user seed, content...)`` and records
     it, so each of its plans is reproduced exactly by ``celltool plan`` with the recorded seed.
@@ -309,7 +310,6 @@ def evaluate(
         malformed scene or composition) raise :class:`celltool.errors.CelltoolError`.
     """
     from celltool.api import MotionProblem, parse_options
-    from celltool.hashing import derive_rng
     from celltool.planning.context import PlanContext
     from celltool.scene import Scene
 
@@ -328,7 +328,6 @@ def evaluate(
     seed = int(job.seed)
     problem = MotionProblem(robot=robot, scene=scene)
     context = PlanContext(problem, cache=store, seed=seed, pm=pm)
-    rng = derive_rng(seed, "plan", planner_cls.name)
     base = {
         "seed": seed,
         "planner": planner_cls.name,
@@ -338,7 +337,7 @@ def evaluate(
     cpu0 = time.process_time()
     start = time.perf_counter()
     try:
-        result = planner_cls().plan(problem, options, rng=rng, context=context)
+        result = planner_cls().plan(problem, options, context=context)
     except Exception as exc:
         wall = time.perf_counter() - start
         who = _describe_planner(pm, planner_cls.name)
@@ -359,7 +358,7 @@ def evaluate(
     wall = time.perf_counter() - start
     lower = math.nan
     if job.lower_bound:
-        from celltool.metrics import sequence_lower_bound
+        from celltool.planning.bounds import sequence_lower_bound
 
         lower = float(sequence_lower_bound(context, options))
     cpu = time.process_time() - cpu0

@@ -21,7 +21,7 @@ contain both end points, so the chosen way is kept.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field
@@ -30,7 +30,10 @@ import celltool
 from celltool.api import MotionProblem, MotionResult, parse_options
 from celltool.motion.aitstar import AITOptions
 from celltool.motion.retime import RetimeOptions
-from celltool.planning.search import GreedyOptions
+from celltool.planning.greedy import GreedyOptions
+
+if TYPE_CHECKING:  # pragma: no cover
+    from celltool.planning.context import PlanContext
 
 #: How a segment's motion was found (``stats["connection"]``).
 CONNECTION_KINDS = ("direct", "ait-first", "ait-improved")
@@ -38,7 +41,7 @@ CONNECTION_KINDS = ("direct", "ait-first", "ait-improved")
 
 class OMPL10Options(GreedyOptions):
     """Options of the ``ompl10`` planner: those of every greedy planner (``ik``, ``sort``,
-    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.search.GreedyOptions`), and:
+    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.greedy.GreedyOptions`), and:
 
     Attributes:
         direct: try the direct joint-space path of each candidate before AIT* (the paper's behaviour).
@@ -62,15 +65,14 @@ class OMPL10Planner:
     Options = OMPL10Options
 
     def plan(
-        self, problem: MotionProblem, options: Any, *, rng: np.random.Generator, context: Any
+        self, problem: MotionProblem, options: celltool.Options, *, context: PlanContext
     ) -> MotionResult:
         """Plan the motion through every task pose of ``problem.scene``.
 
         Args:
             problem: the robot and the scene.
             options: :class:`OMPL10Options` (or a mapping of them).
-            rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.planning.context.PlanContext`, or None.
+            context: the :class:`celltool.PlanContext` of this plan (seed, cache, IK sets, edges).
 
         Returns:
             The :class:`MotionResult`; stats include ``candidates`` and ``tried`` per segment,
@@ -80,12 +82,12 @@ class OMPL10Planner:
             ``direct_used`` (candidates whose direct path was tried / taken), ``ait_iterations`` and
             ``ait_stopped_by`` per AIT* query made, ``connections`` and ``ik_solutions``.
         """
-        from celltool.planning.context import context_for
-        from celltool.planning.search import plan_greedy
+        from celltool.planning.context import require_context
+        from celltool.planning.greedy import plan_greedy
 
         if not isinstance(options, OMPL10Options):
             options = parse_options(OMPL10Options, options, component=self.name)
-        ctx = context_for(problem, context, rng)
+        ctx = require_context(context)
         label = f"{self.name}/{self.version}"
         ait_iterations: list[int] = []
         ait_stopped_by: list[str] = []

@@ -45,7 +45,7 @@ def _cell(robot, obstacles: list[Box]) -> Scene:
 def _plan(robot, scene: Scene, options: OMPL10Options, seed: int = 3):
     problem = MotionProblem(robot=robot, scene=scene)
     ctx = PlanContext(problem, cache=None, seed=seed)
-    result = OMPL10Planner().plan(problem, options, rng=np.random.default_rng(0), context=ctx)
+    result = OMPL10Planner().plan(problem, options, context=ctx)
     return result, ctx
 
 
