@@ -57,7 +57,7 @@ TWO_PI = 2.0 * math.pi
 
 
 #: Default AIT* iteration budget per connection: about what 10 s of AIT* reach from Python on an idle
-#: 2-core x86-64 VM in the palletization cells (measured 1,100-1,300 iterations per second of process
+#: 2-core x86-64 VM in the palletization cells (measured 1,100-2,900 iterations per second of process
 #: CPU time with the 6-axis default composition and a carried box; see docs/planners.md).
 DEFAULT_ITERATIONS = 10_000
 
