@@ -204,13 +204,35 @@ def test_a_killed_metrics_run_leaves_no_process_behind(tmp_path: Path, sig: sign
     assert _wait_empty(proc.pid, 10) == []
     if sig == signal.SIGTERM:
         assert proc.returncode == 130
-        last = [line for line in err.splitlines() if line.strip()][-1]
-        assert last.startswith("celltool: interrupted; the ") and last.endswith(
-            f"finished so far are in {out}"
-        )
         assert "Traceback" not in err
-        from celltool.results import read_results
+        last = [line for line in err.splitlines() if line.strip()][-1]
+        if last == "celltool: interrupted":
+            assert not out.exists()  # stopped before its first plan: no empty result file is left
+        else:
+            assert last.startswith("celltool: interrupted; the ") and last.endswith(
+                f"finished so far are in {out}"
+            )
+            from celltool.results import read_results
 
-        read_results(out)  # the result file is valid, with what was finished
+            assert len(read_results(out).plans) >= 1  # the file is valid, with what was finished
     else:
         assert proc.returncode == -signal.SIGKILL
+
+
+def test_ctrl_c_says_interrupted_and_exits_130(tmp_path: Path) -> None:
+    env = dict(os.environ, CELLTOOL_CACHE_DIR=str(tmp_path / "cache"))
+    args = ["--no-cache", "plan", "--scenario", "palletization:simple", "--seed", "3", "--boxes", "1"]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from celltool.cli.main import main; sys.exit(main())", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        env=env,
+    )
+    time.sleep(3.0)  # planning (imports, IK, VP-STO) takes longer than this
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130
+    assert [line for line in err.splitlines() if line.strip()][-1] == "celltool: interrupted"
+    assert "Traceback" not in err

@@ -200,23 +200,36 @@ def _debug() -> bool:
     return os.environ.get(ENV_DEBUG, "").strip() not in ("", "0", "false", "no")
 
 
-def _terminate(signum: int, frame: Any) -> None:
-    """SIGTERM ends a run the way Ctrl-C does: finished results are kept, workers are stopped."""
-    raise KeyboardInterrupt
+class _Interrupts:
+    """Ctrl-C and SIGTERM for one run: both raise KeyboardInterrupt (finished results are kept, workers
+    stopped) and are remembered, since typer turns a KeyboardInterrupt into a silent exit code 130."""
+
+    def __init__(self) -> None:
+        self.seen = False
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        self.seen = True
+        raise KeyboardInterrupt
 
 
 def run(argv: Sequence[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``) and return the exit code."""
     if threading.current_thread() is not threading.main_thread():
-        return _run(argv)
-    previous = signal.signal(signal.SIGTERM, _terminate)
+        return _run(argv, _Interrupts())
+    interrupts = _Interrupts()
+    previous_term = signal.signal(signal.SIGTERM, interrupts)
+    previous_int = signal.getsignal(signal.SIGINT)
+    if previous_int is signal.default_int_handler:  # an ignored SIGINT (a background job) stays ignored
+        signal.signal(signal.SIGINT, interrupts)
     try:
-        return _run(argv)
+        return _run(argv, interrupts)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGTERM, previous_term)
+        if previous_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, previous_int)
 
 
-def _run(argv: Sequence[str] | None = None) -> int:
+def _run(argv: Sequence[str] | None, interrupts: _Interrupts) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     debug = _debug()
     with warnings.catch_warnings():
@@ -225,6 +238,8 @@ def _run(argv: Sequence[str] | None = None) -> int:
             state = AppState(pm=get_pm())
             command = typer.main.get_command(build_app(state.pm))
             rv = command.main(args=args, prog_name="celltool", standalone_mode=False, obj=state)
+            if interrupts.seen and rv == int(ExitCode.INTERRUPTED):
+                raise KeyboardInterrupt  # typer's silent exit 130 for an interrupt: say it
             return int(rv) if isinstance(rv, int) and not isinstance(rv, bool) else int(ExitCode.OK)
         except RunInterrupted as exc:
             if debug:

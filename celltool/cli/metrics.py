@@ -186,7 +186,6 @@ def metrics_command(
         from celltool.fileio import check_output
 
         check_output(out, force=force, what="result file", inputs=(population, modules))
-    executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
     samples, source = _samples(population, environments, seed, boxes, scenario, comps, pm)
     plan_seed = 0 if seed is None else int(seed)
     n_jobs = len(samples) * (1 + len(variant_names) * max(1, repeats))
@@ -209,6 +208,12 @@ def metrics_command(
             out, command=["celltool", *sys.argv[1:]], request=request, plugins=provenance, overwrite=force
         )
         writer.create()
+    try:
+        executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
+    except BaseException:
+        if writer is not None:
+            writer.abandon()
+        raise
     engine = executor.describe()
     where = f"{engine['workers']} worker(s)" + (
         f" on Dask ({engine.get('dashboard') or engine.get('address', '')})"
@@ -245,11 +250,20 @@ def metrics_command(
             )
             events.extra["reports"] = {k: r.as_dict() for k, r in result.reports.items()}
     except KeyboardInterrupt:
-        if out is None:
+        if writer is None:
+            raise
+        if written[0] == 0:
+            writer.abandon()
             raise
         raise RunInterrupted(f"the {written[0]} plans finished so far are in {out}") from None
+    except BaseException:
+        if writer is not None and written[0] == 0:
+            writer.abandon()  # a study that failed before its first plan leaves no empty file
+        raise
     finally:
         executor.close()
+        if writer is not None:
+            writer.close()
     if json_output:
         echo_json({**result.as_dict(), **source, "out": None if out is None else str(out)})
     else:
