@@ -47,6 +47,10 @@ from celltool.motion.kinematics import SerialChain
 CHUNK = 1024
 #: Spheres per broad-phase cluster.
 CLUSTER_SIZE = 3
+#: The checker implementations: compiled kernels (fused per configuration) and the numpy reference.
+BACKENDS = ("compiled", "numpy")
+#: The backend a checker uses when none is named.
+DEFAULT_BACKEND = "compiled"
 
 
 def _clusters(local: np.ndarray, size: int) -> list[np.ndarray]:
@@ -105,8 +109,13 @@ class BatchChecker:
             ``self_pairs``, ``tau_max``, ``q_lower``, ``q_upper``, ``payload_model``).
         obstacles: static obstacle boxes in the world frame.
         payload: the carried box (hanging at ``payload.pose_in_tcp`` below the TCP), or None.
-        n_threads: threads for pinocchio's batched calls (RNEA, reference collisions).
+        n_threads: threads for pinocchio's batched calls (RNEA of the numpy backend, reference
+            collisions).
         margin: safety distance [m] (>= 0); see the module docstring.
+        backend: ``"compiled"`` (the default, :data:`DEFAULT_BACKEND`): the compiled kernels of
+            :mod:`celltool.motion.check_compiled`, one thread, fused per configuration; ``"numpy"``: the
+            vectorized numpy path with pinocchio's batched RNEA, the reference the compiled kernels are
+            tested against. Both give the same answers (see :mod:`celltool.motion.check_compiled`).
 
     The checker is picklable (caches are rebuilt on demand), so AIT* worker processes can use it.
     """
@@ -119,7 +128,11 @@ class BatchChecker:
         *,
         n_threads: int = 1,
         margin: float = 0.0,
+        backend: str | None = None,
     ) -> None:
+        backend = DEFAULT_BACKEND if backend is None else str(backend)
+        if backend not in BACKENDS:
+            raise UsageError(f"unknown checker backend {backend!r}; choose one of {', '.join(BACKENDS)}")
         if not np.isfinite(margin) or margin < 0.0:
             raise UsageError(f"checker margin must be a finite distance >= 0 m, got {margin}")
         if int(n_threads) < 1:
@@ -129,6 +142,7 @@ class BatchChecker:
         self.payload = payload
         self.n_threads = int(n_threads)
         self.margin = float(margin)
+        self.backend = backend
         self._setup()
 
     # ------------------------------------------------------------------ set-up and pickling
@@ -176,7 +190,8 @@ class BatchChecker:
             self._cl_valid[c, : len(g)] = True
         # Sphere and cluster centres are computed together, grouped by joint: R_j @ local + p_j.
         all_joint = np.concatenate([sj, self._cl_joint])
-        all_local = np.concatenate([sc, np.array(cl_centre).reshape(-1, 3)])
+        self._cl_centre = np.array(cl_centre, dtype=float).reshape(-1, 3)
+        all_local = np.concatenate([sc, self._cl_centre])
         # Group j maps the 9 entries of R_j (row-major) to its 3 k coordinates: kron(I_3, local).
         self._groups = []
         for j in range(self.nq + 1):
@@ -243,6 +258,87 @@ class BatchChecker:
         self._pin_model: Any = None
         self._pin_data: Any = None
         self._payload_model: Any = None
+        self._kernel_args: Any = None
+        if self.backend == "compiled":
+            self._compiled_setup()
+
+    def _compiled_setup(self) -> None:
+        """The tables of the compiled kernels (contiguous arrays, in the numpy path's layout)."""
+        from celltool.motion import check_compiled as cc
+
+        f8 = np.float64
+        c = np.ascontiguousarray
+        chain = (c(self.chain._Rp, f8), c(self.chain._pp, f8), c(self.chain._M1, f8), c(self.chain._M2, f8))
+        cl_local = self._cl_centre
+        no, nm = len(self.obstacles), len(self._moving)
+        i8 = np.int64
+        if self._has_payload:
+            pl = (
+                c(self._pl_R),
+                c(self._pl_p),
+                c(self._pl_h, f8).reshape(1, 3),
+                c(self._pl_h_grown, f8),
+                c(self._pl_clusters, i8),
+                c(self._o_reach_payload[:, :, 0].T),
+            )
+        else:
+            pl = (np.eye(3), np.zeros(3), np.ones((1, 3)), np.ones(3), np.zeros(0, i8), np.zeros((no, 3)))
+        geo = (
+            c(self.sphere_joint, i8),
+            c(self.sphere_center, f8),
+            c(self._cl_joint, i8),
+            c(cl_local),
+            c(self._cl_bound, f8),
+            c(self._cl_members, i8),
+            c(self._cl_r2, f8),
+            c(self._cp_a, i8),
+            c(self._cp_b, i8),
+            c(self._cp_r2, f8),
+            c(self._np_a, i8),
+            c(self._np_b, i8),
+            c(self._np_r2, f8),
+            c(self._moving, i8),
+            c(self._op, f8).reshape(no, 3),
+            c(self._o_reach[..., 0].transpose(1, 2, 0)).reshape(nm, no, 3),
+            c(self._oR, f8).reshape(no, 3, 3),
+            c(self._op, f8).reshape(no, 3),
+            c(self._oh, f8).reshape(no, 3),
+            bool(self._has_payload),
+            int(self.tcp_joint),
+            *pl,
+            float(self.margin),
+        )
+        mass, lever, inertia, armature, gravity = cc.dynamics_tables(self.payload_model())
+        dyn = (
+            c(self.chain.axes, f8),
+            mass,
+            lever,
+            inertia,
+            armature,
+            gravity,
+            c(self.tau_max, f8),
+            c(self._limited, i8),
+            c(self._q_lower, f8),
+            c(self._q_upper, f8),
+        )
+        self._kernels = cc
+        self._kernel_args = (chain, geo, dyn)
+
+    def _run_kernel(self, mode: int, Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
+        out = np.empty(len(Q), dtype=bool)
+        if len(Q):
+            chain, geo, dyn = self._kernel_args
+            self._kernels.violations_kernel(
+                np.ascontiguousarray(Q, dtype=float),
+                np.ascontiguousarray(Qd, dtype=float),
+                np.ascontiguousarray(Qdd, dtype=float),
+                mode,
+                out,
+                chain,
+                geo,
+                dyn,
+            )
+        return out
 
     def __getstate__(self) -> dict[str, Any]:
         return {
@@ -251,9 +347,11 @@ class BatchChecker:
             "payload": self.payload,
             "n_threads": self.n_threads,
             "margin": self.margin,
+            "backend": self.backend,
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        state.setdefault("backend", DEFAULT_BACKEND)
         self.__dict__.update(state)
         self._setup()
 
@@ -297,6 +395,8 @@ class BatchChecker:
             (B,) bool, True where the configuration is in collision.
         """
         Q = _as_batch(Q, self.nq)
+        if self._kernel_args is not None:
+            return self._run_kernel(0, Q, Q, Q)
         out = np.zeros(len(Q), dtype=bool)
         for s in range(0, len(Q), CHUNK):
             out[s : s + CHUNK] = self._collisions_chunk(Q[s : s + CHUNK])
@@ -405,6 +505,14 @@ class BatchChecker:
         pair_hit = np.any(d2 < self._cl_r2[cl], axis=1)
         hit[bi[pair_hit]] = True
 
+    def _batches(self, Q: Any, Qd: Any, Qdd: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        Q = _as_batch(Q, self.nq)
+        Qd = _as_batch(Qd, self.nq, "Qd")
+        Qdd = _as_batch(Qdd, self.nq, "Qdd")
+        if not (Q.shape == Qd.shape == Qdd.shape):
+            raise UsageError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
+        return Q, Qd, Qdd
+
     def torques(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
         """Inverse-dynamics joint torques (B, nq) [N m] with the payload (RNEA, ``pin.rneaInParallel``).
 
@@ -418,6 +526,19 @@ class BatchChecker:
         Qdd = _as_batch(Qdd, self.nq, "Qdd")
         if not (Q.shape == Qd.shape == Qdd.shape):
             raise UsageError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
+        if self._kernel_args is not None:
+            chain, _, dyn = self._kernel_args
+            tau = np.empty(Q.shape)
+            if len(Q):
+                self._kernels.torques_kernel(
+                    np.ascontiguousarray(Q),
+                    np.ascontiguousarray(Qd),
+                    np.ascontiguousarray(Qdd),
+                    tau,
+                    chain,
+                    dyn,
+                )
+            return tau
         if self._tau_pool is None:
             self._tau_pool = pin.ModelPool(self.payload_model(), self.n_threads)
         # pinocchio wants (nq, B) column batches: the transpose of a C-ordered (B, nq) is F-ordered.
@@ -433,6 +554,9 @@ class BatchChecker:
 
     def torque_violations(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
         """Which configurations need more than ``robot.tau_max`` on some joint: (B,) bool."""
+        if self._kernel_args is not None:
+            Q, Qd, Qdd = self._batches(Q, Qd, Qdd)
+            return self._run_kernel(2, Q, Qd, Qdd)
         tau = self.torques(Q, Qd, Qdd)
         return np.any(np.abs(tau) > self.tau_max, axis=1)
 
@@ -447,8 +571,13 @@ class BatchChecker:
     def violations(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
         """Which configurations collide, exceed a torque limit or a position limit: (B,) bool.
 
-        This is the cost function's question in VP-STO (one call per population).
+        This is the cost function's question in VP-STO (one call per population). The compiled
+        backend answers it per configuration, cheapest test first (position limits, then collisions,
+        then torques), and stops at the first violation.
         """
+        if self._kernel_args is not None:
+            Q, Qd, Qdd = self._batches(Q, Qd, Qdd)
+            return self._run_kernel(1, Q, Qd, Qdd)
         return self.position_violations(Q) | self.collisions(Q) | self.torque_violations(Q, Qd, Qdd)
 
     def payload_model(self) -> Any:

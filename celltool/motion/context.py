@@ -41,7 +41,7 @@ from celltool.hashing import content_hash, derive_rng
 #: Version of the IK set computation (IK solve + filtering); part of every "ik" key.
 IK_VERSION = "1"
 #: Version of the edge evaluation (VP-STO run + dense validation); part of every "edge" key.
-EDGE_VERSION = "1"
+EDGE_VERSION = "2"
 #: Joint values in cache keys are rounded to this many decimals [rad].
 KEY_DECIMALS = 9
 
