@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -267,3 +268,42 @@ def test_plan_ik_graph_prunes_neutrally_and_repairs_rejected_ways() -> None:
     # An empty layer is no solution, naming the pose.
     none = plan_ik_graph(_FakeContext([[0.0], [], [1.0]]), vpsto_options=None)
     assert "pose 1" in none["message"]
+
+
+def test_plan_greedy_failure_budget_gives_a_hopeless_segment_up() -> None:
+    from celltool.motion.graph import DEFAULT_FAILURE_BUDGET, GreedyOptions, plan_greedy
+
+    layers = [[0.0], [0.5, 1.0, 1.5, 2.0, 2.5], [3.0, 3.5]]
+    calls: list[int] = []
+
+    def hopeless(k, qs, q_end):
+        calls.append(k)
+        return None if k == 0 else SimpleNamespace(valid=True, T=1.0, trajectory=("way", k, float(q_end[0])))
+
+    def context():
+        ctx = _FakeContext(layers)
+        ctx.scene.n_segments = len(layers) - 1
+        return ctx
+
+    out = plan_greedy(context(), hopeless, failure_budget=3)
+    assert "gave up after 3 failed candidates: failure_budget" in out["message"]
+    assert out["stats"]["tried"] == [3] and calls == [0, 0, 0]
+    calls.clear()
+    out = plan_greedy(context(), hopeless, failure_budget=None)
+    n = out["stats"]["candidates"][0]
+    assert n > 3 and out["stats"]["tried"] == [n] and len(calls) == n
+    assert "failure_budget" not in out["message"]
+
+    def third(k, qs, q_end):  # the third candidate of each segment connects
+        calls.append(k)
+        ok = calls.count(k) == 3
+        return SimpleNamespace(valid=True, T=1.0, trajectory=("way", k, float(q_end[0]))) if ok else None
+
+    calls.clear()
+    out = plan_greedy(context(), third, failure_budget=3)
+    assert out["stats"]["tried"] == [3, 3] and "segments" in out  # two failures each: within budget
+    calls.clear()
+    out = plan_greedy(context(), third, failure_budget=2)
+    assert out["stats"]["tried"] == [2] and "gave up after 2 failed candidates" in out["message"]
+    assert GreedyOptions().failure_budget == DEFAULT_FAILURE_BUDGET
+    assert GreedyOptions().search_arguments()["failure_budget"] == DEFAULT_FAILURE_BUDGET

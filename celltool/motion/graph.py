@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import heapq
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -579,6 +579,10 @@ def order_candidates(
     return np.argsort(dist, kind="stable")
 
 
+#: Failed candidates after which a greedy planner gives a segment up (:attr:`GreedyOptions.failure_budget`).
+DEFAULT_FAILURE_BUDGET = 32
+
+
 class GreedyOptions(Options):
     """Options shared by the greedy planners (``spline`` and ``ompl10``).
 
@@ -587,12 +591,17 @@ class GreedyOptions(Options):
         sort: the SortDistance metric: ``euclidean`` (the default) or ``min-time``.
         max_candidates: try at most this many candidates per segment (None: all, as in the paper).
         max_nodes: use at most this many IK nodes per task pose (None: all).
+        failure_budget: give a segment up (no motion) once this many of its candidates failed to
+            connect (None: try every candidate, as in the paper). A failed candidate costs a whole
+            feasibility run (``spline``: stage 1) or time limit (``ompl10``), so this bounds the work a
+            hopeless segment costs; a segment that connects within the budget is unaffected.
     """
 
     ik: IKOptions | None = None
     sort: Literal["euclidean", "min-time"] = "euclidean"
     max_candidates: int | None = Field(None, ge=1)
     max_nodes: int | None = Field(None, ge=1)
+    failure_budget: int | None = Field(DEFAULT_FAILURE_BUDGET, ge=1)
 
     def search_arguments(self) -> dict[str, Any]:
         """The keyword arguments of :func:`plan_greedy` these options set."""
@@ -601,6 +610,7 @@ class GreedyOptions(Options):
             "sort": self.sort,
             "max_candidates": self.max_candidates,
             "max_nodes": self.max_nodes,
+            "failure_budget": self.failure_budget,
         }
 
 
@@ -612,6 +622,7 @@ def plan_greedy(
     sort: str = "euclidean",
     max_candidates: int | None = None,
     max_nodes: int | None = None,
+    failure_budget: int | None = None,
 ) -> Any:
     """The greedy motion of the spline and OMPL-10 variants (the paper's Algorithm 2).
 
@@ -630,10 +641,12 @@ def plan_greedy(
         max_candidates: try at most this many candidates per segment (None: all, as in the paper).
         max_nodes: use at most this many IK nodes per task pose, the first in the solver's order (None:
             all), as :func:`plan_ik_graph` does.
+        failure_budget: give a segment up once this many of its candidates failed to connect (None:
+            try them all).
 
     Returns:
         A :class:`celltool.api.MotionResult`; stats: ``candidates`` (per segment, the number available),
-        ``tried`` (per segment, the number tried), ``ik_solutions``, ...
+        ``tried`` (per segment, the number tried), ``failure_budget``, ``ik_solutions``, ...
     """
     from celltool.motion.ways import extend_many
 
@@ -643,7 +656,7 @@ def plan_greedy(
     hi = np.asarray(robot.q_upper, dtype=float)
     v = np.asarray(robot.v_max, dtype=float)
     a = np.asarray(robot.a_max, dtype=float)
-    stats: dict[str, Any] = {"candidates": [], "tried": [], "sort": sort}
+    stats: dict[str, Any] = {"candidates": [], "tried": [], "sort": sort, "failure_budget": failure_budget}
     if scene.n_poses < 2:
         return context.no_solution("a motion needs at least two task poses", stats)
 
@@ -656,10 +669,11 @@ def plan_greedy(
         return context.no_solution(f"no valid IK solution for task pose {scene.poses[0].name}", stats)
     start = Q0[int(np.argmin(np.linalg.norm(Q0, axis=1)))].copy()
     state = {"q": start.copy()}
+    failures = [0, 0]  # failed candidates of the current segment; 1 when its budget cut the list
     picks: list[tuple[Any, np.ndarray]] = []
     unreachable: list[str] = []
 
-    def candidates(k: int) -> list[np.ndarray]:
+    def candidates(k: int) -> Iterable[np.ndarray]:
         Qn = nodes(k + 1)
         if Qn.shape[0] == 0:
             unreachable.append(scene.poses[k + 1].name)
@@ -670,11 +684,20 @@ def plan_greedy(
         stats["candidates"].append(int(order.shape[0]))
         if max_candidates is not None:
             order = order[: int(max_candidates)]
-        return [ends[j] for j in order]
+        failures[:] = [0, 0]
+        return within_budget([ends[j] for j in order])
+
+    def within_budget(cands: list[np.ndarray]) -> Iterator[np.ndarray]:
+        for cand in cands:
+            if failure_budget is not None and failures[0] >= failure_budget:
+                failures[1] = 1
+                return
+            yield cand
 
     def do_connect(k: int, q_end: np.ndarray) -> Any:
         ev = connect(k, state["q"], q_end)
         if ev is None or not ev.valid or not context.accept(k, ev):
+            failures[0] += 1
             return None
         return ev
 
@@ -688,8 +711,10 @@ def plan_greedy(
         k = len(steps) - 1
         if unreachable:
             return context.no_solution(f"no valid IK solution for task pose {unreachable[-1]}", stats)
+        budget = f" (gave up after {failures[0]} failed candidates: failure_budget)" if failures[1] else ""
         return context.no_solution(
-            f"no candidate of segment {k} ({scene.poses[k].name} -> {scene.poses[k + 1].name}) connects",
+            f"no candidate of segment {k} ({scene.poses[k].name} -> {scene.poses[k + 1].name}) connects"
+            + budget,
             stats,
         )
     return context.result(picks, start, stats)
