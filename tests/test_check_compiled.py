@@ -170,3 +170,12 @@ def test_backend_option_pickle_and_description() -> None:
     assert compiled.torques(empty, empty, empty).shape == (0, robot.nq)
     with pytest.raises(UsageError, match="must have shape"):
         compiled.violations(np.zeros((3, 5)), np.zeros((3, 5)), np.zeros((3, 5)))
+
+
+def test_environment_selects_the_default_backend(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CELLTOOL_CHECKER", "numpy")
+    assert BatchChecker(UR5Robot(), cluttered_scene()).backend == "numpy"
+    assert BatchChecker(UR5Robot(), cluttered_scene(), backend="compiled").backend == "compiled"
+    monkeypatch.setenv("CELLTOOL_CHECKER", "gpu")
+    with pytest.raises(UsageError, match="unknown checker backend 'gpu'"):
+        BatchChecker(UR5Robot(), cluttered_scene())

@@ -35,6 +35,7 @@ same pairs); it is the independent reference the tests and the dense validator u
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 import numpy as np
@@ -49,7 +50,8 @@ CHUNK = 1024
 CLUSTER_SIZE = 3
 #: The checker implementations: compiled kernels (fused per configuration) and the numpy reference.
 BACKENDS = ("compiled", "numpy")
-#: The backend a checker uses when none is named.
+#: The backend a checker uses when none is named (the environment variable ``CELLTOOL_CHECKER``,
+#: ``compiled`` or ``numpy``, overrides it when a checker is created).
 DEFAULT_BACKEND = "compiled"
 
 
@@ -116,6 +118,7 @@ class BatchChecker:
             :mod:`celltool.motion.check_compiled`, one thread, fused per configuration; ``"numpy"``: the
             vectorized numpy path with pinocchio's batched RNEA, the reference the compiled kernels are
             tested against. Both give the same answers (see :mod:`celltool.motion.check_compiled`).
+            None: ``CELLTOOL_CHECKER`` from the environment, else :data:`DEFAULT_BACKEND`.
 
     The checker is picklable (caches are rebuilt on demand), so AIT* worker processes can use it.
     """
@@ -130,7 +133,9 @@ class BatchChecker:
         margin: float = 0.0,
         backend: str | None = None,
     ) -> None:
-        backend = DEFAULT_BACKEND if backend is None else str(backend)
+        if backend is None:
+            backend = os.environ.get("CELLTOOL_CHECKER", "").strip() or DEFAULT_BACKEND
+        backend = str(backend)
         if backend not in BACKENDS:
             raise UsageError(f"unknown checker backend {backend!r}; choose one of {', '.join(BACKENDS)}")
         if not np.isfinite(margin) or margin < 0.0:

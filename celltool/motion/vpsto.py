@@ -346,6 +346,15 @@ class _Problem:
         wb[0], wb[1] = q0, qT
         self.mu = self.maps.prior_mean @ wb  # (N-1, nq)
         self.L = np.asarray(self.maps.prior_chol)
+        # Work arrays reused across iterations (one set per population size and phase count), so an
+        # iteration allocates nothing of the size of its population.
+        self._buffers: dict[tuple[str, int, int], np.ndarray] = {}
+
+    def _buffer(self, kind: str, P: int, K: int, shape: tuple[int, ...]) -> np.ndarray:
+        buf = self._buffers.get((kind, P, K))
+        if buf is None:
+            buf = self._buffers[(kind, P, K)] = np.zeros(shape)
+        return buf
 
     def via(self, X: np.ndarray) -> np.ndarray:
         """(P, dim) whitened coordinates -> (P, N-1, nq) interior nodes."""
@@ -359,8 +368,11 @@ class _Problem:
         return solve_triangular(self.L, p - self.mu, lower=True).reshape(-1)
 
     def coefficients(self, p: np.ndarray) -> np.ndarray:
-        """(P, N-1, nq) interior nodes -> (P, N+3, nq) spline coefficients, rest to rest."""
-        W = np.zeros((p.shape[0], self.N + 3, self.nq))
+        """(P, N-1, nq) interior nodes -> (P, N+3, nq) spline coefficients, rest to rest.
+
+        The array is a work array, overwritten by the next call with the same population size.
+        """
+        W = self._buffer("W", p.shape[0], 0, (p.shape[0], self.N + 3, self.nq))
         W[:, 0] = self.q0
         W[:, 1 : self.N] = p
         W[:, self.N] = self.qT
@@ -370,9 +382,12 @@ class _Problem:
         """Violating points per candidate at the phases of ``maps``: one ``violations`` call."""
         P, K = W.shape[0], maps.n_eval
         inv_t = (1.0 / T)[:, None, None]
-        Q = np.matmul(maps.phi, W)
-        Qd = np.matmul(maps.dphi, W) * inv_t
-        Qdd = np.matmul(maps.ddphi, W) * inv_t**2
+        shape = (P, K, self.nq)
+        Q = np.matmul(maps.phi, W, out=self._buffer("Q", P, K, shape))
+        Qd = np.matmul(maps.dphi, W, out=self._buffer("Qd", P, K, shape))
+        Qd *= inv_t
+        Qdd = np.matmul(maps.ddphi, W, out=self._buffer("Qdd", P, K, shape))
+        Qdd *= inv_t**2
         bad = np.asarray(
             self.violations(
                 Q.reshape(P * K, self.nq), Qd.reshape(P * K, self.nq), Qdd.reshape(P * K, self.nq)
@@ -548,6 +563,7 @@ def optimize(
         violations: ``violations(Q, Qd, Qdd) -> (B,) bool`` for (B, nq) arrays, True where a point is
             invalid (collision, torque, position limit). Called once per iteration with
             ``B = pop_size * n_eval`` and once per dense re-check with ``B = dense_factor * n_eval``.
+            The arrays are work arrays reused by the next call: copy them to keep them.
         options: :class:`VPSTOOptions` (defaults when None).
         rng: the generator all randomness comes from (required for reproducible runs; a fresh
             unseeded one when None).
