@@ -1,0 +1,177 @@
+"""Benchmark of the planner speed figures, the compiled checker against the numpy reference path.
+
+Run: ``python bench/bench_speed.py [--baseline DIR] [--skip plan,fail,graph]``
+
+Three figures, each measured for both checker backends alternately in this one run (ratios: reference
+time / default time):
+
+1. ``plan``: CPU seconds (user + system, of the child process) of the default ``celltool --no-cache plan``
+   (the embedded complex scene, seed 5, 4 boxes, the 6-axis default composition, ``spline``), with
+   ``CELLTOOL_CHECKER=numpy -o failure_budget=null`` (reference) and with the defaults. With
+   ``--baseline DIR`` (the source tree of an earlier celltool, e.g. from ``git archive``; a
+   ``celltool_plugins`` link to its ``plugins`` folder is made if missing) the same command also runs on
+   that tree (``PYTHONPATH=DIR``), the real "before".
+2. ``fail``: the CPU of a composition that fails in the planner (``--fail-composition``, a segment that no
+   candidate connects) against the default composition that succeeds, same scene, both variants; the
+   target is fail / success <= 1.5 with the defaults.
+3. ``graph``: ``near-optimal`` at its default settings on the 2-box benchmark scene of
+   ``bench_planners.py`` (complex, seed 2, 2 boxes) is too slow to run twice here (hours), so this times
+   a fixed sample of its edge ways (the same VP-STO runs, ``GRAPH_VPSTO_DEFAULTS``, between IK nodes of
+   consecutive poses) with both backends and extrapolates: the planner's time is the sum of its way runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+#: A composition that reaches every pose of the default scene but fails in the planner: with a short
+#: upper arm (0.30 m instead of 0.45 m), no candidate of one segment connects.
+FAIL_COMPOSITION = "base-ml-mla-l30-mma-r30-ms-msa-ms-vac"
+
+
+def child_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def celltool_plan(args: list[str], env: dict[str, str], tree: str | None = None) -> tuple[float, dict]:
+    """CPU seconds of one ``celltool --no-cache plan --json ARGS`` child and its JSON answer."""
+    env = {**os.environ, **env}
+    if tree is not None:
+        env["PYTHONPATH"] = tree
+    code = "import sys; from celltool.cli.main import main; sys.argv[0] = 'celltool'; main()"
+    t0 = child_cpu()
+    proc = subprocess.run(
+        [sys.executable, "-c", code, "--no-cache", "plan", "--json", *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    cpu = child_cpu() - t0
+    try:
+        answer = json.loads(proc.stdout)
+    except json.JSONDecodeError:
+        answer = {"status": f"exit {proc.returncode}: {proc.stderr.strip()[-200:]}", "cost": float("nan")}
+    return cpu, answer
+
+
+REFERENCE = ({"CELLTOOL_CHECKER": "numpy"}, ["-o", "failure_budget=null"])
+DEFAULT = ({"CELLTOOL_CHECKER": "compiled"}, [])
+
+
+def bench_plan(baseline: str | None, repeat: int) -> None:
+    print("\n== default `celltool --no-cache plan` (complex scene seed 5, 4 boxes, 6-axis, spline)")
+    variants = [("reference (numpy checker, no budget)", REFERENCE, None), ("default", DEFAULT, None)]
+    if baseline:
+        variants.insert(0, ("baseline tree", ({}, []), baseline))
+    cpu: dict[str, list[float]] = {v[0]: [] for v in variants}
+    for _ in range(repeat):
+        for label, (env, extra), tree in variants:  # alternate
+            t, ans = celltool_plan(extra, env, tree)
+            cpu[label].append(t)
+            print(f"  {label:<38} CPU {t:7.1f} s   cost {ans.get('cost')}  {ans.get('status')}", flush=True)
+    best = {k: min(v) for k, v in cpu.items()}
+    for label in best:
+        print(f"  best {label:<33} {best[label]:7.1f} s   ratio {best[label] / best['default']:.2f}x")
+
+
+def bench_fail(composition: str) -> None:
+    print(f"\n== a composition that fails ({composition}) vs the default composition, default scene")
+    rows = {}
+    for label, (env, extra) in (("reference", REFERENCE), ("default", DEFAULT)):
+        for what, comp in (("succeeds", None), ("fails", composition)):
+            args = extra + ([] if comp is None else ["-c", comp])
+            t, ans = celltool_plan(args, env)
+            rows[(label, what)] = t
+            tried = ans.get("stats", {}).get("tried")
+            print(f"  {label:<10} {what:<9} CPU {t:7.1f} s  {ans.get('status')}  tried {tried}", flush=True)
+        ratio = rows[(label, "fails")] / rows[(label, "succeeds")]
+        print(f"  {label:<10} fails / succeeds: {ratio:.2f}x")
+
+
+def bench_graph(n_ways: int) -> None:
+    from celltool.api import MotionProblem
+    from celltool.motion import check
+    from celltool.motion.context import PlanContext
+    from celltool.motion.graph import GRAPH_EDGE_LABEL, GRAPH_VPSTO_DEFAULTS
+    from celltool.motion.vpsto import VPSTOOptions
+    from celltool.motion.ways import extend_many
+    from celltool.robot import resolve_robot
+    from celltool.scene import resolve_scene
+
+    scene = resolve_scene("palletization:complex", seed=2, boxes=2)
+    robot = resolve_robot()
+    problem = MotionProblem(robot=robot, scene=scene)
+    opts = VPSTOOptions(**GRAPH_VPSTO_DEFAULTS)
+    print(
+        f"\n== near-optimal edge ways at the default settings ({scene.name}, 2 boxes, seed 2): "
+        f"{n_ways} VP-STO way runs per backend"
+    )
+    ctx0 = PlanContext(problem, cache=None, seed=2)
+    rng = np.random.default_rng(0)
+    jobs = []
+    for k in range(scene.n_segments):
+        Qa, Qb = ctx0.ik(k), ctx0.ik(k + 1)
+        if len(Qa) == 0 or len(Qb) == 0:
+            continue
+        ends, _, _ = extend_many(Qa[0], Qb, robot.q_lower, robot.q_upper)
+        jobs.append((k, Qa[0], ends[rng.integers(len(ends))]))
+    jobs = [jobs[i % len(jobs)] for i in range(n_ways)]
+    cpu = {"numpy": 0.0, "compiled": 0.0}
+    for i, (k, qs, qe) in enumerate(jobs):
+        T = {}
+        for backend in ("numpy", "compiled"):  # alternate
+            old = check.DEFAULT_BACKEND
+            check.DEFAULT_BACKEND = backend
+            try:
+                ctx = PlanContext(problem, cache=None, seed=2)
+                t0 = time.process_time()
+                ev = ctx.vpsto_edge(k, qs, qe, opts, stage="graph", planner=GRAPH_EDGE_LABEL)
+                cpu[backend] += time.process_time() - t0
+                T[backend] = ev.T
+            finally:
+                check.DEFAULT_BACKEND = old
+        print(f"  way {i}: segment {k}, T numpy {T['numpy']:.4f} compiled {T['compiled']:.4f}", flush=True)
+    ratio = cpu["numpy"] / cpu["compiled"]
+    print(
+        f"  CPU per way run: numpy {cpu['numpy'] / n_ways:.2f} s, compiled {cpu['compiled'] / n_ways:.2f} s; "
+        f"ratio {ratio:.2f}x (extrapolated near-optimal speed-up)"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--baseline", help="source tree of an earlier celltool to time as well")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of the default plan per variant")
+    ap.add_argument("--fail-composition", default=FAIL_COMPOSITION)
+    ap.add_argument("--ways", type=int, default=6, help="near-optimal way runs per backend")
+    ap.add_argument("--skip", default="", help="comma-separated figures to skip: plan, fail, graph")
+    args = ap.parse_args()
+    skip = set(filter(None, args.skip.split(",")))
+    if args.baseline:
+        link = Path(args.baseline) / "celltool_plugins"
+        if not link.exists():
+            link.symlink_to(Path(args.baseline).resolve() / "plugins")
+    print(f"load: {os.getloadavg()}; one thread per process (OPENBLAS_NUM_THREADS=1)")
+    if "plan" not in skip:
+        bench_plan(args.baseline, args.repeat)
+    if "fail" not in skip:
+        bench_fail(args.fail_composition)
+    if "graph" not in skip:
+        bench_graph(args.ways)
+
+
+if __name__ == "__main__":
+    main()
