@@ -77,7 +77,7 @@ def vpsto_population(robot, scene, k: int, rng):
     """Configurations of a real stage-2 VP-STO run on segment k (the population of 50 x 100 points)."""
     from celltool.api import MotionProblem
     from celltool.motion import vpsto
-    from celltool.motion.context import PlanContext
+    from celltool.planning.context import PlanContext
 
     ctx = PlanContext(MotionProblem(robot=robot, scene=scene), cache=None, seed=5)
     checker = ctx.checker(k)

@@ -104,8 +104,8 @@ def bench_fail(composition: str) -> None:
 def bench_graph(n_ways: int) -> None:
     from celltool.api import MotionProblem
     from celltool.motion import check
-    from celltool.motion.context import PlanContext
-    from celltool.motion.graph import GRAPH_EDGE_LABEL, GRAPH_VPSTO_DEFAULTS
+    from celltool.planning.context import PlanContext
+    from celltool.planning.search import GRAPH_EDGE_LABEL, GRAPH_VPSTO_DEFAULTS
     from celltool.motion.vpsto import VPSTOOptions
     from celltool.motion.ways import extend_many
     from celltool.robot import resolve_robot

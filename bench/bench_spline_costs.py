@@ -43,7 +43,7 @@ def plan(problem, seed: int, *, backend: str, budget: int | None) -> tuple[float
     from celltool_plugins.planner_spline import SplineOptions, SplinePlanner
 
     from celltool.motion import check
-    from celltool.motion.context import PlanContext
+    from celltool.planning.context import PlanContext
 
     old = check.DEFAULT_BACKEND
     check.DEFAULT_BACKEND = backend
@@ -61,7 +61,7 @@ def plan(problem, seed: int, *, backend: str, budget: int | None) -> tuple[float
 
 def main() -> None:
     from celltool.api import MotionProblem
-    from celltool.motion.graph import DEFAULT_FAILURE_BUDGET
+    from celltool.planning.search import DEFAULT_FAILURE_BUDGET
     from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot
     from celltool.scene import resolve_scene
 

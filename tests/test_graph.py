@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from celltool.errors import UsageError
-from celltool.motion.graph import (
+from celltool.planning.search import (
     backward_heuristic,
     edge_ways,
     greedy_search,
@@ -219,7 +219,7 @@ class _FakeContext:
         return self.layers[i]
 
     def vpsto_edge(self, k, qs, q_end, options, *, stage, planner):
-        from celltool.motion.context import EdgeEvaluation
+        from celltool.planning.context import EdgeEvaluation
 
         self.runs += 1
         # Duration: the exact bound |dq| / v plus a deterministic, way-dependent surcharge.
@@ -244,7 +244,7 @@ class _FakeContext:
 
 
 def test_plan_ik_graph_prunes_neutrally_and_repairs_rejected_ways() -> None:
-    from celltool.motion.graph import plan_ik_graph
+    from celltool.planning.search import plan_ik_graph
 
     layers = [[0.0, 2.0], [1.0, -2.5, 3.0], [0.5, -1.0]]
     full = _FakeContext(layers)
@@ -271,7 +271,7 @@ def test_plan_ik_graph_prunes_neutrally_and_repairs_rejected_ways() -> None:
 
 
 def test_plan_greedy_failure_budget_gives_a_hopeless_segment_up() -> None:
-    from celltool.motion.graph import DEFAULT_FAILURE_BUDGET, GreedyOptions, plan_greedy
+    from celltool.planning.search import DEFAULT_FAILURE_BUDGET, GreedyOptions, plan_greedy
 
     layers = [[0.0], [0.5, 1.0, 1.5, 2.0, 2.5], [3.0, 3.5]]
     calls: list[int] = []
