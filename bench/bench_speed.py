@@ -104,10 +104,10 @@ def bench_fail(composition: str) -> None:
 def bench_graph(n_ways: int) -> None:
     from celltool.api import MotionProblem
     from celltool.motion import check
-    from celltool.planning.context import PlanContext
-    from celltool.planning.search import GRAPH_EDGE_LABEL, GRAPH_VPSTO_DEFAULTS
     from celltool.motion.vpsto import VPSTOOptions
     from celltool.motion.ways import extend_many
+    from celltool.planning.context import PlanContext
+    from celltool.planning.search import GRAPH_EDGE_LABEL, GRAPH_VPSTO_DEFAULTS
     from celltool.robot import resolve_robot
     from celltool.scene import resolve_scene
 
