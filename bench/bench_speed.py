@@ -11,9 +11,12 @@ time / default time):
    ``--baseline DIR`` (the source tree of an earlier celltool, e.g. from ``git archive``; a
    ``celltool_plugins`` link to its ``plugins`` folder is made if missing) the same command also runs on
    that tree (``PYTHONPATH=DIR``), the real "before".
-2. ``fail``: the CPU of a composition that fails in the planner (``--fail-composition``, a segment that no
-   candidate connects) against the default composition that succeeds, same scene, both variants; the
-   target is fail / success <= 1.5 with the defaults.
+2. ``fail`` (with ``--fail-composition C``): the CPU of a composition that fails in the planner (a
+   segment that no candidate connects) against the default composition that succeeds, same scene, both
+   variants; the target is fail / success <= 1.5 with the defaults. ``hopeless``: the CPU of one failed
+   stage-1 run (a candidate whose end configuration collides, so no VP-STO candidate is feasible), the
+   price of every failed candidate of a hopeless segment, and what 384 of them (a 6-axis segment) and
+   ``failure_budget`` of them cost.
 3. ``graph``: ``near-optimal`` at its default settings on the 2-box benchmark scene of
    ``bench_planners.py`` (complex, seed 2, 2 boxes) is too slow to run twice here (hours), so this times
    a fixed sample of its edge ways (the same VP-STO runs, ``GRAPH_VPSTO_DEFAULTS``, between IK nodes of
@@ -35,10 +38,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-#: A composition that reaches every pose of the default scene but fails in the planner: with a short
-#: upper arm (0.30 m instead of 0.45 m), no candidate of one segment connects.
-FAIL_COMPOSITION = "base-ml-mla-l30-mma-r30-ms-msa-ms-vac"
-
 
 def child_cpu() -> float:
     r = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -54,6 +53,7 @@ def celltool_plan(args: list[str], env: dict[str, str], tree: str | None = None)
     t0 = child_cpu()
     proc = subprocess.run(
         [sys.executable, "-c", code, "--no-cache", "plan", "--json", *args],
+        cwd=tree or "/",  # `python -c` puts the working directory first on sys.path
         env=env,
         capture_output=True,
         text=True,
@@ -99,6 +99,50 @@ def bench_fail(composition: str) -> None:
             print(f"  {label:<10} {what:<9} CPU {t:7.1f} s  {ans.get('status')}  tried {tried}", flush=True)
         ratio = rows[(label, "fails")] / rows[(label, "succeeds")]
         print(f"  {label:<10} fails / succeeds: {ratio:.2f}x")
+
+
+def bench_hopeless(runs: int) -> None:
+    """CPU of failed stage-1 runs (the price of every failed candidate of a hopeless segment)."""
+    from celltool_plugins.planner_spline import STAGE1
+
+    from celltool.api import MotionProblem
+    from celltool.motion import check
+    from celltool.planning.context import PlanContext
+    from celltool.planning.search import DEFAULT_FAILURE_BUDGET
+    from celltool.robot import resolve_robot
+    from celltool.scene import resolve_scene
+
+    scene = resolve_scene("palletization:complex", seed=5, boxes=4)
+    robot = resolve_robot()
+    problem = MotionProblem(robot=robot, scene=scene)
+    ctx = PlanContext(problem, cache=None, seed=5)
+    k = 0
+    qs = ctx.ik(0)[0]
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(-np.pi, np.pi, (2000, robot.nq))
+    targets = Q[ctx.checker(k).collisions(Q)][:runs]  # colliding ends: no candidate can be feasible
+    cpu = {"numpy": 0.0, "compiled": 0.0}
+    for i, qe in enumerate(targets):
+        for backend in ("numpy", "compiled"):  # alternate
+            old = check.DEFAULT_BACKEND
+            check.DEFAULT_BACKEND = backend
+            try:
+                c = PlanContext(problem, cache=None, seed=5)
+                t0 = time.process_time()
+                ev = c.vpsto_edge(k, qs, qe, STAGE1, stage="feasibility", planner=f"bench/{i}")
+                cpu[backend] += time.process_time() - t0
+                assert not ev.valid
+            finally:
+                check.DEFAULT_BACKEND = old
+    print(
+        f"\n== failed stage-1 runs (hopeless candidates, segment {k} of the default plan), {runs} per backend"
+    )
+    for backend, t in cpu.items():
+        per = t / max(len(targets), 1)
+        print(
+            f"  {backend:<9} {per:6.2f} s CPU per failed candidate: a hopeless segment of 384 candidates "
+            f"{384 * per:7.1f} s, with failure_budget {DEFAULT_FAILURE_BUDGET}: {DEFAULT_FAILURE_BUDGET * per:6.1f} s"
+        )
 
 
 def bench_graph(n_ways: int) -> None:
@@ -155,9 +199,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", help="source tree of an earlier celltool to time as well")
     ap.add_argument("--repeat", type=int, default=1, help="runs of the default plan per variant")
-    ap.add_argument("--fail-composition", default=FAIL_COMPOSITION)
+    ap.add_argument("--fail-composition", default=None, help="a composition that fails in the planner")
+    ap.add_argument("--hopeless", type=int, default=4, help="failed stage-1 runs per backend")
     ap.add_argument("--ways", type=int, default=6, help="near-optimal way runs per backend")
-    ap.add_argument("--skip", default="", help="comma-separated figures to skip: plan, fail, graph")
+    ap.add_argument("--skip", default="", help="comma-separated figures to skip: plan, fail, hopeless, graph")
     args = ap.parse_args()
     skip = set(filter(None, args.skip.split(",")))
     if args.baseline:
@@ -167,8 +212,10 @@ def main() -> None:
     print(f"load: {os.getloadavg()}; one thread per process (OPENBLAS_NUM_THREADS=1)")
     if "plan" not in skip:
         bench_plan(args.baseline, args.repeat)
-    if "fail" not in skip:
+    if "fail" not in skip and args.fail_composition:
         bench_fail(args.fail_composition)
+    if "hopeless" not in skip:
+        bench_hopeless(args.hopeless)
     if "graph" not in skip:
         bench_graph(args.ways)
 

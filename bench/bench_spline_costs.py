@@ -1,6 +1,6 @@
 """Benchmark: the cost distribution and CPU time of ``spline``, reference path vs the default (fast) path.
 
-Run: ``python bench/bench_spline_costs.py [--seeds 3] [--pairs 10]``
+Run: ``python bench/bench_spline_costs.py [--seeds 2] [--pairs 10] [--boxes 2]``
 
 A fixed set of (scene, composition) pairs (1-2 box palletization scenes, simple and complex, with the
 default 6-axis and 5-axis compositions) is planned with ``spline`` at its default settings for several
@@ -28,12 +28,13 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-#: (scenario kind, scenario seed, boxes); each with both default compositions: 10 pairs.
+#: (scenario kind, scenario seed, boxes); each with both default compositions: 10 pairs (``--boxes 2``
+#: makes them 2-box scenes).
 SCENES = [
     ("simple", 1, 1),
-    ("simple", 2, 2),
+    ("simple", 2, 1),
     ("complex", 1, 1),
-    ("complex", 2, 2),
+    ("complex", 2, 1),
     ("complex", 3, 1),
 ]
 
@@ -66,8 +67,9 @@ def main() -> None:
     from celltool.scene import resolve_scene
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=3, help="planner seeds per pair")
+    ap.add_argument("--seeds", type=int, default=2, help="planner seeds per pair")
     ap.add_argument("--pairs", type=int, default=10, help="use the first N pairs")
+    ap.add_argument("--boxes", type=int, default=None, help="boxes of every scene (default: as listed)")
     args = ap.parse_args()
     os.environ.pop("CELLTOOL_CHECKER", None)
     pairs = [

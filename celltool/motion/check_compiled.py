@@ -213,10 +213,17 @@ def _payload_collides(  # type: ignore[no-untyped-def]
             if _boxes_overlap(PR[0], Pp, pl_h_grown, oR[o], op[o], oh[o]):
                 return True
     width = cl_members.shape[1]
+    # The box's bounding sphere first (the exact box distance is at least the centre distance minus its
+    # radius; the 1e-9 m slack keeps this pre-test conservative under rounding), then the box distance.
+    radius = np.sqrt(pl_h[0, 0] * pl_h[0, 0] + pl_h[0, 1] * pl_h[0, 1] + pl_h[0, 2] * pl_h[0, 2]) + 1e-9
     for ci in range(pl_clusters.shape[0]):
         c = pl_clusters[ci]
-        d2 = _box_dist2(CL[c, 0] - Pp[0], CL[c, 1] - Pp[1], CL[c, 2] - Pp[2], PR, 0, pl_h, 0)
+        dx, dy, dz = CL[c, 0] - Pp[0], CL[c, 1] - Pp[1], CL[c, 2] - Pp[2]
         bound = cl_bound[c] + margin
+        reach = bound + radius
+        if dx * dx + dy * dy + dz * dz >= reach * reach:
+            continue
+        d2 = _box_dist2(dx, dy, dz, PR, 0, pl_h, 0)
         if d2 < bound * bound:
             for m in range(width):
                 r2 = cl_r2[c, m]
