@@ -44,13 +44,21 @@ def plan(problem, seed: int, *, backend: str, budget: int | None) -> tuple[float
     from celltool_plugins.planner_spline import SplineOptions, SplinePlanner
 
     from celltool.motion import check
-    from celltool.planning.context import PlanContext
 
-    old = check.DEFAULT_BACKEND
+    try:  # an earlier source tree (--variant on PYTHONPATH=OLD_TREE)
+        from celltool.motion.context import PlanContext
+    except ImportError:
+        from celltool.planning.context import PlanContext
+
+    old = getattr(check, "DEFAULT_BACKEND", backend)
     check.DEFAULT_BACKEND = backend
     try:
         ctx = PlanContext(problem, cache=None, seed=seed)
-        options = SplineOptions(failure_budget=budget)
+        options = (
+            SplineOptions()
+            if budget is None and "failure_budget" not in SplineOptions.model_fields
+            else (SplineOptions(failure_budget=budget))
+        )
         t0 = time.process_time()
         result = SplinePlanner().plan(problem, options, rng=np.random.default_rng(seed), context=ctx)
         cpu = time.process_time() - t0
@@ -60,9 +68,36 @@ def plan(problem, seed: int, *, backend: str, budget: int | None) -> tuple[float
     return float(result.cost), cpu, int(tried), result.status.value
 
 
+def one(pairs, seeds: int, backend: str, budget: int | None) -> None:
+    """Plan one variant only; print every cost and the mean (to compare trees run separately)."""
+    from celltool.api import MotionProblem
+    from celltool.robot import resolve_robot
+
+    costs, cpu = [], 0.0
+    for label, scene, comp in pairs:
+        problem = MotionProblem(robot=resolve_robot(comp), scene=scene)
+        row = []
+        for seed in range(seeds):
+            cost, t, _, _ = plan(problem, seed, backend=backend, budget=budget)
+            row.append(cost)
+            cpu += t
+        costs += row
+        print(f"{label:<26} {comp:<38} " + " ".join(f"{c:.4f}" for c in row), flush=True)
+    c = np.array(costs)
+    print(
+        f"mean cost {c[np.isfinite(c)].mean():.4f} s over {np.isfinite(c).sum()} solved of {len(c)}; CPU {cpu:.1f} s"
+    )
+
+
 def main() -> None:
     from celltool.api import MotionProblem
-    from celltool.planning.search import DEFAULT_FAILURE_BUDGET
+
+    try:  # an earlier source tree has no failure budget
+        import celltool.motion.graph  # noqa: F401
+
+        DEFAULT_FAILURE_BUDGET = None
+    except ImportError:
+        from celltool.planning.search import DEFAULT_FAILURE_BUDGET
     from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot
     from celltool.scene import resolve_scene
 
@@ -70,6 +105,12 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=2, help="planner seeds per pair")
     ap.add_argument("--pairs", type=int, default=10, help="use the first N pairs")
     ap.add_argument("--boxes", type=int, default=None, help="boxes of every scene (default: as listed)")
+    ap.add_argument(
+        "--variant",
+        choices=["both", "reference", "default"],
+        default="both",
+        help="plan only one variant (e.g. the reference on an earlier tree: PYTHONPATH=OLD_TREE) and print its costs",
+    )
     args = ap.parse_args()
     os.environ.pop("CELLTOOL_CHECKER", None)
     pairs = [
@@ -82,6 +123,9 @@ def main() -> None:
         for c in (DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS)
     ][: args.pairs]
     variants = {"reference": ("numpy", None), "default": ("compiled", DEFAULT_FAILURE_BUDGET)}
+    if args.variant != "both":
+        one(pairs, args.seeds, *variants[args.variant])
+        return
     print(
         f"spline at its default settings; {len(pairs)} pairs x {args.seeds} seeds; reference = numpy checker, "
         f"no failure budget; default = compiled checker, failure_budget {DEFAULT_FAILURE_BUDGET}"
