@@ -2,7 +2,10 @@
 
 The planners ask one question thousands of times: which of these configurations (one row per
 trajectory sample, a whole CMA-ES population at once) are invalid? :class:`BatchChecker` answers it for
-a matrix ``Q`` of shape (B, nq) with vectorized numpy geometry and one batched pinocchio call:
+a matrix ``Q`` of shape (B, nq), by default with the compiled kernels of
+:mod:`celltool.motion.check_compiled` (one configuration at a time, cheapest test first, stopping at the
+first violation), or with ``backend="numpy"`` by the vectorized numpy geometry and one batched pinocchio
+call described here, the reference the compiled kernels are tested against. Both test:
 
 * **robot self collision**: sphere pairs ``robot.self_pairs`` (sphere-sphere distance);
 * **robot vs obstacles**: every sphere on a moving body against every obstacle box (exact
