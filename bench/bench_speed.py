@@ -108,7 +108,7 @@ def bench_hopeless(runs: int) -> None:
     from celltool.api import MotionProblem
     from celltool.motion import check
     from celltool.planning.context import PlanContext
-    from celltool.planning.search import DEFAULT_FAILURE_BUDGET
+    from celltool.planning.greedy import DEFAULT_FAILURE_BUDGET
     from celltool.robot import resolve_robot
     from celltool.scene import resolve_scene
 
@@ -151,7 +151,7 @@ def bench_graph(n_ways: int) -> None:
     from celltool.motion.vpsto import VPSTOOptions
     from celltool.motion.ways import extend_many
     from celltool.planning.context import PlanContext
-    from celltool.planning.search import GRAPH_EDGE_LABEL, GRAPH_VPSTO_DEFAULTS
+    from celltool.planning.ik_graph import GRAPH_EDGE_LABEL, GRAPH_VPSTO_DEFAULTS
     from celltool.robot import resolve_robot
     from celltool.scene import resolve_scene
 

@@ -20,6 +20,7 @@ means is below the seed-to-seed spread.
 from __future__ import annotations
 
 import argparse
+import inspect
 import math
 import os
 import time
@@ -60,7 +61,10 @@ def plan(problem, seed: int, *, backend: str, budget: int | None) -> tuple[float
             else (SplineOptions(failure_budget=budget))
         )
         t0 = time.process_time()
-        result = SplinePlanner().plan(problem, options, rng=np.random.default_rng(seed), context=ctx)
+        if "rng" in inspect.signature(SplinePlanner.plan).parameters:  # an earlier tree
+            result = SplinePlanner().plan(problem, options, rng=np.random.default_rng(seed), context=ctx)
+        else:
+            result = SplinePlanner().plan(problem, options, context=ctx)
         cpu = time.process_time() - t0
     finally:
         check.DEFAULT_BACKEND = old
@@ -97,7 +101,7 @@ def main() -> None:
 
         DEFAULT_FAILURE_BUDGET = None
     except ImportError:
-        from celltool.planning.search import DEFAULT_FAILURE_BUDGET
+        from celltool.planning.greedy import DEFAULT_FAILURE_BUDGET
     from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot
     from celltool.scene import resolve_scene
 
