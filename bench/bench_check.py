@@ -128,7 +128,7 @@ def main() -> None:
         for label, Q in (("uniform random", many[: args.batch]), ("collision-free", free)):
             batches[label] = (Q, rng.normal(scale=0.5, size=Q.shape), rng.normal(scale=2.0, size=Q.shape))
         if idx == 0:
-            from celltool.scene import resolve_scene
+            from celltool.scenarios import resolve_scene
 
             scene = resolve_scene("palletization:complex", seed=1, boxes=4)
             P = vpsto_population(robot, scene, scene.n_segments - 1, np.random.default_rng(1))

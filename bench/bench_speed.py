@@ -110,7 +110,7 @@ def bench_hopeless(runs: int) -> None:
     from celltool.planning.context import PlanContext
     from celltool.planning.greedy import DEFAULT_FAILURE_BUDGET
     from celltool.robot import resolve_robot
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     scene = resolve_scene("palletization:complex", seed=5, boxes=4)
     robot = resolve_robot()
@@ -153,7 +153,7 @@ def bench_graph(n_ways: int) -> None:
     from celltool.planning.context import PlanContext
     from celltool.planning.ik_graph import GRAPH_EDGE_LABEL, GRAPH_VPSTO_DEFAULTS
     from celltool.robot import resolve_robot
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     scene = resolve_scene("palletization:complex", seed=2, boxes=2)
     robot = resolve_robot()

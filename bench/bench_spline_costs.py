@@ -103,7 +103,7 @@ def main() -> None:
     except ImportError:
         from celltool.planning.greedy import DEFAULT_FAILURE_BUDGET
     from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=2, help="planner seeds per pair")

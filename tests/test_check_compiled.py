@@ -14,7 +14,7 @@ from celltool.geometry import Payload
 from celltool.hashing import canonical_json
 from celltool.motion.check import BatchChecker
 from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot
-from celltool.scene import resolve_scene
+from celltool.scenarios import resolve_scene
 
 IMPROV = Path(__file__).resolve().parent / "data" / "timor" / "IMPROV" / "modules.json"
 
