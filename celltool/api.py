@@ -38,9 +38,11 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 class Options(BaseModel):
-    """Base of every component's options: frozen, and unknown keys are errors."""
+    """Base of every component's options: frozen, unknown keys are errors, and a float option must be
+    finite (NaN and infinities are refused) unless its field opts in with ``Field(allow_inf_nan=True)``;
+    give ranges with ``Field(gt=..., ge=..., le=...)``."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 #: The type of a component's options in the protocols below (any :class:`Options` subclass).

@@ -34,6 +34,8 @@ import numpy as np
 
 from celltool.errors import ModuleLibraryError
 from celltool.robot.parts import (  # noqa: F401 (the module types are re-exported here)
+    MAX_BODY_MASS,
+    MAX_MODULE_LENGTH,
     ROT_X_PI,
     Body,
     Capsule,
@@ -41,8 +43,10 @@ from celltool.robot.parts import (  # noqa: F401 (the module types are re-export
     Joint,
     Module,
     Visual,
+    check_number,
     parse_pose,
 )
+from celltool.robot.parts import parse_inertia as _inertia
 from celltool.robot.parts import parse_vector as _vec
 
 CELLTOOL_SCHEMA = "celltool-module/1"
@@ -106,7 +110,7 @@ class ModuleLibrary:
         for f in files:
             data = _read_json(f)
             items = data["modules"] if isinstance(data, dict) and "modules" in data else [data]
-            modules.extend(parse_celltool_module(d, where=str(f)) for d in items)
+            modules.extend(_parse_items(items, str(f)))
         return cls(modules, name=name, source=str(folder))
 
     @classmethod
@@ -123,7 +127,7 @@ class ModuleLibrary:
             lib.endless = endless
             return lib
         items = data["modules"] if isinstance(data, dict) and "modules" in data else [data]
-        return cls([parse_celltool_module(d, where=str(f)) for d in items], name=f.stem, source=str(f))
+        return cls(_parse_items(items, str(f)), name=f.stem, source=str(f))
 
     def __contains__(self, module_id: object) -> bool:
         return module_id in self._modules
@@ -164,12 +168,37 @@ def _read_json(path: Path) -> Any:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ModuleLibraryError(f"cannot read module file {str(path)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise ModuleLibraryError(f"module file {str(path)!r} is not UTF-8 text") from None
+    from celltool.fileio import JSONDepthError, loads_json
+
     try:
-        return json.loads(text)
+        return loads_json(text)
+    except JSONDepthError as exc:
+        raise ModuleLibraryError(f"module file {str(path)!r}: {exc}") from None
     except json.JSONDecodeError as exc:
         raise ModuleLibraryError(
             f"module file {str(path)!r} is not valid JSON: {exc.msg} at line {exc.lineno}"
         ) from None
+
+
+def _parse_items(items: Any, where: str) -> list[Module]:
+    """The modules of one celltool JSON file; a structure the validator did not foresee (a list where
+    an object belongs, ...) is still one error naming the file and the module."""
+    if not isinstance(items, list):
+        raise ModuleLibraryError(f"{where}: 'modules' must be a list of module objects")
+    out = []
+    for k, d in enumerate(items):
+        try:
+            out.append(parse_celltool_module(d, where=where))
+        except ModuleLibraryError:
+            raise
+        except (AttributeError, TypeError, KeyError, IndexError, ValueError) as exc:
+            mid = d.get("id") if isinstance(d, Mapping) else None
+            raise ModuleLibraryError(
+                f"{where}: module {mid if mid is not None else k!r} is malformed ({type(exc).__name__}: {exc})"
+            ) from None
+    return out
 
 
 def _is_timor(data: Any) -> bool:
@@ -179,7 +208,17 @@ def _is_timor(data: Any) -> bool:
     return isinstance(first, dict) and "header" in first and "bodies" in first
 
 
-def _num(d: Mapping[str, Any], key: str, where: str, default: float | None = None) -> float:
+def _num(
+    d: Mapping[str, Any],
+    key: str,
+    where: str,
+    default: float | None = None,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    inf: bool = False,
+    label: str | None = None,
+) -> float:
     if key not in d or d[key] is None:
         if default is not None:
             return default
@@ -188,9 +227,10 @@ def _num(d: Mapping[str, Any], key: str, where: str, default: float | None = Non
     if isinstance(v, bool) or not isinstance(v, int | float | str):
         raise ModuleLibraryError(f"{where}: {key!r} must be a number, got {v!r}")
     try:
-        return float(v)
+        x = float(v)
     except ValueError:
         raise ModuleLibraryError(f"{where}: {key!r} must be a number, got {v!r}") from None
+    return check_number(x, where, label or repr(key), ge=ge, gt=gt, inf=inf)
 
 
 def _provenance(d: Mapping[str, Any], where: str) -> None:
@@ -198,18 +238,8 @@ def _provenance(d: Mapping[str, Any], where: str) -> None:
         raise ModuleLibraryError(f"{where}: numbers need a 'source' or \"assumed\": true")
 
 
-def _inertia(v: Any, where: str) -> np.ndarray:
-    a = np.asarray(v, dtype=float)
-    if a.shape == (3,):
-        a = np.diag(a)
-    elif a.shape == (6,):  # ixx iyy izz ixy ixz iyz
-        ixx, iyy, izz, ixy, ixz, iyz = a
-        a = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-    if a.shape != (3, 3) or not np.all(np.isfinite(a)) or not np.allclose(a, a.T, atol=1e-12):
-        raise ModuleLibraryError(f"{where}: inertia must be [ixx, iyy, izz], 6 values or a symmetric 3x3")
-    if np.linalg.eigvalsh(a).min() < -1e-12:
-        raise ModuleLibraryError(f"{where}: inertia is not positive semi-definite")
-    return a
+#: The smallest collision radius [m] (thinner capsules would need a huge number of covering spheres).
+MIN_RADIUS = 1e-3
 
 
 def _capsules(items: Any, where: str) -> tuple[Capsule, ...]:
@@ -218,13 +248,15 @@ def _capsules(items: Any, where: str) -> tuple[Capsule, ...]:
         w = f"{where} collision[{k}]"
         if not isinstance(g, Mapping):
             raise ModuleLibraryError(f"{w}: must be an object")
-        r = _num(g, "radius", w)
-        if r <= 0:
-            raise ModuleLibraryError(f"{w}: radius must be positive, got {r}")
+        r = _num(g, "radius", w, gt=0.0)
+        if not MIN_RADIUS <= r <= MAX_MODULE_LENGTH:
+            raise ModuleLibraryError(
+                f"{w}: radius must be {MIN_RADIUS:g} to {MAX_MODULE_LENGTH:g} m, got {r}"
+            )
         if g.get("type") == "capsule":
-            a, b = _vec(g.get("a"), 3, w, "a"), _vec(g.get("b"), 3, w, "b")
+            a, b = _vec(g.get("a"), 3, w, "a", length=True), _vec(g.get("b"), 3, w, "b", length=True)
         elif g.get("type") == "sphere":
-            a = b = _vec(g.get("center"), 3, w, "center")
+            a = b = _vec(g.get("center"), 3, w, "center", length=True)
         else:
             raise ModuleLibraryError(f"{w}: type must be 'capsule' or 'sphere', got {g.get('type')!r}")
         out.append(Capsule(tuple(a), tuple(b), r))  # type: ignore[arg-type]
@@ -237,11 +269,18 @@ def _visuals(items: Any, where: str) -> tuple[Visual, ...]:
         w = f"{where} visual[{k}]"
         kind = g.get("type") if isinstance(g, Mapping) else None
         if kind == "cylinder" or kind == "capsule":
-            params = {"radius": _num(g, "radius", w), "length": _num(g, "length", w)}
+            params = {"radius": _num(g, "radius", w, gt=0.0), "length": _num(g, "length", w, ge=0.0)}
+            if max(params.values()) > MAX_MODULE_LENGTH:
+                raise ModuleLibraryError(f"{w}: radius and length must be at most {MAX_MODULE_LENGTH:g} m")
         elif kind == "box":
-            params = {"size": _vec(g.get("size"), 3, w, "size").tolist()}
+            size = _vec(g.get("size"), 3, w, "size", length=True)
+            if not np.all(size > 0):
+                raise ModuleLibraryError(f"{w}: 'size' must be 3 positive numbers, got {size.tolist()}")
+            params = {"size": size.tolist()}
         elif kind == "sphere":
-            params = {"radius": _num(g, "radius", w)}
+            params = {"radius": _num(g, "radius", w, gt=0.0)}
+            if params["radius"] > MAX_MODULE_LENGTH:
+                raise ModuleLibraryError(f"{w}: radius must be at most {MAX_MODULE_LENGTH:g} m")
         else:
             raise ModuleLibraryError(f"{w}: type must be cylinder, capsule, box or sphere, got {kind!r}")
         rgba = tuple(_vec(g.get("rgba", [0.7, 0.7, 0.72, 1.0]), 4, w, "rgba"))
@@ -291,10 +330,12 @@ def parse_celltool_module(d: Any, *, where: str = "module") -> Module:
         if not isinstance(inert, Mapping):
             raise ModuleLibraryError(f"{wb}: needs an 'inertial' object (mass, com, inertia)")
         _provenance(inert, f"{wb} inertial")
-        mass = _num(inert, "mass", f"{wb} inertial")
-        if mass < 0:
-            raise ModuleLibraryError(f"{wb}: mass must be >= 0, got {mass}")
-        com = _vec(inert.get("com", [0, 0, 0]), 3, wb, "com")
+        mass = _num(inert, "mass", f"{wb} inertial", ge=0.0)
+        if mass > MAX_BODY_MASS:
+            raise ModuleLibraryError(
+                f"{wb} inertial: 'mass' must be at most {MAX_BODY_MASS:g} kg, got {mass}"
+            )
+        com = _vec(inert.get("com", [0, 0, 0]), 3, wb, "com", length=True)
         inertia = _inertia(inert.get("inertia", [0, 0, 0]), wb)
         bodies.append(
             Body(
@@ -323,16 +364,16 @@ def parse_celltool_module(d: Any, *, where: str = "module") -> Module:
             if not isinstance(lim, Mapping):
                 raise ModuleLibraryError(f"{wj}: 'limits' must be an object")
             _provenance(lim, f"{wj} limits")
-        lo = -math.inf if jtype == "continuous" else _num(lim, "lower", wj, -math.inf)
-        hi = math.inf if jtype == "continuous" else _num(lim, "upper", wj, math.inf)
+        lo = -math.inf if jtype == "continuous" else _num(lim, "lower", wj, -math.inf, inf=True)
+        hi = math.inf if jtype == "continuous" else _num(lim, "upper", wj, math.inf, inf=True)
         vals = {}
         for key in ("velocity", "acceleration", "torque"):
-            vals[key] = math.inf if jtype == "fixed" else _num(lim, key, wj)
-            if not vals[key] > 0:
-                raise ModuleLibraryError(f"{wj}: {key} limit must be positive, got {vals[key]}")
+            vals[key] = (
+                math.inf if jtype == "fixed" else _num(lim, key, wj, gt=0.0, inf=True, label=f"{key} limit")
+            )
         if lo >= hi:
             raise ModuleLibraryError(f"{wj}: lower limit {lo} must be below upper limit {hi}")
-        armature = _num(j, "gear_ratio", wj, 1.0) ** 2 * _num(j, "rotor_inertia", wj, 0.0)
+        armature = _num(j, "gear_ratio", wj, 1.0, gt=0.0) ** 2 * _num(j, "rotor_inertia", wj, 0.0, ge=0.0)
         joints.append(
             Joint(
                 str(j.get("id", f"j{k}")),
@@ -371,3 +412,55 @@ def parse_celltool_module(d: Any, *, where: str = "module") -> Module:
         raise ModuleLibraryError(f"{w}: kind 'motor' must have a joint, other kinds none")
     name = str(d.get("name", mid))
     return Module(mid, name, kind, tuple(bodies), tuple(joints), inp, out, copy.deepcopy(dict(d)))
+
+
+# --------------------------------------------------------------------------------------------------
+# collision geometry that contains the visual shapes
+
+#: How far the tool's collision geometry may reach beyond the TCP along the tool axis [m]: less than
+#: the default task pose clearance (0.02 m), so at a pick or place pose the cup's geometry stays clear
+#: of the box below it; the carried box touches only the tool (see docs/scenes.md).
+TOOL_OVERHANG = 0.015
+
+
+def covering_capsule(vis: Visual, *, cap_face: float | None = None) -> Capsule:
+    """A capsule that contains the visual shape ``vis`` (in the body frame).
+
+    A cylinder or box becomes the capsule along its long axis whose end caps pass through the rims
+    (corners) of its end faces, set in by ``delta = min(half length, rim radius / 2)``: radius
+    ``sqrt(rim^2 + delta^2)``; a sphere stays a sphere, a capsule stays itself.
+
+    Args:
+        vis: the visual shape.
+        cap_face: for a cylinder along z whose +z face is the contact face (the suction cup at the
+            TCP): the largest reach [m] of the capsule beyond that face; the capsule then ends in a
+            sphere through the face's rim that reaches no further.
+    """
+    k, p = vis.kind, vis.params
+    R, t = vis.pose[:3, :3], vis.pose[:3, 3]
+    if k == "sphere":
+        c = tuple(float(v) for v in t)
+        return Capsule(c, c, float(p["radius"]))  # type: ignore[arg-type]
+    if k == "box":
+        h = np.asarray(p["size"], dtype=float) / 2
+        ax = int(np.argmax(h))
+        half, rim = float(h[ax]), float(np.linalg.norm(np.delete(h, ax)))
+        axis = R[:, ax]
+    else:
+        half, rim = float(p["length"]) / 2, float(p["radius"])
+        axis = R[:, 2]
+        if k == "capsule":
+            a, b = t - half * axis, t + half * axis
+            return Capsule(tuple(a.tolist()), tuple(b.tolist()), rim)  # type: ignore[arg-type]
+    if cap_face is not None:
+        # centre d behind the face with sqrt(rim^2 + d^2) - d = cap_face: d = (rim^2 - o^2) / (2 o)
+        d = (rim * rim - cap_face * cap_face) / (2 * cap_face)
+        radius = math.hypot(rim, d)
+        top = t - half * axis
+        end = t + (half - d) * axis
+        # the far (top) rim must be inside too: extend the segment back to it if needed
+        a = top + min(rim / 2, half) * axis if half - d > min(rim / 2, half) else end
+        return Capsule(tuple(a.tolist()), tuple(end.tolist()), radius)  # type: ignore[arg-type]
+    delta = min(half, rim / 2)
+    a, b = t - (half - delta) * axis, t + (half - delta) * axis
+    return Capsule(tuple(a.tolist()), tuple(b.tolist()), math.hypot(rim, delta))  # type: ignore[arg-type]

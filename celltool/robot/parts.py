@@ -171,14 +171,72 @@ class Module:
         }
 
 
-def parse_vector(v: Any, n: int, where: str, key: str) -> np.ndarray:
-    """``n`` finite numbers from ``v`` (ModuleLibraryError naming ``where`` and ``key`` otherwise)."""
+#: The largest distance [m] a module's geometry may span from its body frames (a coordinate, a size):
+#: far beyond any module, small enough that nothing downstream overflows.
+MAX_MODULE_LENGTH = 10.0
+#: The largest mass of one body [kg].
+MAX_BODY_MASS = 1e5
+
+
+def parse_vector(v: Any, n: int, where: str, key: str, *, length: bool = False) -> np.ndarray:
+    """``n`` finite numbers from ``v`` (ModuleLibraryError naming ``where`` and ``key`` otherwise);
+    ``length``: coordinates [m], each within :data:`MAX_MODULE_LENGTH`."""
     try:
         a = np.asarray(v, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         raise ModuleLibraryError(f"{where}: {key!r} must be {n} numbers, got {v!r}") from None
     if a.shape != (n,) or not np.all(np.isfinite(a)):
         raise ModuleLibraryError(f"{where}: {key!r} must be {n} finite numbers, got {v!r}")
+    if length and np.abs(a).max(initial=0.0) > MAX_MODULE_LENGTH:
+        raise ModuleLibraryError(
+            f"{where}: {key!r} must lie within {MAX_MODULE_LENGTH:g} m, got {a.tolist()}"
+        )
+    return a
+
+
+def check_number(
+    value: float,
+    where: str,
+    key: str,
+    *,
+    ge: float | None = None,
+    gt: float | None = None,
+    inf: bool = False,
+    error: type[Exception] = ModuleLibraryError,
+) -> float:
+    """``value`` if it is a number in range, else one ``error`` naming ``where`` and ``key``.
+
+    Every number read from a module library, a Timor database or a URDF goes through here: NaN is
+    never accepted, infinities only where ``inf`` is true (limits that do not exist), and the bounds
+    ``ge`` (>=) and ``gt`` (>) are checked.
+    """
+    x = float(value)
+    if math.isnan(x):
+        raise error(f"{where}: {key} is NaN; it must be a number")
+    if math.isinf(x) and not inf:
+        raise error(f"{where}: {key} must be finite, got {x}")
+    if ge is not None and not x >= ge:
+        raise error(f"{where}: {key} must be >= {ge:g}, got {x}")
+    if gt is not None and not x > gt:
+        raise error(
+            f"{where}: {key} must be positive, got {x}"
+            if gt == 0
+            else f"{where}: {key} must be > {gt:g}, got {x}"
+        )
+    return x
+
+
+def parse_inertia(v: Any, where: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.shape == (3,):
+        a = np.diag(a)
+    elif a.shape == (6,):  # ixx iyy izz ixy ixz iyz
+        ixx, iyy, izz, ixy, ixz, iyz = a
+        a = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    if a.shape != (3, 3) or not np.all(np.isfinite(a)) or not np.allclose(a, a.T, atol=1e-12):
+        raise ModuleLibraryError(f"{where}: inertia must be [ixx, iyy, izz], 6 values or a symmetric 3x3")
+    if np.linalg.eigvalsh(a).min() < -1e-12:
+        raise ModuleLibraryError(f"{where}: inertia is not positive semi-definite")
     return a
 
 
@@ -187,15 +245,17 @@ def parse_pose(v: Any, where: str) -> np.ndarray:
     if v is None:
         return np.eye(4)
     if isinstance(v, Mapping):
-        xyz = parse_vector(v.get("xyz", [0, 0, 0]), 3, where, "xyz")
+        xyz = parse_vector(v.get("xyz", [0, 0, 0]), 3, where, "xyz", length=True)
         rpy = parse_vector(v.get("rpy", [0, 0, 0]), 3, where, "rpy")
         return pose_from_xyz_rpy(xyz, rpy)
     try:
         T = np.asarray(v, dtype=float)
     except (TypeError, ValueError):
         raise ModuleLibraryError(f"{where}: pose must be {{xyz, rpy}} or a 4x4 matrix") from None
-    if T.shape != (4, 4) or not np.allclose(T[3], [0, 0, 0, 1]):
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1]):
         raise ModuleLibraryError(f"{where}: pose must be {{xyz, rpy}} or a 4x4 homogeneous matrix")
+    if np.abs(T[:3, 3]).max() > MAX_MODULE_LENGTH:
+        raise ModuleLibraryError(f"{where}: pose translation must lie within {MAX_MODULE_LENGTH:g} m")
     R = T[:3, :3]
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise ModuleLibraryError(f"{where}: pose rotation is not a proper rotation")
