@@ -59,6 +59,16 @@ def celltool_register_optimizers(register: Register) -> None:
 
 
 @hookspec
+def celltool_register_criteria(register: Register) -> None:
+    """Register elimination criteria (for ``hierarchical-elimination`` and ``celltool eliminate``).
+
+    Args:
+        register: call ``register(CriterionClass)`` for each criterion
+            (see :class:`celltool.elimination.criteria.Criterion`).
+    """
+
+
+@hookspec
 def celltool_register_scenarios(register: Register) -> None:
     """Register scenario generators (fixed parameters theta: scenes with task poses).
 

@@ -57,6 +57,8 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "celltool_plugins.planner_spline",
     "celltool_plugins.planner_ompl10",
     "celltool_plugins.scenario_palletization",
+    "celltool_plugins.optimizer_elimination",
+    "celltool_plugins.criteria_builtin",
     "celltool_plugins.reporter_rich",
 )
 

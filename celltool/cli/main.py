@@ -51,6 +51,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "show",
     "render",
     "metrics",
+    "eliminate",
 )
 
 ENV_DEBUG = "CELLTOOL_DEBUG"

@@ -85,6 +85,9 @@ def render_command(
     path: Path = typer.Argument(..., help="A result file written by 'celltool plan --out'."),
     out: Path = typer.Option(..., "--out", "-o", help="The GIF file to write."),
     plan: int = typer.Option(0, "--plan", help="Index of the plan in the file."),
+    rank: int | None = typer.Option(
+        None, "--rank", help="Elimination files: the motion of the K-th best composition (1 = the best)."
+    ),
     fps: float = typer.Option(20.0, "--fps", help="Frames per second."),
     width: int = typer.Option(480, "--width", help="Picture width [pixels]."),
     height: int = typer.Option(360, "--height", help="Picture height [pixels]."),
@@ -97,7 +100,16 @@ def render_command(
     state = get_state(ctx)
     if fps <= 0 or width < 16 or height < 16:
         raise UsageError("--fps must be positive and --width/--height at least 16 pixels")
+    from celltool.elimination.summary import is_elimination_file, plan_robot
+
     rf = read_results(path)
+    elimination = is_elimination_file(path)
+    if rank is not None:
+        if not elimination:
+            raise UsageError(f"--rank applies to elimination result files; {path} is not one (use --plan)")
+        if not 1 <= rank <= len(rf.plans):
+            raise UsageError(f"--rank {rank} is out of range: {path} holds {len(rf.plans)} top plan(s)")
+        plan = rank - 1
     if not rf.plans:
         raise ResultFileError(f"{path} holds no complete plan")
     if not 0 <= plan < len(rf.plans):
@@ -106,13 +118,13 @@ def render_command(
     t, q, segment_start = record.t, record.q, record.segment_start
     if not record.has_trajectory or t is None or q is None or segment_start is None:
         raise ResultFileError(f"plan {record.name} of {path} has no trajectory (status: {record.status})")
-    if "scene" not in rf.inputs or "robot" not in rf.inputs:
+    if "scene" not in rf.inputs or ("robot" not in rf.inputs and not elimination):
         raise ResultFileError(f"{path} lacks the stored scene or robot")
     try:
         scene = Scene.from_dict(rf.inputs["scene"], source=str(path))
     except Exception as exc:  # a SceneError or a malformed dict
         raise ResultFileError(f"the stored scene of {path} is invalid: {exc}") from None
-    robot = robot_from_description(rf.inputs["robot"])
+    robot = plan_robot(path, record) if elimination else robot_from_description(rf.inputs["robot"])
     if robot.nq != q.shape[1]:
         raise ResultFileError(f"the stored robot has {robot.nq} joints, the trajectory {q.shape[1]}")
     carried = carried_per_sample(scene, len(t), segment_start)

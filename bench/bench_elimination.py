@@ -1,0 +1,95 @@
+"""Benchmark of the elimination's screening (stages 1-4): per-stage keep rates and CPU costs.
+
+Runs the default chain (motors, reach, wrist-centre, rank, ik, payload) on a uniform sample of the design
+space (>= 4 motors) and on a stratified sample of the six-motor compositions, on one palletization
+scene, single process, and extrapolates the per-stage rates to the whole space.
+
+    python bench/bench_elimination.py --n 2000 --n6 2000 --boxes 4 --kind simple --seed 0
+
+The whole space itself is eliminated by ``celltool eliminate --range 0:N --out full.h5`` (resumable
+with ``--resume`` after any stop); this script measures the rates that predict its cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+
+def run(space, scene, n, seed, label, planner="spline"):
+    from celltool.api import parse_options
+    from celltool.elimination.chain import run_chain, seed_function
+    from celltool.elimination.criteria import BUILTIN_CRITERIA, Candidate, Setup
+    from celltool.plugins import get_plugin_manager
+
+    pm = get_plugin_manager()
+    opts = parse_options(pm.get_planner(planner).Options, {})
+    setup = Setup(scene, space.library, planner, opts, None, seed_function(seed, scene.key, planner), pm)
+    names = ["motors", "reach", "wrist-centre", "rank", "ik", "payload"]
+    crit = [BUILTIN_CRITERIA[k](BUILTIN_CRITERIA[k].Options(), setup) for k in names]
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    comps = space.sample(n, rng)
+    t_sample = time.perf_counter() - t0
+    cands = [Candidate(i, c, setup) for i, c in enumerate(comps)]
+    c0 = time.process_time()
+    stage, _reasons, cpu, lbs, stage_cpu, bound_cpu = run_chain(cands, crit)
+    total_cpu = time.process_time() - c0
+    print(f"\n{label}: {n} compositions (sampling {t_sample:.2f} s), scene {scene.name} ({scene.n_poses} poses)")
+    print(f"{'stage':<14}{'in':>7}{'out':>7}{'keep':>9}{'cpu s':>9}{'ms / in':>10}")
+    for s, name in enumerate(names):
+        n_in = int(np.count_nonzero(stage >= s))
+        n_out = int(np.count_nonzero(stage > s))
+        keep = n_out / n_in if n_in else float("nan")
+        per = 1e3 * stage_cpu[s] / n_in if n_in else float("nan")
+        print(f"{name:<14}{n_in:>7}{n_out:>7}{keep:>9.4f}{stage_cpu[s]:>9.2f}{per:>10.3f}")
+    surv = stage == len(names)
+    print(f"survivors {int(surv.sum())}; lower bounds {np.round(lbs[surv], 3).tolist()} (cpu {bound_cpu:.2f} s)")
+    print(f"total cpu {total_cpu:.2f} s = {1e3 * total_cpu / n:.2f} ms per composition")
+    model_in = int(np.count_nonzero(stage >= names.index("ik")))
+    if model_in:
+        print(f"model stages (ik + payload): {1e3 * (stage_cpu[4] + stage_cpu[5]) / model_in:.1f} ms per composition reaching them")
+    return stage, stage_cpu, names
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=2000, help="uniform sample size (>= 4 motors)")
+    ap.add_argument("--n6", type=int, default=2000, help="stratified six-motor sample size")
+    ap.add_argument("--boxes", type=int, default=4)
+    ap.add_argument("--kind", default="simple", choices=["simple", "complex"])
+    ap.add_argument("--scene-seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    from celltool.plugins import get_plugin_manager
+    from celltool.robot import DesignSpace
+    from celltool.scene import resolve_scene
+
+    scene = resolve_scene(f"palletization:{args.kind}", seed=args.scene_seed, boxes=args.boxes, pm=get_plugin_manager())
+    space = DesignSpace(min_motors=4)
+    six = DesignSpace(min_motors=6)
+    n_all, n_six = space.count(), six.count()
+    print(f"design space: {DesignSpace().count()} compositions, {n_all} with >= 4 motors, {n_six} with 6")
+    est = {}
+    if args.n:
+        stage, cpu, names = run(space, scene, args.n, args.seed, "uniform sample (>= 4 motors)")
+        est["uniform"] = (stage, cpu, names, n_all / args.n)
+    if args.n6:
+        stage, cpu, names = run(six, scene, args.n6, args.seed, "stratified sample (6 motors)")
+        est["six"] = (stage, cpu, names, n_six / args.n6)
+    if "uniform" in est:
+        stage, cpu, names, scale = est["uniform"]
+        print("\nextrapolated to the whole space (>= 4 motors) from the uniform sample:")
+        print(f"  stages 1-4 cpu: {sum(cpu) * scale / 3600:.2f} core-hours")
+        print(f"  survivors to plan: {int(np.count_nonzero(stage == len(names))) * scale:.0f}")
+    if "six" in est:
+        stage, cpu, names, scale = est["six"]
+        print(f"  six-motor survivors (stratified): {int(np.count_nonzero(stage == len(names))) * scale:.0f} "
+              f"({int(np.count_nonzero(stage == len(names)))} of {args.n6})")
+        print(f"  six-motor stages 1-4 cpu: {sum(cpu) * scale / 3600:.2f} core-hours")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,409 @@
+"""``celltool eliminate``: the time-optimal composition of a design space for one cell.
+
+Runs the ``hierarchical-elimination`` optimizer (docs/elimination.md): the design space (or a rank range
+or a uniform sample of it) through the elimination criteria, the survivors planned by the motion-level
+planner in ascending order of their exact lower bound with branch and bound, the top K kept with their
+plans. Shows a live funnel on stderr, prints the funnel and the top K (or one JSON object with
+``--json``), and writes the HDF5 result file (``--out``), which ``--resume`` continues after any stop.
+
+Exit codes: 0 a best composition was found; 2 bad options (unknown criterion, ``--range`` outside the
+space, ...); 3 no composition passed (the funnel and the file are still written; the line names the
+stage that emptied the funnel); 4 a bad scene or module file; 7 a result file problem.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from celltool.cli.common import echo_json, get_pm, get_state, info
+from celltool.errors import CelltoolError, ExitCode, UsageError
+
+OPTIMIZER = "hierarchical-elimination"
+DEFAULT_PLANNER = "spline"
+#: The run without arguments: a generated scene and a subspace known to hold feasible designs
+#: (see docs/elimination.md, "The default run", for how they were chosen by measurement).
+DEFAULT_SCENARIO = "palletization:simple"
+DEFAULT_SEED = 0
+DEFAULT_BOXES = 1
+DEFAULT_RANGE_CENTRE = "base-ml-mla-l45-mma-r45-ms-msa-ms-vac"
+DEFAULT_RANGE_HALF_WIDTH = 1500
+
+
+def parse_range(text: str) -> tuple[int, int]:
+    """``A:B`` -> (A, B) with integers A < B."""
+    a, sep, b = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        lo, hi = int(a), int(b)
+    except ValueError:
+        raise UsageError(f"--range must be A:B with integer ranks, not {text!r}") from None
+    if lo < 0 or hi <= lo:
+        raise UsageError(f"--range {text}: need 0 <= A < B")
+    return lo, hi
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+
+
+class LiveFunnel:
+    """The live funnel on stderr (rich): compositions seen, reaching and leaving each stage, rate, ETA."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.live: Any = None
+        self.last: dict[str, Any] = {}
+        self.plan: dict[str, Any] = {}
+        self._t = 0.0
+
+    def __enter__(self) -> LiveFunnel:
+        if self.enabled:
+            from rich.console import Console
+            from rich.live import Live
+
+            self.live = Live(console=Console(file=sys.stderr), refresh_per_second=4, transient=True)
+            self.live.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.live is not None:
+            self.live.__exit__(None, None, None)
+            self.live = None
+
+    def __call__(self, event: dict[str, Any]) -> None:
+        if event.get("phase") == "screen":
+            self.last = event
+        else:
+            self.plan = event
+        now = time.perf_counter()
+        if self.live is not None and now - self._t > 0.2:
+            self._t = now
+            self.live.update(self._render())
+
+    def _render(self) -> Any:
+        from rich.table import Table
+
+        e = self.last
+        seen, total, elapsed = e.get("seen", 0), max(e.get("total", 1), 1), max(e.get("elapsed", 0.0), 1e-9)
+        rate = seen / elapsed
+        eta = (total - seen) / rate if rate > 0 else math.inf
+        title = f"screening {seen}/{total} ({100 * seen / total:.1f} %), {rate:.0f}/s, ETA {_fmt(eta, 0)} s"
+        if self.plan:
+            p = self.plan
+            title += (
+                f" | planned {p.get('planned', 0)}/{p.get('survivors', 0)}, pruned {p.get('pruned', 0)}, "
+                f"best {_fmt(p.get('best', math.inf))} s"
+            )
+        t = Table(title=title)
+        for col in ("stage", "in", "passed", "failed"):
+            t.add_column(col, justify="right" if col != "stage" else "left")
+        reached = e.get("reached", [])
+        stages = e.get("stages", [])
+        for s in range(min(len(reached) - 1, len(stages))):
+            n_in = seen if s == 0 else reached[s]
+            n_out = reached[s + 1]
+            t.add_row(stages[s], str(n_in), str(n_out), str(n_in - n_out))
+        return t
+
+
+def _final_table(result: Any, planner: str, total_cpu: float) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
+    console = Console(file=sys.stdout, highlight=False, width=None if tty else 140)
+    funnel = Table(title="elimination funnel")
+    for col in ("stage", "in", "out", "keep", "CPU [s]", "share"):
+        funnel.add_column(col, justify="left" if col == "stage" else "right", no_wrap=True)
+    for st in result.funnel:
+        keep = st.n_out / st.n_in if st.n_in else math.nan
+        share = st.cpu_s / total_cpu if total_cpu > 0 else math.nan
+        funnel.add_row(st.stage, str(st.n_in), str(st.n_out), _fmt(keep, 4), _fmt(st.cpu_s, 2), _fmt(share, 3))
+    console.print(funnel)
+    c = result.counts
+    console.print(
+        f"evaluated {c['evaluated']}, survivors {c['survivors']}, planned {c['planned']}, "
+        f"pruned by the bound {c['pruned_by_bound']}"
+    )
+    if result.top:
+        top = Table(title=f"top {len(result.top)} ({planner})")
+        for col in ("#", "cost [s]", "LB_seq [s]", "motors", "rank", "modules", "seed"):
+            top.add_column(col, justify="left" if col == "modules" else "right", no_wrap=True)
+        for i, e in enumerate(result.top, 1):
+            top.add_row(str(i), _fmt(e.cost, 4), _fmt(e.lower_bound, 4), str(e.n_motors), str(e.rank),
+                        e.composition, str(e.seed))
+        console.print(top)
+    if result.consistency:
+        console.print(
+            f"consistency (var/mean over {len(result.consistency)} compositions): "
+            f"{_fmt(result.consistency_value, 5)} s"
+        )
+
+
+def eliminate_command(
+    ctx: typer.Context,
+    scene_file: Path | None = typer.Option(None, "--scene", help="A scene JSON file."),
+    scenario: str | None = typer.Option(
+        None, "--scenario", help="Generated scene SCENARIO:KIND, e.g. palletization:complex (needs --seed)."
+    ),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of the scenario and of every plan (default 0)."),
+    boxes: int | None = typer.Option(None, "--boxes", help="Number of boxes of a generated scene."),
+    modules: Path | None = typer.Option(None, "--modules", help="An alternative module library."),
+    max_modules: int = typer.Option(10, "--max-modules", help="At most this many modules, base and tool included."),
+    max_motors: int = typer.Option(6, "--max-motors", help="At most this many motors."),
+    min_motors: int = typer.Option(4, "--min-motors", help="At least this many motors (applied by the space)."),
+    sample: int | None = typer.Option(None, "--sample", help="A uniform sample of N compositions."),
+    range_: str | None = typer.Option(None, "--range", help="Ranks A:B of the design space (sharding)."),
+    planner: str = typer.Option(DEFAULT_PLANNER, "--planner", help="The motion-level planner."),
+    option: list[str] | None = typer.Option(None, "--option", "-o", help="Planner option KEY=VALUE."),
+    criteria: str | None = typer.Option(
+        None, "--criteria", help="The chain C1,C2,... (default motors,reach,wrist-centre,rank,ik,payload)."
+    ),
+    top: int = typer.Option(10, "--top", help="K: keep the K best compositions with their plans."),
+    exhaustive: bool = typer.Option(False, "--exhaustive", help="Plan every survivor (no bound pruning)."),
+    consistency_top: int = typer.Option(0, "--consistency-top", help="Re-plan the N best (with --repeats)."),
+    repeats: int = typer.Option(0, "--repeats", help="M: re-plans per composition for the consistency."),
+    workers: int = typer.Option(1, "--workers", help="Worker processes (the results do not depend on it)."),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="A Dask scheduler address tcp://HOST:PORT (or CELLTOOL_SCHEDULER)."
+    ),
+    dask_local: int | None = typer.Option(None, "--dask-local", help="Run on a local Dask cluster of N workers."),
+    out: Path | None = typer.Option(None, "--out", help="The HDF5 result file."),
+    resume: bool = typer.Option(False, "--resume", help="Continue the run of --out from where it stopped."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing result file."),
+    json_output: bool = typer.Option(False, "--json", help="Print one JSON object instead of the tables."),
+) -> None:
+    """Find the time-optimal composition for a cell by hierarchical elimination."""
+    from celltool.api import parse_options
+    from celltool.cli.plan import parse_overrides, planner_options
+    from celltool.elimination.registry import criterion_class
+    from celltool.elimination.store import EliminationStore
+    from celltool.evaluate import CacheSpec, evaluate
+    from celltool.hashing import derive_rng
+    from celltool.optimize import OptimizerContext
+    from celltool.parallel import make_executor
+    from celltool.robot import DesignSpace, ModuleLibrary
+    from celltool.scene import resolve_scene
+
+    state = get_state(ctx)
+    pm = get_pm(state)
+    argv = ["celltool", *sys.argv[1:]]
+    if scenario is not None and scene_file is not None:
+        raise UsageError("give either --scenario or --scene, not both")
+    if sample is not None and range_ is not None:
+        raise UsageError("give either --sample or --range, not both")
+    if resume and out is None:
+        raise UsageError("--resume needs the result file to continue (--out FILE)")
+    if resume and force:
+        raise UsageError("give either --resume or --force, not both")
+    if out is not None and out.exists() and not (resume or force):
+        raise UsageError(f"result file {out} exists; continue it with --resume or overwrite it with --force")
+    if resume and out is not None and not out.exists():
+        raise UsageError(f"--resume: result file {out} does not exist")
+    no_args = scene_file is None and scenario is None and sample is None and range_ is None
+    user_seed = DEFAULT_SEED if seed is None else int(seed)
+    if scene_file is not None:
+        scene = resolve_scene(str(scene_file), boxes=boxes, pm=pm)
+        scene_spec = str(scene_file)
+    else:
+        scene_spec = scenario or DEFAULT_SCENARIO
+        if scenario is not None and seed is None:
+            raise UsageError(f"the generated scene '{scene_spec}' needs a seed (--seed)")
+        if scenario is None and boxes is None:
+            boxes = DEFAULT_BOXES
+        scene = resolve_scene(scene_spec, seed=user_seed, boxes=boxes, pm=pm)
+    lib_path = None if modules is None else str(modules)
+    library = ModuleLibrary.load(lib_path) if lib_path else ModuleLibrary.load()
+    space = DesignSpace(library, max_modules=max_modules, max_motors=max_motors, min_motors=min_motors)
+    total = space.count()
+    rng_range = None
+    if range_ is not None:
+        rng_range = parse_range(range_)
+        if rng_range[1] > total:
+            raise UsageError(f"--range {range_} is outside the design space [0, {total})")
+    elif no_args:
+        centre = space.rank(DEFAULT_RANGE_CENTRE)
+        rng_range = (max(0, centre - DEFAULT_RANGE_HALF_WIDTH), min(total, centre + DEFAULT_RANGE_HALF_WIDTH))
+    if sample is not None and not 1 <= sample <= total:
+        raise UsageError(f"--sample {sample}: the design space holds {total} compositions")
+    planner_cls = pm.get_planner(planner)
+    overrides = parse_overrides(option, planner_cls.Options, f"planner {planner!r}")
+    p_opts = planner_options(planner_cls, option)
+    chain = (
+        [c.strip() for c in criteria.split(",")]
+        if criteria is not None
+        else ["motors", "reach", "wrist-centre", "rank", "ik", "payload"]
+    )
+    if any(not c for c in chain):
+        raise UsageError(f"--criteria must be names separated by commas, not {criteria!r}")
+    for name in chain:
+        criterion_class(name, pm)
+    crit_opts: dict[str, dict[str, Any]] = {}
+    if "motors" in chain:
+        crit_opts["motors"] = {"min_motors": min_motors}
+    opt_cls = pm.get_optimizer(OPTIMIZER)
+    opt = parse_options(
+        opt_cls.Options,
+        {
+            "criteria": chain,
+            "criterion_options": crit_opts,
+            "top": top,
+            "exhaustive": exhaustive,
+            "range": rng_range,
+            "sample": sample,
+            "consistency_top": consistency_top,
+            "repeats": repeats,
+        },
+        component=OPTIMIZER,
+    )
+    chain_desc = []
+    for name in chain:
+        cls = criterion_class(name, pm)
+        from celltool.elimination.criteria import describe_criterion
+
+        chain_desc.append(describe_criterion(cls, parse_options(cls.Options, crit_opts.get(name, {}))))
+    chain_desc.append({"name": "bound", "version": "1", "options": {"exhaustive": exhaustive, "top_k": top},
+                       "cost": "LB_seq from the handed-on IK nodes: a dynamic program, about 1 ms"})
+    chain_desc.append({"name": f"plan:{planner}", "version": planner_cls.version,
+                       "options": p_opts.model_dump(mode="json"), "cost": "one motion plan"})
+    cache = CacheSpec(
+        directory=None if state.cache_dir is None else str(state.cache_dir),
+        enabled=not state.no_cache,
+        refresh=state.refresh,
+    )
+    request = {
+        "command": "eliminate",
+        "scene": scene_spec,
+        "scene_key": scene.key,
+        "seed": user_seed,
+        "boxes": boxes,
+        "modules": lib_path,
+        "max_modules": max_modules,
+        "max_motors": max_motors,
+        "min_motors": min_motors,
+        "range": list(rng_range) if rng_range else None,
+        "sample": sample,
+        "planner": planner,
+        "planner_overrides": overrides,
+        "criteria": chain,
+        "top": top,
+        "exhaustive": exhaustive,
+        "consistency_top": consistency_top,
+        "repeats": repeats,
+    }
+    store = None
+    done = None
+    if out is not None:
+        store = EliminationStore(out)
+        if resume:
+            stored = store.request()
+            diff = [k for k in sorted(set(stored) | set(request)) if stored.get(k) != json.loads(json.dumps(request)).get(k)]
+            if diff:
+                raise UsageError(f"--resume: {out} holds another run (differs in {', '.join(diff)})")
+            done = store.committed()
+        else:
+            provenance = pm.provenance() if hasattr(pm, "provenance") else []
+            store.create(
+                command=argv,
+                request=request,
+                plugins=provenance,
+                scene=scene.to_dict(),
+                space={
+                    "library": lib_path,
+                    "library_key": _library_key(library),
+                    "max_modules": max_modules,
+                    "max_motors": max_motors,
+                    "min_motors": min_motors,
+                    "count": total,
+                    "range": list(rng_range) if rng_range else [0, total],
+                    "sample": sample,
+                },
+                attrs={
+                    "planner": planner,
+                    "planner_version": planner_cls.version,
+                    "planner_overrides": overrides,
+                    "chain": chain_desc,
+                    "top_k": top,
+                    "exhaustive": exhaustive,
+                    "seed": user_seed,
+                },
+                n_criteria=len(chain) + 1,
+                overwrite=force,
+            )
+    n_items = sample if sample is not None else (rng_range[1] - rng_range[0] if rng_range else total)
+    executor = make_executor(workers, scheduler, dask_local)
+    describe = executor.describe() if hasattr(executor, "describe") else {}
+    info(state, f"celltool: eliminate: {n_items} of {total} compositions, planner {planner}, "
+                f"{describe.get('workers', workers)} worker(s) ({describe.get('engine', 'local')})")
+    link = describe.get("dashboard") or describe.get("dashboard_link")
+    if link:
+        info(state, f"celltool: eliminate: dashboard {link}")
+    context = OptimizerContext(
+        seed=user_seed,
+        planner=planner,
+        planner_version=planner_cls.version,
+        planner_options=p_opts,
+        planner_overrides=overrides,
+        cache=cache if cache.enabled else None,
+        library=lib_path,
+        pm=pm,
+        resume=done,
+        sink=store,
+    )
+    t0 = time.process_time()
+    try:
+        with LiveFunnel(state.show_progress and not json_output) as live:
+            context.progress = live
+            result = opt_cls().optimize(
+                space,
+                scene,
+                evaluate,
+                opt,
+                executor=executor,
+                rng=derive_rng(user_seed, "elimination", "sample"),
+                context=context,
+            )
+    finally:
+        executor.close()
+    if store is not None:
+        store.finish(
+            funnel=[s.as_dict() for s in result.funnel],
+            consistency=result.consistency,
+            records=[e.record for e in result.top if e.record is not None],
+            status=result.status,
+        )
+    total_cpu = sum(s.cpu_s for s in result.funnel) or (time.process_time() - t0)
+    if json_output:
+        obj = result.as_dict()
+        obj.update(
+            planner=planner,
+            planner_overrides=overrides,
+            out=None if out is None else str(out),
+            space={"count": total, "range": list(rng_range) if rng_range else None, "sample": sample},
+        )
+        echo_json(obj)
+    else:
+        _final_table(result, planner, total_cpu)
+    if out is not None:
+        info(state, f"celltool: report: celltool report {out} -o report.html")
+    if result.status != "ok":
+        raise CelltoolError(result.message, exit_code=ExitCode.NO_SOLUTION)
+
+
+def _library_key(library: Any) -> str:
+    from celltool.hashing import content_hash
+
+    return content_hash([m.data for m in library])
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``celltool eliminate`` to the application."""
+    app.command("eliminate")(eliminate_command)
