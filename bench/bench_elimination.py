@@ -37,7 +37,9 @@ def run(space, scene, n, seed, label, planner="spline"):
     c0 = time.process_time()
     stage, _reasons, cpu, lbs, stage_cpu, bound_cpu = run_chain(cands, crit)
     total_cpu = time.process_time() - c0
-    print(f"\n{label}: {n} compositions (sampling {t_sample:.2f} s), scene {scene.name} ({scene.n_poses} poses)")
+    print(
+        f"\n{label}: {n} compositions (sampling {t_sample:.2f} s), scene {scene.name} ({scene.n_poses} poses)"
+    )
     print(f"{'stage':<14}{'in':>7}{'out':>7}{'keep':>9}{'cpu s':>9}{'ms / in':>10}")
     for s, name in enumerate(names):
         n_in = int(np.count_nonzero(stage >= s))
@@ -46,11 +48,15 @@ def run(space, scene, n, seed, label, planner="spline"):
         per = 1e3 * stage_cpu[s] / n_in if n_in else float("nan")
         print(f"{name:<14}{n_in:>7}{n_out:>7}{keep:>9.4f}{stage_cpu[s]:>9.2f}{per:>10.3f}")
     surv = stage == len(names)
-    print(f"survivors {int(surv.sum())}; lower bounds {np.round(lbs[surv], 3).tolist()} (cpu {bound_cpu:.2f} s)")
+    print(
+        f"survivors {int(surv.sum())}; lower bounds {np.round(lbs[surv], 3).tolist()} (cpu {bound_cpu:.2f} s)"
+    )
     print(f"total cpu {total_cpu:.2f} s = {1e3 * total_cpu / n:.2f} ms per composition")
     model_in = int(np.count_nonzero(stage >= names.index("ik")))
     if model_in:
-        print(f"model stages (ik + payload): {1e3 * (stage_cpu[4] + stage_cpu[5]) / model_in:.1f} ms per composition reaching them")
+        print(
+            f"model stages (ik + payload): {1e3 * (stage_cpu[4] + stage_cpu[5]) / model_in:.1f} ms per composition reaching them"
+        )
     return stage, stage_cpu, names
 
 
@@ -67,7 +73,9 @@ def main() -> None:
     from celltool.robot import DesignSpace
     from celltool.scene import resolve_scene
 
-    scene = resolve_scene(f"palletization:{args.kind}", seed=args.scene_seed, boxes=args.boxes, pm=get_plugin_manager())
+    scene = resolve_scene(
+        f"palletization:{args.kind}", seed=args.scene_seed, boxes=args.boxes, pm=get_plugin_manager()
+    )
     space = DesignSpace(min_motors=4)
     six = DesignSpace(min_motors=6)
     n_all, n_six = space.count(), six.count()
@@ -86,8 +94,10 @@ def main() -> None:
         print(f"  survivors to plan: {int(np.count_nonzero(stage == len(names))) * scale:.0f}")
     if "six" in est:
         stage, cpu, names, scale = est["six"]
-        print(f"  six-motor survivors (stratified): {int(np.count_nonzero(stage == len(names))) * scale:.0f} "
-              f"({int(np.count_nonzero(stage == len(names)))} of {args.n6})")
+        print(
+            f"  six-motor survivors (stratified): {int(np.count_nonzero(stage == len(names))) * scale:.0f} "
+            f"({int(np.count_nonzero(stage == len(names)))} of {args.n6})"
+        )
         print(f"  six-motor stages 1-4 cpu: {sum(cpu) * scale / 3600:.2f} core-hours")
 
 

@@ -20,7 +20,13 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from celltool.errors import OptionsError
 
 if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Callable
+
+    from celltool.evaluate import EvalJob, Outcome
+    from celltool.optimize import OptimizationResult, OptimizerContext
+    from celltool.parallel.base import Executor
     from celltool.robot.model import RobotModel
+    from celltool.robot.space import DesignSpace
     from celltool.scene import Scene
 
 
@@ -28,6 +34,10 @@ class Options(BaseModel):
     """Base of every component's options: frozen, and unknown keys are errors."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+#: ``Options`` under another name, for annotations inside classes whose ``Options`` attribute shadows it.
+OptionsModel = Options
 
 
 def parse_options(cls: type[Options], values: Mapping[str, Any] | None, *, component: str = "") -> Options:
@@ -122,7 +132,13 @@ class Scenario(Protocol):
 
 @runtime_checkable
 class Optimizer(Protocol):
-    """A high-level optimizer over a design space of compositions."""
+    """A high-level optimizer over a design space of compositions (see :mod:`celltool.optimize`).
+
+    ``optimize`` gets the design space, the scene, the evaluation service (one ``EvalJob`` -> one
+    ``Outcome``, never raising for a design that fails), its validated options, an executor, a generator
+    derived from the user's seed and the run's :class:`celltool.optimize.OptimizerContext`, and returns an
+    :class:`celltool.optimize.OptimizationResult`.
+    """
 
     name: ClassVar[str]
     version: ClassVar[str]
@@ -130,23 +146,23 @@ class Optimizer(Protocol):
 
     def optimize(
         self,
-        space: Any,
-        scene: Any,
-        evaluate: Any,
-        options: Any,
+        space: DesignSpace,
+        scene: Scene,
+        evaluate: Callable[[EvalJob], Outcome],
+        options: OptionsModel,
         *,
-        executor: Any,
+        executor: Executor,
         rng: np.random.Generator,
-        context: Any,
-    ) -> Any: ...
+        context: OptimizerContext,
+    ) -> OptimizationResult: ...
 
 
-COMPONENT_KINDS = ("planner", "optimizer", "scenario")
+COMPONENT_KINDS = ("planner", "optimizer", "scenario", "criterion")
 
 
 def check_component(kind: str, component: Any) -> None:
     """Raise TypeError unless ``component`` (a class) fulfils the contract of ``kind``."""
-    method = {"planner": "plan", "optimizer": "optimize", "scenario": "generate"}[kind]
+    method = {"planner": "plan", "optimizer": "optimize", "scenario": "generate", "criterion": "check"}[kind]
     name = getattr(component, "name", None)
     if not isinstance(name, str) or not name or name != name.lower() or " " in name:
         raise TypeError(f"{kind} {component!r} needs a kebab-case string 'name'")

@@ -73,6 +73,7 @@ _REGISTER_HOOKS = {
     "planner": "celltool_register_planners",
     "optimizer": "celltool_register_optimizers",
     "scenario": "celltool_register_scenarios",
+    "criterion": "celltool_register_criteria",
 }
 
 

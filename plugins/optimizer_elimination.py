@@ -11,15 +11,14 @@ import numpy as np
 from pydantic import Field, model_validator
 
 import celltool
-from celltool.api import Options
+from celltool.api import Options, OptionsModel
 
 if TYPE_CHECKING:  # pragma: no cover
     from collections.abc import Callable
 
     from celltool.evaluate import EvalJob, Outcome
-    from celltool.parallel.base import Executor
-
     from celltool.optimize import OptimizationResult, OptimizerContext
+    from celltool.parallel.base import Executor
     from celltool.robot.space import DesignSpace
     from celltool.scene import Scene
 
@@ -83,7 +82,7 @@ class HierarchicalElimination:
         space: DesignSpace,
         scene: Scene,
         evaluate: Callable[[EvalJob], Outcome],
-        options: Options,
+        options: OptionsModel,
         *,
         executor: Executor,
         rng: np.random.Generator,

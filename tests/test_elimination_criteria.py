@@ -112,7 +112,7 @@ def test_reaches_but_cannot_carry_the_box(pm, space):
 def test_passes_and_hands_ik_on_to_the_planner(pm, space, tmp_path):
     from celltool.api import MotionProblem
     from celltool.cache import open_cache
-    from celltool.motion.context import PlanContext
+    from celltool.planning.context import PlanContext
 
     scene = _scene(pm)
     cache = open_cache(tmp_path / "cache")

@@ -23,7 +23,7 @@ from typing import Any
 import typer
 
 from celltool.cli.common import echo_json, get_pm, get_state, info
-from celltool.errors import CelltoolError, ExitCode, UsageError
+from celltool.errors import CelltoolError, ExitCode, RunInterrupted, UsageError
 
 OPTIMIZER = "hierarchical-elimination"
 DEFAULT_PLANNER = "spline"
@@ -126,7 +126,9 @@ def _final_table(result: Any, planner: str, total_cpu: float) -> None:
     for st in result.funnel:
         keep = st.n_out / st.n_in if st.n_in else math.nan
         share = st.cpu_s / total_cpu if total_cpu > 0 else math.nan
-        funnel.add_row(st.stage, str(st.n_in), str(st.n_out), _fmt(keep, 4), _fmt(st.cpu_s, 2), _fmt(share, 3))
+        funnel.add_row(
+            st.stage, str(st.n_in), str(st.n_out), _fmt(keep, 4), _fmt(st.cpu_s, 2), _fmt(share, 3)
+        )
     console.print(funnel)
     c = result.counts
     console.print(
@@ -138,8 +140,15 @@ def _final_table(result: Any, planner: str, total_cpu: float) -> None:
         for col in ("#", "cost [s]", "LB_seq [s]", "motors", "rank", "modules", "seed"):
             top.add_column(col, justify="left" if col == "modules" else "right", no_wrap=True)
         for i, e in enumerate(result.top, 1):
-            top.add_row(str(i), _fmt(e.cost, 4), _fmt(e.lower_bound, 4), str(e.n_motors), str(e.rank),
-                        e.composition, str(e.seed))
+            top.add_row(
+                str(i),
+                _fmt(e.cost, 4),
+                _fmt(e.lower_bound, 4),
+                str(e.n_motors),
+                str(e.rank),
+                e.composition,
+                str(e.seed),
+            )
         console.print(top)
     if result.consistency:
         console.print(
@@ -154,12 +163,18 @@ def eliminate_command(
     scenario: str | None = typer.Option(
         None, "--scenario", help="Generated scene SCENARIO:KIND, e.g. palletization:complex (needs --seed)."
     ),
-    seed: int | None = typer.Option(None, "--seed", help="Seed of the scenario and of every plan (default 0)."),
+    seed: int | None = typer.Option(
+        None, "--seed", help="Seed of the scenario and of every plan (default 0)."
+    ),
     boxes: int | None = typer.Option(None, "--boxes", help="Number of boxes of a generated scene."),
     modules: Path | None = typer.Option(None, "--modules", help="An alternative module library."),
-    max_modules: int = typer.Option(10, "--max-modules", help="At most this many modules, base and tool included."),
+    max_modules: int = typer.Option(
+        10, "--max-modules", help="At most this many modules, base and tool included."
+    ),
     max_motors: int = typer.Option(6, "--max-motors", help="At most this many motors."),
-    min_motors: int = typer.Option(4, "--min-motors", help="At least this many motors (applied by the space)."),
+    min_motors: int = typer.Option(
+        4, "--min-motors", help="At least this many motors (applied by the space)."
+    ),
     sample: int | None = typer.Option(None, "--sample", help="A uniform sample of N compositions."),
     range_: str | None = typer.Option(None, "--range", help="Ranks A:B of the design space (sharding)."),
     planner: str = typer.Option(DEFAULT_PLANNER, "--planner", help="The motion-level planner."),
@@ -171,11 +186,14 @@ def eliminate_command(
     exhaustive: bool = typer.Option(False, "--exhaustive", help="Plan every survivor (no bound pruning)."),
     consistency_top: int = typer.Option(0, "--consistency-top", help="Re-plan the N best (with --repeats)."),
     repeats: int = typer.Option(0, "--repeats", help="M: re-plans per composition for the consistency."),
+    block: int = typer.Option(500, "--block", help="Compositions per screening job (and per resume step)."),
     workers: int = typer.Option(1, "--workers", help="Worker processes (the results do not depend on it)."),
     scheduler: str | None = typer.Option(
         None, "--scheduler", help="A Dask scheduler address tcp://HOST:PORT (or CELLTOOL_SCHEDULER)."
     ),
-    dask_local: int | None = typer.Option(None, "--dask-local", help="Run on a local Dask cluster of N workers."),
+    dask_local: int | None = typer.Option(
+        None, "--dask-local", help="Run on a local Dask cluster of N workers."
+    ),
     out: Path | None = typer.Option(None, "--out", help="The HDF5 result file."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run of --out from where it stopped."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing result file."),
@@ -186,7 +204,7 @@ def eliminate_command(
     from celltool.cli.plan import parse_overrides, planner_options
     from celltool.elimination.registry import criterion_class
     from celltool.elimination.store import EliminationStore
-    from celltool.evaluate import CacheSpec, evaluate
+    from celltool.evaluate import CacheSpec, evaluate, init_worker
     from celltool.hashing import derive_rng
     from celltool.optimize import OptimizerContext
     from celltool.parallel import make_executor
@@ -234,7 +252,7 @@ def eliminate_command(
         rng_range = (max(0, centre - DEFAULT_RANGE_HALF_WIDTH), min(total, centre + DEFAULT_RANGE_HALF_WIDTH))
     if sample is not None and not 1 <= sample <= total:
         raise UsageError(f"--sample {sample}: the design space holds {total} compositions")
-    planner_cls = pm.get_planner(planner)
+    planner_cls: Any = pm.get_planner(planner)
     overrides = parse_overrides(option, planner_cls.Options, f"planner {planner!r}")
     p_opts = planner_options(planner_cls, option)
     chain = (
@@ -249,7 +267,7 @@ def eliminate_command(
     crit_opts: dict[str, dict[str, Any]] = {}
     if "motors" in chain:
         crit_opts["motors"] = {"min_motors": min_motors}
-    opt_cls = pm.get_optimizer(OPTIMIZER)
+    opt_cls: Any = pm.get_optimizer(OPTIMIZER)
     opt = parse_options(
         opt_cls.Options,
         {
@@ -257,6 +275,7 @@ def eliminate_command(
             "criterion_options": crit_opts,
             "top": top,
             "exhaustive": exhaustive,
+            "block": block,
             "range": rng_range,
             "sample": sample,
             "consistency_top": consistency_top,
@@ -266,14 +285,26 @@ def eliminate_command(
     )
     chain_desc = []
     for name in chain:
-        cls = criterion_class(name, pm)
+        cls: Any = criterion_class(name, pm)
         from celltool.elimination.criteria import describe_criterion
 
         chain_desc.append(describe_criterion(cls, parse_options(cls.Options, crit_opts.get(name, {}))))
-    chain_desc.append({"name": "bound", "version": "1", "options": {"exhaustive": exhaustive, "top_k": top},
-                       "cost": "LB_seq from the handed-on IK nodes: a dynamic program, about 1 ms"})
-    chain_desc.append({"name": f"plan:{planner}", "version": planner_cls.version,
-                       "options": p_opts.model_dump(mode="json"), "cost": "one motion plan"})
+    chain_desc.append(
+        {
+            "name": "bound",
+            "version": "1",
+            "options": {"exhaustive": exhaustive, "top_k": top},
+            "cost": "LB_seq from the handed-on IK nodes: a dynamic program, about 1 ms",
+        }
+    )
+    chain_desc.append(
+        {
+            "name": f"plan:{planner}",
+            "version": planner_cls.version,
+            "options": p_opts.model_dump(mode="json"),
+            "cost": "one motion plan",
+        }
+    )
     cache = CacheSpec(
         directory=None if state.cache_dir is None else str(state.cache_dir),
         enabled=not state.no_cache,
@@ -296,6 +327,7 @@ def eliminate_command(
         "criteria": chain,
         "top": top,
         "exhaustive": exhaustive,
+        "block": block,
         "consistency_top": consistency_top,
         "repeats": repeats,
     }
@@ -305,7 +337,11 @@ def eliminate_command(
         store = EliminationStore(out)
         if resume:
             stored = store.request()
-            diff = [k for k in sorted(set(stored) | set(request)) if stored.get(k) != json.loads(json.dumps(request)).get(k)]
+            diff = [
+                k
+                for k in sorted(set(stored) | set(request))
+                if stored.get(k) != json.loads(json.dumps(request)).get(k)
+            ]
             if diff:
                 raise UsageError(f"--resume: {out} holds another run (differs in {', '.join(diff)})")
             done = store.committed()
@@ -339,10 +375,13 @@ def eliminate_command(
                 overwrite=force,
             )
     n_items = sample if sample is not None else (rng_range[1] - rng_range[0] if rng_range else total)
-    executor = make_executor(workers, scheduler, dask_local)
+    executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
     describe = executor.describe() if hasattr(executor, "describe") else {}
-    info(state, f"celltool: eliminate: {n_items} of {total} compositions, planner {planner}, "
-                f"{describe.get('workers', workers)} worker(s) ({describe.get('engine', 'local')})")
+    info(
+        state,
+        f"celltool: eliminate: {n_items} of {total} compositions, planner {planner}, "
+        f"{describe.get('workers', workers)} worker(s) ({describe.get('engine', 'local')})",
+    )
     link = describe.get("dashboard") or describe.get("dashboard_link")
     if link:
         info(state, f"celltool: eliminate: dashboard {link}")
@@ -371,6 +410,12 @@ def eliminate_command(
                 rng=derive_rng(user_seed, "elimination", "sample"),
                 context=context,
             )
+    except KeyboardInterrupt:
+        if out is None:
+            raise
+        raise RunInterrupted(
+            f"what finished is in {out}; continue with the same command and --resume"
+        ) from None
     finally:
         executor.close()
     if store is not None:

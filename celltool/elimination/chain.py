@@ -111,7 +111,7 @@ def _state(job: ScreenJob) -> dict[str, Any]:
         min_motors=job.space["min_motors"],
     )
     scene = Scene.from_dict(job.scene, source="elimination scene")
-    planner_cls = pm.get_planner(job.planner)
+    planner_cls: Any = pm.get_planner(job.planner)
     planner_options = parse_options(planner_cls.Options, job.planner_options, component=job.planner)
     cache = None
     if job.cache is not None and job.cache.get("enabled", True):
@@ -186,12 +186,15 @@ def run_chain(
                     verdicts, dt = [], 0.0
                     for item in items:
                         try:
-                            v, d = timed_check(crit, [item])
+                            got, d = timed_check(crit, [item])
                         except Exception as one:
                             from celltool.elimination.criteria import Verdict
 
-                            v, d = [Verdict(False, f"error in {crit.name}: {type(one).__name__}: {one}")], 0.0
-                        verdicts += v
+                            got, d = (
+                                [Verdict(False, f"error in {crit.name}: {type(one).__name__}: {one}")],
+                                0.0,
+                            )
+                        verdicts += got
                         dt += d
                 else:
                     from celltool.elimination.criteria import Verdict

@@ -119,7 +119,7 @@ class Candidate:
         """The plan context of this composition's plan (built once, on first use)."""
         if "context" not in self.data:
             from celltool.api import MotionProblem
-            from celltool.motion.context import PlanContext
+            from celltool.planning.context import PlanContext
 
             problem = MotionProblem(robot=self.robot(), scene=self.setup.scene)
             self.data["context"] = PlanContext(
@@ -336,7 +336,8 @@ class WristCentre:
         dmin = np.where(single[:, None], np.linalg.norm(o1[:, None, :] - on, axis=2), dmin)
         excess = dmin - inner[:, None]  # (B, n_f)
         per_pose = np.full((B, self.n_poses), np.inf)
-        np.minimum.at(per_pose, (slice(None), self.owner), excess)  # a pose passes if one frame does
+        for f, i in enumerate(self.owner.tolist()):  # a pose passes if one of its frames does
+            per_pose[:, i] = np.minimum(per_pose[:, i], excess[:, f])
         out = []
         for b in range(B):
             worst = int(np.argmax(per_pose[b]))
@@ -447,9 +448,9 @@ class InverseKinematicsCriterion:
         return [self._one(c) for c in candidates]
 
     def _one(self, c: Candidate) -> Verdict:
-        from celltool.motion.context import dedupe_wrapped
         from celltool.motion.ik import InverseKinematics
         from celltool.motion.ways import wrap
+        from celltool.planning.context import dedupe_wrapped
 
         ctx = c.context()
         opts = ctx._ik_options(c.ik_options())

@@ -154,7 +154,7 @@ def eliminate(
     block = int(options.block)
     n_blocks = (n_items + block - 1) // block
     scene_dict = scene.to_dict()
-    planner_opts = context.planner_options.model_dump(mode="json")
+    planner_opts = context.planner_options.model_dump(mode="python")
     cache = context.cache
     cache_dict = None
     if cache is not None:
@@ -205,8 +205,8 @@ def eliminate(
     n_surv = len(done.survivors.get("rank", []))
     if done.rows and len(done.rows.get("rank", [])):
         st = done.rows["stage"][done.rows["stage"] < n_crit]
-        for s in range(n_crit + 1):
-            reached[s] += int(np.count_nonzero(st >= s))
+        for k in range(n_crit + 1):
+            reached[k] += int(np.count_nonzero(st >= k))
     reached += n_surv
     seen = int(sum(min(block, n_items - b * block) for b in done.blocks))
     todo = [b for b in range(n_blocks) if b not in done.blocks]
@@ -242,8 +242,8 @@ def eliminate(
             if sink is not None:
                 sink.commit(PHASE_BLOCK, r.block, rows=rows, survivors=surv, stage_cpu=cpu_row)
             stage_cpu += np.asarray(cpu_row)
-            for s in range(n_crit + 1):
-                reached[s] += int(np.count_nonzero(r.stage >= s))
+            for k in range(n_crit + 1):
+                reached[k] += int(np.count_nonzero(r.stage >= k))
             for i in range(len(surv["rank"])):
                 new_survivors.append(
                     Survivor(
@@ -274,12 +274,13 @@ def eliminate(
     planned: dict[int, dict[str, Any]] = {}
     if done.rows and len(done.rows.get("rank", [])):
         m = done.rows["stage"] == plan_stage
-        for i in np.flatnonzero(m):
-            planned[int(done.rows["rank"][i])] = {
-                "cost": float(done.rows["cost"][i]),
-                "reason": str(done.rows["reason"][i]),
-                "cpu_s": float(done.rows["cpu_s"][i]),
+        for j in np.flatnonzero(m).tolist():
+            planned[int(done.rows["rank"][j])] = {
+                "cost": float(done.rows["cost"][j]),
+                "reason": str(done.rows["reason"][j]),
+                "cpu_s": float(done.rows["cpu_s"][j]),
             }
+    n_resumed_plans = len(planned)
     top_k = int(options.top)
     results: list[tuple[float, int]] = sorted(
         (v["cost"], r) for r, v in planned.items() if math.isfinite(v["cost"])
@@ -297,7 +298,7 @@ def eliminate(
             robot=RobotSpec(composition=s.composition, modules=library),
             scene=scene_dict,
             planner=context.planner,
-            options=planner_opts,
+            options=context.planner_options,
             seed=int(seed),
             cache=cache_spec,
             keep_trajectory=keep,
@@ -321,7 +322,8 @@ def eliminate(
     )
     while queue:
         bound = math.inf if options.exhaustive else kth()
-        keep_q, batch = [], []
+        keep_q: list[Survivor] = []
+        batch: list[Survivor] = []
         for s in queue:
             if (
                 not options.exhaustive
@@ -428,9 +430,9 @@ def eliminate(
         chosen = top[: int(options.consistency_top)]
         jobs_c = []
         for e in chosen:
-            for r in range(int(options.repeats)):
-                seed = plan_seed(context.seed, scene.key, e.composition, context.planner, "repeat", r)
-                jobs_c.append(eval_job(by_rank[e.rank], seed, False, [e.rank, r]))
+            for rep in range(int(options.repeats)):
+                seed = plan_seed(context.seed, scene.key, e.composition, context.planner, "repeat", rep)
+                jobs_c.append(eval_job(by_rank[e.rank], seed, False, [e.rank, rep]))
         got: dict[tuple[int, int], Outcome] = {}
         for _, out in executor.imap(evaluate, jobs_c):
             got[(int(out.tag[0]), int(out.tag[1]))] = out
@@ -463,9 +465,9 @@ def eliminate(
     status = "ok" if top else "empty"
     message = ""
     if not top:
-        for i, st in enumerate(funnel):
-            if st.n_out == 0:
-                message = f"no composition passed stage {i + 1} ({st.stage})"
+        for i, fs in enumerate(funnel):
+            if fs.n_out == 0:
+                message = f"no composition passed stage {i + 1} ({fs.stage})"
                 break
         else:  # pragma: no cover - a finite cost always lands in the top
             message = "no composition passed"
@@ -482,6 +484,9 @@ def eliminate(
             "pruned_by_bound": len(pruned),
             "survivors": len(survivors),
             "passed": passed,
+            "blocks": n_blocks,
+            "blocks_resumed": len(done.blocks),
+            "plans_resumed": n_resumed_plans,
         },
         consistency=consistency,
         consistency_value=consistency_value,

@@ -92,18 +92,25 @@ def print_elimination(summary: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console(file=sys.stdout, highlight=False)
+    tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
+    console = Console(file=sys.stdout, highlight=False, width=None if tty else 140)
     sp = summary["space"]
     sc = summary["scene"]
     console.print(f"file        {summary['path']} (elimination, celltool {summary['celltool_version']})")
     console.print(f"created     {summary['created']}")
     console.print(f"command     {summary['command']}")
-    console.print(f"status      {summary['status']}" + ("" if summary["complete"] else " (incomplete: --resume it)"))
-    console.print(f"scene       {sc['name']}: {sc['boxes']} boxes, {sc['poses']} task poses, {sc['obstacles']} obstacles")
+    console.print(
+        f"status      {summary['status']}" + ("" if summary["complete"] else " (incomplete: --resume it)")
+    )
+    console.print(
+        f"scene       {sc['name']}: {sc['boxes']} boxes, {sc['poses']} task poses, {sc['obstacles']} obstacles"
+    )
     rng = sp.get("range")
     part = f"sample of {sp['sample']}" if sp.get("sample") else f"ranks {rng[0]}:{rng[1]}" if rng else "all"
-    console.print(f"space       {sp.get('count')} compositions ({part}), max {sp.get('max_modules')} modules, "
-                  f"{sp.get('min_motors')}-{sp.get('max_motors')} motors")
+    console.print(
+        f"space       {sp.get('count')} compositions ({part}), max {sp.get('max_modules')} modules, "
+        f"{sp.get('min_motors')}-{sp.get('max_motors')} motors"
+    )
     console.print(f"planner     {summary['planner']} {summary['planner_overrides'] or ''}".rstrip())
     console.print(
         f"evaluated   {summary['evaluated']}, planned {summary['planned']}, pruned by the bound "

@@ -1,0 +1,341 @@
+"""The elimination end to end: branch and bound against exhaustive planning, the chain against planning
+every composition, resume after kill -9, worker-count independence, bad input."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from celltool.robot import DEFAULT_COMPOSITION, DesignSpace
+
+CHEAP = [
+    "max_nodes=3",
+    "stage1.n_eval=30",
+    "stage1.pop_size=12",
+    "stage1.max_iter=15",
+    "stage2.n_eval=30",
+    "stage2.pop_size=12",
+    "stage2.max_iter=20",
+]
+HALF = 40  # compositions on each side of the default arm's rank
+CELLTOOL = [sys.executable, "-c", "import sys; from celltool.cli.main import main; sys.exit(main())"]
+
+
+def _range() -> str:
+    c = DesignSpace(min_motors=4).rank(DEFAULT_COMPOSITION)
+    return f"{c - HALF}:{c + HALF}"
+
+
+def _args(*extra: str) -> list[str]:
+    out = [
+        "eliminate",
+        "--scenario",
+        "palletization:simple",
+        "--seed",
+        "0",
+        "--boxes",
+        "1",
+        "--range",
+        _range(),
+    ]
+    for o in CHEAP:
+        out += ["-o", o]
+    return out + list(extra)
+
+
+@dataclass
+class Done:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def _run(args: list[str], cache: Path, check: bool = True) -> Done:
+    """Run a celltool command line in this process (the cache directory given)."""
+    from celltool.cli.main import run
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = run(["--cache-dir", str(cache), *args])
+    done = Done(code, out.getvalue(), err.getvalue())
+    if check and code != 0:
+        raise AssertionError(f"exit {code}: {done.stderr[-2000:]}")
+    return done
+
+
+def _strip(obj: dict) -> dict:
+    """The result without CPU times and resume counters (which legitimately differ)."""
+    return {
+        "status": obj["status"],
+        "top": obj["top"],
+        "funnel": [{k: v for k, v in s.items() if k != "cpu_s"} for s in obj["funnel"]],
+        "evaluated": obj["evaluated"],
+        "planned": obj["planned"],
+        "pruned_by_bound": obj["pruned_by_bound"],
+    }
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """One cache for the module: later runs reuse the IK sets and edges of the first (content-keyed)."""
+    return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture(scope="module")
+def exhaustive(tmp_path_factory, cache):
+    tmp = tmp_path_factory.mktemp("exh")
+    out = tmp / "exh.h5"
+    proc = _run(_args("--top", "2", "--exhaustive", "--json", "--out", str(out), "--block", "40"), cache)
+    return json.loads(proc.stdout), out, tmp
+
+
+def test_branch_and_bound_equals_exhaustive(exhaustive, cache):
+    exh, exh_file, exh_tmp = exhaustive
+    assert exh["status"] == "ok" and exh["pruned_by_bound"] == 0
+    assert exh["planned"] == exh["funnel"][-2]["in"] >= 5
+    bnb = json.loads(_run(_args("--top", "2", "--json"), cache).stdout)
+    assert bnb["top"] == exh["top"]
+    assert bnb["planned"] + bnb["pruned_by_bound"] == exh["planned"]
+    # the bound is exact: no composition has a cost below its lower bound
+    from celltool.elimination.store import read_elimination
+
+    ev = read_elimination(exh_file).evaluated
+    planned = ev["stage"] == len(exh["funnel"]) - 1
+    finite = planned & np.isfinite(ev["cost"])
+    assert np.all(ev["cost"][finite] >= ev["lower_bound"][finite] - 1e-6)
+    # every pruned composition's bound exceeds the k-th best cost (so its cost would too)
+    kth = exh["top"][-1]["cost"]
+    if bnb["pruned_by_bound"]:
+        lbs = ev["lower_bound"][planned]
+        assert np.count_nonzero(lbs > kth + 1e-6) >= bnb["pruned_by_bound"]
+
+
+def test_branch_and_bound_prunes_with_k_1(exhaustive, cache):
+    exh, exh_file, _ = exhaustive
+    from celltool.elimination.store import read_elimination
+
+    ev = read_elimination(exh_file).evaluated
+    planned = ev["stage"] == len(exh["funnel"]) - 1
+    best = float(np.nanmin(np.where(np.isfinite(ev["cost"][planned]), ev["cost"][planned], np.nan)))
+    expected_prunable = int(np.count_nonzero(ev["lower_bound"][planned] > best + 1e-6))
+    bnb = json.loads(_run(_args("--top", "1", "--json"), cache).stdout)
+    assert bnb["top"] == exh["top"][:1]
+    assert bnb["best"]["cost"] == pytest.approx(best, abs=0)
+    # pruned: those whose bound is above the best found before them (at most the ones above the best)
+    assert bnb["pruned_by_bound"] <= expected_prunable
+    assert bnb["planned"] + bnb["pruned_by_bound"] == exh["planned"]
+
+
+def test_result_file_and_show(exhaustive, cache):
+    exh, out, tmp = exhaustive
+    import h5py
+
+    with h5py.File(out, "r") as f:
+        assert f.attrs["kind"] == "elimination" and f.attrs["format"] == "celltool-results"
+        g = f["elimination"]
+        assert bool(g.attrs["complete"]) and g.attrs["status"] == "ok"
+        chain = json.loads(g.attrs["chain"])
+        assert [c["name"] for c in chain] == [
+            "motors",
+            "reach",
+            "wrist-centre",
+            "rank",
+            "ik",
+            "payload",
+            "bound",
+            "plan:spline",
+        ]
+        assert all({"name", "version", "options", "cost"} <= set(c) for c in chain)
+        n = g["evaluated/rank"].shape[0]
+        assert n == exh["evaluated"] == 2 * HALF
+        assert g["evaluated/rank"].chunks is not None and g["evaluated/composition"].maxshape == (None,)
+        assert sorted(g["evaluated/rank"][...].tolist()) == list(range(*map(int, _range().split(":"))))
+        space = json.loads(f["inputs/space"][()])
+        assert space["count"] == DesignSpace(min_motors=4).count() and space["range"] == list(
+            map(int, _range().split(":"))
+        )
+        assert json.loads(g["funnel"][()]) == exh["funnel"]
+        assert len(f["plans"]) == 2
+        stats = json.loads(f["plans/0000"].attrs["stats"])
+        assert stats["elimination"]["top_rank"] == 1
+        assert stats["elimination"]["composition"] == exh["best"]["composition"]
+    show = _run(["show", str(out), "--json"], cache)
+    summary = json.loads(show.stdout)
+    assert summary["kind"] == "elimination" and summary["top"][0]["composition"] == exh["best"]["composition"]
+    assert summary["evaluated"] == exh["evaluated"]
+
+
+def test_top_seed_reproduces_the_plan(exhaustive, tmp_path):
+    exh, out, tmp = exhaustive
+    import h5py
+
+    with h5py.File(out, "r") as f:
+        scene = f["inputs/scene"][()]
+    scene_file = tmp_path / "scene.json"
+    scene_file.write_bytes(scene if isinstance(scene, bytes) else scene.encode())
+    best = exh["best"]
+    args = [
+        "plan",
+        "--scene",
+        str(scene_file),
+        "--composition",
+        best["composition"],
+        "--planner",
+        "spline",
+        "--seed",
+        str(best["seed"]),
+        "--json",
+    ]
+    for o in CHEAP:
+        args += ["-o", o]
+    plan = json.loads(_run(["--no-cache", *args], tmp_path).stdout)  # computed afresh
+    assert plan["cost"] == pytest.approx(best["cost"], abs=1e-12)
+
+
+def test_chain_never_discards_a_feasible_composition(exhaustive, tmp_path):
+    """Plan every composition of the subspace, whatever the criteria said: none they rejected moves."""
+    exh, out, _ = exhaustive
+    from celltool.cli.plan import planner_options
+    from celltool.elimination.store import read_elimination
+    from celltool.evaluate import EvalJob, RobotSpec, evaluate, plan_seed
+    from celltool.plugins import get_plugin_manager
+
+    ef = read_elimination(out)
+    ev = ef.evaluated
+    pm = get_plugin_manager()
+    opts = planner_options(pm.get_planner("spline"), CHEAP)
+    from celltool.scene import Scene
+
+    scene = Scene.from_dict(ef.scene)
+    rejected = np.flatnonzero(ev["stage"] < 6)
+    assert len(rejected) >= 50
+    moved = []
+    for i in rejected:
+        text = str(ev["composition"][i])
+        job = EvalJob(
+            RobotSpec(composition=text),
+            ef.scene,
+            "spline",
+            opts,
+            plan_seed(0, scene.key, text, "spline"),
+            lower_bound=False,
+        )
+        out_ = evaluate(job)
+        if out_.status == "ok":
+            moved.append((text, int(ev["stage"][i]), out_.cost))
+    assert not moved, f"rejected but plannable: {moved}"
+
+
+def test_workers_1_and_2_identical(exhaustive, tmp_path):
+    """Each run on its own fresh cache: the numbers are computed, not shared."""
+    one = json.loads(_run(_args("--top", "2", "--json", "--block", "20"), tmp_path / "c1").stdout)
+    two = json.loads(
+        _run(_args("--top", "2", "--json", "--block", "20", "--workers", "2"), tmp_path / "c2").stdout
+    )
+    assert _strip(one) == _strip(two)
+    exh = exhaustive[0]
+    assert one["top"] == exh["top"]
+
+
+def test_kill_9_and_resume_identical(exhaustive, tmp_path):
+    exh, _, _ = exhaustive
+    out = tmp_path / "r.h5"
+    env = {**os.environ, "CELLTOOL_CACHE_DIR": str(tmp_path / "cold"), "HDF5_USE_FILE_LOCKING": "FALSE"}
+    args = _args("--top", "2", "--json", "--out", str(out), "--block", "10", "--exhaustive")
+    proc = subprocess.Popen([*CELLTOOL, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    import h5py
+
+    commits = 0
+    deadline = time.time() + 600
+    while time.time() < deadline and proc.poll() is None:
+        try:
+            with h5py.File(out, "r") as f:
+                commits = f["elimination/commits"].shape[0]
+        except (OSError, KeyError):
+            pass
+        if commits >= 4:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    with h5py.File(out, "r") as f:
+        before = int(f["elimination/commits"].shape[0])
+        assert not bool(f["elimination"].attrs["complete"])
+    assert before >= 4
+    again = subprocess.run(
+        [*CELLTOOL, *args, "--resume"], capture_output=True, text=True, env=env, timeout=900
+    )
+    assert again.returncode == 0, again.stderr[-2000:]
+    resumed = json.loads(again.stdout)
+    assert _strip(resumed) == _strip(exh)
+    assert resumed["blocks_resumed"] >= 3  # blocks committed before the kill were not screened again
+    with h5py.File(out, "r") as f:
+        assert bool(f["elimination"].attrs["complete"])
+        ranks = f["elimination/evaluated/rank"][...]
+        assert len(ranks) == len(set(ranks.tolist())) == exh["evaluated"]
+
+
+def test_bad_input(tmp_path, cache):
+    unknown = _run(_args("--criteria", "motors,footprint"), cache, check=False)
+    assert unknown.returncode == 2
+    assert unknown.stderr.strip().splitlines()[-1] == (
+        "celltool: error: unknown criterion 'footprint' (known: ik, motors, payload, rank, reach, wrist-centre)"
+    )
+    n = DesignSpace(min_motors=4).count()
+    out_of = _run(["eliminate", "--range", f"{n - 5}:{n + 5}"], cache, check=False)
+    assert out_of.returncode == 2 and "outside the design space" in out_of.stderr
+    assert "Traceback" not in out_of.stderr and len(out_of.stderr.strip().splitlines()) == 1
+    bad = _run(["eliminate", "--range", "7:3"], cache, check=False)
+    assert bad.returncode == 2 and "--range 7:3" in bad.stderr
+    exists = tmp_path / "x.h5"
+    exists.write_bytes(b"")
+    clash = _run(_args("--out", str(exists)), cache, check=False)
+    assert clash.returncode == 2 and "--resume" in clash.stderr and exists.read_bytes() == b""
+
+
+def test_a_scene_no_composition_can_serve_is_an_empty_result(tmp_path, cache):
+    from celltool.plugins import get_plugin_manager
+    from celltool.scene import resolve_scene
+
+    scene = resolve_scene("palletization:simple", seed=0, boxes=1, pm=get_plugin_manager())
+    d = scene.to_dict()
+    shift = np.eye(4)
+    shift[0, 3] = 4.0  # the whole cell 4 m away from the robot
+
+    def move(pose):
+        return (shift @ np.asarray(pose)).tolist()
+
+    for o in d["obstacles"]:
+        if o.get("kind") != "floor":
+            o["pose"] = move(o["pose"])
+    for b in d["boxes"]:
+        b["pick_pose"], b["place_pose"] = move(b["pick_pose"]), move(b["place_pose"])
+    for p in d["poses"]:
+        p["frames"] = [move(f) for f in p["frames"]]
+    far = tmp_path / "far.json"
+    far.write_text(json.dumps(d))
+    out = tmp_path / "far.h5"
+    args = ["eliminate", "--scene", str(far), "--range", _range(), "--json", "--out", str(out)]
+    proc = _run(args, cache, check=False)
+    assert proc.returncode == 3, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == "celltool: error: no composition passed stage 2 (reach)"
+    obj = json.loads(proc.stdout)
+    assert obj["status"] == "empty" and obj["top"] == [] and obj["best"] is None
+    assert obj["funnel"][1] == {**obj["funnel"][1], "in": 2 * HALF, "out": 0}
+    import h5py
+
+    with h5py.File(out, "r") as f:
+        assert f["elimination"].attrs["status"] == "empty" and bool(f["elimination"].attrs["complete"])
+        assert f["elimination/evaluated/rank"].shape[0] == 2 * HALF
