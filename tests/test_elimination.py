@@ -339,3 +339,74 @@ def test_a_scene_no_composition_can_serve_is_an_empty_result(tmp_path, cache):
     with h5py.File(out, "r") as f:
         assert f["elimination"].attrs["status"] == "empty" and bool(f["elimination"].attrs["complete"])
         assert f["elimination/evaluated/rank"].shape[0] == 2 * HALF
+
+
+MASS_PLUGIN = """
+import celltool
+from celltool.api import Options
+from celltool.elimination.criteria import PASS, Verdict
+
+
+class MassOptions(Options):
+    max_mass: float = 31.0
+
+
+class MassLimit:
+    name = "mass"
+    version = "1"
+    Options = MassOptions
+    cost = "a sum over module data"
+    needs_model = False
+
+    def __init__(self, options, setup):
+        self.options = options
+
+    def check(self, candidates):
+        out = []
+        for c in candidates:
+            m = sum(mod.mass for mod in c.composition.modules)
+            out.append(PASS if m <= self.options.max_mass else Verdict(False, f"{m:.2f} kg"))
+        return out
+
+
+@celltool.hookimpl
+def celltool_register_criteria(register):
+    register(MassLimit)
+"""
+
+
+def test_a_third_party_criterion_joins_the_chain(tmp_path, monkeypatch, cache):
+    (tmp_path / "mass_criterion.py").write_text(MASS_PLUGIN)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("CELLTOOL_LOAD_PLUGINS", "mass_criterion")
+    out = tmp_path / "m.h5"
+    chain = "motors,mass,reach,wrist-centre,rank,ik,payload"
+    proc = _run(_args("--criteria", chain, "--top", "2", "--json", "--out", str(out)), cache, check=False)
+    assert proc.returncode in (0, 3), proc.stderr
+    got = json.loads(proc.stdout)
+    assert [s["stage"] for s in got["funnel"]] == [*chain.split(","), "bound", "plan:spline"]
+    mass = got["funnel"][1]
+    assert mass["in"] == 2 * HALF and 0 < mass["out"] < mass["in"]  # 26.2-32.4 kg in this subspace
+    from celltool.elimination.store import read_elimination
+
+    ev = read_elimination(out).evaluated
+    rejected = ev["stage"] == 1
+    assert rejected.sum() == mass["in"] - mass["out"]
+    assert all(float(r.split()[0]) > 31.0 for r in ev["reason"][rejected])
+    # a lighter chain of the same subspace: the mass filter can only remove compositions from the top
+    assert all(e["composition"] in {x["composition"] for x in got["top"]} for e in got["top"])
+
+
+def test_consistency_of_the_best(exhaustive, cache):
+    exh = exhaustive[0]
+    got = json.loads(
+        _run(_args("--top", "2", "--consistency-top", "2", "--repeats", "2", "--json"), cache).stdout
+    )
+    assert got["top"] == exh["top"]
+    cons = got["consistency"]
+    assert [c["composition"] for c in cons] == [e["composition"] for e in exh["top"]]
+    for c in cons:
+        assert len(c["costs"]) == 2 and len(set(c["seeds"])) == 2
+        finite = [x for x in c["costs"] if x != "inf" and x is not None]
+        if len(finite) == 2:
+            assert c["value"] == pytest.approx(np.var(finite, ddof=1) / np.mean(finite), rel=1e-9)

@@ -33,7 +33,7 @@ DEFAULT_SCENARIO = "palletization:simple"
 DEFAULT_SEED = 0
 DEFAULT_BOXES = 1
 DEFAULT_RANGE_CENTRE = "base-ml-mla-l45-mma-r45-ms-msa-ms-vac"
-DEFAULT_RANGE_HALF_WIDTH = 1500
+DEFAULT_RANGE_HALF_WIDTH = 600
 
 
 def parse_range(text: str) -> tuple[int, int]:
@@ -248,8 +248,20 @@ def eliminate_command(
         if rng_range[1] > total:
             raise UsageError(f"--range {range_} is outside the design space [0, {total})")
     elif no_args:
-        centre = space.rank(DEFAULT_RANGE_CENTRE)
+        try:
+            centre = space.rank(DEFAULT_RANGE_CENTRE)
+        except CelltoolError:
+            raise UsageError(
+                "the default run eliminates the compositions around the default arm, which this design "
+                "space does not hold: give --range A:B or --sample N"
+            ) from None
         rng_range = (max(0, centre - DEFAULT_RANGE_HALF_WIDTH), min(total, centre + DEFAULT_RANGE_HALF_WIDTH))
+        info(
+            state,
+            f"celltool: eliminate: default run: the {rng_range[1] - rng_range[0]} compositions around the default "
+            f"arm (ranks {rng_range[0]}:{rng_range[1]}), which hold feasible designs, on a {boxes}-box "
+            f"{scene_spec} scene (seed {user_seed}); see docs/elimination.md",
+        )
     if sample is not None and not 1 <= sample <= total:
         raise UsageError(f"--sample {sample}: the design space holds {total} compositions")
     planner_cls: Any = pm.get_planner(planner)
