@@ -6,8 +6,9 @@ scene, single process, and extrapolates the per-stage rates to the whole space.
 
     python bench/bench_elimination.py --n 2000 --n6 2000 --boxes 4 --kind simple --seed 0
 
-The whole space itself is eliminated by ``celltool eliminate --range 0:N --out full.h5`` (resumable
-with ``--resume`` after any stop); this script measures the rates that predict its cost.
+``--full OUT.h5`` eliminates the whole design space unattended instead (``celltool eliminate --range 0:N
+--out OUT.h5``, continued with ``--resume`` when OUT.h5 exists, so the script can simply be started again
+after any stop); the sample mode measures the rates that predict its cost.
 """
 
 from __future__ import annotations
@@ -68,7 +69,37 @@ def main() -> None:
     ap.add_argument("--kind", default="simple", choices=["simple", "complex"])
     ap.add_argument("--scene-seed", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--full", default=None, help="eliminate the whole space into this result file")
+    ap.add_argument("--workers", type=int, default=2, help="workers of the --full run")
     args = ap.parse_args()
+    if args.full:
+        import os
+        import subprocess
+        import sys
+
+        from celltool.robot import DesignSpace
+
+        n = DesignSpace(min_motors=4).count()
+        cmd = [
+            "celltool",
+            "eliminate",
+            "--scenario",
+            f"palletization:{args.kind}",
+            "--seed",
+            str(args.scene_seed),
+            "--boxes",
+            str(args.boxes),
+            "--range",
+            f"0:{n}",
+            "--workers",
+            str(args.workers),
+            "--out",
+            args.full,
+        ]
+        if os.path.exists(args.full):
+            cmd.append("--resume")
+        print(" ".join(cmd), flush=True)
+        sys.exit(subprocess.call(cmd))
     from celltool.plugins import get_plugin_manager
     from celltool.robot import DesignSpace
     from celltool.scene import resolve_scene

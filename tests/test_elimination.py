@@ -410,3 +410,18 @@ def test_consistency_of_the_best(exhaustive, cache):
         finite = [x for x in c["costs"] if x != "inf" and x is not None]
         if len(finite) == 2:
             assert c["value"] == pytest.approx(np.var(finite, ddof=1) / np.mean(finite), rel=1e-9)
+
+
+def test_render_the_best_composition(exhaustive, cache, tmp_path):
+    exh, out, _ = exhaustive
+    gif = tmp_path / "best.gif"
+    done = _run(
+        ["render", str(out), "--rank", "1", "-o", str(gif), "--fps", "4", "--width", "64", "--height", "48"],
+        cache,
+    )
+    assert gif.stat().st_size > 0 and "frames" in done.stderr
+    # the motion rendered is the best composition's: its duration is the best cost
+    seconds = float(done.stderr.split("frames, ")[1].split(" s of motion")[0])
+    assert seconds == pytest.approx(exh["best"]["cost"], abs=0.01)
+    bad = _run(["render", str(out), "--rank", "3", "-o", str(tmp_path / "x.gif")], cache, check=False)
+    assert bad.returncode == 2 and "--rank 3 is out of range" in bad.stderr

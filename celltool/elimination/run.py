@@ -277,7 +277,7 @@ def eliminate(
         for j in np.flatnonzero(m).tolist():
             planned[int(done.rows["rank"][j])] = {
                 "cost": float(done.rows["cost"][j]),
-                "reason": str(done.rows["reason"][j]),
+                "reason": "",
                 "cpu_s": float(done.rows["cpu_s"][j]),
             }
     n_resumed_plans = len(planned)

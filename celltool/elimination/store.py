@@ -37,6 +37,8 @@ COLUMNS: dict[str, Any] = {
     "cpu_s": np.float64,
     "seed": np.int64,
 }
+#: the columns a resumed run reads back (numbers only: a run over millions of rows stays small)
+RESUME_COLUMNS = {k: COLUMNS[k] for k in ("rank", "stage", "cost", "cpu_s")}
 #: survivors of the criteria, waiting for the bound and the planner (the run's own bookkeeping)
 SURVIVOR_COLUMNS: dict[str, Any] = {
     "rank": np.int64,
@@ -212,7 +214,7 @@ class EliminationStore:
                 blocks={int(i) for p, i, _, _ in commits if p == PHASE_BLOCK},
                 waves=int(np.count_nonzero(commits[:, 0] == PHASE_WAVE)) if len(commits) else 0,
                 pruned_written=bool(np.any(commits[:, 0] == PHASE_PRUNED)) if len(commits) else False,
-                rows=read_columns(g["evaluated"], COLUMNS),
+                rows=read_columns(g["evaluated"], RESUME_COLUMNS),
                 survivors=read_columns(g["survivors"], SURVIVOR_COLUMNS),
                 stage_cpu=np.asarray(g["stage_cpu"][...]),
             )
