@@ -425,3 +425,83 @@ def test_render_the_best_composition(exhaustive, cache, tmp_path):
     assert seconds == pytest.approx(exh["best"]["cost"], abs=0.01)
     bad = _run(["render", str(out), "--rank", "3", "-o", str(tmp_path / "x.gif")], cache, check=False)
     assert bad.returncode == 2 and "--rank 3 is out of range" in bad.stderr
+
+
+def _optimize(cache_dir: Path, evaluate, **options):
+    """The optimizer through its Python contract, in this process."""
+    from celltool.cli.plan import planner_options
+    from celltool.evaluate import CacheSpec
+    from celltool.hashing import derive_rng
+    from celltool.optimize import OptimizerContext
+    from celltool.parallel import LocalExecutor
+    from celltool.plugins import get_plugin_manager
+    from celltool.scene import resolve_scene
+
+    pm = get_plugin_manager()
+    scene = resolve_scene("palletization:simple", seed=0, boxes=1, pm=pm)
+    space = DesignSpace(min_motors=4)
+    planner = pm.get_planner("spline")
+    opt_cls = pm.get_optimizer("hierarchical-elimination")
+    lo, hi = map(int, _range().split(":"))
+    opts = opt_cls.Options(range=(lo, hi), keep_plans=False, **options)
+    context = OptimizerContext(
+        seed=0,
+        planner="spline",
+        planner_version=planner.version,
+        planner_options=planner_options(planner, CHEAP),
+        cache=CacheSpec(directory=str(cache_dir)),
+        pm=pm,
+    )
+    with LocalExecutor(1) as ex:
+        return opt_cls().optimize(
+            space, scene, evaluate, opts, executor=ex, rng=derive_rng(0, "s"), context=context
+        )
+
+
+def _bound_planner(cache_dir: Path):
+    """A deterministic stand-in for a planner whose costs sit just above the exact bound: LB_seq times a
+    factor in [1, 1.25) drawn from the composition text, so the bound prunes (the real planners' costs sit
+    1.4-2 times above it on these small scenes, where nothing can be pruned)."""
+    from celltool.api import MotionProblem
+    from celltool.cache import open_cache
+    from celltool.evaluate import Outcome
+    from celltool.hashing import content_hash
+    from celltool.metrics import sequence_lower_bound
+    from celltool.planning.context import PlanContext
+    from celltool.robot import build_robot
+    from celltool.scene import Scene
+
+    store = open_cache(str(cache_dir))
+    calls: dict[str, float] = {}
+
+    def evaluate(job):
+        robot = build_robot(job.robot.composition)
+        ctx = PlanContext(
+            MotionProblem(robot=robot, scene=Scene.from_dict(job.scene)), cache=store, seed=job.seed
+        )
+        lb = sequence_lower_bound(ctx, job.options)
+        assert ctx.stats["cache_misses"] == 0  # the IK sets were handed on by the criteria
+        u = int(content_hash(job.robot.composition)[:8], 16) / 16**8
+        calls[job.robot.composition] = lb * (1.0 + 0.25 * u)
+        return Outcome(status="ok", cost=calls[job.robot.composition], seed=job.seed, tag=job.tag)
+
+    return evaluate, calls
+
+
+def test_branch_and_bound_prunes_and_keeps_the_top_k(cache):
+    ev_exh, calls_exh = _bound_planner(cache)
+    exh = _optimize(cache, ev_exh, top=3, exhaustive=True)
+    ev_bnb, calls_bnb = _bound_planner(cache)
+    bnb = _optimize(cache, ev_bnb, top=3)
+    key = [(e.rank, e.composition, e.cost, e.seed) for e in exh.top]
+    assert [(e.rank, e.composition, e.cost, e.seed) for e in bnb.top] == key and len(key) == 3
+    assert exh.counts["pruned_by_bound"] == 0 and len(calls_exh) == exh.counts["survivors"]
+    assert bnb.counts["pruned_by_bound"] >= 3
+    assert len(calls_bnb) == bnb.counts["planned"] == bnb.counts["survivors"] - bnb.counts["pruned_by_bound"]
+    # the pruned ones would not have entered the top 3: their exhaustive costs are above the 3rd best
+    kth = key[-1][2]
+    pruned = [c for c in calls_exh if c not in calls_bnb]
+    assert len(pruned) == bnb.counts["pruned_by_bound"]
+    assert all(calls_exh[c] > kth for c in pruned)  # none of them could have entered the top 3
+    assert all(calls_bnb[c] == calls_exh[c] for c in calls_bnb)
+    assert bnb.funnel[-2].n_in == bnb.counts["survivors"] and bnb.funnel[-2].n_out == bnb.counts["planned"]
