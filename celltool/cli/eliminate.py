@@ -65,7 +65,8 @@ class LiveFunnel:
         self._t = 0.0
 
     def __enter__(self) -> LiveFunnel:
-        if self.enabled:
+        self.tty = bool(getattr(sys.stderr, "isatty", lambda: False)())
+        if self.enabled and self.tty:
             from rich.console import Console
             from rich.live import Live
 
@@ -87,6 +88,28 @@ class LiveFunnel:
         if self.live is not None and now - self._t > 0.2:
             self._t = now
             self.live.update(self._render())
+        elif self.enabled and self.live is None and (now - self._t > 2.0 or event.get("final")):
+            self._t = now
+            sys.stderr.write(self._line() + "\n")
+            sys.stderr.flush()
+
+    def _line(self) -> str:
+        """One plain progress line (stderr is not a terminal)."""
+        e = self.last
+        seen, total, elapsed = e.get("seen", 0), max(e.get("total", 1), 1), max(e.get("elapsed", 0.0), 1e-9)
+        rate = seen / elapsed
+        eta = (total - seen) / rate if rate > 0 else math.inf
+        reached = e.get("reached", [])
+        stages = e.get("stages", [])
+        funnel = ", ".join(f"{stages[k]} {reached[k + 1]}" for k in range(min(len(reached) - 1, len(stages))))
+        line = f"celltool: eliminate: screened {seen}/{total}, {rate:.0f}/s, ETA {_fmt(eta, 0)} s; passed: {funnel}"
+        if self.plan:
+            p = self.plan
+            line += (
+                f"; planned {p.get('planned', 0)}/{p.get('survivors', 0)}, pruned {p.get('pruned', 0)}, "
+                f"best {_fmt(p.get('best', math.inf))} s"
+            )
+        return line
 
     def _render(self) -> Any:
         from rich.table import Table

@@ -258,6 +258,8 @@ def eliminate(
             seen += len(r.rank)
             context.emit(screen_event())
 
+    context.emit({**screen_event(), "final": True})
+
     # ------------------------------------------------------------------ 2. branch and bound
     survivors = [
         Survivor(
