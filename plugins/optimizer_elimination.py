@@ -48,7 +48,7 @@ class EliminationOptions(Options):
     criterion_options: dict[str, dict[str, Any]] = Field(default_factory=dict)
     top: int = Field(default=10, ge=1, le=100_000)
     exhaustive: bool = False
-    batch: int = Field(default=8, ge=1, le=100_000)
+    batch: int = Field(default=4, ge=1, le=100_000)
     block: int = Field(default=500, ge=1, le=1_000_000)
     window: int | None = Field(default=None, ge=1)
     range: tuple[int, int] | None = None
