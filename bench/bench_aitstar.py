@@ -25,7 +25,7 @@ from celltool.motion.aitstar import AITOptions, plan_path  # noqa: E402
 from celltool.motion.check import BatchChecker  # noqa: E402
 from celltool.motion.retime import retime_checked  # noqa: E402
 from celltool.robot import resolve_robot  # noqa: E402
-from celltool.scene import resolve_scene  # noqa: E402
+from celltool.scenarios import resolve_scene  # noqa: E402
 
 
 def main() -> None:
@@ -53,7 +53,9 @@ def main() -> None:
     )
     for n, (qs, qe) in enumerate(queries):
         for simplify in (False, True):
-            options = AITOptions(time_limit=args.time_limit, simplify=simplify)
+            options = AITOptions(
+                budget="time", time_limit=args.time_limit, stop_at_first_solution=True, simplify=simplify
+            )
             print(
                 one_query(f"query {n}{' simplified' if simplify else ''}", qs, qe, robot, checker, options, n)
             )

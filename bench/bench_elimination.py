@@ -102,7 +102,7 @@ def main() -> None:
         sys.exit(subprocess.call(cmd))
     from celltool.plugins import get_plugin_manager
     from celltool.robot import DesignSpace
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     scene = resolve_scene(
         f"palletization:{args.kind}", seed=args.scene_seed, boxes=args.boxes, pm=get_plugin_manager()

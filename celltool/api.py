@@ -3,28 +3,42 @@
 A registered component is a class with a ``name`` (kebab-case), a ``version`` (bumped whenever its
 outputs change: it is part of every cache key) and an ``Options`` model (pydantic, unknown keys are
 errors). Planners, optimizers and scenarios are registered through the hooks in
-:mod:`celltool.hookspecs`.
+:mod:`celltool.hookspecs`; the kinds are the table :data:`celltool.components.KINDS`.
+
+Randomness (the one rule): a planner draws every random number from its plan context. The context's
+``seed`` is the plan seed (``celltool plan --seed``); the context derives one generator per job from
+it and the job's content (IK sets, edge evaluations), and ``context.rng(label, ...)`` gives a
+planner's own stochastic parts theirs. There is no other generator: the same problem, options and
+seed give the same plan, whatever the evaluation order, worker count or cache state.
+
+pydantic is imported here because :class:`Options` is a pydantic model; ``import celltool`` alone does
+not import this module (its names are loaded on first use).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
-import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from celltool.components import COMPONENT_KINDS, check_component
 from celltool.errors import OptionsError
 
 if TYPE_CHECKING:  # pragma: no cover
     from collections.abc import Callable
 
+    import numpy as np
+
+    from celltool.elimination.criteria import Candidate, Setup, Verdict
     from celltool.evaluate import EvalJob, Outcome
+    from celltool.motion.trajectory import Trajectory
     from celltool.optimize import OptimizationResult, OptimizerContext
     from celltool.parallel.base import Executor
+    from celltool.planning.context import PlanContext
     from celltool.robot.model import RobotModel
     from celltool.robot.space import DesignSpace
     from celltool.scene import Scene
@@ -36,8 +50,8 @@ class Options(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-#: ``Options`` under another name, for annotations inside classes whose ``Options`` attribute shadows it.
-OptionsModel = Options
+#: The type of a component's options in the protocols below (any :class:`Options` subclass).
+ComponentOptions = Options
 
 
 def parse_options(cls: type[Options], values: Mapping[str, Any] | None, *, component: str = "") -> Options:
@@ -79,7 +93,7 @@ class MotionResult:
         segments: duration of each segment between consecutive task poses [s] (n_p - 1 values when OK).
         waypoints: (n_p, nq) joint values at the task poses [rad], unwrapped (the end of one segment is
             the start of the next), or None.
-        trajectory: the timed motion, or None (see :class:`celltool.motion.trajectory.Trajectory`).
+        trajectory: the timed motion (a :class:`celltool.Trajectory`), or None.
         stats: planner figures: ``visited_nodes``, ``evaluated_edges``, ``vpsto_runs``, ... (JSON-able).
         message: a human-readable reason when no motion was found.
     """
@@ -88,7 +102,7 @@ class MotionResult:
     cost: float
     segments: list[float] = field(default_factory=list)
     waypoints: np.ndarray | None = None
-    trajectory: Any = None
+    trajectory: Trajectory | None = None
     stats: dict[str, Any] = field(default_factory=dict)
     message: str = ""
 
@@ -105,9 +119,18 @@ class MotionResult:
 class Planner(Protocol):
     """A motion-level planner: g(x, theta).
 
-    ``plan`` never raises for "no motion": it returns ``MotionResult.no_solution(...)``.
-    ``context`` is a :class:`celltool.planning.context.PlanContext` (cached IK sets and edge evaluations,
-    batched checkers per segment, progress events).
+    ``plan(problem, options, *, context)``:
+
+    - ``problem``: the robot and the scene (also ``context.problem``);
+    - ``options``: an instance of the planner's ``Options`` (the host validates them first);
+    - ``context``: the :class:`celltool.PlanContext` the host built for this plan: the plan seed, the
+      cache, the plugin manager, cached IK sets (``context.ik(i)``), batched checkers per segment,
+      cached edge evaluations and the random generators (see the module docstring: randomness comes
+      from the context only).
+
+    ``plan`` never raises for "no motion": it returns ``MotionResult.no_solution(...)`` (or
+    ``context.no_solution(...)``). Bad arguments are ``ValueError``/``TypeError``; anything a plan
+    raises is reported as a failure of the planner's plugin.
     """
 
     name: ClassVar[str]
@@ -115,7 +138,7 @@ class Planner(Protocol):
     Options: ClassVar[type[Options]]
 
     def plan(
-        self, problem: MotionProblem, options: Any, *, rng: np.random.Generator, context: Any
+        self, problem: MotionProblem, options: ComponentOptions, *, context: PlanContext
     ) -> MotionResult: ...
 
 
@@ -127,7 +150,28 @@ class Scenario(Protocol):
     version: ClassVar[str]
     Options: ClassVar[type[Options]]
 
-    def generate(self, options: Any, seed: int) -> Scene: ...
+    def generate(self, options: ComponentOptions, seed: int) -> Scene: ...
+
+
+@runtime_checkable
+class Criterion(Protocol):
+    """An elimination criterion (see :mod:`celltool.elimination.criteria`).
+
+    Constructed once per worker process with its validated options and the run's ``Setup``; ``check``
+    answers one ``Verdict`` (pass/fail and a one-line reason) per ``Candidate`` of a block, and may leave
+    results in ``Candidate.data`` for later criteria. ``cost`` documents what it costs per composition;
+    ``needs_model`` is False when it works from module data alone (it then sees whole blocks).
+    """
+
+    name: ClassVar[str]
+    version: ClassVar[str]
+    Options: ClassVar[type[Options]]
+    cost: ClassVar[str]
+    needs_model: ClassVar[bool]
+
+    def __init__(self, options: ComponentOptions, setup: Setup) -> None: ...
+
+    def check(self, candidates: Sequence[Candidate]) -> list[Verdict]: ...
 
 
 @runtime_checkable
@@ -149,7 +193,7 @@ class Optimizer(Protocol):
         space: DesignSpace,
         scene: Scene,
         evaluate: Callable[[EvalJob], Outcome],
-        options: OptionsModel,
+        options: ComponentOptions,
         *,
         executor: Executor,
         rng: np.random.Generator,
@@ -157,19 +201,17 @@ class Optimizer(Protocol):
     ) -> OptimizationResult: ...
 
 
-COMPONENT_KINDS = ("planner", "optimizer", "scenario", "criterion")
-
-
-def check_component(kind: str, component: Any) -> None:
-    """Raise TypeError unless ``component`` (a class) fulfils the contract of ``kind``."""
-    method = {"planner": "plan", "optimizer": "optimize", "scenario": "generate", "criterion": "check"}[kind]
-    name = getattr(component, "name", None)
-    if not isinstance(name, str) or not name or name != name.lower() or " " in name:
-        raise TypeError(f"{kind} {component!r} needs a kebab-case string 'name'")
-    if not isinstance(getattr(component, "version", None), str):
-        raise TypeError(f"{kind} {name!r} needs a string 'version'")
-    opts = getattr(component, "Options", None)
-    if not (isinstance(opts, type) and issubclass(opts, BaseModel)):
-        raise TypeError(f"{kind} {name!r} needs an 'Options' pydantic model (subclass celltool.Options)")
-    if not callable(getattr(component, method, None)):
-        raise TypeError(f"{kind} {name!r} needs a '{method}' method")
+__all__ = [
+    "COMPONENT_KINDS",
+    "ComponentOptions",
+    "Criterion",
+    "MotionProblem",
+    "MotionResult",
+    "Optimizer",
+    "Options",
+    "Planner",
+    "Scenario",
+    "Status",
+    "check_component",
+    "parse_options",
+]

@@ -11,7 +11,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 import celltool
-from celltool.api import Options, OptionsModel
+from celltool.api import ComponentOptions, Options
 
 if TYPE_CHECKING:  # pragma: no cover
     from collections.abc import Callable
@@ -82,7 +82,7 @@ class HierarchicalElimination:
         space: DesignSpace,
         scene: Scene,
         evaluate: Callable[[EvalJob], Outcome],
-        options: OptionsModel,
+        options: ComponentOptions,
         *,
         executor: Executor,
         rng: np.random.Generator,

@@ -206,9 +206,9 @@ def test_top_seed_reproduces_the_plan(exhaustive, tmp_path):
 def test_chain_never_discards_a_feasible_composition(exhaustive, tmp_path):
     """Plan every composition of the subspace, whatever the criteria said: none they rejected moves."""
     exh, out, _ = exhaustive
-    from celltool.cli.plan import planner_options
     from celltool.elimination.store import read_elimination
     from celltool.evaluate import EvalJob, RobotSpec, evaluate, plan_seed
+    from celltool.overrides import planner_options
     from celltool.plugins import get_plugin_manager
 
     ef = read_elimination(out)
@@ -307,7 +307,7 @@ def test_bad_input(tmp_path, cache):
 
 def test_a_scene_no_composition_can_serve_is_an_empty_result(tmp_path, cache):
     from celltool.plugins import get_plugin_manager
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     scene = resolve_scene("palletization:simple", seed=0, boxes=1, pm=get_plugin_manager())
     d = scene.to_dict()
@@ -429,13 +429,13 @@ def test_render_the_best_composition(exhaustive, cache, tmp_path):
 
 def _optimize(cache_dir: Path, evaluate, **options):
     """The optimizer through its Python contract, in this process."""
-    from celltool.cli.plan import planner_options
     from celltool.evaluate import CacheSpec
     from celltool.hashing import derive_rng
     from celltool.optimize import OptimizerContext
+    from celltool.overrides import planner_options
     from celltool.parallel import LocalExecutor
     from celltool.plugins import get_plugin_manager
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     pm = get_plugin_manager()
     scene = resolve_scene("palletization:simple", seed=0, boxes=1, pm=pm)
@@ -466,7 +466,7 @@ def _bound_planner(cache_dir: Path):
     from celltool.cache import open_cache
     from celltool.evaluate import Outcome
     from celltool.hashing import content_hash
-    from celltool.metrics import sequence_lower_bound
+    from celltool.planning.bounds import sequence_lower_bound
     from celltool.planning.context import PlanContext
     from celltool.robot import build_robot
     from celltool.scene import Scene

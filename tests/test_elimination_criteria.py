@@ -27,7 +27,8 @@ def space():
 
 
 def _scene(pm, boxes=1, seed=0, mass=None, kind="simple"):
-    from celltool.scene import Scene, resolve_scene
+    from celltool.scenarios import resolve_scene
+    from celltool.scene import Scene
 
     scene = resolve_scene(f"palletization:{kind}", seed=seed, boxes=boxes, pm=pm)
     if mass is None:

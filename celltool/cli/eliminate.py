@@ -224,15 +224,15 @@ def eliminate_command(
 ) -> None:
     """Find the time-optimal composition for a cell by hierarchical elimination."""
     from celltool.api import parse_options
-    from celltool.cli.plan import parse_overrides, planner_options
     from celltool.elimination.registry import criterion_class
     from celltool.elimination.store import EliminationStore
     from celltool.evaluate import CacheSpec, evaluate, init_worker
     from celltool.hashing import derive_rng
     from celltool.optimize import OptimizerContext
+    from celltool.overrides import parse_overrides, planner_options
     from celltool.parallel import make_executor
     from celltool.robot import DesignSpace, ModuleLibrary
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     state = get_state(ctx)
     pm = get_pm(state)

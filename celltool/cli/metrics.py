@@ -19,7 +19,7 @@ from typing import Any
 import typer
 
 from celltool.cli.common import echo_json, get_pm, get_state, info, session
-from celltool.errors import OptionsError, RunInterrupted, UsageError
+from celltool.errors import RunInterrupted, UsageError
 
 DEFAULT_REFERENCE = "near-optimal"
 DEFAULT_VARIANTS = "astar,spline,ompl10"
@@ -34,28 +34,6 @@ def split_list(text: str, what: str) -> list[str]:
     return items
 
 
-def split_planner_options(items: list[str] | None, planners: list[str]) -> dict[str, list[str]]:
-    """Group ``-o PLANNER.KEY=VALUE`` items by planner: ``{planner: ["KEY=VALUE", ...]}``.
-
-    Raises:
-        OptionsError: an item without a planner prefix, or for a planner that is not in the study.
-    """
-    out: dict[str, list[str]] = {p: [] for p in planners}
-    for item in items or []:
-        key, sep, _ = item.partition("=")
-        planner, dot, rest = key.partition(".")
-        if not sep or not dot or not planner.strip() or not rest.strip():
-            raise OptionsError(f"option {item!r} must be PLANNER.KEY=VALUE, e.g. near-optimal.max_nodes=2")
-        planner = planner.strip()
-        if planner not in out:
-            raise OptionsError(
-                f"option {item!r} is for planner {planner!r}, which is not in the study "
-                f"(planners: {', '.join(planners)})"
-            )
-        out[planner].append(item.strip()[len(planner) + 1 :])
-    return out
-
-
 def _samples(
     population: Path | None,
     environments: int | None,
@@ -65,7 +43,8 @@ def _samples(
     compositions: list[str],
     pm: Any,
 ) -> tuple[list[Any], dict[str, Any]]:
-    from celltool.scene import Scene, build_population, load_population
+    from celltool.scenarios import build_population, load_population
+    from celltool.scene import Scene
     from celltool.study import Sample
 
     if population is not None and environments is not None:
@@ -180,8 +159,8 @@ def metrics_command(
     json_output: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
 ) -> None:
     """Compare planner variants with the near-optimal reference: optimality, time gain, robustness, consistency."""
-    from celltool.cli.plan import planner_options
     from celltool.evaluate import init_worker
+    from celltool.overrides import planner_options, split_planner_options
     from celltool.parallel import make_executor
     from celltool.results import ResultWriter
     from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot

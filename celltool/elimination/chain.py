@@ -213,7 +213,7 @@ def run_chain(
     lbs = np.full(n, math.nan)
     bound_cpu = 0.0
     if lower_bound:
-        from celltool.metrics import sequence_lower_bound
+        from celltool.planning.bounds import sequence_lower_bound
 
         for i in alive:
             c = candidates[i]

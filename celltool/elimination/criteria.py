@@ -30,12 +30,14 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar
 
 import numpy as np
 from pydantic import Field
 
-from celltool.api import Options
+from celltool.api import Criterion, Options
+
+__all__ = ["Criterion", "Candidate", "Setup", "Verdict", "PASS", "BUILTIN_CRITERIA", "DEFAULT_CHAIN"]
 
 #: The default chain, in order (after the design space's own motor floor).
 DEFAULT_CHAIN = ("motors", "reach", "wrist-centre", "rank", "ik", "payload")
@@ -130,21 +132,6 @@ class Candidate:
     def ik_options(self) -> Any:
         """The planner's IK options (None: the context's defaults), as the planner passes them."""
         return getattr(self.setup.planner_options, "ik", None)
-
-
-@runtime_checkable
-class Criterion(Protocol):
-    """An elimination criterion (see the module docstring)."""
-
-    name: ClassVar[str]
-    version: ClassVar[str]
-    Options: ClassVar[type[Options]]
-    cost: ClassVar[str]
-    needs_model: ClassVar[bool]
-
-    def __init__(self, options: Any, setup: Setup) -> None: ...
-
-    def check(self, candidates: Sequence[Candidate]) -> list[Verdict]: ...
 
 
 def describe_criterion(cls: Any, options: Options) -> dict[str, Any]:
