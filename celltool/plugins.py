@@ -82,6 +82,8 @@ LAZY_BUILTINS: dict[str, tuple[str, ...]] = {
     "celltool_plugins.planner_spline": ("celltool_register_planners",),
     "celltool_plugins.planner_ompl10": ("celltool_register_planners",),
     "celltool_plugins.scenario_palletization": ("celltool_register_scenarios",),
+    "celltool_plugins.optimizer_elimination": ("celltool_register_optimizers",),
+    "celltool_plugins.criteria_builtin": ("celltool_register_criteria",),
 }
 
 #: Entry point group of third-party plugins: ``[project.entry-points.celltool]``.

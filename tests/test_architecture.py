@@ -162,6 +162,8 @@ LAYERS: dict[str, int] = {
     "celltool.study": 5,
     "celltool.metrics": 5,
     "celltool.render": 5,
+    "celltool.optimize": 5,
+    "celltool.elimination": 5,
     "celltool.cli": 6,
 }
 
@@ -325,7 +327,6 @@ def test_planner_plan_is_typed_without_any() -> None:
     assert not any(_contains_any(tp) for tp in hints.values())
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="typed by the elimination optimizer")
 def test_optimizer_optimize_is_typed_without_any() -> None:
     from celltool.api import Optimizer
 

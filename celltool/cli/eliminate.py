@@ -180,6 +180,59 @@ def _final_table(result: Any, planner: str, total_cpu: float) -> None:
         )
 
 
+def print_elimination(summary: dict[str, Any]) -> None:
+    """Print :func:`summarize_elimination`'s summary as tables on stdout."""
+    from rich.console import Console
+    from rich.table import Table
+
+    tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
+    console = Console(file=sys.stdout, highlight=False, width=None if tty else 140)
+    sp = summary["space"]
+    sc = summary["scene"]
+    console.print(f"file        {summary['path']} (elimination, celltool {summary['celltool_version']})")
+    console.print(f"created     {summary['created']}")
+    console.print(f"command     {summary['command']}")
+    console.print(
+        f"status      {summary['status']}" + ("" if summary["complete"] else " (incomplete: --resume it)")
+    )
+    console.print(
+        f"scene       {sc['name']}: {sc['boxes']} boxes, {sc['poses']} task poses, {sc['obstacles']} obstacles"
+    )
+    rng = sp.get("range")
+    part = f"sample of {sp['sample']}" if sp.get("sample") else f"ranks {rng[0]}:{rng[1]}" if rng else "all"
+    console.print(
+        f"space       {sp.get('count')} compositions ({part}), max {sp.get('max_modules')} modules, "
+        f"{sp.get('min_motors')}-{sp.get('max_motors')} motors"
+    )
+    console.print(f"planner     {summary['planner']} {summary['planner_overrides'] or ''}".rstrip())
+    console.print(
+        f"evaluated   {summary['evaluated']}, planned {summary['planned']}, pruned by the bound "
+        f"{summary['pruned_by_bound']}, passed {summary['passed']}"
+    )
+    if summary["funnel"]:
+        t = Table(title="funnel")
+        for col in ("stage", "in", "out", "CPU [s]"):
+            t.add_column(col, justify="left" if col == "stage" else "right")
+        for st in summary["funnel"]:
+            t.add_row(st["stage"], str(st["in"]), str(st["out"]), f"{st['cpu_s']:.2f}")
+        console.print(t)
+    if summary["top"]:
+        t = Table(title="top compositions (with plans)")
+        for col in ("#", "cost [s]", "LB_seq [s]", "rank", "modules", "seed"):
+            t.add_column(col, justify="left" if col == "modules" else "right", no_wrap=True)
+        for e in summary["top"]:
+            lb = e["lower_bound"]
+            t.add_row(
+                str(e["top_rank"]),
+                f"{e['cost']:.4f}" if math.isfinite(e["cost"]) else "inf",
+                "-" if lb is None or not math.isfinite(float(lb)) else f"{float(lb):.4f}",
+                str(e["rank"]),
+                str(e["composition"]),
+                str(e["seed"]),
+            )
+        console.print(t)
+
+
 def eliminate_command(
     ctx: typer.Context,
     scene_file: Path | None = typer.Option(None, "--scene", help="A scene JSON file."),

@@ -112,7 +112,8 @@ def show_command(
     json_output: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
 ) -> None:
     """Summarize a result file: inputs, planner, status, cost, segment durations and planner figures."""
-    from celltool.elimination.summary import is_elimination_file, print_elimination, summarize_elimination
+    from celltool.cli.eliminate import print_elimination
+    from celltool.elimination.summary import is_elimination_file, summarize_elimination
 
     if is_elimination_file(path):
         summary = summarize_elimination(path)
