@@ -75,6 +75,13 @@ KINDS: dict[str, ComponentKind] = {
             protocol="Scenario",
             summary="scenario generators: scenes with task poses (theta)",
         ),
+        ComponentKind(
+            kind="criterion",
+            plural="criteria",
+            method="check",
+            protocol="Criterion",
+            summary="elimination criteria: pass/fail of compositions with a reason, cheapest first",
+        ),
     )
 }
 
