@@ -21,6 +21,7 @@ class ExitCode(IntEnum):
     PLUGIN = 5  #: a plugin failed to load or registered a conflicting name
     CACHE = 6  #: the cache directory cannot be used
     RESULTS = 7  #: a result file is unreadable or has an unknown schema
+    CLUSTER = 8  #: the Dask scheduler cannot be reached, or the cluster lost a job on every worker
     INTERRUPTED = 130  #: Ctrl-C; results finished so far are kept
 
 
@@ -91,3 +92,10 @@ class ResultFileError(CelltoolError):
     """A result file that is unreadable, corrupt or of an unknown schema version."""
 
     exit_code = ExitCode.RESULTS
+
+
+class ClusterError(CelltoolError):
+    """A Dask scheduler that cannot be reached, a local cluster that does not start, a job lost on every
+    worker that ran it."""
+
+    exit_code = ExitCode.CLUSTER

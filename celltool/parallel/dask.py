@@ -1,0 +1,405 @@
+"""A Dask distributed executor: the streaming executor protocol on many cores and many machines.
+
+:class:`DaskExecutor` runs celltool jobs on a Dask ``distributed`` cluster behind the same protocol as
+the local pool (:class:`celltool.parallel.LocalExecutor`):
+
+- :meth:`DaskExecutor.imap` draws jobs lazily from an iterable, keeps at most ``window`` of them in
+  flight (default ``4 * workers``, re-read from the scheduler as workers join or leave) and yields
+  ``(job index, result)`` as each finishes, so the client's memory does not grow with the number of jobs;
+- :meth:`DaskExecutor.map` returns the results in job order on top of it.
+
+Two ways to get a cluster:
+
+- ``DaskExecutor(local_workers=N)`` starts a :class:`distributed.LocalCluster` of N worker processes on
+  this machine (one thread each), for trying the cluster path without a cluster;
+- ``DaskExecutor("tcp://HOST:8786")`` connects to a running scheduler (``dask scheduler``, or a
+  dask-jobqueue cluster) within ``connect_timeout`` seconds, or raises
+  :class:`celltool.errors.ClusterError` (exit code 8).
+
+Worker state: every worker process keeps its own robot models, collision checkers and plugin manager
+(the evaluation service caches them per process). The ``initializer`` runs once in every worker process
+through a :class:`distributed.diagnostics.plugin.WorkerPlugin`, also in workers that join later or are
+restarted after a crash. Jobs run one at a time per worker process (a process-wide lock), so a worker
+started with more than one thread stays correct; start workers with ``--nthreads 1``.
+
+Faults: a worker that dies (killed, out of memory) loses only the jobs it was running; the scheduler runs
+them again on other workers (up to ``distributed.scheduler.allowed-failures`` times, 3 by default, after
+which the job is reported as a :class:`~celltool.errors.ClusterError`). An exception raised by the job
+function itself is a bug (job-level failures are outcomes, not exceptions): it propagates to the caller
+with its remote traceback and the jobs still in flight are cancelled.
+
+Determinism: the executor hands out no random numbers; each job carries its seed, so results do not
+depend on the number of workers, the machine a job runs on, or a job being run again after a crash.
+
+This module imports ``distributed``; :func:`celltool.parallel.make_executor` imports it only when a
+Dask executor is asked for.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import os
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any, TypeVar
+
+import distributed
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from celltool.errors import ClusterError, UsageError
+
+J = TypeVar("J")
+R = TypeVar("R")
+
+#: Environment variable naming the scheduler address (``tcp://HOST:8786``) when ``--scheduler`` is not given.
+ENV_SCHEDULER = "CELLTOOL_SCHEDULER"
+
+#: Default bound on connecting to a scheduler [s].
+DEFAULT_CONNECT_TIMEOUT = 10.0
+
+#: Largest accepted number of LocalCluster workers.
+MAX_LOCAL_WORKERS = 256
+
+#: Seconds between two reads of the worker count while jobs stream (the default window follows it).
+_REFRESH_S = 1.0
+
+#: One celltool job at a time per worker process, whatever the worker's thread count.
+_JOB_LOCK = threading.Lock()
+
+
+def _run(fn: Callable[[Any], Any], job: Any) -> Any:
+    """Run one job inside a worker process (serialized per process)."""
+    with _JOB_LOCK:
+        return fn(job)
+
+
+def _run_chunk(fn: Callable[[Any], Any], chunk: list[Any]) -> list[Any]:
+    """Run a chunk of jobs inside a worker process (serialized per process)."""
+    with _JOB_LOCK:
+        return [fn(job) for job in chunk]
+
+
+def _worker_pid() -> int:
+    return os.getpid()
+
+
+class CelltoolInitializer(WorkerPlugin):  # type: ignore[misc]
+    """Run ``initializer(*initargs)`` once in every worker process, also in workers that join later or
+    are restarted after a crash (the scheduler keeps the plugin and hands it to every new worker)."""
+
+    name = "celltool-initializer"
+
+    def __init__(self, initializer: Callable[..., Any], initargs: tuple[Any, ...] = ()) -> None:
+        self.initializer = initializer
+        self.initargs = tuple(initargs)
+
+    def setup(self, worker: Any) -> None:
+        self.initializer(*self.initargs)
+
+
+def _check_address(address: str) -> str:
+    text = address.strip()
+    if not text:
+        raise UsageError("the scheduler address is empty (expected tcp://HOST:PORT)")
+    if "://" not in text:
+        text = "tcp://" + text
+    scheme, _, rest = text.partition("://")
+    if scheme not in ("tcp", "tls", "inproc", "ucx", "ws", "wss") or not rest:
+        raise UsageError(f"scheduler address {address!r} is not of the form tcp://HOST:PORT")
+    return text
+
+
+class DaskExecutor:
+    """The executor protocol on a Dask distributed cluster.
+
+    Args:
+        address: the scheduler (``tcp://HOST:8786``; ``HOST:PORT`` means tcp); None starts a LocalCluster
+            of ``local_workers`` processes on this machine.
+        local_workers: worker processes of the LocalCluster (with ``address=None``); 1 thread each.
+        initializer: a picklable function run as ``initializer(*initargs)`` once in every worker process
+            (warms the worker state: plugin manager, robot models, checkers).
+        initargs: its arguments.
+        connect_timeout: bound on connecting to the scheduler or starting the LocalCluster [s].
+        chunksize: jobs sent in one Dask task (default 1). Cheap work is batched by the caller (a job is
+            a block of compositions); a larger chunk only pays off for jobs of a few milliseconds.
+        dashboard: serve the LocalCluster's dashboard on a free port (its link is :attr:`dashboard_link`).
+
+    Raises:
+        UsageError: both or neither of address and local_workers, or values out of range.
+        ClusterError: the scheduler cannot be reached within ``connect_timeout``, or the LocalCluster
+            does not start.
+    """
+
+    engine = "dask"
+
+    def __init__(
+        self,
+        address: str | None = None,
+        *,
+        local_workers: int | None = None,
+        initializer: Callable[..., Any] | None = None,
+        initargs: tuple[Any, ...] = (),
+        connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
+        chunksize: int = 1,
+        dashboard: bool = True,
+    ) -> None:
+        if address is not None and local_workers is not None:
+            raise UsageError("give either a scheduler address or a number of local Dask workers, not both")
+        if address is None and local_workers is None:
+            raise UsageError("give a scheduler address (tcp://HOST:PORT) or a number of local Dask workers")
+        if local_workers is not None and (
+            isinstance(local_workers, bool)
+            or not isinstance(local_workers, int)
+            or not 1 <= local_workers <= MAX_LOCAL_WORKERS
+        ):
+            raise UsageError(
+                f"the number of local Dask workers must be an integer between 1 and {MAX_LOCAL_WORKERS}, "
+                f"not {local_workers!r}"
+            )
+        if isinstance(chunksize, bool) or not isinstance(chunksize, int) or chunksize < 1:
+            raise UsageError(f"the chunk size must be a positive integer, not {chunksize!r}")
+        try:
+            timeout = float(connect_timeout)
+        except (TypeError, ValueError):
+            timeout = float("nan")
+        if not timeout > 0 or timeout == float("inf"):
+            raise UsageError(
+                f"the connect timeout must be a positive number of seconds, not {connect_timeout!r}"
+            )
+        self.address = None if address is None else _check_address(address)
+        self.local_workers = local_workers
+        self.chunksize = chunksize
+        self.connect_timeout = timeout
+        self._cluster: Any = None
+        self._client: Any = None
+        self._run_ids = itertools.count()
+        self._token = uuid.uuid4().hex[:8]
+        self._distributed = distributed
+        if self.address is None:
+            self._start_local(int(local_workers or 1), dashboard)
+        else:
+            self._connect(self.address)
+        if initializer is not None:
+            try:
+                self.client.register_plugin(CelltoolInitializer(initializer, tuple(initargs)))
+            except BaseException:
+                self.close()
+                raise
+        self.workers = self._count_workers() or (local_workers or 1)
+        self._counted_at = time.monotonic()
+
+    # ------------------------------------------------------------------ cluster life
+
+    def _start_local(self, n: int, dashboard: bool) -> None:
+        distributed = self._distributed
+        try:
+            self._cluster = distributed.LocalCluster(
+                n_workers=n,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0" if dashboard else None,
+                scheduler_port=0,
+                silence_logs=logging.ERROR,
+                timeout=self.connect_timeout,
+            )
+            self._client = distributed.Client(
+                self._cluster, set_as_default=False, timeout=self.connect_timeout
+            )
+            self._client.wait_for_workers(n, timeout=self.connect_timeout)
+        except Exception as exc:
+            self.close()
+            raise ClusterError(f"the local Dask cluster of {n} worker(s) did not start: {exc}") from exc
+        self.address = self._cluster.scheduler_address
+
+    def _connect(self, address: str) -> None:
+        distributed = self._distributed
+        try:
+            self._client = distributed.Client(address, timeout=self.connect_timeout, set_as_default=False)
+        except (OSError, TimeoutError, ValueError) as exc:
+            detail = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise ClusterError(
+                f"cannot reach the Dask scheduler at {address} within {self.connect_timeout:g} s ({detail})"
+            ) from exc
+
+    @property
+    def client(self) -> Any:
+        """The :class:`distributed.Client` (for diagnostics, e.g. ``client.run``)."""
+        if self._client is None:
+            raise ClusterError("the Dask executor is closed")
+        return self._client
+
+    @property
+    def dashboard_link(self) -> str | None:
+        """The scheduler's dashboard URL, or None without one."""
+        if self._client is None:
+            return None
+        try:
+            link = self._client.dashboard_link
+        except Exception:
+            return None
+        return str(link) if link else None
+
+    def _count_workers(self) -> int:
+        """Worker processes known to the scheduler now (0 on an empty cluster)."""
+        try:
+            return len(self.client.nthreads())
+        except (OSError, TimeoutError):
+            return 0
+
+    def worker_pids(self) -> dict[str, int]:
+        """``{worker address: process id}`` of every worker (for diagnostics and fault tests)."""
+        return {str(k): int(v) for k, v in self.client.run(_worker_pid).items()}
+
+    def close(self) -> None:
+        """Cancel what is left, disconnect, and stop the LocalCluster if this executor started one."""
+        client, cluster = self._client, self._cluster
+        self._client = self._cluster = None
+        if client is not None:
+            try:
+                client.close(timeout=self.connect_timeout)
+            except Exception:  # closing a client whose scheduler is gone
+                pass
+        if cluster is not None:
+            try:
+                cluster.close(timeout=self.connect_timeout)
+            except Exception:
+                pass
+
+    def __enter__(self) -> DaskExecutor:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # a forgotten executor must not leave worker processes behind
+        if getattr(self, "_client", None) is not None or getattr(self, "_cluster", None) is not None:
+            try:
+                self.close()
+            except Exception:
+                pass
+
+    def describe(self) -> dict[str, Any]:
+        """``{"engine": "dask", "workers": n, "scheduler": address, ...}`` for result files and logs."""
+        n = self._count_workers() if self._client is not None else self.workers
+        return {
+            "engine": "dask",
+            "workers": n or self.workers,
+            "scheduler": self.address,
+            "local_cluster": self.local_workers is not None,
+            "local_workers": self.local_workers,
+            "dashboard": self.dashboard_link,
+            "chunksize": self.chunksize,
+            "distributed_version": str(getattr(self._distributed, "__version__", "")),
+        }
+
+    # ------------------------------------------------------------------ jobs
+
+    def _window(self, window: int | None) -> int:
+        if window is not None:
+            return window
+        now = time.monotonic()
+        if now - self._counted_at >= _REFRESH_S:
+            self.workers = self._count_workers() or self.workers
+            self._counted_at = now
+        return 4 * max(1, self.workers) * self.chunksize
+
+    def imap(
+        self, fn: Callable[[J], R], jobs: Iterable[J], *, window: int | None = None
+    ) -> Iterator[tuple[int, R]]:
+        """Yield ``(job index, fn(job))`` in completion order.
+
+        Args:
+            fn: a module-level (picklable) function of one job, importable on the workers.
+            jobs: the picklable jobs, drawn lazily.
+            window: most jobs in flight (default ``4 * workers``, following the worker count).
+
+        An exception raised by ``fn`` propagates (the jobs in flight are cancelled); so does closing the
+        generator early. A job lost on more workers than the scheduler allows raises
+        :class:`~celltool.errors.ClusterError`.
+        """
+        if window is not None and (isinstance(window, bool) or not isinstance(window, int) or window < 1):
+            raise UsageError(f"the window must be a positive integer, not {window!r}")
+        return self._imap(fn, jobs, window)
+
+    def _imap(self, fn: Callable[[J], R], jobs: Iterable[J], window: int | None) -> Iterator[tuple[int, R]]:
+        distributed = self._distributed
+        client = self.client
+        name = getattr(fn, "__name__", "job").replace("-", "_")
+        prefix = f"celltool_{name}-{self._token}{next(self._run_ids)}"
+        source = enumerate(jobs)
+        size = self.chunksize
+        pending = distributed.as_completed(loop=client.loop)
+        starts: dict[Any, int] = {}
+        in_flight = 0
+        exhausted = False
+
+        def submit() -> bool:
+            nonlocal in_flight, exhausted
+            chunk = list(itertools.islice(source, size))
+            if not chunk:
+                exhausted = True
+                return False
+            start = chunk[0][0]
+            if size == 1:
+                future = client.submit(_run, fn, chunk[0][1], key=f"{prefix}-{start}", pure=False)
+            else:
+                future = client.submit(
+                    _run_chunk, fn, [job for _, job in chunk], key=f"{prefix}-{start}", pure=False
+                )
+            starts[future] = start
+            pending.add(future)
+            in_flight += len(chunk)
+            return True
+
+        try:
+            while not exhausted and in_flight < self._window(window):
+                submit()
+            while starts:
+                future = next(pending)
+                start = starts[future]
+                try:
+                    value = future.result()
+                except distributed.KilledWorker as exc:
+                    raise ClusterError(
+                        f"job {start} was lost with every worker that ran it ({exc}); "
+                        "does it crash or exhaust the memory of its worker?"
+                    ) from exc
+                except distributed.client.FutureCancelledError as exc:
+                    raise ClusterError(f"job {start} was cancelled by the Dask cluster ({exc})") from exc
+                del starts[future], future
+                values = [value] if size == 1 else value
+                in_flight -= len(values)
+                for offset, item in enumerate(values):
+                    yield start + offset, item
+                while not exhausted and in_flight < self._window(window):
+                    submit()
+        finally:
+            if starts:
+                try:
+                    client.cancel(list(starts), force=True)
+                except Exception:  # the client may be closing already
+                    pass
+                starts.clear()
+            pending.clear()
+
+    def map(
+        self,
+        fn: Callable[[J], R],
+        jobs: Iterable[J],
+        *,
+        on_result: Callable[[int, R], None] | None = None,
+    ) -> list[R]:
+        """Run ``fn(job)`` for every job; return the results in job order.
+
+        ``on_result(index, result)`` is called in the calling process as each job finishes (completion
+        order), for progress display and incremental writing.
+        """
+        results: dict[int, R] = {}
+        for index, value in self.imap(fn, jobs):
+            results[index] = value
+            if on_result is not None:
+                on_result(index, value)
+        return [results[i] for i in range(len(results))]

@@ -1,0 +1,208 @@
+"""The Dask executor on a real LocalCluster of 2 worker processes, with trivial picklable jobs.
+
+The job functions live at module level so that the worker processes import them from this module.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import time
+
+import pytest
+
+from celltool.errors import ClusterError, ExitCode, UsageError
+from celltool.parallel.dask import DaskExecutor
+
+ENV_INIT = "CELLTOOL_TEST_DASK_INIT"
+
+
+def set_env(value: str) -> None:
+    os.environ[ENV_INIT] = value
+
+
+def square(x: int) -> int:
+    return x * x
+
+
+def slow_square(x: int) -> int:
+    time.sleep(0.05)
+    return x * x
+
+
+def where(x: int) -> tuple[int, int, str | None]:
+    return x, os.getpid(), os.environ.get(ENV_INIT)
+
+
+def fail_on_three(x: int) -> int:
+    if x == 3:
+        raise ValueError(f"job {x} is broken")
+    time.sleep(0.02)
+    return x
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _wait_until(predicate, deadline_s: float = 30.0) -> bool:
+    end = time.monotonic() + deadline_s
+    while time.monotonic() < end:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
+
+
+def _n_tasks(dask_scheduler) -> int:  # runs on the scheduler
+    return len(dask_scheduler.tasks)
+
+
+@pytest.fixture(scope="module")
+def executor():
+    with DaskExecutor(local_workers=2, initializer=set_env, initargs=("ready",)) as ex:
+        yield ex
+
+
+def test_map_returns_results_in_job_order_and_calls_on_result_for_every_job(executor) -> None:
+    seen: list[tuple[int, int]] = []
+    out = executor.map(slow_square, range(17), on_result=lambda i, r: seen.append((i, r)))
+    assert out == [i * i for i in range(17)]
+    assert sorted(seen) == [(i, i * i) for i in range(17)]
+    assert executor.map(square, []) == []
+
+
+def test_imap_yields_every_index_once_and_keeps_the_window_bounded(executor) -> None:
+    drawn = 0
+
+    def jobs():
+        nonlocal drawn
+        for i in range(40):
+            drawn += 1
+            yield i
+
+    window = 3
+    got = []
+    for index, value in executor.imap(slow_square, jobs(), window=window):
+        # the next job is drawn only after a result came back: never more than `window` in flight
+        assert drawn - len(got) <= window
+        got.append((index, value))
+    assert sorted(got) == [(i, i * i) for i in range(40)]
+    assert drawn == 40
+
+
+def test_the_default_window_follows_the_worker_count(executor) -> None:
+    drawn = 0
+
+    def jobs():
+        nonlocal drawn
+        for i in range(30):
+            drawn += 1
+            yield i
+
+    it = executor.imap(slow_square, jobs())
+    first, _ = next(it)
+    assert drawn == 4 * executor.workers == 8
+    assert sorted([first] + [i for i, _ in it]) == list(range(30))
+
+
+def test_every_worker_process_ran_the_initializer(executor) -> None:
+    out = executor.map(where, range(12))
+    assert [x for x, _, _ in out] == list(range(12))
+    assert {env for _, _, env in out} == {"ready"}
+    pids = set(executor.worker_pids().values())
+    assert len(pids) == 2 and os.getpid() not in pids
+    assert {pid for _, pid, _ in out} <= pids
+
+
+def test_an_exception_in_the_job_function_propagates_and_cancels_the_rest(executor) -> None:
+    with pytest.raises(ValueError, match="job 3 is broken"):
+        executor.map(fail_on_three, range(20))
+    # nothing of that run is left on the scheduler, and the executor still works
+    assert _wait_until(lambda: executor.client.run_on_scheduler(_n_tasks) == 0)
+    assert executor.map(square, range(5)) == [0, 1, 4, 9, 16]
+
+
+def test_closing_the_stream_early_cancels_the_jobs_in_flight(executor) -> None:
+    it = executor.imap(slow_square, range(100), window=6)
+    first = next(it)
+    assert first[1] == first[0] ** 2
+    it.close()
+    assert _wait_until(lambda: executor.client.run_on_scheduler(_n_tasks) == 0)
+
+
+def test_chunks_give_the_same_results_in_the_same_order() -> None:
+    with DaskExecutor(local_workers=2, chunksize=4, dashboard=False) as ex:
+        got = list(ex.imap(square, range(23)))
+        assert sorted(got) == [(i, i * i) for i in range(23)]
+        assert ex.map(square, range(9)) == [i * i for i in range(9)]
+        assert ex.describe()["chunksize"] == 4
+
+
+def test_describe_names_the_engine_workers_and_scheduler(executor) -> None:
+    d = executor.describe()
+    assert d["engine"] == "dask" and d["workers"] == 2 and d["local_cluster"] is True
+    assert d["scheduler"].startswith("tcp://127.0.0.1:")
+    assert d["dashboard"] is None or d["dashboard"].startswith("http://")
+
+
+def test_a_second_client_connects_to_the_running_scheduler(executor) -> None:
+    with DaskExecutor(executor.address, connect_timeout=10) as other:
+        assert other.workers == 2
+        assert other.map(square, range(6)) == [0, 1, 4, 9, 16, 25]
+        assert other.describe()["local_cluster"] is False
+
+
+def test_a_killed_worker_costs_only_its_jobs() -> None:
+    """SIGKILL one worker process mid-run: its jobs run again elsewhere and every result is there."""
+    with DaskExecutor(local_workers=2, initializer=set_env, initargs=("ready",), dashboard=False) as ex:
+        victim = next(iter(ex.worker_pids().values()))
+        out: dict[int, tuple[int, int, str | None]] = {}
+        for n, (index, value) in enumerate(ex.imap(slow_where, range(40))):
+            out[index] = value
+            if n == 3:
+                os.kill(victim, signal.SIGKILL)
+        assert sorted(out) == list(range(40))
+        assert all(out[i][0] == i for i in out)
+        # the restarted worker ran the initializer too
+        assert {env for _, _, env in out.values()} == {"ready"}
+        assert victim not in ex.worker_pids().values()
+
+
+def slow_where(x: int) -> tuple[int, int, str | None]:
+    time.sleep(0.05)
+    return where(x)
+
+
+def test_an_unreachable_scheduler_is_a_cluster_error() -> None:
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    with pytest.raises(ClusterError, match="cannot reach the Dask scheduler at " + address) as info:
+        DaskExecutor(address, connect_timeout=1)
+    assert info.value.exit_code == ExitCode.CLUSTER == 8
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"address": "tcp://127.0.0.1:1", "local_workers": 2}, "not both"),
+        ({}, "scheduler address"),
+        ({"local_workers": 0}, "between 1 and"),
+        ({"local_workers": True}, "between 1 and"),
+        ({"address": "http://example.org"}, "tcp://HOST:PORT"),
+        ({"address": "  "}, "empty"),
+        ({"local_workers": 1, "chunksize": 0}, "chunk size"),
+        ({"local_workers": 1, "connect_timeout": -1}, "connect timeout"),
+        ({"local_workers": 1, "connect_timeout": "soon"}, "connect timeout"),
+    ],
+)
+def test_bad_arguments_are_usage_errors(kwargs, match) -> None:
+    with pytest.raises(UsageError, match=match):
+        DaskExecutor(**kwargs)
+
+
+def test_a_bad_window_is_a_usage_error(executor) -> None:
+    with pytest.raises(UsageError, match="window"):
+        executor.imap(square, range(3), window=0)
