@@ -22,7 +22,7 @@ class ExitCode(IntEnum):
     CACHE = 6  #: the cache directory cannot be used
     RESULTS = 7  #: a result file is unreadable or has an unknown schema
     CLUSTER = 8  #: the Dask scheduler cannot be reached, or the cluster lost a job on every worker
-    INTERRUPTED = 130  #: Ctrl-C; results finished so far are kept
+    INTERRUPTED = 130  #: Ctrl-C or SIGTERM; results finished so far are kept
 
 
 class CelltoolError(Exception):
@@ -99,3 +99,9 @@ class ClusterError(CelltoolError):
     worker that ran it."""
 
     exit_code = ExitCode.CLUSTER
+
+
+class RunInterrupted(CelltoolError):
+    """A run stopped by Ctrl-C or SIGTERM; the message says where the finished results are."""
+
+    exit_code = ExitCode.INTERRUPTED
