@@ -145,7 +145,7 @@ def test_chunks_give_the_same_results_in_the_same_order() -> None:
 def test_describe_names_the_engine_workers_and_scheduler(executor) -> None:
     d = executor.describe()
     assert d["engine"] == "dask" and d["workers"] == 2 and d["local_cluster"] is True
-    assert d["scheduler"].startswith("tcp://127.0.0.1:")
+    assert d["address"].startswith("tcp://127.0.0.1:")
     assert d["dashboard"] is None or d["dashboard"].startswith("http://")
 
 
@@ -204,5 +204,5 @@ def test_bad_arguments_are_usage_errors(kwargs, match) -> None:
 
 
 def test_a_bad_window_is_a_usage_error(executor) -> None:
-    with pytest.raises(UsageError, match="window"):
+    with pytest.raises(ValueError, match="window"):
         executor.imap(square, range(3), window=0)

@@ -229,11 +229,11 @@ def metrics_command(
         )
         writer.create()
     engine = executor.describe()
-    where = f"{engine['workers']} worker(s)" + (
-        f" on Dask ({engine.get('dashboard') or engine.get('address', '')})"
-        if engine["engine"] == "dask"
-        else ""
-    )
+    where = f"{engine['workers']} worker(s)"
+    if engine["engine"] == "dask":
+        where += f" on Dask at {engine.get('address')}"
+        if engine.get("dashboard"):
+            where += f", dashboard {engine['dashboard']}"
     info(state, f"celltool: metrics: {len(samples)} samples, {n_jobs} plans, {where}")
     written = [0]
     try:

@@ -50,12 +50,10 @@ import distributed
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from celltool.errors import ClusterError, UsageError
+from celltool.parallel.base import check_window, default_window, ordered_map
 
 J = TypeVar("J")
 R = TypeVar("R")
-
-#: Environment variable naming the scheduler address (``tcp://HOST:8786``) when ``--scheduler`` is not given.
-ENV_SCHEDULER = "CELLTOOL_SCHEDULER"
 
 #: Default bound on connecting to a scheduler [s].
 DEFAULT_CONNECT_TIMEOUT = 10.0
@@ -287,7 +285,7 @@ class DaskExecutor:
         return {
             "engine": "dask",
             "workers": n or self.workers,
-            "scheduler": self.address,
+            "address": self.address,
             "local_cluster": self.local_workers is not None,
             "local_workers": self.local_workers,
             "dashboard": self.dashboard_link,
@@ -297,41 +295,53 @@ class DaskExecutor:
 
     # ------------------------------------------------------------------ jobs
 
-    def _window(self, window: int | None) -> int:
+    def _window(self, window: int | None, size: int) -> int:
         if window is not None:
             return window
         now = time.monotonic()
         if now - self._counted_at >= _REFRESH_S:
             self.workers = self._count_workers() or self.workers
             self._counted_at = now
-        return 4 * max(1, self.workers) * self.chunksize
+        return default_window(self.workers) * size
 
     def imap(
-        self, fn: Callable[[J], R], jobs: Iterable[J], *, window: int | None = None
+        self,
+        fn: Callable[[J], R],
+        jobs: Iterable[J],
+        *,
+        window: int | None = None,
+        chunksize: int | None = None,
     ) -> Iterator[tuple[int, R]]:
         """Yield ``(job index, fn(job))`` in completion order.
 
         Args:
             fn: a module-level (picklable) function of one job, importable on the workers.
             jobs: the picklable jobs, drawn lazily.
-            window: most jobs in flight (default ``4 * workers``, following the worker count).
+            window: most jobs in flight (default: 4 tasks per worker, following the worker count).
+            chunksize: jobs per Dask task for this call (default: the executor's ``chunksize``).
 
         An exception raised by ``fn`` propagates (the jobs in flight are cancelled); so does closing the
         generator early. A job lost on more workers than the scheduler allows raises
         :class:`~celltool.errors.ClusterError`.
         """
-        if window is not None and (isinstance(window, bool) or not isinstance(window, int) or window < 1):
-            raise UsageError(f"the window must be a positive integer, not {window!r}")
-        return self._imap(fn, jobs, window)
+        if window is not None:
+            check_window(window, self.workers)
+        if chunksize is not None and (
+            isinstance(chunksize, bool) or not isinstance(chunksize, int) or chunksize < 1
+        ):
+            raise UsageError(f"the chunk size must be a positive integer, not {chunksize!r}")
+        return self._imap(fn, jobs, window, chunksize or self.chunksize)
 
-    def _imap(self, fn: Callable[[J], R], jobs: Iterable[J], window: int | None) -> Iterator[tuple[int, R]]:
+    def _imap(
+        self, fn: Callable[[J], R], jobs: Iterable[J], window: int | None, size: int
+    ) -> Iterator[tuple[int, R]]:
         distributed = self._distributed
         client = self.client
         name = getattr(fn, "__name__", "job").replace("-", "_")
         prefix = f"celltool_{name}-{self._token}{next(self._run_ids)}"
         source = enumerate(jobs)
-        size = self.chunksize
-        pending = distributed.as_completed(loop=client.loop)
+        # results are gathered on the client's event loop as they finish (no round trip per result)
+        pending = distributed.as_completed(loop=client.loop, with_results=True, raise_errors=False)
         starts: dict[Any, int] = {}
         in_flight = 0
         exhausted = False
@@ -355,13 +365,14 @@ class DaskExecutor:
             return True
 
         try:
-            while not exhausted and in_flight < self._window(window):
+            while not exhausted and in_flight < self._window(window, size):
                 submit()
             while starts:
-                future = next(pending)
+                future, value = next(pending)
                 start = starts[future]
                 try:
-                    value = future.result()
+                    if future.status != "finished":
+                        future.result()  # raises the job's exception with its remote traceback
                 except distributed.KilledWorker as exc:
                     raise ClusterError(
                         f"job {start} was lost with every worker that ran it ({exc}); "
@@ -374,7 +385,7 @@ class DaskExecutor:
                 in_flight -= len(values)
                 for offset, item in enumerate(values):
                     yield start + offset, item
-                while not exhausted and in_flight < self._window(window):
+                while not exhausted and in_flight < self._window(window, size):
                     submit()
         finally:
             if starts:
@@ -397,9 +408,4 @@ class DaskExecutor:
         ``on_result(index, result)`` is called in the calling process as each job finishes (completion
         order), for progress display and incremental writing.
         """
-        results: dict[int, R] = {}
-        for index, value in self.imap(fn, jobs):
-            results[index] = value
-            if on_result is not None:
-                on_result(index, value)
-        return [results[i] for i in range(len(results))]
+        return ordered_map(self, fn, jobs, on_result=on_result)
