@@ -55,8 +55,12 @@ from celltool.parallel.base import check_window, default_window, ordered_map
 J = TypeVar("J")
 R = TypeVar("R")
 
-#: Default bound on connecting to a scheduler [s].
-DEFAULT_CONNECT_TIMEOUT = 10.0
+#: Default bound on connecting to a scheduler or starting a LocalCluster [s].
+DEFAULT_CONNECT_TIMEOUT = 5.0
+#: Environment variable overriding :data:`DEFAULT_CONNECT_TIMEOUT` (seconds).
+ENV_CONNECT_TIMEOUT = "CELLTOOL_CONNECT_TIMEOUT"
+#: Bound on starting a LocalCluster and its worker processes (they import the motion core) [s].
+LOCAL_START_TIMEOUT = 120.0
 
 #: Largest accepted number of LocalCluster workers.
 MAX_LOCAL_WORKERS = 256
@@ -120,7 +124,8 @@ class DaskExecutor:
         initializer: a picklable function run as ``initializer(*initargs)`` once in every worker process
             (warms the worker state: plugin manager, robot models, checkers).
         initargs: its arguments.
-        connect_timeout: bound on connecting to the scheduler or starting the LocalCluster [s].
+        connect_timeout: bound on connecting to the scheduler [s] (default ``CELLTOOL_CONNECT_TIMEOUT``,
+            else 5 s). A LocalCluster gets :data:`LOCAL_START_TIMEOUT` to start.
         chunksize: jobs sent in one Dask task (default 1). Cheap work is batched by the caller (a job is
             a block of compositions); a larger chunk only pays off for jobs of a few milliseconds.
         dashboard: serve the LocalCluster's dashboard on a free port (its link is :attr:`dashboard_link`).
@@ -140,7 +145,7 @@ class DaskExecutor:
         local_workers: int | None = None,
         initializer: Callable[..., Any] | None = None,
         initargs: tuple[Any, ...] = (),
-        connect_timeout: float = DEFAULT_CONNECT_TIMEOUT,
+        connect_timeout: float | None = None,
         chunksize: int = 1,
         dashboard: bool = True,
     ) -> None:
@@ -159,6 +164,8 @@ class DaskExecutor:
             )
         if isinstance(chunksize, bool) or not isinstance(chunksize, int) or chunksize < 1:
             raise UsageError(f"the chunk size must be a positive integer, not {chunksize!r}")
+        if connect_timeout is None:
+            connect_timeout = os.environ.get(ENV_CONNECT_TIMEOUT, "").strip() or DEFAULT_CONNECT_TIMEOUT
         try:
             timeout = float(connect_timeout)
         except (TypeError, ValueError):
@@ -193,6 +200,7 @@ class DaskExecutor:
 
     def _start_local(self, n: int, dashboard: bool) -> None:
         distributed = self._distributed
+        wait = max(self.connect_timeout, LOCAL_START_TIMEOUT)
         try:
             self._cluster = distributed.LocalCluster(
                 n_workers=n,
@@ -201,12 +209,10 @@ class DaskExecutor:
                 dashboard_address=":0" if dashboard else None,
                 scheduler_port=0,
                 silence_logs=logging.ERROR,
-                timeout=self.connect_timeout,
+                timeout=wait,
             )
-            self._client = distributed.Client(
-                self._cluster, set_as_default=False, timeout=self.connect_timeout
-            )
-            self._client.wait_for_workers(n, timeout=self.connect_timeout)
+            self._client = distributed.Client(self._cluster, set_as_default=False, timeout=wait)
+            self._client.wait_for_workers(n, timeout=wait)
         except Exception as exc:
             self.close()
             raise ClusterError(f"the local Dask cluster of {n} worker(s) did not start: {exc}") from exc

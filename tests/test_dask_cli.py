@@ -1,0 +1,227 @@
+"""``celltool metrics`` on a real Dask LocalCluster (2 worker processes): the same numbers as the local pool,
+also when a worker process is killed during the run; an unreachable scheduler is one line and exit code 8.
+
+The study is tiny: one one-box scene, the 5-axis default composition, the near-optimal reference and the
+spline variant with 2 repeats (3 plans) at reduced planner settings.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from celltool.parallel.dask import DaskExecutor
+from celltool.robot import DEFAULT_COMPOSITION_5AXIS
+
+SEED = 11
+OPTIONS = {
+    "near-optimal": {
+        "ik": {"n_seeds": 16},
+        "max_nodes": 2,
+        "vpsto": {"n_via": 4, "n_eval": 30, "pop_size": 12, "max_iter": 20},
+    },
+    "spline": {
+        "ik": {"n_seeds": 16},
+        "max_nodes": 2,
+        "stage1": {"n_via": 4, "n_eval": 30, "pop_size": 12, "max_iter": 10},
+        "stage2": {"n_via": 4, "n_eval": 30, "pop_size": 12, "max_iter": 20},
+    },
+}
+# the metrics that depend on costs only (the time gain T compares wall times, which vary run to run)
+COST_METRICS = ("optimality", "robustness", "consistency")
+
+
+def _options() -> list[str]:
+    out = []
+    for planner, opts in OPTIONS.items():
+        for key, value in opts.items():
+            if isinstance(value, dict):
+                out += [f"-o{planner}.{key}.{k}={json.dumps(v)}" for k, v in value.items()]
+            else:
+                out.append(f"-o{planner}.{key}={json.dumps(value)}")
+    return out
+
+
+@pytest.fixture(scope="module")
+def population(tmp_path_factory) -> str:
+    from celltool.scene import build_population
+
+    path = tmp_path_factory.mktemp("population") / "population.json"
+    path.write_text(json.dumps(build_population(1, 5, boxes=1)), encoding="utf-8")
+    return str(path)
+
+
+def _args(population: str, *engine: str, out: str | None = None) -> list[str]:
+    args = [
+        "--quiet",
+        "metrics",
+        "--population",
+        population,
+        "--seed",
+        str(SEED),
+        "--compositions",
+        DEFAULT_COMPOSITION_5AXIS,
+        "--variants",
+        "spline",
+        "--repeats",
+        "2",
+        *_options(),
+        *engine,
+        "--json",
+    ]
+    return args + (["--out", out] if out else [])
+
+
+def _plans(data: dict) -> dict[tuple, tuple]:
+    return {
+        (p["sample"], p["planner"], p["repeat"]): (
+            p["status"],
+            p["cost"],
+            p["segments"],
+            p["plan_seed"],
+            p["lower_bound"],
+        )
+        for p in data["plans"]
+    }
+
+
+@pytest.fixture(scope="module")
+def baseline(population, tmp_path_factory) -> dict:
+    """The study on the local pool in the calling process (--workers 1)."""
+    import contextlib
+    import io
+
+    from celltool.cli.main import main
+
+    buf = io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(buf):
+        # module scope runs before the per-test isolation: isolate by hand
+        mp.setenv("CELLTOOL_DISABLE_PLUGIN_AUTOLOAD", "1")
+        mp.setenv("CELLTOOL_CACHE_DIR", str(tmp_path_factory.mktemp("cache")))
+        for name in ("CELLTOOL_LOAD_PLUGINS", "CELLTOOL_DISABLE_PLUGINS", "CELLTOOL_SCHEDULER"):
+            mp.delenv(name, raising=False)
+        code = main(_args(population, "--workers", "1"))
+    assert code == 0
+    data = json.loads(buf.getvalue())
+    assert len(data["plans"]) == 3
+    assert any(p["status"] == "ok" for p in data["plans"])
+    return data
+
+
+def _same_numbers(a: dict, b: dict) -> None:
+    assert _plans(a) == _plans(b)
+    for name in COST_METRICS:
+        assert a["reports"]["spline"][name] == b["reports"]["spline"][name]
+    assert (
+        a["reports"]["spline"]["summary"]["physical_gap"] == b["reports"]["spline"]["summary"]["physical_gap"]
+    )
+
+
+def test_metrics_on_a_local_dask_cluster_gives_the_local_pool_numbers(
+    run_cli, population, baseline, tmp_path
+):
+    from celltool.results import read_results
+
+    out = tmp_path / "study.h5"
+    res = run_cli(_args(population, "--dask-local", "2", out=str(out)))
+    assert res.code == 0, res.err
+    data = json.loads(res.out)
+    _same_numbers(baseline, data)
+    stored = read_results(out)
+    assert sorted(p.cost for p in stored.plans) == pytest.approx(
+        sorted(p["cost"] for p in baseline["plans"]), rel=1e-12
+    )
+
+
+def test_a_worker_killed_during_the_run_changes_nothing(run_cli, population, baseline, tmp_path, monkeypatch):
+    """SIGKILL the worker process running a plan right after the first plan came back."""
+    from celltool.results import read_results
+
+    imap = DaskExecutor._imap
+    killed: list[int] = []
+
+    def killing_imap(self, fn, jobs, window, size):
+        for n, item in enumerate(imap(self, fn, jobs, window, size)):
+            if n == 0:
+                busy = [w for w, keys in self.client.processing().items() if keys]
+                assert busy, "no plan in flight to lose"
+                pid = self.worker_pids()[busy[0]]
+                os.kill(pid, signal.SIGKILL)
+                killed.append(pid)
+            yield item
+
+    monkeypatch.setattr(DaskExecutor, "_imap", killing_imap)
+    out = tmp_path / "study.h5"
+    res = run_cli(_args(population, "--dask-local", "2", out=str(out)))
+    assert res.code == 0, res.err
+    assert len(killed) == 1
+    assert "Traceback" not in res.err
+    _same_numbers(baseline, json.loads(res.out))
+    stored = read_results(out)
+    assert len(stored.plans) == 3
+    assert sorted(p.cost for p in stored.plans) == pytest.approx(
+        sorted(p["cost"] for p in baseline["plans"]), rel=1e-12
+    )
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_an_unreachable_scheduler_is_one_line_and_exit_code_8(population, tmp_path):
+    """A subprocess, so that a hang would fail the test instead of blocking the suite."""
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    out = tmp_path / "never.h5"
+    env = {**os.environ, "CELLTOOL_CONNECT_TIMEOUT": "2"}
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from celltool.cli.main import main; sys.exit(main())",
+            *_args(population, "--scheduler", address, out=str(out)),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    assert proc.returncode == 8, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert lines[0].startswith(f"celltool: error: cannot reach the Dask scheduler at {address} within 2 s")
+    assert proc.stdout == ""
+    assert not out.exists()
+
+
+def test_the_scheduler_comes_from_the_environment(run_cli, population, monkeypatch):
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    monkeypatch.setenv("CELLTOOL_SCHEDULER", address)
+    monkeypatch.setenv("CELLTOOL_CONNECT_TIMEOUT", "1")
+    res = run_cli(_args(population))
+    assert res.code == 8
+    assert len(res.err_lines) == 1
+    assert res.err_lines[0].startswith(
+        f"celltool: error: cannot reach the Dask scheduler at {address} within 1 s"
+    )
+
+
+@pytest.mark.parametrize(
+    ("engine", "match"),
+    [
+        (["--scheduler", "http://example.org"], "not of the form tcp://HOST:PORT"),
+        (["--dask-local", "0"], "--dask-local"),
+        (["--dask-local", "2", "--workers", "2"], "--workers"),
+    ],
+)
+def test_bad_engine_options_are_usage_errors(run_cli, population, engine, match):
+    res = run_cli(_args(population, *engine))
+    assert res.code == 2
+    assert len(res.err_lines) == 1 and match in res.err_lines[0]
