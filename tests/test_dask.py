@@ -206,3 +206,13 @@ def test_bad_arguments_are_usage_errors(kwargs, match) -> None:
 def test_a_bad_window_is_a_usage_error(executor) -> None:
     with pytest.raises(ValueError, match="window"):
         executor.imap(square, range(3), window=0)
+
+
+def _profiling() -> bool:
+    import dask
+
+    return bool(dask.config.get("distributed.worker.profile.enabled"))
+
+
+def test_local_workers_run_without_the_statistical_profiler(executor) -> None:
+    assert set(executor.client.run(_profiling).values()) == {False}

@@ -13,6 +13,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -225,3 +226,51 @@ def test_bad_engine_options_are_usage_errors(run_cli, population, engine, match)
     res = run_cli(_args(population, *engine))
     assert res.code == 2
     assert len(res.err_lines) == 1 and match in res.err_lines[0]
+
+
+def _group(pgid: int) -> list[str]:
+    out = subprocess.run(["ps", "-o", "pid=,stat=,args=", "-g", str(pgid)], capture_output=True, text=True)
+    return [line for line in out.stdout.splitlines() if line.strip() and " Z" not in line]
+
+
+def _wait(predicate, seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while not predicate() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return predicate()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(population, tmp_path, sig):
+    out = tmp_path / "study.h5"
+    env = {**os.environ, "CELLTOOL_CACHE_DIR": str(tmp_path / "cache")}
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from celltool.cli.main import main; sys.exit(main())",
+            *_args(population, "--dask-local", "2", out=str(out)),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        env=env,
+    )
+    # the client, its 2 worker processes and multiprocessing's resource tracker
+    assert _wait(lambda: len(_group(proc.pid)) >= 4, 120), _group(proc.pid)
+    time.sleep(1.0)
+    os.kill(proc.pid, sig)
+    _, err = proc.communicate(timeout=60)
+    assert _wait(lambda: _group(proc.pid) == [], 20), _group(proc.pid)
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 130, err
+        assert "Traceback" not in err
+        last = [line for line in err.splitlines() if line.strip()][-1]
+        assert last.startswith("celltool: interrupted") and str(out) in last
+        from celltool.results import read_results
+
+        read_results(out)  # readable, with what was finished
+    else:
+        assert proc.returncode == -signal.SIGKILL

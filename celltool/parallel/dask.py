@@ -37,6 +37,7 @@ Dask executor is asked for.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import logging
 import os
@@ -46,6 +47,7 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
+import dask
 import distributed
 from distributed.diagnostics.plugin import WorkerPlugin
 
@@ -164,16 +166,15 @@ class DaskExecutor:
             )
         if isinstance(chunksize, bool) or not isinstance(chunksize, int) or chunksize < 1:
             raise UsageError(f"the chunk size must be a positive integer, not {chunksize!r}")
-        if connect_timeout is None:
-            connect_timeout = os.environ.get(ENV_CONNECT_TIMEOUT, "").strip() or DEFAULT_CONNECT_TIMEOUT
+        given: Any = connect_timeout
+        if given is None:
+            given = os.environ.get(ENV_CONNECT_TIMEOUT, "").strip() or DEFAULT_CONNECT_TIMEOUT
         try:
-            timeout = float(connect_timeout)
+            timeout = float(given)
         except (TypeError, ValueError):
             timeout = float("nan")
         if not timeout > 0 or timeout == float("inf"):
-            raise UsageError(
-                f"the connect timeout must be a positive number of seconds, not {connect_timeout!r}"
-            )
+            raise UsageError(f"the connect timeout must be a positive number of seconds, not {given!r}")
         self.address = None if address is None else _check_address(address)
         self.local_workers = local_workers
         self.chunksize = chunksize
@@ -198,19 +199,26 @@ class DaskExecutor:
 
     # ------------------------------------------------------------------ cluster life
 
+    def _new_local_cluster(self, n: int, dashboard: bool, wait: float) -> Any:
+        return self._distributed.LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=":0" if dashboard else None,
+            scheduler_port=0,
+            silence_logs=logging.ERROR,
+            timeout=wait,
+        )
+
     def _start_local(self, n: int, dashboard: bool) -> None:
         distributed = self._distributed
         wait = max(self.connect_timeout, LOCAL_START_TIMEOUT)
         try:
-            self._cluster = distributed.LocalCluster(
-                n_workers=n,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=":0" if dashboard else None,
-                scheduler_port=0,
-                silence_logs=logging.ERROR,
-                timeout=wait,
-            )
+            # no statistical profiler in the workers: it samples every thread's stack every 10 ms and
+            # costs a planner a fifth of its CPU time on a loaded machine (the nannies hand this
+            # configuration to every worker process, restarted ones too)
+            with dask.config.set({"distributed.worker.profile.enabled": False}):
+                self._cluster = self._new_local_cluster(n, dashboard, wait)
             self._client = distributed.Client(self._cluster, set_as_default=False, timeout=wait)
             self._client.wait_for_workers(n, timeout=wait)
         except Exception as exc:
@@ -351,48 +359,54 @@ class DaskExecutor:
         starts: dict[Any, int] = {}
         in_flight = 0
         exhausted = False
+        run_one = functools.partial(_run, fn)
+        run_chunk = functools.partial(_run_chunk, fn)
 
-        def submit() -> bool:
+        def refill() -> None:
+            """Draw jobs up to the window and submit them in one call (one scheduler message)."""
             nonlocal in_flight, exhausted
-            chunk = list(itertools.islice(source, size))
-            if not chunk:
-                exhausted = True
-                return False
-            start = chunk[0][0]
+            chunks: list[list[tuple[int, Any]]] = []
+            limit = self._window(window, size)
+            while not exhausted and in_flight < limit:
+                chunk = list(itertools.islice(source, size))
+                if not chunk:
+                    exhausted = True
+                    break
+                chunks.append(chunk)
+                in_flight += len(chunk)
+            if not chunks:
+                return
+            keys = [f"{prefix}-{chunk[0][0]}" for chunk in chunks]
             if size == 1:
-                future = client.submit(_run, fn, chunk[0][1], key=f"{prefix}-{start}", pure=False)
+                futures = client.map(run_one, [c[0][1] for c in chunks], key=keys, pure=False)
             else:
-                future = client.submit(
-                    _run_chunk, fn, [job for _, job in chunk], key=f"{prefix}-{start}", pure=False
-                )
-            starts[future] = start
-            pending.add(future)
-            in_flight += len(chunk)
-            return True
+                futures = client.map(run_chunk, [[job for _, job in c] for c in chunks], key=keys, pure=False)
+            for chunk, future in zip(chunks, futures, strict=True):
+                starts[future] = chunk[0][0]
+            pending.update(futures)
 
         try:
-            while not exhausted and in_flight < self._window(window, size):
-                submit()
+            refill()
             while starts:
-                future, value = next(pending)
-                start = starts[future]
-                try:
-                    if future.status != "finished":
-                        future.result()  # raises the job's exception with its remote traceback
-                except distributed.KilledWorker as exc:
-                    raise ClusterError(
-                        f"job {start} was lost with every worker that ran it ({exc}); "
-                        "does it crash or exhaust the memory of its worker?"
-                    ) from exc
-                except distributed.client.FutureCancelledError as exc:
-                    raise ClusterError(f"job {start} was cancelled by the Dask cluster ({exc})") from exc
-                del starts[future], future
-                values = [value] if size == 1 else value
-                in_flight -= len(values)
-                for offset, item in enumerate(values):
-                    yield start + offset, item
-                while not exhausted and in_flight < self._window(window, size):
-                    submit()
+                # every result that is back, then one submission for the freed slots
+                for future, value in pending.next_batch(block=True):
+                    start = starts[future]
+                    try:
+                        if future.status != "finished":
+                            future.result()  # raises the job's exception with its remote traceback
+                    except distributed.KilledWorker as exc:
+                        raise ClusterError(
+                            f"job {start} was lost with every worker that ran it ({exc}); "
+                            "does it crash or exhaust the memory of its worker?"
+                        ) from exc
+                    except distributed.client.FutureCancelledError as exc:
+                        raise ClusterError(f"job {start} was cancelled by the Dask cluster ({exc})") from exc
+                    del starts[future], future
+                    values = [value] if size == 1 else value
+                    for offset, item in enumerate(values):
+                        in_flight -= 1
+                        yield start + offset, item
+                refill()
         finally:
             if starts:
                 try:
