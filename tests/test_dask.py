@@ -42,6 +42,10 @@ def fail_on_three(x: int) -> int:
     return x
 
 
+def bad_option(x: int) -> int:
+    raise UsageError(f"option {x} is out of range")
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -124,6 +128,12 @@ def test_an_exception_in_the_job_function_propagates_and_cancels_the_rest(execut
     # nothing of that run is left on the scheduler, and the executor still works
     assert _wait_until(lambda: executor.client.run_on_scheduler(_n_tasks) == 0)
     assert executor.map(square, range(5)) == [0, 1, 4, 9, 16]
+
+
+def test_a_celltool_error_of_a_job_comes_back_with_its_class_and_exit_code(executor) -> None:
+    with pytest.raises(UsageError, match="option 0 is out of range") as info:
+        executor.map(bad_option, range(1))
+    assert info.value.exit_code == ExitCode.USAGE
 
 
 def test_closing_the_stream_early_cancels_the_jobs_in_flight(executor) -> None:

@@ -250,7 +250,7 @@ def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(popula
             sys.executable,
             "-c",
             "import sys; from celltool.cli.main import main; sys.exit(main())",
-            *_args(population, "--dask-local", "2", out=str(out)),
+            *_args(population, "--dask-local", "2", out=str(out))[1:],  # not --quiet: wait for the start line
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -258,8 +258,11 @@ def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(popula
         start_new_session=True,
         env=env,
     )
+    assert proc.stderr is not None
+    first = proc.stderr.readline()  # printed once the cluster is up, before the first plan
+    assert first.startswith("celltool: metrics: 1 samples, 3 plans, 2 worker(s) on Dask at tcp://"), first
     # the client, its 2 worker processes and multiprocessing's resource tracker
-    assert _wait(lambda: len(_group(proc.pid)) >= 4, 120), _group(proc.pid)
+    assert len(_group(proc.pid)) >= 4, _group(proc.pid)
     time.sleep(1.0)
     os.kill(proc.pid, sig)
     _, err = proc.communicate(timeout=60)

@@ -213,6 +213,9 @@ class DaskExecutor:
     def _start_local(self, n: int, dashboard: bool) -> None:
         distributed = self._distributed
         wait = max(self.connect_timeout, LOCAL_START_TIMEOUT)
+        from distributed.deploy.spec import SpecCluster
+
+        before = set(SpecCluster._instances)
         try:
             # no statistical profiler in the workers: it samples every thread's stack every 10 ms and
             # costs a planner a fifth of its CPU time on a loaded machine (the nannies hand this
@@ -221,10 +224,29 @@ class DaskExecutor:
                 self._cluster = self._new_local_cluster(n, dashboard, wait)
             self._client = distributed.Client(self._cluster, set_as_default=False, timeout=wait)
             self._client.wait_for_workers(n, timeout=wait)
+        except KeyboardInterrupt:
+            # Ctrl-C or SIGTERM while the cluster starts: stop what has started, then let it through
+            self.close()
+            self._close_half_started(before)
+            raise
         except Exception as exc:
             self.close()
+            self._close_half_started(before)
             raise ClusterError(f"the local Dask cluster of {n} worker(s) did not start: {exc}") from exc
         self.address = self._cluster.scheduler_address
+
+    @staticmethod
+    def _close_half_started(before: set[Any]) -> None:
+        """Close a LocalCluster whose constructor was interrupted (it never reached this executor), so
+        that distributed's exit handler does not fail on it."""
+        from distributed.deploy.spec import SpecCluster
+
+        for cluster in set(SpecCluster._instances) - before:
+            try:
+                cluster.close(timeout=10)
+            except BaseException:  # a cluster stopped half-way cannot always close cleanly
+                pass
+            SpecCluster._instances.discard(cluster)
 
     def _connect(self, address: str) -> None:
         distributed = self._distributed
