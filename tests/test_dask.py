@@ -150,13 +150,14 @@ def test_chunks_give_the_same_results_in_the_same_order() -> None:
         assert sorted(got) == [(i, i * i) for i in range(23)]
         assert ex.map(square, range(9)) == [i * i for i in range(9)]
         assert ex.describe()["chunksize"] == 4
+        assert ex.dashboard_link is None and ex.describe()["dashboard"] is None
 
 
 def test_describe_names_the_engine_workers_and_scheduler(executor) -> None:
     d = executor.describe()
     assert d["engine"] == "dask" and d["workers"] == 2 and d["local_cluster"] is True
     assert d["address"].startswith("tcp://127.0.0.1:")
-    assert d["dashboard"] is None or d["dashboard"].startswith("http://")
+    assert d["dashboard"].startswith("http://127.0.0.1:") and d["dashboard"].endswith("/status")
 
 
 def test_a_second_client_connects_to_the_running_scheduler(executor) -> None:
@@ -226,3 +227,55 @@ def _profiling() -> bool:
 
 def test_local_workers_run_without_the_statistical_profiler(executor) -> None:
     assert set(executor.client.run(_profiling).values()) == {False}
+
+
+@pytest.mark.slow
+def test_a_separate_scheduler_and_workers_run_jobs_and_a_dead_scheduler_is_a_cluster_error(tmp_path) -> None:
+    """``dask scheduler`` and ``dask worker --nthreads 1 --nworkers 2`` as a user starts them; the scheduler
+    killed mid-run stops the stream with a ClusterError instead of a hang."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    here = str(Path(__file__).parent)  # the job functions of this module, on every side
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([here, os.environ.get("PYTHONPATH", "")])}
+    bindir = Path(sys.executable).parent
+    scheduler = subprocess.Popen(
+        [str(bindir / "dask"), "scheduler", "--port", str(port), "--no-dashboard", "--host", "127.0.0.1"],
+        stderr=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        env=env,
+        start_new_session=True,
+    )
+    workers = None
+    try:
+        ex = None
+        deadline = time.monotonic() + 60
+        while ex is None:
+            try:
+                ex = DaskExecutor(address, connect_timeout=2)
+            except ClusterError:
+                if time.monotonic() > deadline:
+                    raise
+        workers = subprocess.Popen(
+            [str(bindir / "dask"), "worker", address, "--nthreads", "1", "--nworkers", "2", "--no-dashboard"],
+            stderr=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            env={**env, "CELLTOOL_CACHE_DIR": str(tmp_path / "worker-cache")},
+            start_new_session=True,
+        )
+        with ex:
+            ex.client.wait_for_workers(2, timeout=90)
+            assert ex.map(square, range(10)) == [i * i for i in range(10)]
+            assert ex.describe()["workers"] == 2
+            with pytest.raises(ClusterError, match="cancelled|lost"):
+                for n, _ in enumerate(ex.imap(slow_square, range(200))):
+                    if n == 3:
+                        os.kill(scheduler.pid, signal.SIGKILL)
+    finally:
+        for proc in (scheduler, workers):
+            if proc is not None and proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=30)

@@ -111,8 +111,11 @@ def test_wheel_declares_console_script_and_dependencies(wheel):
         "toppra",
         "ompl",
         "platformdirs",
+        "distributed",
     ):
         assert dep in declared, dep
+    for extra in ("dask-jobqueue", "bokeh"):
+        assert any(r.startswith(extra) and 'extra == "cluster"' in r for r in requires), extra
     assert any(r.startswith("ompl") and "1.7" in r for r in requires)
     for dev in ("pytest", "hypothesis", "ruff", "mypy"):
         assert any(r.startswith(dev) and 'extra == "dev"' in r for r in requires), dev

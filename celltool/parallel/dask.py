@@ -179,6 +179,7 @@ class DaskExecutor:
         self.local_workers = local_workers
         self.chunksize = chunksize
         self.connect_timeout = timeout
+        self._dashboard = dashboard or address is not None
         self._cluster: Any = None
         self._client: Any = None
         self._run_ids = itertools.count()
@@ -204,7 +205,9 @@ class DaskExecutor:
             n_workers=n,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=":0" if dashboard else None,
+            # a free port: the scheduler's HTTP server (dashboard or not) never collides with another
+            dashboard_address=":0",
+            scheduler_kwargs=None if dashboard else {"dashboard": False},
             scheduler_port=0,
             silence_logs=logging.ERROR,
             timeout=wait,
@@ -268,7 +271,7 @@ class DaskExecutor:
     @property
     def dashboard_link(self) -> str | None:
         """The scheduler's dashboard URL, or None without one."""
-        if self._client is None:
+        if self._client is None or not self._dashboard:
             return None
         try:
             link = self._client.dashboard_link
@@ -399,10 +402,20 @@ class DaskExecutor:
             if not chunks:
                 return
             keys = [f"{prefix}-{chunk[0][0]}" for chunk in chunks]
-            if size == 1:
-                futures = client.map(run_one, [c[0][1] for c in chunks], key=keys, pure=False)
-            else:
-                futures = client.map(run_chunk, [[job for _, job in c] for c in chunks], key=keys, pure=False)
+            try:
+                if size == 1:
+                    futures = client.map(run_one, [c[0][1] for c in chunks], key=keys, pure=False)
+                else:
+                    futures = client.map(
+                        run_chunk, [[job for _, job in c] for c in chunks], key=keys, pure=False
+                    )
+            except (RuntimeError, OSError, TimeoutError) as exc:
+                # the scheduler unpickles every task: it needs the same celltool installation
+                detail = " ".join(str(exc).split()[:12])
+                raise ClusterError(
+                    f"the Dask scheduler at {self.address} did not take the jobs ({detail}); run the "
+                    "scheduler and the workers in an environment with the same celltool and plugins"
+                ) from exc
             for chunk, future in zip(chunks, futures, strict=True):
                 starts[future] = chunk[0][0]
             pending.update(futures)
