@@ -22,6 +22,9 @@ Environment variables (comma-separated lists, spaces ignored):
 - ``CELLTOOL_LOAD_PLUGINS``: importable module paths registered as extra plugins;
 - ``CELLTOOL_DISABLE_PLUGIN_AUTOLOAD=1``: do not load entry point plugins at all.
 
+The built-in planners and the scenario are imported the first time one of their hooks is called
+(:data:`LAZY_BUILTINS`), so commands that need none of them start without importing the motion core.
+
 A plugin (built-in, third-party or extra) that fails to import is skipped with a
 :class:`PluginLoadWarning` naming it; everything else keeps working and ``pm.failures`` lists it
 (``celltool plugins`` shows it). Misspelled hooks, hooks with
@@ -35,6 +38,7 @@ component (``cache info``, ``--help``) keep working when a plugin registers a co
 from __future__ import annotations
 
 import difflib
+import functools
 import importlib
 import importlib.metadata
 import inspect
@@ -42,13 +46,18 @@ import os
 import warnings
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import pluggy
 
 from celltool import hookspecs
-from celltool.api import COMPONENT_KINDS, check_component
+from celltool.components import COMPONENT_KINDS, KINDS, check_component, kind_of
 from celltool.errors import CelltoolError, PluginError, UnknownComponentError
+
+if TYPE_CHECKING:  # pragma: no cover
+    import typer
+
+    from celltool.api import Optimizer, Planner, Scenario
 
 #: Built-in plugin modules, registered first, in this order.
 DEFAULT_PLUGINS: tuple[str, ...] = (
@@ -60,18 +69,25 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "celltool_plugins.reporter_rich",
 )
 
+#: The hooks of the built-in plugins that are imported on first use: such a plugin is registered as a
+#: :class:`LazyPlugin` and imported the first time one of these hooks is called, so the commands that
+#: need no planner or scenario (``celltool --help``, ``modules list``) do not import the planners' option
+#: models (numpy, pydantic, the motion core). ``tests/test_architecture.py`` checks this table against
+#: the modules.
+LAZY_BUILTINS: dict[str, tuple[str, ...]] = {
+    "celltool_plugins.planner_near_optimal": ("celltool_register_planners",),
+    "celltool_plugins.planner_astar": ("celltool_register_planners",),
+    "celltool_plugins.planner_spline": ("celltool_register_planners",),
+    "celltool_plugins.planner_ompl10": ("celltool_register_planners",),
+    "celltool_plugins.scenario_palletization": ("celltool_register_scenarios",),
+}
+
 #: Entry point group of third-party plugins: ``[project.entry-points.celltool]``.
 ENTRY_POINT_GROUP = "celltool"
 
 ENV_LOAD = "CELLTOOL_LOAD_PLUGINS"
 ENV_DISABLE = "CELLTOOL_DISABLE_PLUGINS"
 ENV_NO_AUTOLOAD = "CELLTOOL_DISABLE_PLUGIN_AUTOLOAD"
-
-_REGISTER_HOOKS = {
-    "planner": "celltool_register_planners",
-    "optimizer": "celltool_register_optimizers",
-    "scenario": "celltool_register_scenarios",
-}
 
 
 class PluginLoadWarning(UserWarning):
@@ -144,6 +160,8 @@ def _split_names(value: str | None) -> list[str]:
 
 
 def _module_of(plugin: Any) -> str:
+    if isinstance(plugin, LazyPlugin):
+        return plugin.module_name
     if inspect.ismodule(plugin):
         return plugin.__name__
     return f"{type(plugin).__module__}.{type(plugin).__qualname__}"
@@ -152,6 +170,58 @@ def _module_of(plugin: Any) -> str:
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+class LazyPlugin:
+    """A plugin module imported the first time one of its hooks is called.
+
+    It has one forwarding function per hook in ``hooks`` (with the hook specification's arguments), so
+    pluggy registers and calls it like the module itself; the first call imports the module. A module
+    that fails to import is reported through ``on_failure`` once, and its hooks then do nothing.
+
+    Args:
+        module: the dotted module path.
+        hooks: the hook names the module implements.
+        on_failure: called with the import exception.
+    """
+
+    def __init__(
+        self, module: str, hooks: Iterable[str], on_failure: Callable[[BaseException], None]
+    ) -> None:
+        self.module_name = module
+        self._module: Any = None
+        self._failed = False
+        self._on_failure = on_failure
+        for hook in hooks:
+            setattr(self, hook, self._forwarder(hook))
+
+    def __repr__(self) -> str:
+        return f"<LazyPlugin {self.module_name}{'' if self._module is None else ' (imported)'}>"
+
+    def load(self) -> Any:
+        """The module (imported on first use), or None when it failed to import."""
+        if self._module is None and not self._failed:
+            try:
+                self._module = importlib.import_module(self.module_name)
+            except Exception as exc:
+                self._failed = True
+                self._on_failure(exc)
+        return self._module
+
+    def _forwarder(self, hook: str) -> Callable[..., Any]:
+        spec = getattr(hookspecs, hook)
+        names = tuple(inspect.signature(spec).parameters)
+
+        def forward(*args: Any) -> Any:
+            module = self.load()
+            if module is None:
+                return None
+            function = getattr(module, hook)
+            given = dict(zip(names, args, strict=True))
+            return function(**{k: given[k] for k in inspect.signature(function).parameters})
+
+        functools.update_wrapper(forward, spec)
+        return forward
 
 
 class PluginManager(pluggy.PluginManager):
@@ -203,6 +273,13 @@ class PluginManager(pluggy.PluginManager):
         """
         if self.is_blocked(name):
             return False
+        try:
+            hash(plugin)
+        except TypeError:
+            raise PluginError(
+                f"plugin {name!r} is a {type(plugin).__name__}, which is not hashable; "
+                "a plugin is a module, a class or a hashable object (pluggy keeps plugins in sets)"
+            ) from None
         info = PluginInfo(
             name=name,
             module=_module_of(plugin),
@@ -258,25 +335,50 @@ class PluginManager(pluggy.PluginManager):
     # -- component registries ------------------------------------------------------------------
 
     def _build_registries(self) -> dict[str, dict[str, ComponentInfo]]:
-        registries: dict[str, dict[str, ComponentInfo]] = {kind: {} for kind in COMPONENT_KINDS}
-        for kind in COMPONENT_KINDS:
-            hook_name = _REGISTER_HOOKS[kind]
-            caller = getattr(self.hook, hook_name)
-            for impl in caller.get_hookimpls():
-                info = self._infos.get(impl.plugin_name) or PluginInfo(
-                    name=impl.plugin_name,
-                    module=_module_of(impl.plugin),
-                    origin=f"module {_module_of(impl.plugin)}",
-                )
-                register = self._make_register(kind, info, registries[kind])
-                kwargs = {"register": register}
-                try:
-                    impl.function(**{arg: kwargs[arg] for arg in impl.argnames})
-                except CelltoolError:
-                    raise
-                except Exception as exc:
-                    raise PluginError(f"{info.describe()} failed in {hook_name}: {_one_line(exc)}") from exc
+        """One registry per component kind of :data:`celltool.components.KINDS`.
+
+        Each plugin's registration hook is called through pluggy (a hook caller restricted to that
+        plugin), so the registered components are attributed to the plugin that registered them.
+        """
+        registries: dict[str, dict[str, ComponentInfo]] = {kind: {} for kind in KINDS}
+        for entry in KINDS.values():
+            registry = registries[entry.kind]
+
+            def arguments(
+                info: PluginInfo, kind: str = entry.kind, into: dict[str, ComponentInfo] = registry
+            ) -> dict[str, Any]:
+                return {"register": self._make_register(kind, info, into)}
+
+            self._call_each(entry.hook, arguments)
         return registries
+
+    def _call_each(self, hook_name: str, arguments: Callable[[PluginInfo], dict[str, Any]]) -> None:
+        """Call hook ``hook_name`` of each plugin in registration order, through pluggy.
+
+        Each call goes through a pluggy hook caller restricted to one plugin, so what a plugin does
+        (the components it registers, an exception it raises) is attributed to it.
+
+        Raises:
+            PluginError: a plugin's hook raised, naming the plugin (whatever it raised: a usage error
+                raised inside a plugin is a plugin failure, exit code 5, not the user's mistake).
+        """
+        plugins = [plugin for _, plugin in self.list_name_plugin()]
+        for impl in getattr(self.hook, hook_name).get_hookimpls():
+            info = self._infos.get(impl.plugin_name) or PluginInfo(
+                name=impl.plugin_name,
+                module=_module_of(impl.plugin),
+                origin=f"module {_module_of(impl.plugin)}",
+            )
+            only_this = self.subset_hook_caller(
+                hook_name, remove_plugins=[p for p in plugins if p is not impl.plugin]
+            )
+            try:
+                only_this(**arguments(info))
+            except PluginError:
+                raise
+            except Exception as exc:  # a CelltoolError raised by a plugin is its failure, not the user's
+                message = exc.message if isinstance(exc, CelltoolError) else _one_line(exc)
+                raise PluginError(f"{info.describe()} failed in {hook_name}: {message}") from exc
 
     def _make_register(
         self, kind: str, info: PluginInfo, registry: dict[str, ComponentInfo]
@@ -316,43 +418,33 @@ class PluginManager(pluggy.PluginManager):
         Raises:
             UnknownComponentError: ``unknown planner 'x' (known: a, b)``.
         """
-        if kind not in COMPONENT_KINDS:
-            raise ValueError(f"unknown component kind {kind!r} (known: {', '.join(COMPONENT_KINDS)})")
+        kind_of(kind)
         registry = self._registry(kind)
         if name not in registry:
             known = ", ".join(sorted(registry)) or "none"
             raise UnknownComponentError(f"unknown {kind} {name!r} (known: {known})")
         return registry[name].cls
 
-    def get_planner(self, name: str) -> type:
+    def get_planner(self, name: str) -> type[Planner]:
         """The planner class registered under ``name`` (UnknownComponentError otherwise)."""
-        return self.get_component("planner", name)
+        return cast("type[Planner]", self.get_component("planner", name))
 
-    def get_optimizer(self, name: str) -> type:
+    def get_optimizer(self, name: str) -> type[Optimizer]:
         """The optimizer class registered under ``name`` (UnknownComponentError otherwise)."""
-        return self.get_component("optimizer", name)
+        return cast("type[Optimizer]", self.get_component("optimizer", name))
 
-    def get_scenario(self, name: str) -> type:
+    def get_scenario(self, name: str) -> type[Scenario]:
         """The scenario class registered under ``name`` (UnknownComponentError otherwise)."""
-        return self.get_component("scenario", name)
+        return cast("type[Scenario]", self.get_component("scenario", name))
 
     def component_info(self, kind: str, name: str) -> ComponentInfo:
         """The registry entry of one component (UnknownComponentError when not registered)."""
         self.get_component(kind, name)
         return self._registry(kind)[name]
 
-    def register_commands(self, app: Any) -> None:
+    def register_commands(self, app: typer.Typer) -> None:
         """Call every plugin's ``celltool_register_commands(app)``, naming the plugin on failure."""
-        for impl in self.hook.celltool_register_commands.get_hookimpls():
-            info = self._infos.get(impl.plugin_name)
-            who = info.describe() if info else f"plugin {impl.plugin_name!r}"
-            kwargs = {"app": app}
-            try:
-                impl.function(**{arg: kwargs[arg] for arg in impl.argnames})
-            except CelltoolError:
-                raise
-            except Exception as exc:
-                raise PluginError(f"{who} failed in celltool_register_commands: {_one_line(exc)}") from exc
+        self._call_each("celltool_register_commands", lambda info: {"app": app})
 
     def components(self, kind: str | None = None) -> list[ComponentInfo]:
         """Every registered component (of ``kind``, if given), by kind then name."""
@@ -383,6 +475,13 @@ class PluginManager(pluggy.PluginManager):
         for module in modules:
             name = module.rsplit(".", 1)[-1]
             if self.is_blocked(name) or self.is_blocked(module):
+                continue
+            if module in LAZY_BUILTINS:
+
+                def failed(exc: BaseException, name: str = name) -> None:
+                    self._record_failure(name, "builtin", exc)
+
+                self.add_plugin(LazyPlugin(module, LAZY_BUILTINS[module], failed), name, origin="builtin")
                 continue
             try:
                 plugin = importlib.import_module(module)

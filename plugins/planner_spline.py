@@ -15,14 +15,17 @@ The chosen trajectory of every segment is confirmed by the dense validator (carr
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 import celltool
 from celltool.api import MotionProblem, MotionResult, parse_options
 from celltool.motion.vpsto import VPSTOOptions
-from celltool.planning.search import GreedyOptions
+from celltool.planning.greedy import GreedyOptions
+
+if TYPE_CHECKING:  # pragma: no cover
+    from celltool.planning.context import EdgeEvaluation, PlanContext
 
 #: Stage 1: a short feasibility run (assumption after the paper: pop 25, <= 30 iterations, sigma 10-30).
 STAGE1 = VPSTOOptions(
@@ -36,7 +39,7 @@ STAGE2 = VPSTOOptions(n_via=5, n_eval=100, pop_size=50, max_iter=300, sigma_init
 
 class SplineOptions(GreedyOptions):
     """Options of the ``spline`` planner: those of every greedy planner (``ik``, ``sort``,
-    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.search.GreedyOptions`), and:
+    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.greedy.GreedyOptions`), and:
 
     Attributes:
         stage1: VP-STO settings of the feasibility run (nested: ``-o stage1.max_iter=20``).
@@ -55,29 +58,28 @@ class SplinePlanner:
     Options = SplineOptions
 
     def plan(
-        self, problem: MotionProblem, options: Any, *, rng: np.random.Generator, context: Any
+        self, problem: MotionProblem, options: celltool.Options, *, context: PlanContext
     ) -> MotionResult:
         """Plan the motion through every task pose of ``problem.scene``.
 
         Args:
             problem: the robot and the scene.
             options: :class:`SplineOptions` (or a mapping of them).
-            rng: used only to seed a fresh context when ``context`` is None.
-            context: the :class:`celltool.planning.context.PlanContext`, or None.
+            context: the :class:`celltool.PlanContext` of this plan (seed, cache, IK sets, edges).
 
         Returns:
             The :class:`MotionResult`; stats include ``candidates`` and ``tried`` per segment,
             ``vpsto_runs`` and ``ik_solutions``.
         """
-        from celltool.planning.context import context_for
-        from celltool.planning.search import plan_greedy
+        from celltool.planning.context import require_context
+        from celltool.planning.greedy import plan_greedy
 
         if not isinstance(options, SplineOptions):
             options = parse_options(SplineOptions, options, component=self.name)
-        ctx = context_for(problem, context, rng)
+        ctx = require_context(context)
         label = f"{self.name}/{self.version}"
 
-        def connect(k: int, qs: np.ndarray, q_end: np.ndarray) -> Any:
+        def connect(k: int, qs: np.ndarray, q_end: np.ndarray) -> EdgeEvaluation | None:
             first = ctx.vpsto_edge(k, qs, q_end, options.stage1, stage="feasibility", planner=label)
             if not first.valid:
                 return None

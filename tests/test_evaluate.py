@@ -32,7 +32,7 @@ def _flags(prefix: str, options: dict) -> list[str]:
 
 @pytest.fixture(scope="module")
 def scene():
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     return resolve_scene("palletization:simple", seed=3, boxes=1)
 
@@ -80,7 +80,7 @@ def test_plan_seeds_depend_on_the_user_seed_and_the_content_only() -> None:
 def test_a_study_plan_is_reproduced_exactly_by_celltool_plan_with_its_recorded_seed(
     run_cli, scene, tmp_path: Path
 ) -> None:
-    from celltool.scene import build_population
+    from celltool.scenarios import build_population
 
     population = tmp_path / "population.json"
     population.write_text(json.dumps(build_population(1, 5, boxes=1)), encoding="utf-8")
@@ -105,7 +105,7 @@ def test_a_study_plan_is_reproduced_exactly_by_celltool_plan_with_its_recorded_s
     study = json.loads(res.out)
     plan = next(p for p in study["plans"] if p["planner"] == "spline")
     assert plan["status"] == "ok"
-    from celltool.scene import load_population
+    from celltool.scenarios import load_population
 
     scene_file = tmp_path / "scene.json"
     load_population(population)[0].save(scene_file)
@@ -142,7 +142,7 @@ RAISING = """
         version = "1"
         Options = RaiserOptions
 
-        def plan(self, problem, options, *, rng, context):
+        def plan(self, problem, options, *, context):
             raise ZeroDivisionError("the plugin's own bug")
 
     @hookimpl
