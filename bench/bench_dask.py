@@ -115,7 +115,7 @@ def eval_jobs(n_plans: int) -> list[Any]:
     """Plans of the 5-axis default composition in one-box simple scenes (one scene per plan)."""
     from celltool.evaluate import EvalJob, RobotSpec, plan_seed
     from celltool.robot import DEFAULT_COMPOSITION_5AXIS
-    from celltool.scene import resolve_scene
+    from celltool.scenarios import resolve_scene
 
     jobs = []
     for s in range(n_plans):

@@ -51,7 +51,7 @@ def _options() -> list[str]:
 
 @pytest.fixture(scope="module")
 def population(tmp_path_factory) -> str:
-    from celltool.scene import build_population
+    from celltool.scenarios import build_population
 
     path = tmp_path_factory.mktemp("population") / "population.json"
     path.write_text(json.dumps(build_population(1, 5, boxes=1)), encoding="utf-8")
