@@ -279,3 +279,12 @@ def test_a_separate_scheduler_and_workers_run_jobs_and_a_dead_scheduler_is_a_clu
             if proc is not None and proc.poll() is None:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(timeout=30)
+
+
+def _sigint_ignored() -> bool:
+    return signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+
+
+def test_local_cluster_workers_leave_ctrl_c_to_the_client(executor) -> None:
+    # Ctrl-C reaches the whole process group; the client stops the run and the cluster
+    assert set(executor.client.run(_sigint_ignored).values()) == {True}

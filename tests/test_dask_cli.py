@@ -241,7 +241,7 @@ def _wait(predicate, seconds: float) -> bool:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL, signal.SIGINT])
 def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(population, tmp_path, sig):
     out = tmp_path / "study.h5"
     env = {**os.environ, "CELLTOOL_CACHE_DIR": str(tmp_path / "cache")}
@@ -264,10 +264,13 @@ def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(popula
     # the client, its 2 worker processes and multiprocessing's resource tracker
     assert len(_group(proc.pid)) >= 4, _group(proc.pid)
     time.sleep(1.0)
-    os.kill(proc.pid, sig)
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)  # Ctrl-C in a terminal: the client and its worker processes
+    else:
+        os.kill(proc.pid, sig)
     _, err = proc.communicate(timeout=60)
     assert _wait(lambda: _group(proc.pid) == [], 20), _group(proc.pid)
-    if sig == signal.SIGTERM:
+    if sig != signal.SIGKILL:
         assert proc.returncode == 130, err
         assert "Traceback" not in err
         last = [line for line in err.splitlines() if line.strip()][-1]

@@ -41,6 +41,7 @@ import functools
 import itertools
 import logging
 import os
+import signal
 import threading
 import time
 import uuid
@@ -92,16 +93,31 @@ def _worker_pid() -> int:
 
 class CelltoolInitializer(WorkerPlugin):  # type: ignore[misc]
     """Run ``initializer(*initargs)`` once in every worker process, also in workers that join later or
-    are restarted after a crash (the scheduler keeps the plugin and hands it to every new worker)."""
+    are restarted after a crash (the scheduler keeps the plugin and hands it to every new worker).
+
+    With ``ignore_interrupt`` (the worker processes of a LocalCluster this executor started) the worker
+    ignores SIGINT: Ctrl-C in a terminal reaches the whole process group, and the client decides what
+    happens to the run (it stops the cluster), as with the local pool.
+    """
 
     name = "celltool-initializer"
 
-    def __init__(self, initializer: Callable[..., Any], initargs: tuple[Any, ...] = ()) -> None:
+    def __init__(
+        self,
+        initializer: Callable[..., Any] | None,
+        initargs: tuple[Any, ...] = (),
+        *,
+        ignore_interrupt: bool = False,
+    ) -> None:
         self.initializer = initializer
         self.initargs = tuple(initargs)
+        self.ignore_interrupt = ignore_interrupt
 
     def setup(self, worker: Any) -> None:
-        self.initializer(*self.initargs)
+        if self.ignore_interrupt and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if self.initializer is not None:
+            self.initializer(*self.initargs)
 
 
 def _check_address(address: str) -> str:
@@ -189,9 +205,12 @@ class DaskExecutor:
             self._start_local(int(local_workers or 1), dashboard)
         else:
             self._connect(self.address)
-        if initializer is not None:
+        if initializer is not None or self.local_workers is not None:
+            plugin = CelltoolInitializer(
+                initializer, tuple(initargs), ignore_interrupt=self.local_workers is not None
+            )
             try:
-                self.client.register_plugin(CelltoolInitializer(initializer, tuple(initargs)))
+                self.client.register_plugin(plugin)
             except BaseException:
                 self.close()
                 raise
