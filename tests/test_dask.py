@@ -288,3 +288,13 @@ def _sigint_ignored() -> bool:
 def test_local_cluster_workers_leave_ctrl_c_to_the_client(executor) -> None:
     # Ctrl-C reaches the whole process group; the client stops the run and the cluster
     assert set(executor.client.run(_sigint_ignored).values()) == {True}
+
+
+def test_jobs_carry_the_client_cache_directory_only_on_this_machine(executor) -> None:
+    from celltool.parallel import LocalExecutor, worker_cache_directory
+
+    assert worker_cache_directory(LocalExecutor(2), "/data/cache") == "/data/cache"
+    assert worker_cache_directory(executor, "/data/cache") == "/data/cache"  # a LocalCluster
+    with DaskExecutor(executor.address) as remote:
+        assert worker_cache_directory(remote, "/data/cache") is None
+        assert worker_cache_directory(remote, None) is None

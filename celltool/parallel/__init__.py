@@ -73,6 +73,17 @@ def make_executor(
     return DaskExecutor(scheduler, local_workers=dask_local, initializer=initializer, initargs=initargs)
 
 
+def worker_cache_directory(executor: Executor, directory: str | None) -> str | None:
+    """The cache directory to put in jobs (``CacheSpec.directory``) for ``executor``.
+
+    On this machine (the local pool, a Dask LocalCluster) the jobs use the client's directory. On a Dask
+    cluster they carry None: each worker uses its own machine's cache (``CELLTOOL_CACHE_DIR`` there),
+    since SQLite-backed caches must not be shared over a network file system (docs/cluster.md).
+    """
+    info = executor.describe()
+    return directory if info.get("engine") != "dask" or info.get("local_cluster") else None
+
+
 __all__ = [
     "ENV_SCHEDULER",
     "MAX_WORKERS",
@@ -82,4 +93,5 @@ __all__ = [
     "make_executor",
     "ordered_map",
     "scheduler_from_env",
+    "worker_cache_directory",
 ]
