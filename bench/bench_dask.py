@@ -48,6 +48,72 @@ def _best(fn: Callable[[], Any], repeats: int = 3) -> float:
     return min(_timed(fn) for _ in range(repeats))
 
 
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def bench_separate_scheduler(jobs: list[int]) -> dict[str, float]:
+    """A ``dask scheduler`` and ``dask worker --nworkers 2`` in their own processes, as on a cluster: the
+    client's own CPU per task (what limits a client feeding many workers)."""
+    import signal
+    import subprocess
+    from pathlib import Path
+
+    bindir = Path(sys.executable).parent
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]),
+    }
+    quiet = {
+        "stdout": subprocess.DEVNULL,
+        "stderr": subprocess.DEVNULL,
+        "start_new_session": True,
+        "env": env,
+    }
+    scheduler = subprocess.Popen(
+        [str(bindir / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        **quiet,
+    )
+    workers = subprocess.Popen(
+        [str(bindir / "dask"), "worker", address, "--nthreads", "1", "--nworkers", "2", "--no-dashboard"],
+        **quiet,
+    )
+    figures: dict[str, float] = {}
+    try:
+        ex = None
+        deadline = time.monotonic() + 60
+        while ex is None:
+            try:
+                ex = DaskExecutor(address, connect_timeout=2)
+            except Exception:
+                if time.monotonic() > deadline:
+                    raise
+        with ex:
+            ex.client.wait_for_workers(2, timeout=120)
+            ex.map(identity, jobs[:50])
+            cpu0, t0 = time.process_time(), time.perf_counter()
+            ex.map(identity, jobs)
+            cpu, wall = time.process_time() - cpu0, time.perf_counter() - t0
+        figures["remote_client_cpu"] = cpu / len(jobs)
+        figures["remote"] = wall / len(jobs)
+        print(
+            f"separate scheduler + 2 workers  trivial jobs {wall / len(jobs) * 1e6:9.1f} us/job, "
+            f"client CPU {cpu / len(jobs) * 1e6:7.1f} us/task"
+        )
+    finally:
+        for proc in (workers, scheduler):
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=30)
+    return figures
+
+
 def bench_overhead(n_jobs: int) -> dict[str, float]:
     jobs = list(range(n_jobs))
     figures: dict[str, float] = {}
@@ -81,6 +147,7 @@ def bench_overhead(n_jobs: int) -> dict[str, float]:
             t = _best(lambda ex=ex: ex.map(identity, jobs))
             figures[f"dask_chunk{chunk}"] = t / n_jobs
             print(f"dask, {chunk:2d} jobs per task       trivial jobs  {t / n_jobs * 1e6:9.1f} us/job")
+    figures.update(bench_separate_scheduler(jobs))
     n_sleep = 200
     ideal = n_sleep * 0.01 / 2
     with LocalExecutor(2) as pool:
@@ -295,7 +362,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.part in ("estimate", "all"):
         bench_writing()
         estimate(
-            over.get("client_cpu", 2e-3),
+            over.get("remote_client_cpu", over.get("client_cpu", 2e-3)),
             over.get("latency", 5e-3),
             real.get("job_bytes", 3e3),
             real.get("outcome_bytes", 1e3),

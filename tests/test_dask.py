@@ -298,3 +298,9 @@ def test_jobs_carry_the_client_cache_directory_only_on_this_machine(executor) ->
     with DaskExecutor(executor.address) as remote:
         assert worker_cache_directory(remote, "/data/cache") is None
         assert worker_cache_directory(remote, None) is None
+
+
+def test_a_bad_connect_timeout_in_the_environment_names_the_variable(monkeypatch) -> None:
+    monkeypatch.setenv("CELLTOOL_CONNECT_TIMEOUT", "soon")
+    with pytest.raises(UsageError, match=r"connect timeout \(CELLTOOL_CONNECT_TIMEOUT\) must be"):
+        DaskExecutor("tcp://127.0.0.1:1")

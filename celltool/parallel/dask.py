@@ -183,14 +183,18 @@ class DaskExecutor:
         if isinstance(chunksize, bool) or not isinstance(chunksize, int) or chunksize < 1:
             raise UsageError(f"the chunk size must be a positive integer, not {chunksize!r}")
         given: Any = connect_timeout
+        source = ""
         if given is None:
             given = os.environ.get(ENV_CONNECT_TIMEOUT, "").strip() or DEFAULT_CONNECT_TIMEOUT
+            source = f" ({ENV_CONNECT_TIMEOUT})" if os.environ.get(ENV_CONNECT_TIMEOUT, "").strip() else ""
         try:
             timeout = float(given)
         except (TypeError, ValueError):
             timeout = float("nan")
         if not timeout > 0 or timeout == float("inf"):
-            raise UsageError(f"the connect timeout must be a positive number of seconds, not {given!r}")
+            raise UsageError(
+                f"the connect timeout{source} must be a positive number of seconds, not {given!r}"
+            )
         self.address = None if address is None else _check_address(address)
         self.local_workers = local_workers
         self.chunksize = chunksize
