@@ -274,9 +274,12 @@ def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(popula
         assert proc.returncode == 130, err
         assert "Traceback" not in err
         last = [line for line in err.splitlines() if line.strip()][-1]
-        assert last.startswith("celltool: interrupted") and str(out) in last
-        from celltool.results import read_results
+        if out.exists():  # stopped after a plan was written: the file is readable, with what finished
+            from celltool.results import read_results
 
-        read_results(out)  # readable, with what was finished
+            assert last.startswith("celltool: interrupted; the ") and str(out) in last
+            read_results(out)
+        else:  # stopped before the first plan: no empty result file is left
+            assert last == "celltool: interrupted"
     else:
         assert proc.returncode == -signal.SIGKILL
