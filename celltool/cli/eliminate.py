@@ -13,6 +13,7 @@ stage that emptied the funnel); 4 a bad scene or module file; 7 a result file pr
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -283,7 +284,7 @@ def eliminate_command(
     from celltool.hashing import derive_rng
     from celltool.optimize import OptimizerContext
     from celltool.overrides import parse_overrides, planner_options
-    from celltool.parallel import make_executor
+    from celltool.parallel import make_executor, worker_cache_directory
     from celltool.robot import DesignSpace, ModuleLibrary
     from celltool.scenarios import resolve_scene
 
@@ -470,7 +471,9 @@ def eliminate_command(
             )
     n_items = sample if sample is not None else (rng_range[1] - rng_range[0] if rng_range else total)
     executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
-    describe = executor.describe() if hasattr(executor, "describe") else {}
+    # on a cluster every worker uses its own machine's cache (never one shared SQLite file)
+    cache = dataclasses.replace(cache, directory=worker_cache_directory(executor, cache.directory))
+    describe = executor.describe()
     info(
         state,
         f"celltool: eliminate: {n_items} of {total} compositions, planner {planner}, "
