@@ -142,7 +142,7 @@ def test_invalid_ends_and_bad_input(blocked: BatchChecker) -> None:
     result = plan_path(inside, Q_B, blocked, AITOptions(in_process=True), seed=1)
     assert not result.solved and result.path is None and result.cost == np.inf
     assert result.stopped_by == "invalid-ends" and result.connection == ""
-    with pytest.raises(UsageError, match=r"shape \(6,\)"):
+    with pytest.raises(ValueError, match=r"shape \(6,\)"):
         plan_path(Q_A[:5], Q_B, blocked)
     with pytest.raises(OptionsError, match="time_limit"):
         parse_options(AITOptions, {"time_limit": -1})

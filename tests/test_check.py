@@ -9,7 +9,6 @@ import pinocchio as pin
 import pytest
 from motion_fixtures import UR5Robot, carried_box, cluttered_scene
 
-from celltool.errors import UsageError
 from celltool.geometry import Box, pose_from_xyz_rpy
 from celltool.hashing import canonical_json
 from celltool.motion.check import BatchChecker, boxes_overlap
@@ -157,12 +156,12 @@ def test_pickle_roundtrip_and_description(robot: UR5Robot) -> None:
 
 
 def test_bad_input_is_reported(robot: UR5Robot) -> None:
-    with pytest.raises(UsageError, match="margin"):
+    with pytest.raises(ValueError, match="margin"):
         BatchChecker(robot, [], margin=-0.1)
-    with pytest.raises(UsageError, match="flat"):
+    with pytest.raises(ValueError, match="flat"):
         BatchChecker(robot, [Box("flat", (1.0, 0.0, 1.0), pose_from_xyz_rpy((0, 0, 0)))])
     checker = BatchChecker(robot, [])
-    with pytest.raises(UsageError, match=r"shape \(B, 6\)"):
+    with pytest.raises(ValueError, match=r"shape \(B, 6\)"):
         checker.collisions(np.zeros((4, 5)))
 
 

@@ -163,12 +163,12 @@ def test_backend_option_pickle_and_description() -> None:
     Q = _random(robot, 500, seed=2)
     np.testing.assert_array_equal(clone.collisions(Q), reference.collisions(Q))
     assert pickle.loads(pickle.dumps(reference)).backend == "numpy"
-    with pytest.raises(UsageError, match="unknown checker backend 'fortran'"):
+    with pytest.raises(ValueError, match="unknown checker backend 'fortran'"):
         BatchChecker(robot, cluttered_scene(), backend="fortran")
     empty = np.zeros((0, robot.nq))
     assert compiled.violations(empty, empty, empty).shape == (0,)
     assert compiled.torques(empty, empty, empty).shape == (0, robot.nq)
-    with pytest.raises(UsageError, match="must have shape"):
+    with pytest.raises(ValueError, match="must have shape"):
         compiled.violations(np.zeros((3, 5)), np.zeros((3, 5)), np.zeros((3, 5)))
 
 

@@ -7,7 +7,7 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from celltool.api import parse_options
-from celltool.errors import OptionsError, UsageError
+from celltool.errors import OptionsError
 from celltool.motion import bounds, vpsto
 from celltool.motion.vpsto import VPSTOOptions
 
@@ -168,7 +168,7 @@ def test_warm_start_and_stop_at_first_feasible() -> None:
         q0, qT, v, a, free, VPSTOOptions(max_iter=1), np.random.default_rng(0), long.via_points
     )
     assert again.T <= long.T + 1e-12  # the warm start itself is evaluated first
-    with pytest.raises(UsageError, match="warm_start"):
+    with pytest.raises(ValueError, match="warm_start"):
         vpsto.optimize(q0, qT, v, a, free, VPSTOOptions(), np.random.default_rng(0), np.zeros((3, 3)))
 
 
@@ -177,15 +177,15 @@ def test_bad_input_raises_celltool_errors() -> None:
         parse_options(VPSTOOptions, {"n_via": 10, "n_eval": 5})
     with pytest.raises(OptionsError, match="pop_siz"):
         parse_options(VPSTOOptions, {"pop_siz": 10})
-    with pytest.raises(UsageError, match="qT"):
+    with pytest.raises(ValueError, match="qT"):
         vpsto.optimize(np.zeros(2), np.zeros(3), np.ones(2), np.ones(2), free, None, np.random.default_rng(0))
-    with pytest.raises(UsageError, match="limits"):
+    with pytest.raises(ValueError, match="limits"):
         vpsto.optimize(np.zeros(2), np.ones(2), np.zeros(2), np.ones(2), free, None, np.random.default_rng(0))
 
     def wrong(Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
         return np.zeros(3, dtype=bool)
 
-    with pytest.raises(UsageError, match="violations"):
+    with pytest.raises(ValueError, match="violations"):
         vpsto.optimize(np.zeros(2), np.ones(2), np.ones(2), np.ones(2), wrong, None, np.random.default_rng(0))
 
 

@@ -460,9 +460,9 @@ def plan_path(
     qs = np.asarray(qs, dtype=float).reshape(-1)
     qe = np.asarray(qe, dtype=float).reshape(-1)
     if qs.shape != (nq,) or qe.shape != (nq,):
-        raise UsageError(f"AIT* start and goal must have shape ({nq},), got {qs.shape} and {qe.shape}")
+        raise ValueError(f"AIT* start and goal must have shape ({nq},), got {qs.shape} and {qe.shape}")
     if not (np.all(np.isfinite(qs)) and np.all(np.isfinite(qe))):
-        raise UsageError("AIT* start and goal must be finite")
+        raise ValueError("AIT* start and goal must be finite")
     t0 = time.perf_counter()
     if not (checker.is_valid(qs) and checker.is_valid(qe)):
         return PathResult(

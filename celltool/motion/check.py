@@ -87,7 +87,7 @@ def _as_batch(Q: Any, nq: int, what: str = "Q") -> np.ndarray:
     if Q.ndim == 1:
         Q = Q[None, :]
     if Q.ndim != 2 or Q.shape[1] != nq:
-        raise UsageError(f"{what} must have shape (B, {nq}), got {Q.shape}")
+        raise ValueError(f"{what} must have shape (B, {nq}), got {Q.shape}")
     return Q
 
 
@@ -103,7 +103,7 @@ def _box_arrays(boxes: list[Box]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         p[k] = pose[:3, 3]
         h[k] = box.half_extents
         if np.any(h[k] <= 0.0) or not np.all(np.isfinite(pose)):
-            raise UsageError(f"obstacle {box.name!r} needs positive finite sizes and a finite pose")
+            raise ValueError(f"obstacle {box.name!r} needs positive finite sizes and a finite pose")
     return R, p, h
 
 
@@ -140,13 +140,17 @@ class BatchChecker:
     ) -> None:
         if backend is None:
             backend = os.environ.get("CELLTOOL_CHECKER", "").strip() or DEFAULT_BACKEND
+            if backend not in BACKENDS:  # an input boundary: the user's environment
+                raise UsageError(
+                    f"unknown checker backend {backend!r} in CELLTOOL_CHECKER; choose one of {', '.join(BACKENDS)}"
+                )
         backend = str(backend)
         if backend not in BACKENDS:
-            raise UsageError(f"unknown checker backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+            raise ValueError(f"unknown checker backend {backend!r}; choose one of {', '.join(BACKENDS)}")
         if not np.isfinite(margin) or margin < 0.0:
-            raise UsageError(f"checker margin must be a finite distance >= 0 m, got {margin}")
+            raise ValueError(f"checker margin must be a finite distance >= 0 m, got {margin}")
         if int(n_threads) < 1:
-            raise UsageError(f"n_threads must be >= 1, got {n_threads}")
+            raise ValueError(f"n_threads must be >= 1, got {n_threads}")
         self.robot = robot
         self.obstacles = list(obstacles)
         self.payload = payload
@@ -173,7 +177,7 @@ class BatchChecker:
         sc = np.asarray(robot.sphere_center, dtype=float).reshape(-1, 3)
         sr = np.asarray(robot.sphere_radius, dtype=float).reshape(-1)
         if not (len(sj) == len(sc) == len(sr)):
-            raise UsageError("robot sphere_joint, sphere_center and sphere_radius differ in length")
+            raise ValueError("robot sphere_joint, sphere_center and sphere_radius differ in length")
         self.sphere_joint, self.sphere_center, self.sphere_radius = sj, sc, sr
         self.self_pairs = np.asarray(robot.self_pairs, dtype=int).reshape(-1, 2)
         m = self.margin
@@ -262,7 +266,7 @@ class BatchChecker:
             self._pl_p = P[:3, 3].copy()
             self._pl_h = np.asarray(payload.size, dtype=float) * 0.5
             if np.any(self._pl_h <= 0.0):
-                raise UsageError("payload size must be positive")
+                raise ValueError("payload size must be positive")
             self._pl_h_grown = self._pl_h + m
             self._pl_spheres = np.flatnonzero(~contact)
             self._pl_clusters = np.flatnonzero(~np.array(cl_contact, dtype=bool))
@@ -526,7 +530,7 @@ class BatchChecker:
         Qd = _as_batch(Qd, self.nq, "Qd")
         Qdd = _as_batch(Qdd, self.nq, "Qdd")
         if not (Q.shape == Qd.shape == Qdd.shape):
-            raise UsageError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
+            raise ValueError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
         return Q, Qd, Qdd
 
     def torques(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
@@ -541,7 +545,7 @@ class BatchChecker:
         Qd = _as_batch(Qd, self.nq, "Qd")
         Qdd = _as_batch(Qdd, self.nq, "Qdd")
         if not (Q.shape == Qd.shape == Qdd.shape):
-            raise UsageError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
+            raise ValueError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
         if self._kernel_args is not None:
             chain, _, dyn = self._kernel_args
             tau = np.empty(Q.shape)

@@ -61,7 +61,6 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from celltool.api import Options
-from celltool.errors import UsageError
 from celltool.motion.blas import blas_thread_limit, blas_threads  # noqa: F401 (re-exported)
 from celltool.motion.trajectory import SplineTrajectory, Trajectory
 
@@ -202,7 +201,7 @@ def spline_maps(n_via: int, n_eval: int) -> SplineMaps:
     N = int(n_via)
     K = int(n_eval)
     if N < 1 or K < N + 1:
-        raise UsageError(f"spline maps need n_via >= 1 and n_eval >= n_via + 1, got {n_via}, {n_eval}")
+        raise ValueError(f"spline maps need n_via >= 1 and n_eval >= n_via + 1, got {n_via}, {n_eval}")
     h = 1.0 / N
     im0, imN = N + 1, N + 2
     E, Gm, Gb, Gd = _node_maps(N)
@@ -319,7 +318,7 @@ def _vector(x: Any, nq: int | None, what: str) -> np.ndarray:
     arr = np.asarray(x, dtype=float)
     if arr.ndim != 1 or (nq is not None and arr.shape[0] != nq):
         want = f"({nq},)" if nq is not None else "(nq,)"
-        raise UsageError(f"{what} must have shape {want}, got {arr.shape}")
+        raise ValueError(f"{what} must have shape {want}, got {arr.shape}")
     return arr
 
 
@@ -394,7 +393,7 @@ class _Problem:
             )
         )
         if bad.shape != (P * K,):
-            raise UsageError(f"violations() must return a ({P * K},) bool array, got shape {bad.shape}")
+            raise ValueError(f"violations() must return a ({P * K},) bool array, got shape {bad.shape}")
         return bad.astype(bool).reshape(P, K).sum(axis=1)
 
     def evaluate(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -535,13 +534,13 @@ def _optimize(
     v = _vector(v_max, nq, "v_max")
     a = _vector(a_max, nq, "a_max")
     if not (np.all(np.isfinite(q0)) and np.all(np.isfinite(qT))):
-        raise UsageError("q0 and qT must be finite")
+        raise ValueError("q0 and qT must be finite")
     if np.any(np.isnan(v)) or np.any(v <= 0) or np.any(np.isnan(a)) or np.any(a <= 0):
-        raise UsageError(
+        raise ValueError(
             f"velocity and acceleration limits must be positive, got {v.tolist()} and {a.tolist()}"
         )
     if not callable(violations):
-        raise UsageError("violations must be a callable violations(Q, Qd, Qdd) -> bool array")
+        raise TypeError("violations must be a callable violations(Q, Qd, Qdd) -> bool array")
     rng = rng if rng is not None else np.random.default_rng()
     prob = _Problem(q0, qT, v, a, violations, opts)
     N = opts.n_via
@@ -552,13 +551,13 @@ def _optimize(
     elif isinstance(warm_start, np.ndarray) or isinstance(warm_start, list | tuple):
         p_init = np.asarray(warm_start, dtype=float)
         if p_init.shape != (N - 1, nq):
-            raise UsageError(f"warm_start via-points must have shape ({N - 1}, {nq}), got {p_init.shape}")
+            raise ValueError(f"warm_start via-points must have shape ({N - 1}, {nq}), got {p_init.shape}")
         x0 = prob.whiten(p_init)
     else:
         times = np.linspace(0.0, float(warm_start.duration), N + 1)[1:-1]
         x0 = prob.whiten(np.asarray(warm_start.sample(times)[0], dtype=float))
     if not np.all(np.isfinite(x0)):
-        raise UsageError("warm_start must be finite")
+        raise ValueError("warm_start must be finite")
 
     # No spline can be faster than the exact bound (or the floor): a verified candidate there is optimal.
     from celltool.motion.bounds import min_time
