@@ -51,6 +51,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "show",
     "render",
     "metrics",
+    "report",
 )
 
 ENV_DEBUG = "CELLTOOL_DEBUG"

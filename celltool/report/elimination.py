@@ -1,0 +1,295 @@
+"""Figures of a hierarchical elimination (``celltool eliminate``): funnel, cost against bound, the top K.
+
+- :func:`funnel_figure`: compositions entering and leaving each stage of the chain, and the CPU time each
+  stage spent;
+- :func:`bound_figure`: every planned composition's motion duration against its lower bound LB_seq, with
+  the pruning threshold (the K-th best cost found: a composition whose bound is above it cannot enter the
+  top K, so the branch-and-bound never plans it) and the bounds of the pruned compositions;
+- :func:`top_figure`: the best compositions' robots rendered in the scene with their TCP paths.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from celltool.report.model import FigureItem, Section, Table
+from celltool.report.plotting import LIMIT_COLOUR, colour, fmt, new_figure
+from celltool.report.source import EliminationData, Source, as_float
+
+#: Largest number of top compositions rendered.
+TOP_RENDERED = 6
+#: Size of each rendered top composition [px].
+TOP_PX = (320, 240)
+
+
+def funnel_figure(funnel: list[dict[str, Any]]) -> FigureItem:
+    """Counts in and out of every stage (log axis) and the CPU time per stage."""
+    stages = [str(s.get("stage", f"stage {i}")) for i, s in enumerate(funnel)]
+    n_in = np.array([as_float(s.get("in"), 0.0) for s in funnel])
+    n_out = np.array([as_float(s.get("out"), 0.0) for s in funnel])
+    cpu = np.array([as_float(s.get("cpu_s"), 0.0) for s in funnel])
+    fig = new_figure(10.0, 1.4 + 0.45 * max(len(stages), 2))
+    left, right = fig.subplots(1, 2, width_ratios=[1.6, 1.0], sharey=True)
+    y = np.arange(len(stages))[::-1]
+    left.barh(y, np.maximum(n_in, 0.8), 0.7, color="#c9d6e3", label="in", gid="funnel-in")
+    left.barh(y, np.maximum(n_out, 0.8), 0.45, color=colour(0), label="out", gid="funnel-out")
+    for yi, a, b in zip(y, n_in, n_out, strict=True):
+        share = f" ({100 * b / a:.3g} %)" if a > 0 else ""
+        left.text(max(a, 1.0) * 1.15, yi, f"{int(a):,} → {int(b):,}{share}", va="center", fontsize=7)
+    left.set_xscale("log")
+    top = max(float(n_in.max()) if n_in.size else 1.0, 1.0)
+    left.set_xlim(0.8, top * 40)
+    left.set_yticks(y, stages, fontsize=8)
+    left.set_xlabel("compositions (log)")
+    left.legend(fontsize=7, loc="lower right")
+    left.grid(True, axis="x", which="both", lw=0.3, alpha=0.5)
+    right.barh(y, cpu, 0.6, color=colour(1), gid="funnel-cpu")
+    for yi, c in zip(y, cpu, strict=True):
+        right.text(c, yi, f" {_duration(c)}", va="center", fontsize=7)
+    right.set_xlabel("CPU time [s]")
+    right.set_xlim(0, max(float(cpu.max()) if cpu.size else 1.0, 1e-3) * 1.45)
+    right.grid(True, axis="x", lw=0.3, alpha=0.5)
+    fig.suptitle("the elimination funnel: compositions per stage and the CPU time spent", fontsize=10)
+    return FigureItem(
+        id="elimination-funnel",
+        title="the elimination funnel",
+        caption=(
+            "Left: compositions entering (light) and leaving (dark) each stage of the elimination chain, on "
+            "a logarithmic axis, with the share kept. Right: the CPU time each stage spent over all its "
+            "compositions."
+        ),
+        figure=fig,
+        data={"stages": stages, "in": n_in, "out": n_out, "cpu_s": cpu},
+    )
+
+
+def _duration(seconds: float) -> str:
+    if seconds >= 3600:
+        return f"{seconds / 3600:.2f} h"
+    if seconds >= 60:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds:.3g} s"
+
+
+def pruning_threshold(cost: np.ndarray, top_k: int) -> float:
+    """The K-th best finite cost (inf when fewer than K compositions have a motion)."""
+    fin = np.sort(cost[np.isfinite(cost)])
+    k = max(int(top_k), 1)
+    return float(fin[k - 1]) if fin.size >= k else math.inf
+
+
+def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
+    """Cost against LB_seq of every planned composition, the pruning threshold and the pruned bounds."""
+    cost = np.asarray(ev["cost"], dtype=float)
+    lb = np.asarray(ev["lower_bound"], dtype=float)
+    pruned = np.asarray(ev.get("pruned", np.zeros(cost.size, dtype=bool)), dtype=bool)
+    planned = ~pruned & ~np.isnan(cost)
+    solved = planned & np.isfinite(cost) & np.isfinite(lb)
+    no_motion = planned & np.isinf(cost) & np.isfinite(lb)
+    pruned_lb = lb[pruned & np.isfinite(lb)]
+    threshold = pruning_threshold(cost[planned], top_k)
+    order = np.argsort(np.where(np.isfinite(cost) & planned, cost, np.inf), kind="stable")
+    top = order[: max(int(top_k), 1)]
+    top = top[np.isfinite(cost[top])]
+    fig = new_figure(6.6, 5.0)
+    ax = fig.subplots()
+    vals = np.concatenate([cost[solved], lb[solved], lb[no_motion], pruned_lb])
+    lo = float(vals.min()) * 0.92 if vals.size else 0.0
+    hi = float(vals.max()) * 1.08 if vals.size else 1.0
+    ax.plot(lb[solved], cost[solved], marker="o", ms=3.5, ls="none", color=colour(0), alpha=0.7,
+            label=f"planned ({int(solved.sum())})", gid="planned")
+    if top.size:
+        ax.plot(lb[top], cost[top], marker="*", ms=10, ls="none", color=colour(3), label=f"top {top.size}",
+                gid="top")
+    if no_motion.any():
+        ax.plot(lb[no_motion], np.full(int(no_motion.sum()), hi), marker="x", ms=6, ls="none",
+                color="#555555", label=f"no motion ({int(no_motion.sum())})", gid="no-motion")
+    if pruned_lb.size:
+        ax.plot(pruned_lb, np.full(pruned_lb.size, lo), marker="|", ms=12, ls="none", color=colour(1),
+                label=f"pruned, never planned ({pruned_lb.size}): their bound", gid="pruned")
+    ax.plot([lo, hi], [lo, hi], color="#333333", lw=0.8, ls="--", label="cost = bound")
+    if math.isfinite(threshold):
+        ax.axvline(threshold, color=LIMIT_COLOUR, lw=1.0, ls="-.", gid="threshold")
+        ax.axhline(threshold, color=LIMIT_COLOUR, lw=1.0, ls="-.", gid="threshold",
+                   label=f"pruning threshold {threshold:.3f} s")
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(lo, hi * 1.02)
+    ax.set_xlabel("lower bound LB_seq [s]")
+    ax.set_ylabel("motion duration [s]")
+    ax.grid(True, lw=0.3, alpha=0.6)
+    ax.legend(fontsize=7, loc="upper left")
+    ax.set_title("cost against lower bound of every planned composition", fontsize=9)
+    return FigureItem(
+        id="elimination-bound",
+        title="cost against lower bound with the pruning threshold",
+        caption=(
+            "Every planned composition's motion duration against its lower bound LB_seq (the exact "
+            "rest-to-rest minimum through its IK graph; no point lies below the dashed diagonal). The "
+            f"dash-dotted lines mark the pruning threshold, the {int(top_k)}-th best cost found: a "
+            "composition whose bound lies right of it cannot enter the top K, so the branch-and-bound does "
+            "not plan it (ticks on the bottom edge: the bounds of the pruned compositions). Crosses on the "
+            "top edge: planned without a motion."
+        ),
+        figure=fig,
+        data={
+            "lower_bound": lb[solved],
+            "cost": cost[solved],
+            "threshold": threshold,
+            "pruned_lower_bound": pruned_lb,
+            "n_no_motion": int(no_motion.sum()),
+        },
+    )
+
+
+def top_figure(items: list[tuple[str, Any, Any, Any]], scene: Any) -> FigureItem:
+    """The top compositions rendered in the scene, each at the start of its motion with its TCP path.
+
+    Args:
+        items: (title, robot, q (n, nq) or None, segment_start or None) per composition, best first.
+        scene: the scene.
+    """
+    from celltool.report.plan import render_with_path, sample_segments
+
+    n = len(items)
+    cols = min(3, n)
+    rows = int(math.ceil(n / cols))
+    fig = new_figure(3.4 * cols, 2.9 * rows)
+    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).reshape(-1)
+    images = []
+    for ax, (title, robot, q, starts) in zip(axes, items, strict=False):
+        if q is not None and len(q):
+            Q = np.asarray(q, dtype=float)
+            tcp = np.asarray(robot.fk(Q)).reshape(-1, 4, 4)[:, :3, 3]
+            seg = sample_segments(len(Q), starts, max(scene.n_segments, 1))
+            q0 = Q[0]
+        else:
+            tcp, seg, q0 = np.zeros((0, 3)), np.zeros(0, dtype=int), np.zeros(robot.nq)
+        img = render_with_path(scene, robot, q0, tcp, seg, width=TOP_PX[0], height=TOP_PX[1])
+        images.append(img)
+        ax.imshow(img)
+        ax.set_title(title, fontsize=7)
+        ax.set_axis_off()
+    for ax in axes[n:]:
+        ax.set_axis_off()
+    fig.suptitle("the best compositions in the scene (robot at the start, TCP path)", fontsize=10)
+    return FigureItem(
+        id="elimination-top",
+        title="the top compositions rendered in the scene",
+        caption=(
+            "The best compositions found, best first, each rendered in the cell at the start of its motion "
+            "with its TCP path (one colour per segment); titles: rank, composition, motion duration."
+        ),
+        figure=fig,
+        data={"titles": [it[0] for it in items], "images": images},
+    )
+
+
+def elimination_sections(source: Source, resolver: Any, *, render: bool = True) -> list[Section]:
+    """The elimination part of a report: settings, funnel, cost/bound, the top K and the consistency."""
+    data: EliminationData = source.elimination or EliminationData(problems=["no elimination data"])
+    a = data.attrs
+    sec = Section(id="elimination", title=f"hierarchical elimination with {a.get('planner', '?')}")
+    sec.notes.extend(data.problems)
+    space = data.space or {}
+    chain = a.get("chain") if isinstance(a.get("chain"), list) else []
+    settings = [
+        ["status", f"{a.get('status', '-')}{'' if a.get('complete') else ' (not complete)'}"],
+        ["planner", f"{a.get('planner', '-')} v{a.get('planner_version', '-')}"],
+        ["planner overrides", str(a.get("planner_overrides") or {})],
+        ["chain", " → ".join(str(c.get("name")) for c in chain if isinstance(c, dict)) or "-"],
+        ["top K", str(a.get("top_k", "-"))],
+        ["exhaustive", str(a.get("exhaustive", "-"))],
+        ["seed", str(a.get("seed", "-"))],
+        [
+            "design space",
+            f"{space.get('count', '?')} compositions (≤ {space.get('max_modules', '?')} modules, "
+            f"{space.get('min_motors', '?')}–{space.get('max_motors', '?')} motors), range "
+            f"{space.get('range', '-')}, sample {space.get('sample')}, library {space.get('library') or 'shipped'}",
+        ],
+        ["evaluated", str(data.n_evaluated)],
+    ]
+    sec.tables.append(Table(id="elimination-settings", caption="the elimination", header=["", ""], rows=settings))
+    if data.funnel:
+        f = funnel_figure(data.funnel)
+        sec.figures.append(f)
+        sec.tables.append(
+            Table(
+                id="elimination-funnel-table",
+                caption="compositions per stage and CPU time",
+                header=["stage", "in", "out", "kept", "CPU [s]"],
+                rows=[
+                    [s, f"{int(i):,}", f"{int(o):,}", f"{100 * o / i:.3g} %" if i else "-", fmt(c, 2)]
+                    for s, i, o, c in zip(f.data["stages"], f.data["in"], f.data["out"], f.data["cpu_s"], strict=True)
+                ],
+            )
+        )
+    ev = data.evaluated
+    top_k = int(a.get("top_k") or max(len(source.results.plans), 1))
+    if ev and "cost" in ev and "lower_bound" in ev:
+        planned = ~np.asarray(ev.get("pruned", np.zeros(len(ev["cost"]), dtype=bool))) & ~np.isnan(ev["cost"])
+        if (planned & np.isfinite(ev["lower_bound"])).any():
+            sec.figures.append(bound_figure(ev, top_k))
+        else:
+            sec.notes.append("no composition was planned with a lower bound: the cost/bound figure is left out")
+    plans = source.results.plans
+    if not plans:
+        sec.notes.append("the file holds no top-K plans: the rendered top compositions are left out")
+        return [sec]
+    rows = []
+    items = []
+    for i, rec in enumerate(plans):
+        meta = rec.stats.get("elimination") if isinstance(rec.stats.get("elimination"), dict) else {}
+        comp = str(meta.get("composition", "?"))
+        lbv = as_float(meta.get("lower_bound"))
+        rows.append(
+            [
+                str(meta.get("top_rank", i + 1)),
+                comp,
+                str(meta.get("rank", "-")),
+                fmt(rec.cost, 4),
+                fmt(lbv, 4),
+                fmt(rec.cost / lbv, 3) if math.isfinite(lbv) and lbv > 0 else "-",
+                "-" if rec.seed is None else str(rec.seed),
+            ]
+        )
+        if len(items) < TOP_RENDERED:
+            pi = resolver.plan_inputs(i)
+            if pi.robot is not None:
+                items.append((f"#{meta.get('top_rank', i + 1)} {comp}\n{fmt(rec.cost, 3)} s", pi.robot, rec.q,
+                              rec.segment_start))
+            else:
+                sec.notes.extend(pi.notes)
+    sec.tables.append(
+        Table(
+            id="elimination-top-table",
+            caption="the top K compositions, best first",
+            header=["top", "composition", "space rank", "cost [s]", "LB_seq [s]", "cost / LB", "plan seed"],
+            rows=rows,
+        )
+    )
+    scene, why = resolver.stored_scene()
+    if scene is None:
+        sec.notes.append(f"the top compositions cannot be rendered: {why}")
+    elif render and items:
+        sec.figures.append(top_figure(items, scene))
+    if data.consistency:
+        sec.tables.append(
+            Table(
+                id="elimination-consistency",
+                caption="consistency of the best compositions: repeated plans with different seeds",
+                header=["composition", "runs", "costs [s]", "var/mean [s]"],
+                rows=[
+                    [
+                        str(c.get("composition", "?")),
+                        str(len(c.get("costs") or [])),
+                        ", ".join(fmt(x, 3) for x in c.get("costs") or []),
+                        fmt(c.get("value"), 5),
+                    ]
+                    for c in data.consistency
+                ],
+            )
+        )
+    return [sec]

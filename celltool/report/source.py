@@ -1,0 +1,252 @@
+"""Reading a result file for a report: its kind, its plans and, for eliminations, the columnar results.
+
+Kinds (the root attribute ``kind``; files written before it existed are recognised by their request):
+
+- ``"plan"``: ``celltool plan --out`` (one plan, the scene and the robot under ``/inputs``);
+- ``"metrics"``: ``celltool metrics --out`` (every plan of a study; each plan's stats hold ``study``);
+- ``"elimination"``: ``celltool eliminate`` (``/elimination`` with the evaluated compositions, the funnel
+  and the consistency; the top K as plans), see docs/report.md and docs/elimination.md.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from celltool.errors import ResultFileError
+from celltool.results import ResultFile, read_results
+
+#: The kinds of result file a report knows.
+KINDS = ("plan", "metrics", "elimination")
+
+#: Columns of ``/elimination/evaluated`` and their kinds (Contract of the elimination result file).
+EVALUATED_COLUMNS: dict[str, str] = {
+    "rank": "int",
+    "composition": "str",
+    "n_motors": "int",
+    "stage": "int",
+    "passed": "bool",
+    "pruned": "bool",
+    "reason": "str",
+    "lower_bound": "float",
+    "cost": "float",
+    "cpu_s": "float",
+    "seed": "int",
+}
+
+
+@dataclass
+class EliminationData:
+    """The ``/elimination`` part of an elimination result file.
+
+    Attributes:
+        attrs: planner, planner_version, planner_overrides (dict), chain (list of dicts), top_k,
+            exhaustive, seed, status, complete (whatever of them the file holds).
+        space: the design space description (``/inputs/space``), or None.
+        evaluated: column name -> (n,) array (str columns as object arrays), or None.
+        funnel: ``[{"stage", "in", "out", "cpu_s"}, ...]``, or None.
+        consistency: ``[{"composition", "costs", "seeds", "value"}, ...]``, or None.
+        problems: what is missing or unreadable, one sentence each.
+    """
+
+    attrs: dict[str, Any] = field(default_factory=dict)
+    space: dict[str, Any] | None = None
+    evaluated: dict[str, np.ndarray] | None = None
+    funnel: list[dict[str, Any]] | None = None
+    consistency: list[dict[str, Any]] | None = None
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def n_evaluated(self) -> int:
+        if not self.evaluated:
+            return 0
+        return int(len(next(iter(self.evaluated.values()))))
+
+
+@dataclass
+class Source:
+    """A result file read for a report.
+
+    Attributes:
+        path: the file.
+        results: the file as :func:`celltool.results.read_results` reads it (root attributes, inputs,
+            complete plans).
+        kind: one of :data:`KINDS`.
+        elimination: the elimination part (elimination files only).
+    """
+
+    path: Path
+    results: ResultFile
+    kind: str
+    elimination: EliminationData | None = None
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    if isinstance(value, np.ndarray) and value.shape == ():
+        return _text(value[()])
+    return str(value)
+
+
+def detect_kind(rf: ResultFile, has_elimination_group: bool) -> str:
+    """The kind of a result file: its ``kind`` attribute, else what its request and contents say.
+
+    Raises:
+        ResultFileError: a ``kind`` this celltool does not know.
+    """
+    kind = rf.attrs.get("kind")
+    if kind is not None:
+        kind = _text(kind)
+        if kind not in KINDS:
+            raise ResultFileError(
+                f"result file {rf.path} is of kind {kind!r}, which this celltool cannot report on "
+                f"(known: {', '.join(KINDS)})"
+            )
+        return kind
+    request = rf.attrs.get("request")
+    command = request.get("command") if isinstance(request, dict) else None
+    if has_elimination_group or command in ("eliminate", "elimination"):
+        return "elimination"
+    if command == "metrics" or any("study" in p.stats for p in rf.plans):
+        return "metrics"
+    return "plan"
+
+
+def _json_attr(attrs: Any, key: str, problems: list[str]) -> Any:
+    if key not in attrs:
+        return None
+    raw = attrs[key]
+    if isinstance(raw, bytes | str | np.ndarray):
+        try:
+            return json.loads(_text(raw))
+        except (json.JSONDecodeError, TypeError):
+            problems.append(f"the elimination attribute {key!r} is not valid JSON")
+            return None
+    return raw
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    return value
+
+
+def _column(ds: Any, kind: str) -> np.ndarray:
+    if kind == "str":
+        data = ds.asstr()[()] if ds.dtype.kind in ("O", "S") else ds[()]
+        return np.asarray(data, dtype=object).reshape(-1)
+    if kind == "bool":
+        return np.asarray(ds[()], dtype=bool).reshape(-1)
+    if kind == "int":
+        return np.asarray(ds[()], dtype=np.int64).reshape(-1)
+    return np.asarray(ds[()], dtype=float).reshape(-1)
+
+
+def read_elimination(path: Path) -> EliminationData:
+    """The ``/elimination`` group and ``/inputs/space`` of an elimination result file.
+
+    Missing or malformed parts are listed in :attr:`EliminationData.problems` (the report says what is
+    missing); nothing here raises for them.
+    """
+    import h5py
+
+    out = EliminationData()
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise ResultFileError(f"cannot read result file {path}: {exc}") from None
+    with f:
+        if "inputs" in f and "space" in f["inputs"]:
+            try:
+                space = json.loads(_text(f["inputs"]["space"][()]))
+                out.space = space if isinstance(space, dict) else None
+            except (json.JSONDecodeError, TypeError, ValueError):
+                out.problems.append("the stored design space (/inputs/space) is not valid JSON")
+        if "elimination" not in f:
+            out.problems.append("the file has no /elimination group (no elimination results)")
+            return out
+        g = f["elimination"]
+        attrs: dict[str, Any] = {}
+        for key, value in g.attrs.items():
+            attrs[key] = _plain(value)
+        for key in ("planner_overrides", "chain"):
+            attrs[key] = _json_attr(g.attrs, key, out.problems)
+        out.attrs = attrs
+        if not bool(attrs.get("complete", False)):
+            out.problems.append(
+                f"the elimination did not complete (status {attrs.get('status', 'unknown')!r}): "
+                "the figures show what was evaluated before it stopped"
+            )
+        if "evaluated" in g:
+            ev = g["evaluated"]
+            cols: dict[str, np.ndarray] = {}
+            for name, kind in EVALUATED_COLUMNS.items():
+                if name not in ev:
+                    out.problems.append(f"/elimination/evaluated has no column {name!r}")
+                    continue
+                try:
+                    cols[name] = _column(ev[name], kind)
+                except (TypeError, ValueError, OSError) as exc:
+                    out.problems.append(f"/elimination/evaluated/{name} is unreadable ({exc})")
+            lengths = {len(v) for v in cols.values()}
+            if len(lengths) > 1:
+                out.problems.append(
+                    "the columns of /elimination/evaluated have different lengths "
+                    f"({', '.join(f'{k} {len(v)}' for k, v in cols.items())}); they are cut to the shortest"
+                )
+                n = min(lengths)
+                cols = {k: v[:n] for k, v in cols.items()}
+            out.evaluated = cols
+        else:
+            out.problems.append("the file has no /elimination/evaluated table")
+        for key in ("funnel", "consistency"):
+            if key not in g:
+                if key == "funnel":
+                    out.problems.append("the file has no /elimination/funnel")
+                continue
+            try:
+                value = json.loads(_text(g[key][()]))
+            except (json.JSONDecodeError, TypeError, ValueError):
+                out.problems.append(f"/elimination/{key} is not valid JSON")
+                continue
+            if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+                out.problems.append(f"/elimination/{key} is not a list of objects")
+                continue
+            setattr(out, key, value)
+    return out
+
+
+def load_source(path: str | Path) -> Source:
+    """Read a result file for a report.
+
+    Raises:
+        ResultFileError: not a readable celltool result file, an unknown schema version or kind.
+    """
+    import h5py
+
+    path = Path(path)
+    rf = read_results(path)
+    try:
+        with h5py.File(path, "r") as f:
+            has_elim = "elimination" in f
+    except OSError as exc:  # pragma: no cover - read_results opened it a moment ago
+        raise ResultFileError(f"cannot read result file {path}: {exc}") from None
+    kind = detect_kind(rf, has_elim)
+    elimination = read_elimination(path) if kind == "elimination" else None
+    return Source(path=path, results=rf, kind=kind, elimination=elimination)
+
+
+def as_float(value: Any, default: float = math.nan) -> float:
+    """``float(value)``, or ``default`` for None and values that are not numbers."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return default

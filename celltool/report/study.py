@@ -1,0 +1,472 @@
+"""Figures and the Table 1 of a planner study (``celltool metrics --out``).
+
+The study's plans are read back from the result file (each plan's ``stats["study"]`` holds its sample and
+repeat); the metrics are recomputed with the estimators of :mod:`celltool.metrics` over the samples whose
+reference and variant runs are all stored (an interrupted study reports on what it finished):
+
+- :func:`metrics_figure`: O, T, R, C per variant with their sample counts, the paper's values beside
+  ours when the study compares the paper's planners;
+- :func:`scatter_figure`: per sample, variant cost against reference cost (repeat 0);
+- :func:`times_figure`: planning wall-time distributions per planner on a log axis;
+- :func:`consistency_figure`: per sample, ``var / mean`` of the repeated runs and their spread.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from celltool.report.model import FigureItem, Section, Table
+from celltool.report.plotting import LIMIT_COLOUR, colour, finite, fmt, new_figure
+from celltool.report.source import Source, as_float
+
+#: The paper's Table 1 (de Mathelin, Hartl-Nesic, Kugi, IFAC 2025): metrics against the near-optimal
+#: reference, by celltool planner name. C of A* was not measured (None).
+PAPER_TABLE1: dict[str, dict[str, float | None]] = {
+    "astar": {"T": 0.161, "O": 0.00, "R": 0.996, "C": None},
+    "spline": {"T": 0.998, "O": 0.17, "R": 0.952, "C": 0.020},
+    "ompl10": {"T": 0.999, "O": 0.30, "R": 0.968, "C": 0.159},
+}
+#: The paper's column titles.
+PAPER_NAMES = {"astar": "A*", "spline": "Spline", "ompl10": "OMPL-10"}
+PAPER_REFERENCE = "near-optimal"
+#: The paper's protocol: O, T, R over 250 samples run once; C over 100 samples run 20 times; 40
+#: environments (20 simple, 20 complex); 5- and 6-DoF compositions; up to 4 boxes.
+PAPER_PROTOCOL = {"samples": 250, "repeats": 20, "environments": 40, "max_boxes": 4}
+METRICS = ("O", "T", "R", "C")
+METRIC_NAMES = {"O": "optimality", "T": "time gain", "R": "robustness", "C": "consistency V/E [s]"}
+
+
+@dataclass
+class StudyData:
+    """The plans of a study as arrays.
+
+    Attributes:
+        reference: the reference planner.
+        variants: the variant planners, in the study's order.
+        repeats: runs per sample and variant for the consistency (0: none).
+        n_samples: samples of the study.
+        names: a label per sample.
+        cost, time, lower_bound: (planner, repeat) -> (n_samples,) arrays (nan where not stored).
+        used: (n_samples,) samples whose reference and every variant's run 0 are stored.
+        metrics: variant -> {"O", "T", "R": Metric, "C": Consistency | None, "gap": Metric}.
+        reference_gap: ``g / LB_seq - 1`` of the reference.
+        notes: what is missing.
+    """
+
+    reference: str
+    variants: list[str]
+    repeats: int
+    n_samples: int
+    names: list[str]
+    cost: dict[tuple[str, int], np.ndarray]
+    time: dict[tuple[str, int], np.ndarray]
+    lower_bound: dict[tuple[str, int], np.ndarray]
+    used: np.ndarray
+    metrics: dict[str, dict[str, Any]] = field(default_factory=dict)
+    reference_gap: Any = None
+    notes: list[str] = field(default_factory=list)
+
+    def runs(self, planner: str) -> np.ndarray:
+        """(n_samples, max(1, repeats)) costs of a variant's runs (nan where not stored)."""
+        m = max(1, self.repeats)
+        return np.stack(
+            [self.cost.get((planner, r), np.full(self.n_samples, math.nan)) for r in range(m)], axis=1
+        )
+
+
+def study_data(source: Source) -> StudyData:
+    """The study's plans as arrays and its metrics recomputed from them."""
+    from celltool.metrics import consistency, optimality, physical_gap, robustness, time_gain
+
+    rf = source.results
+    request = rf.attrs.get("request") or {}
+    notes: list[str] = []
+    entries = []
+    for rec in rf.plans:
+        study = rec.stats.get("study")
+        if not isinstance(study, dict) or "sample" not in study:
+            notes.append(f"plan {rec.name} does not say which sample it belongs to: left out")
+            continue
+        entries.append((int(study["sample"]), int(study.get("repeat", 0)), rec, study))
+    reference = str(request.get("reference") or PAPER_REFERENCE)
+    variants = [str(v) for v in request.get("variants") or []]
+    if not variants:
+        variants = sorted({rec.planner for _, _, rec, _ in entries} - {reference})
+    repeats = int(request.get("repeats") or 0)
+    n = int(request.get("n_samples") or 0)
+    n = max(n, 1 + max((s for s, _, _, _ in entries), default=-1))
+    names = [f"sample {i}" for i in range(n)]
+    cost: dict[tuple[str, int], np.ndarray] = {}
+    time: dict[tuple[str, int], np.ndarray] = {}
+    lb: dict[tuple[str, int], np.ndarray] = {}
+    for s, r, rec, study in entries:
+        key = (rec.planner, r)
+        for store in (cost, time, lb):
+            store.setdefault(key, np.full(n, math.nan))
+        cost[key][s] = float(rec.cost)
+        time[key][s] = float(rec.wall_time_s)
+        lb[key][s] = as_float(study.get("lower_bound"))
+        if study.get("composition"):
+            names[s] = f"{s}: {study['composition']}"
+    if rf.incomplete:
+        notes.append(f"{len(rf.incomplete)} plan(s) were interrupted while written and are left out")
+    present = [cost.get((p, 0), np.full(n, math.nan)) for p in [reference, *variants]]
+    used = np.all([~np.isnan(c) for c in present], axis=0) if n else np.zeros(0, dtype=bool)
+    data = StudyData(reference, variants, repeats, n, names, cost, time, lb, used, notes=notes)
+    if n and not used.all():
+        notes.append(
+            f"{int((~used).sum())} of {n} samples lack a stored reference or variant run: the metrics use "
+            f"the {int(used.sum())} complete ones"
+        )
+    if not used.any():
+        notes.append("no sample has every planner's run stored: no metrics")
+        return data
+    g_ref = cost[(reference, 0)][used]
+    t_ref = time[(reference, 0)][used]
+    solved_ref = int(np.isfinite(g_ref).sum())
+    if solved_ref == 0:
+        notes.append(
+            f"the reference {reference!r} solved no sample: optimality and robustness are undefined "
+            "(shown as '-')"
+        )
+    positive_times = bool(np.all(t_ref > 0)) and all(np.all(time[(v, 0)][used] > 0) for v in variants)
+    if not positive_times:
+        notes.append("some planning times are not positive: the time gain is left out")
+    data.reference_gap = physical_gap(g_ref, lb[(reference, 0)][used])
+    for v in variants:
+        g_var = cost[(v, 0)][used]
+        entry: dict[str, Any] = {
+            "O": optimality(g_ref, g_var),
+            "R": robustness(g_ref, g_var),
+            "T": time_gain(t_ref, time[(v, 0)][used]) if positive_times else None,
+            "gap": physical_gap(g_var, lb[(v, 0)][used]),
+            "C": None,
+        }
+        if repeats >= 2:
+            runs = data.runs(v)[used]
+            complete = ~np.isnan(runs).any(axis=1)
+            if complete.any():
+                entry["C"] = consistency(list(runs[complete]))
+        data.metrics[v] = entry
+    return data
+
+
+def paper_comparison(data: StudyData, request: dict[str, Any]) -> tuple[bool, list[str]]:
+    """Whether the paper's Table 1 is shown beside ours, and how the study's protocol departs from it.
+
+    The paper's figures are shown when the study compares the paper's planners (reference
+    ``near-optimal``, variants among ``astar``, ``spline``, ``ompl10``); the differences in protocol (sample
+    and repeat counts, environments, boxes) are listed so the comparison is read for what it is.
+    """
+    if data.reference != PAPER_REFERENCE or not data.variants:
+        return False, []
+    if not all(v in PAPER_TABLE1 for v in data.variants):
+        return False, []
+    diffs = []
+    if int(data.used.sum()) != PAPER_PROTOCOL["samples"]:
+        diffs.append(f"{int(data.used.sum())} samples (the paper: {PAPER_PROTOCOL['samples']})")
+    if data.repeats != PAPER_PROTOCOL["repeats"]:
+        diffs.append(f"{data.repeats} runs per sample for C (the paper: 20 runs of 100 samples)")
+    env = request.get("environments")
+    if env is not None and int(env) != PAPER_PROTOCOL["environments"]:
+        diffs.append(f"{env} environments (the paper: 40, 20 simple and 20 complex)")
+    boxes = request.get("boxes")
+    if boxes is not None and int(boxes) > PAPER_PROTOCOL["max_boxes"]:
+        diffs.append(f"{boxes} boxes per scene (the paper: at most 4)")
+    return True, diffs
+
+
+def _metric_value(entry: dict[str, Any], key: str) -> tuple[float, str]:
+    m = entry.get(key)
+    if m is None:
+        return math.nan, "-"
+    if key == "C":
+        return float(m.value), f"{m.n_samples}/{m.n_samples + m.n_skipped}"
+    return float(m.value), f"{m.n}/{m.n_total}"
+
+
+def metrics_figure(data: StudyData, show_paper: bool) -> FigureItem:
+    """O, T, R, C per variant (bars, sample counts above) with the paper's values as diamonds."""
+    fig = new_figure(10.0, 3.4)
+    axes = fig.subplots(1, 4)
+    values: dict[str, dict[str, float]] = {k: {} for k in METRICS}
+    paper: dict[str, dict[str, float]] = {k: {} for k in METRICS}
+    x = np.arange(len(data.variants))
+    for ax, key in zip(axes, METRICS, strict=True):
+        heights = []
+        for i, v in enumerate(data.variants):
+            val, count = _metric_value(data.metrics.get(v, {}), key)
+            values[key][v] = val
+            heights.append(val)
+            h = 0.0 if math.isnan(val) else val
+            ax.bar([i], [h], 0.6, color=colour(i), gid="metric")
+            ax.annotate(
+                count if not math.isnan(val) else "n/a",
+                (i, h),
+                textcoords="offset points",
+                xytext=(0, 2 if h >= 0 else -9),
+                ha="center",
+                fontsize=7,
+            )
+            pv = PAPER_TABLE1.get(v, {}).get(key) if show_paper else None
+            if pv is not None:
+                paper[key][v] = float(pv)
+                ax.plot([i + 0.34], [pv], marker="D", ms=5, color="black", ls="none", gid="paper")
+        ax.axhline(0.0, color="#333333", lw=0.6)
+        if key == "R":
+            ax.axhline(1.0, color=LIMIT_COLOUR, lw=0.8, ls="--")
+        ax.set_xticks(x, data.variants, fontsize=8, rotation=15)
+        ax.set_title(f"{key}: {METRIC_NAMES[key]}", fontsize=9)
+        ax.grid(True, axis="y", lw=0.3, alpha=0.6)
+    if show_paper:
+        axes[-1].plot([], [], marker="D", ms=5, color="black", ls="none", label="the paper (Table 1)")
+        axes[-1].legend(fontsize=7, loc="upper right")
+    fig.suptitle(
+        f"metrics against the reference {data.reference} ({int(data.used.sum())} samples); "
+        "numbers above the bars: samples used / considered",
+        fontsize=10,
+    )
+    return FigureItem(
+        id="study-metrics",
+        title="optimality, time gain, robustness and consistency per variant",
+        caption=(
+            "The paper's four metrics per variant: O = mean (ĝ − g*)/g* over samples both solved (best 0), "
+            "T = mean (t* − t̂)/t* (best 1), R = share of the reference's solved samples the variant "
+            "solves (best 1), C = mean over samples of var/mean of the repeated runs [s] (best 0). "
+            "Counts above the bars: samples in the estimate / samples considered."
+            + (" Black diamonds: the paper's Table 1." if show_paper else "")
+        ),
+        figure=fig,
+        data={"values": values, "paper": paper, "variants": list(data.variants)},
+    )
+
+
+def table1(data: StudyData, show_paper: bool) -> Table:
+    """The paper's Table 1 layout (metrics as rows, variants as columns), ours and, when shown, the paper's."""
+    header = ["metric"]
+    for v in data.variants:
+        header.append(v)
+        if show_paper:
+            header.append(f"{PAPER_NAMES.get(v, v)} (paper)")
+    rows = []
+    for key in ("T", "O", "R", "C"):
+        row = [METRIC_NAMES[key]]
+        for v in data.variants:
+            val, count = _metric_value(data.metrics.get(v, {}), key)
+            row.append("n/a" if math.isnan(val) and count == "-" else f"{fmt(val, 3)} ({count})")
+            if show_paper:
+                pv = PAPER_TABLE1.get(v, {}).get(key)
+                row.append("n/a" if pv is None else f"{pv:.3f}")
+        rows.append(row)
+    extra = [("std/E (dimensionless)", "C", "std_over_mean"), ("g/LB_seq − 1", "gap", "value")]
+    for title, key, attr in extra:
+        row = [title]
+        for v in data.variants:
+            m = data.metrics.get(v, {}).get(key)
+            row.append("-" if m is None else fmt(getattr(m, attr), 3))
+            if show_paper:
+                row.append("-")
+        rows.append(row)
+    row = ["failed runs (C)"]
+    for v in data.variants:
+        c = data.metrics.get(v, {}).get("C")
+        row.append("-" if c is None else f"{c.n_failed}/{c.n_runs}")
+        if show_paper:
+            row.append("-")
+    rows.append(row)
+    return Table(
+        id="study-table1",
+        caption=(
+            f"Table 1: metrics against {data.reference}; in brackets the samples used / considered"
+            + ("; the paper's values beside ours" if show_paper else "")
+        ),
+        header=header,
+        rows=rows,
+    )
+
+
+def scatter_figure(data: StudyData) -> FigureItem:
+    """Per sample, each variant's cost (repeat 0) against the reference's; failures on the top edge."""
+    fig = new_figure(5.6, 5.0)
+    ax = fig.subplots()
+    ref = data.cost[(data.reference, 0)]
+    points: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    failed: dict[str, np.ndarray] = {}
+    all_vals = [finite(ref)]
+    for v in data.variants:
+        all_vals.append(finite(data.cost.get((v, 0), np.zeros(0))))
+    vals = np.concatenate(all_vals) if all_vals else np.zeros(0)
+    lo = float(vals.min()) * 0.9 if vals.size else 0.0
+    hi = float(vals.max()) * 1.1 if vals.size else 1.0
+    for i, v in enumerate(data.variants):
+        var = data.cost.get((v, 0), np.full(data.n_samples, math.nan))
+        ok = data.used & np.isfinite(ref) & np.isfinite(var)
+        fail = data.used & np.isfinite(ref) & np.isinf(var)
+        points[v] = (ref[ok], var[ok])
+        failed[v] = ref[fail]
+        ax.plot(ref[ok], var[ok], marker="o", ls="none", ms=5, color=colour(i), label=v, gid=f"cost-{v}")
+        if fail.any():
+            ax.plot(
+                ref[fail], np.full(int(fail.sum()), hi), marker="x", ls="none", ms=7, color=colour(i), gid=f"failed-{v}"
+            )
+    ax.plot([lo, hi], [lo, hi], color="#333333", lw=0.8, ls="--", label="ĝ = g*")
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(lo, hi * 1.03)
+    ax.set_xlabel(f"reference cost g* [s] ({data.reference})")
+    ax.set_ylabel("variant cost ĝ [s]")
+    ax.grid(True, lw=0.3, alpha=0.6)
+    ax.legend(fontsize=8, loc="upper left")
+    ax.set_title("per sample: variant against reference (run 0); × on top: no motion", fontsize=9)
+    n_ref_failed = int((data.used & np.isinf(ref)).sum())
+    return FigureItem(
+        id="study-scatter",
+        title="variant cost against reference cost per sample",
+        caption=(
+            "Every sample's motion duration of each variant (run 0) against the reference's; above the "
+            "dashed diagonal the variant is slower. Crosses on the top edge: the variant found no motion."
+            + (f" {n_ref_failed} sample(s) the reference did not solve are not drawn." if n_ref_failed else "")
+        ),
+        figure=fig,
+        data={"points": points, "failed": failed},
+    )
+
+
+def times_figure(data: StudyData) -> FigureItem:
+    """Planning wall times of every run per planner (box plot and points) on a log axis."""
+    planners = [data.reference, *data.variants]
+    samples: dict[str, np.ndarray] = {}
+    for p in planners:
+        arrs = [a for (name, _r), a in data.time.items() if name == p]
+        t = np.concatenate(arrs) if arrs else np.zeros(0)
+        samples[p] = t[np.isfinite(t) & (t > 0)]
+    fig = new_figure(6.5, 3.8)
+    ax = fig.subplots()
+    rng = np.random.default_rng(0)  # jitter of the points only (drawing, not data)
+    present = [p for p in planners if samples[p].size]
+    if present:
+        ax.boxplot([samples[p] for p in present], positions=np.arange(len(present)), widths=0.5, showfliers=False)
+    for i, p in enumerate(present):
+        jitter = rng.uniform(-0.15, 0.15, samples[p].size)
+        ax.plot(i + jitter, samples[p], marker="o", ms=3, ls="none", alpha=0.6, color=colour(i), gid=f"times-{p}")
+    ax.set_yscale("log")
+    ax.set_xticks(np.arange(len(present)), present, fontsize=8)
+    ax.set_ylabel("planning wall time [s]")
+    ax.grid(True, axis="y", which="both", lw=0.3, alpha=0.5)
+    ax.set_title("planning time per plan (all runs), log scale", fontsize=9)
+    return FigureItem(
+        id="study-times",
+        title="planning-time distributions on a log axis",
+        caption=(
+            "Planning wall time of every stored run per planner (box: quartiles and median; whiskers: 1.5 "
+            "IQR; points: the runs) on a logarithmic axis."
+        ),
+        figure=fig,
+        data={"times": samples},
+    )
+
+
+def consistency_figure(data: StudyData) -> FigureItem:
+    """Per sample: var/mean of each variant's repeated runs, and each run's cost over the sample's mean."""
+    fig = new_figure(9.0, 3.8)
+    left, right = fig.subplots(1, 2)
+    per_sample: dict[str, np.ndarray] = {}
+    width = 0.8 / max(len(data.variants), 1)
+    idx = np.flatnonzero(data.used)
+    for i, v in enumerate(data.variants):
+        runs = data.runs(v)[idx]
+        ve = np.full(len(idx), math.nan)
+        for k, row in enumerate(runs):
+            fin = row[np.isfinite(row)]
+            if fin.size >= 2:
+                ve[k] = float(np.var(fin, ddof=1) / np.mean(fin))
+                rel = fin / np.mean(fin)
+                right.plot(
+                    np.full(fin.size, k + (i - (len(data.variants) - 1) / 2) * width),
+                    rel,
+                    marker="o",
+                    ms=3,
+                    ls="none",
+                    color=colour(i),
+                    alpha=0.7,
+                    gid=f"runs-{v}",
+                )
+        per_sample[v] = ve
+        left.bar(
+            np.arange(len(idx)) + (i - (len(data.variants) - 1) / 2) * width,
+            np.nan_to_num(ve),
+            width,
+            color=colour(i),
+            label=v,
+            gid=f"consistency-{v}",
+        )
+    for ax in (left, right):
+        ax.set_xticks(np.arange(len(idx)), [str(int(s)) for s in idx], fontsize=7)
+        ax.set_xlabel("sample")
+        ax.grid(True, axis="y", lw=0.3, alpha=0.6)
+    left.set_ylabel("var / mean [s]")
+    left.set_title("consistency per sample (0 = identical runs)", fontsize=9)
+    left.legend(fontsize=7)
+    right.axhline(1.0, color="#333333", lw=0.6)
+    right.set_ylabel("run cost / sample mean")
+    right.set_title(f"the {data.repeats} runs of every sample", fontsize=9)
+    return FigureItem(
+        id="study-consistency",
+        title="consistency per sample",
+        caption=(
+            "Left: var/mean [s] (ddof 1) of each variant's finite repeated runs per sample, the terms C "
+            "averages (empty: fewer than 2 finite runs). Right: each run's cost over the sample's mean."
+        ),
+        figure=fig,
+        data={"per_sample": per_sample, "samples": idx},
+    )
+
+
+def study_sections(source: Source) -> list[Section]:
+    """The study part of a report: settings, Table 1 and the four study figures."""
+    data = study_data(source)
+    request = source.results.attrs.get("request") or {}
+    show_paper, diffs = paper_comparison(data, request)
+    sec = Section(id="study", title=f"planner study: {', '.join(data.variants) or '?'} against {data.reference}")
+    sec.notes.extend(data.notes)
+    settings = [
+        ["reference", data.reference],
+        ["variants", ", ".join(data.variants)],
+        ["samples", f"{data.n_samples} ({int(data.used.sum())} complete)"],
+        ["repeats (C)", str(data.repeats)],
+        ["seed", str(request.get("seed", "-"))],
+        ["compositions", ", ".join(request.get("compositions") or []) or "-"],
+        [
+            "scenes",
+            f"{request['environments']} generated environments ({request.get('scenario')}, "
+            f"{request.get('boxes') or 'default'} boxes)"
+            if request.get("environments") is not None
+            else str(request.get("population", "-")),
+        ],
+        ["plans stored", str(len(source.results.plans))],
+    ]
+    sec.tables.append(Table(id="study-settings", caption="the study", header=["", ""], rows=settings))
+    if not data.metrics:
+        sec.notes.append("the file holds no complete sample: the metrics figures are left out")
+        return [sec]
+    if show_paper:
+        sec.notes.append(
+            "The paper's Table 1 is shown beside ours (same planners)."
+            + (" This study departs from the paper's protocol: " + "; ".join(diffs) + "." if diffs else "")
+        )
+    sec.tables.append(table1(data, show_paper))
+    ref_solved = np.isfinite(data.cost[(data.reference, 0)][data.used])
+    sec.figures.append(metrics_figure(data, show_paper))
+    if ref_solved.any():
+        sec.figures.append(scatter_figure(data))
+    else:
+        sec.notes.append("no sample solved by the reference: the cost scatter is left out")
+    sec.figures.append(times_figure(data))
+    if data.repeats >= 2:
+        sec.figures.append(consistency_figure(data))
+    else:
+        sec.notes.append("the study ran no repeats (--repeats 0): consistency was not measured")
+    return [sec]
