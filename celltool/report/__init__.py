@@ -126,4 +126,3 @@ def build_report(
 def default_output(path: Path) -> Path:
     """Where ``celltool report FILE`` writes without ``-o``: ``FILE`` with the suffix ``.html``."""
     return Path(path).with_suffix(".html")
-

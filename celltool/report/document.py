@@ -72,14 +72,19 @@ def to_html(report: Report, pngs: dict[str, bytes] | None = None) -> str:
     """The report as one self-contained HTML page."""
     pngs = render_pngs(report) if pngs is None else pngs
     prov = Table(
-        id="provenance-table", caption="what produced the results and this report", header=["", ""],
+        id="provenance-table",
+        caption="what produced the results and this report",
+        header=["", ""],
         rows=[[k, v] for k, v in report.provenance],
     )
     plugins = Table(
         id="plugins-table",
         caption="components recorded in the result file",
         header=["kind", "name", "version", "origin", "plugin"],
-        rows=[[str(p.get(k, "")) for k in ("kind", "name", "version", "origin", "plugin")] for p in report.plugins],
+        rows=[
+            [str(p.get(k, "")) for k in ("kind", "name", "version", "origin", "plugin")]
+            for p in report.plugins
+        ],
     )
     toc = "".join(f'<li><a href="#{escape(s.id)}">{escape(s.title)}</a></li>' for s in report.sections)
     body = [
@@ -138,7 +143,9 @@ def check_outputs(html: Path | None, png_dir: Path | None, figure_ids: list[str]
                 raise UsageError(f"figure file {p} exists; choose another directory or pass --force")
 
 
-def write_report(report: Report, html: Path | None, *, png_dir: Path | None = None, force: bool = False) -> list[Path]:
+def write_report(
+    report: Report, html: Path | None, *, png_dir: Path | None = None, force: bool = False
+) -> list[Path]:
     """Write the HTML page (when ``html``) and, with ``png_dir``, every figure as ``<id>.png``.
 
     Returns:

@@ -99,22 +99,61 @@ def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
     vals = np.concatenate([cost[solved], lb[solved], lb[no_motion], pruned_lb])
     lo = float(vals.min()) * 0.92 if vals.size else 0.0
     hi = float(vals.max()) * 1.08 if vals.size else 1.0
-    ax.plot(lb[solved], cost[solved], marker="o", ms=3.5, ls="none", color=colour(0), alpha=0.7,
-            label=f"planned ({int(solved.sum())})", gid="planned")
+    ax.plot(
+        lb[solved],
+        cost[solved],
+        marker="o",
+        ms=3.5,
+        ls="none",
+        color=colour(0),
+        alpha=0.7,
+        label=f"planned ({int(solved.sum())})",
+        gid="planned",
+    )
     if top.size:
-        ax.plot(lb[top], cost[top], marker="*", ms=10, ls="none", color=colour(3), label=f"top {top.size}",
-                gid="top")
+        ax.plot(
+            lb[top],
+            cost[top],
+            marker="*",
+            ms=10,
+            ls="none",
+            color=colour(3),
+            label=f"top {top.size}",
+            gid="top",
+        )
     if no_motion.any():
-        ax.plot(lb[no_motion], np.full(int(no_motion.sum()), hi), marker="x", ms=6, ls="none",
-                color="#555555", label=f"no motion ({int(no_motion.sum())})", gid="no-motion")
+        ax.plot(
+            lb[no_motion],
+            np.full(int(no_motion.sum()), hi),
+            marker="x",
+            ms=6,
+            ls="none",
+            color="#555555",
+            label=f"no motion ({int(no_motion.sum())})",
+            gid="no-motion",
+        )
     if pruned_lb.size:
-        ax.plot(pruned_lb, np.full(pruned_lb.size, lo), marker="|", ms=12, ls="none", color=colour(1),
-                label=f"pruned, never planned ({pruned_lb.size}): their bound", gid="pruned")
+        ax.plot(
+            pruned_lb,
+            np.full(pruned_lb.size, lo),
+            marker="|",
+            ms=12,
+            ls="none",
+            color=colour(1),
+            label=f"pruned, never planned ({pruned_lb.size}): their bound",
+            gid="pruned",
+        )
     ax.plot([lo, hi], [lo, hi], color="#333333", lw=0.8, ls="--", label="cost = bound")
     if math.isfinite(threshold):
         ax.axvline(threshold, color=LIMIT_COLOUR, lw=1.0, ls="-.", gid="threshold")
-        ax.axhline(threshold, color=LIMIT_COLOUR, lw=1.0, ls="-.", gid="threshold",
-                   label=f"pruning threshold {threshold:.3f} s")
+        ax.axhline(
+            threshold,
+            color=LIMIT_COLOUR,
+            lw=1.0,
+            ls="-.",
+            gid="threshold",
+            label=f"pruning threshold {threshold:.3f} s",
+        )
     ax.set_xlim(lo, hi)
     ax.set_ylim(lo, hi * 1.02)
     ax.set_xlabel("lower bound LB_seq [s]")
@@ -211,7 +250,9 @@ def elimination_sections(source: Source, resolver: Any, *, render: bool = True) 
         ],
         ["evaluated", str(data.n_evaluated)],
     ]
-    sec.tables.append(Table(id="elimination-settings", caption="the elimination", header=["", ""], rows=settings))
+    sec.tables.append(
+        Table(id="elimination-settings", caption="the elimination", header=["", ""], rows=settings)
+    )
     if data.funnel:
         f = funnel_figure(data.funnel)
         sec.figures.append(f)
@@ -222,7 +263,9 @@ def elimination_sections(source: Source, resolver: Any, *, render: bool = True) 
                 header=["stage", "in", "out", "kept", "CPU [s]"],
                 rows=[
                     [s, f"{int(i):,}", f"{int(o):,}", f"{100 * o / i:.3g} %" if i else "-", fmt(c, 2)]
-                    for s, i, o, c in zip(f.data["stages"], f.data["in"], f.data["out"], f.data["cpu_s"], strict=True)
+                    for s, i, o, c in zip(
+                        f.data["stages"], f.data["in"], f.data["out"], f.data["cpu_s"], strict=True
+                    )
                 ],
             )
         )
@@ -233,7 +276,9 @@ def elimination_sections(source: Source, resolver: Any, *, render: bool = True) 
         if (planned & np.isfinite(ev["lower_bound"])).any():
             sec.figures.append(bound_figure(ev, top_k))
         else:
-            sec.notes.append("no composition was planned with a lower bound: the cost/bound figure is left out")
+            sec.notes.append(
+                "no composition was planned with a lower bound: the cost/bound figure is left out"
+            )
     plans = source.results.plans
     if not plans:
         sec.notes.append("the file holds no top-K plans: the rendered top compositions are left out")
@@ -258,8 +303,14 @@ def elimination_sections(source: Source, resolver: Any, *, render: bool = True) 
         if len(items) < TOP_RENDERED:
             pi = resolver.plan_inputs(i)
             if pi.robot is not None:
-                items.append((f"#{meta.get('top_rank', i + 1)} {comp}\n{fmt(rec.cost, 3)} s", pi.robot, rec.q,
-                              rec.segment_start))
+                items.append(
+                    (
+                        f"#{meta.get('top_rank', i + 1)} {comp}\n{fmt(rec.cost, 3)} s",
+                        pi.robot,
+                        rec.q,
+                        rec.segment_start,
+                    )
+                )
             else:
                 sec.notes.extend(pi.notes)
     sec.tables.append(

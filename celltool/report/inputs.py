@@ -135,7 +135,9 @@ class InputResolver:
                 robot, why = None, "the plan does not name its composition"
             scene, why_scene = self.study_scene(study.get("scene_key"))
         elif kind == "elimination":
-            meta = record.stats.get("elimination") if isinstance(record.stats.get("elimination"), dict) else {}
+            meta = (
+                record.stats.get("elimination") if isinstance(record.stats.get("elimination"), dict) else {}
+            )
             comp = meta.get("composition")
             label = f"top {meta.get('top_rank', index + 1)}: {comp or record.name}"
             space = self.source.elimination.space if self.source.elimination else None

@@ -259,7 +259,9 @@ def margin_figure(
         ax.set_ylim(0.0, max(1.08, 1.05 * top))
         ax.set_ylabel(QUANTITIES[key][0].replace("joint ", ""), fontsize=8)
         ax.grid(True, lw=0.3, alpha=0.6)
-    axes[0].legend(title="joint", ncol=min(8, len(axes[0].lines)), fontsize=7, title_fontsize=7, loc="upper right")
+    axes[0].legend(
+        title="joint", ncol=min(8, len(axes[0].lines)), fontsize=7, title_fontsize=7, loc="upper right"
+    )
     axes[-1].set_xlabel("time [s]")
     fig.suptitle(f"margin to the limits: |value| / limit{' — ' + label if label else ''}", fontsize=10)
     return FigureItem(
@@ -290,7 +292,9 @@ def segment_figure(
     ax.bar(x + w / 2, lb, w, color="#9aa5b1", label="exact lower bound", gid="lower-bound")
     for i in range(n):
         if math.isfinite(d[i]) and math.isfinite(lb[i]) and lb[i] > 0:
-            ax.text(x[i], max(d[i], lb[i]) * 1.02, f"×{d[i] / lb[i]:.2f}", ha="center", va="bottom", fontsize=8)
+            ax.text(
+                x[i], max(d[i], lb[i]) * 1.02, f"×{d[i] / lb[i]:.2f}", ha="center", va="bottom", fontsize=8
+            )
     names = [
         f"{k}: {pose_names[k]}→{pose_names[k + 1]}" if pose_names and k + 1 < len(pose_names) else str(k)
         for k in range(n)
@@ -529,11 +533,15 @@ def plan_section(inputs: PlanInputs, prefix: str, *, render: bool = True) -> Sec
     if robot is None:
         pass
     elif W is None or len(W) != len(r.segments) + 1:
-        sec.notes.append("the plan stores no waypoints for its segments: the segment lower bounds are left out")
+        sec.notes.append(
+            "the plan stores no waypoints for its segments: the segment lower bounds are left out"
+        )
     else:
         lbs = segment_lower_bounds(robot, W)
         pose_names = None if scene is None else [p.name for p in scene.poses]
-        sec.figures.append(segment_figure(f"{prefix}-segments", r.segments, lbs, pose_names, label=inputs.label))
+        sec.figures.append(
+            segment_figure(f"{prefix}-segments", r.segments, lbs, pose_names, label=inputs.label)
+        )
     if scene is None or robot is None:
         sec.notes.append("the scene picture needs the stored scene and robot: left out")
     elif render:

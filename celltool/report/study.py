@@ -311,7 +311,13 @@ def scatter_figure(data: StudyData) -> FigureItem:
         ax.plot(ref[ok], var[ok], marker="o", ls="none", ms=5, color=colour(i), label=v, gid=f"cost-{v}")
         if fail.any():
             ax.plot(
-                ref[fail], np.full(int(fail.sum()), hi), marker="x", ls="none", ms=7, color=colour(i), gid=f"failed-{v}"
+                ref[fail],
+                np.full(int(fail.sum()), hi),
+                marker="x",
+                ls="none",
+                ms=7,
+                color=colour(i),
+                gid=f"failed-{v}",
             )
     ax.plot([lo, hi], [lo, hi], color="#333333", lw=0.8, ls="--", label="ĝ = g*")
     ax.set_xlim(lo, hi)
@@ -328,7 +334,11 @@ def scatter_figure(data: StudyData) -> FigureItem:
         caption=(
             "Every sample's motion duration of each variant (run 0) against the reference's; above the "
             "dashed diagonal the variant is slower. Crosses on the top edge: the variant found no motion."
-            + (f" {n_ref_failed} sample(s) the reference did not solve are not drawn." if n_ref_failed else "")
+            + (
+                f" {n_ref_failed} sample(s) the reference did not solve are not drawn."
+                if n_ref_failed
+                else ""
+            )
         ),
         figure=fig,
         data={"points": points, "failed": failed},
@@ -348,10 +358,14 @@ def times_figure(data: StudyData) -> FigureItem:
     rng = np.random.default_rng(0)  # jitter of the points only (drawing, not data)
     present = [p for p in planners if samples[p].size]
     if present:
-        ax.boxplot([samples[p] for p in present], positions=np.arange(len(present)), widths=0.5, showfliers=False)
+        ax.boxplot(
+            [samples[p] for p in present], positions=np.arange(len(present)), widths=0.5, showfliers=False
+        )
     for i, p in enumerate(present):
         jitter = rng.uniform(-0.15, 0.15, samples[p].size)
-        ax.plot(i + jitter, samples[p], marker="o", ms=3, ls="none", alpha=0.6, color=colour(i), gid=f"times-{p}")
+        ax.plot(
+            i + jitter, samples[p], marker="o", ms=3, ls="none", alpha=0.6, color=colour(i), gid=f"times-{p}"
+        )
     ax.set_yscale("log")
     ax.set_xticks(np.arange(len(present)), present, fontsize=8)
     ax.set_ylabel("planning wall time [s]")
@@ -430,7 +444,9 @@ def study_sections(source: Source) -> list[Section]:
     data = study_data(source)
     request = source.results.attrs.get("request") or {}
     show_paper, diffs = paper_comparison(data, request)
-    sec = Section(id="study", title=f"planner study: {', '.join(data.variants) or '?'} against {data.reference}")
+    sec = Section(
+        id="study", title=f"planner study: {', '.join(data.variants) or '?'} against {data.reference}"
+    )
     sec.notes.extend(data.notes)
     settings = [
         ["reference", data.reference],
