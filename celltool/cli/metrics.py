@@ -252,6 +252,8 @@ def metrics_command(
         _table(result)
         if out is not None:
             info(state, f"celltool: metrics: plans written to {out}")
+    if out is not None:
+        info(state, f"celltool: report: celltool report {out} -o {out.with_suffix('.html')}")
 
 
 def register(app: typer.Typer) -> None:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from celltool.errors import UsageError
 from celltool.report.model import FigureItem, Report, Section, Table
-from celltool.report.source import Source, load_source
+from celltool.report.source import Source, as_dict, load_source
 
 __all__ = ["FigureItem", "Report", "Section", "Table", "build_report", "load_source"]
 
@@ -37,7 +37,7 @@ def provenance(source: Source, command: str | None = None) -> list[tuple[str, st
     from celltool import __version__
 
     a = source.results.attrs
-    request = a.get("request") if isinstance(a.get("request"), dict) else {}
+    request = as_dict(a.get("request"))
     machine = a.get("machine") or request.get("machine")
     rows = [
         ("result file", str(source.path)),

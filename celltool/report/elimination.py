@@ -17,7 +17,7 @@ import numpy as np
 
 from celltool.report.model import FigureItem, Section, Table
 from celltool.report.plotting import LIMIT_COLOUR, colour, fmt, new_figure
-from celltool.report.source import EliminationData, Source, as_float
+from celltool.report.source import EliminationData, Source, as_dict, as_float
 
 #: Largest number of top compositions rendered.
 TOP_RENDERED = 6
@@ -233,7 +233,8 @@ def elimination_sections(source: Source, resolver: Any, *, render: bool = True) 
     sec = Section(id="elimination", title=f"hierarchical elimination with {a.get('planner', '?')}")
     sec.notes.extend(data.problems)
     space = data.space or {}
-    chain = a.get("chain") if isinstance(a.get("chain"), list) else []
+    raw_chain = a.get("chain")
+    chain: list[Any] = raw_chain if isinstance(raw_chain, list) else []
     settings = [
         ["status", f"{a.get('status', '-')}{'' if a.get('complete') else ' (not complete)'}"],
         ["planner", f"{a.get('planner', '-')} v{a.get('planner_version', '-')}"],
@@ -283,10 +284,10 @@ def elimination_sections(source: Source, resolver: Any, *, render: bool = True) 
     if not plans:
         sec.notes.append("the file holds no top-K plans: the rendered top compositions are left out")
         return [sec]
-    rows = []
-    items = []
+    rows: list[list[str]] = []
+    items: list[tuple[str, Any, Any, Any]] = []
     for i, rec in enumerate(plans):
-        meta = rec.stats.get("elimination") if isinstance(rec.stats.get("elimination"), dict) else {}
+        meta = as_dict(rec.stats.get("elimination"))
         comp = str(meta.get("composition", "?"))
         lbv = as_float(meta.get("lower_bound"))
         rows.append(

@@ -17,7 +17,7 @@ from typing import Any
 
 from celltool.errors import CelltoolError
 from celltool.report.plan import PlanInputs
-from celltool.report.source import Source
+from celltool.report.source import Source, as_dict
 
 
 def _scene_from_dict(d: Any, source: str) -> tuple[Any, str | None]:
@@ -122,7 +122,7 @@ class InputResolver:
         notes: list[str] = []
         kind = self.source.kind
         if kind == "metrics":
-            study = record.stats.get("study") if isinstance(record.stats.get("study"), dict) else {}
+            study = as_dict(record.stats.get("study"))
             label = (
                 f"plan {record.name}: {record.planner}, sample {study.get('sample', '?')}"
                 f" repeat {study.get('repeat', '?')}"
@@ -135,9 +135,7 @@ class InputResolver:
                 robot, why = None, "the plan does not name its composition"
             scene, why_scene = self.study_scene(study.get("scene_key"))
         elif kind == "elimination":
-            meta = (
-                record.stats.get("elimination") if isinstance(record.stats.get("elimination"), dict) else {}
-            )
+            meta = as_dict(record.stats.get("elimination"))
             comp = meta.get("composition")
             label = f"top {meta.get('top_rank', index + 1)}: {comp or record.name}"
             space = self.source.elimination.space if self.source.elimination else None

@@ -250,3 +250,8 @@ def as_float(value: Any, default: float = math.nan) -> float:
         return float(value)
     except (TypeError, ValueError):
         return default
+
+
+def as_dict(value: Any) -> dict[str, Any]:
+    """``value`` when it is a dict, else an empty dict (for optional JSON objects of a file)."""
+    return value if isinstance(value, dict) else {}
