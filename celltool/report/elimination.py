@@ -41,7 +41,7 @@ def funnel_figure(funnel: list[dict[str, Any]]) -> FigureItem:
         left.text(max(a, 1.0) * 1.15, yi, f"{int(a):,} → {int(b):,}{share}", va="center", fontsize=7)
     left.set_xscale("log")
     top = max(float(n_in.max()) if n_in.size else 1.0, 1.0)
-    left.set_xlim(0.8, top * 40)
+    left.set_xlim(0.8, top * 8)
     left.set_yticks(y, stages, fontsize=8)
     left.set_xlabel("compositions (log)")
     left.legend(fontsize=7, loc="lower right")
@@ -135,7 +135,7 @@ def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
     if pruned_lb.size:
         ax.plot(
             pruned_lb,
-            np.full(pruned_lb.size, lo),
+            np.full(pruned_lb.size, lo + 0.012 * (hi - lo)),
             marker="|",
             ms=12,
             ls="none",
@@ -159,7 +159,7 @@ def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
     ax.set_xlabel("lower bound LB_seq [s]")
     ax.set_ylabel("motion duration [s]")
     ax.grid(True, lw=0.3, alpha=0.6)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="lower right")  # below the diagonal nothing lies (cost >= bound)
     ax.set_title("cost against lower bound of every planned composition", fontsize=9)
     return FigureItem(
         id="elimination-bound",
