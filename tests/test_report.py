@@ -425,3 +425,19 @@ def test_startup_does_not_import_matplotlib() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.split() == ["False", "False"]
+
+
+def test_interrupted_elimination_shows_the_committed_rows(tmp_path) -> None:
+    rows = write_elimination_file(tmp_path / "e.h5")
+    with h5py.File(tmp_path / "e.h5", "a") as f:
+        g = f["elimination"]
+        g.attrs["complete"] = False
+        g.attrs["status"] = "interrupted"
+        g.create_dataset("commits", data=np.array([[0, 0, 4, 2], [0, 1, 7, 3]], dtype=np.int64))
+    report = build_report(tmp_path / "e.h5", render=False)
+    bound = report.figure("elimination-bound")
+    committed = ~rows["pruned"][:7] & np.isfinite(rows["cost"][:7])
+    np.testing.assert_allclose(np.sort(bound.data["cost"]), np.sort(rows["cost"][:7][committed]))
+    assert bound.data["pruned_lower_bound"].size == 0
+    assert any("did not complete" in n for n in report.notes)
+    assert any("only the 7 committed rows" in n for n in report.notes)

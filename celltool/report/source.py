@@ -204,6 +204,15 @@ def read_elimination(path: Path) -> EliminationData:
                 )
                 n = min(lengths)
                 cols = {k: v[:n] for k, v in cols.items()}
+            if not bool(attrs.get("complete", False)) and "commits" in g and cols:
+                # an interrupted run: rows after the last commit may be half written
+                commits = np.asarray(g["commits"][()]).reshape(-1, 4)
+                n_rows = int(commits[-1, 2]) if len(commits) else 0
+                if n_rows < min(len(v) for v in cols.values()):
+                    out.problems.append(
+                        f"only the {n_rows} committed rows of /elimination/evaluated are shown"
+                    )
+                    cols = {k: v[:n_rows] for k, v in cols.items()}
             out.evaluated = cols
         else:
             out.problems.append("the file has no /elimination/evaluated table")
