@@ -217,14 +217,18 @@ def metrics_figure(data: StudyData, show_paper: bool) -> FigureItem:
                 paper[key][v] = float(pv)
                 ax.plot([i + 0.34], [pv], marker="D", ms=5, color="black", ls="none", gid="paper")
         ax.axhline(0.0, color="#333333", lw=0.6)
+        shown = [h for h in heights if not math.isnan(h)] + list(paper[key].values()) + [0.0]
+        top, bottom = max(shown), min(shown)
+        span = max(top - bottom, 1e-3)
+        ax.set_ylim(min(0.0, bottom - 0.12 * span), top + 0.15 * span)  # room for the counts
         if key == "R":
             ax.axhline(1.0, color=LIMIT_COLOUR, lw=0.8, ls="--")
         ax.set_xticks(x, data.variants, fontsize=8, rotation=15)
         ax.set_title(f"{key}: {METRIC_NAMES[key]}", fontsize=9)
         ax.grid(True, axis="y", lw=0.3, alpha=0.6)
     if show_paper:
-        axes[-1].plot([], [], marker="D", ms=5, color="black", ls="none", label="the paper (Table 1)")
-        axes[-1].legend(fontsize=7, loc="upper right")
+        (marker,) = axes[-1].plot([], [], marker="D", ms=5, color="black", ls="none")
+        fig.legend([marker], ["the paper (Table 1)"], fontsize=8, loc="outside lower center")
     fig.suptitle(
         f"metrics against the reference {data.reference} ({int(data.used.sum())} samples); "
         "numbers above the bars: samples used / considered",
@@ -257,7 +261,8 @@ def table1(data: StudyData, show_paper: bool) -> Table:
         row = [METRIC_NAMES[key]]
         for v in data.variants:
             val, count = _metric_value(data.metrics.get(v, {}), key)
-            row.append("n/a" if math.isnan(val) and count == "-" else f"{fmt(val, 3)} ({count})")
+            digits = 5 if key == "C" else 3
+            row.append("n/a" if math.isnan(val) and count == "-" else f"{fmt(val, digits)} ({count})")
             if show_paper:
                 pv = PAPER_TABLE1.get(v, {}).get(key)
                 row.append("n/a" if pv is None else f"{pv:.3f}")
