@@ -232,7 +232,7 @@ class WorkerState:
             return
         import importlib
 
-        for name in ("celltool.motion.context", "celltool.motion.graph", "cma", "coal"):
+        for name in ("celltool.planning.context", "celltool.planning.search", "cma", "coal"):
             try:
                 importlib.import_module(name)
             except ImportError:  # pragma: no cover - an optional dependency missing
@@ -310,7 +310,7 @@ def evaluate(
     """
     from celltool.api import MotionProblem, parse_options
     from celltool.hashing import derive_rng
-    from celltool.motion.context import PlanContext
+    from celltool.planning.context import PlanContext
     from celltool.scene import Scene
 
     state = worker_state()
