@@ -441,3 +441,24 @@ def test_interrupted_elimination_shows_the_committed_rows(tmp_path) -> None:
     assert bound.data["pruned_lower_bound"].size == 0
     assert any("did not complete" in n for n in report.notes)
     assert any("only the 7 committed rows" in n for n in report.notes)
+
+
+def test_bound_figure_thins_large_eliminations_keeping_the_extremes() -> None:
+    from celltool.report.elimination import MAX_POINTS, bound_figure
+
+    rng = np.random.default_rng(5)
+    n = 3 * MAX_POINTS
+    lb = rng.uniform(1.0, 3.0, n)
+    cost = lb * rng.uniform(1.0, 1.6, n)
+    pruned = np.zeros(n, dtype=bool)
+    pruned[: n // 3] = True
+    cost[pruned] = np.nan
+    item = bound_figure({"cost": cost, "lower_bound": lb, "pruned": pruned}, top_k=10)
+    assert item.data["cost"].size == n - n // 3  # the data: every planned composition
+    (planned,) = lines(item.figure, "planned")
+    y = np.asarray(planned.get_ydata())
+    assert y.size == MAX_POINTS
+    assert y.min() == np.nanmin(cost) and y.max() == np.nanmax(cost)
+    assert item.data["threshold"] == pytest.approx(np.sort(cost[~pruned])[9])
+    (ticks,) = lines(item.figure, "pruned")
+    assert len(ticks.get_xdata()) == n // 3  # below the cap: every pruned bound is drawn

@@ -81,6 +81,18 @@ def pruning_threshold(cost: np.ndarray, top_k: int) -> float:
     return float(fin[k - 1]) if fin.size >= k else math.inf
 
 
+#: Most points drawn per series of the cost/bound figure (more are thinned evenly in cost order).
+MAX_POINTS = 20000
+
+
+def _thin(index: np.ndarray, key: np.ndarray) -> np.ndarray:
+    """At most :data:`MAX_POINTS` of ``index``, evenly spaced in the order of ``key`` (extremes kept)."""
+    if index.size <= MAX_POINTS:
+        return index
+    ordered = index[np.argsort(key[index], kind="stable")]
+    return ordered[np.linspace(0, ordered.size - 1, MAX_POINTS).round().astype(int)]
+
+
 def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
     """Cost against LB_seq of every planned composition, the pruning threshold and the pruned bounds."""
     cost = np.asarray(ev["cost"], dtype=float)
@@ -94,14 +106,17 @@ def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
     order = np.argsort(np.where(np.isfinite(cost) & planned, cost, np.inf), kind="stable")
     top = order[: max(int(top_k), 1)]
     top = top[np.isfinite(cost[top])]
+    drawn_solved = _thin(np.flatnonzero(solved), cost)
+    sorted_pruned = np.sort(pruned_lb)
+    drawn_pruned = sorted_pruned[_thin(np.arange(sorted_pruned.size), sorted_pruned)]
     fig = new_figure(6.6, 5.0)
     ax = fig.subplots()
     vals = np.concatenate([cost[solved], lb[solved], lb[no_motion], pruned_lb])
     lo = float(vals.min()) * 0.92 if vals.size else 0.0
     hi = float(vals.max()) * 1.08 if vals.size else 1.0
     ax.plot(
-        lb[solved],
-        cost[solved],
+        lb[drawn_solved],
+        cost[drawn_solved],
         marker="o",
         ms=3.5,
         ls="none",
@@ -134,8 +149,8 @@ def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
         )
     if pruned_lb.size:
         ax.plot(
-            pruned_lb,
-            np.full(pruned_lb.size, lo + 0.012 * (hi - lo)),
+            drawn_pruned,
+            np.full(drawn_pruned.size, lo + 0.012 * (hi - lo)),
             marker="|",
             ms=12,
             ls="none",
@@ -179,6 +194,7 @@ def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
             "threshold": threshold,
             "pruned_lower_bound": pruned_lb,
             "n_no_motion": int(no_motion.sum()),
+            "drawn": int(drawn_solved.size),
         },
     )
 

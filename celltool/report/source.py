@@ -48,7 +48,8 @@ class EliminationData:
         attrs: planner, planner_version, planner_overrides (dict), chain (list of dicts), top_k,
             exhaustive, seed, status, complete (whatever of them the file holds).
         space: the design space description (``/inputs/space``), or None.
-        evaluated: column name -> (n,) array (str columns as object arrays), or None.
+        evaluated: column name -> (n,) array of the numeric columns (the text columns ``composition``
+            and ``reason`` are not read: the top K's names come with their plans), or None.
         funnel: ``[{"stage", "in", "out", "cpu_s"}, ...]``, or None.
         consistency: ``[{"composition", "costs", "seeds", "value"}, ...]``, or None.
         problems: what is missing or unreadable, one sentence each.
@@ -189,6 +190,8 @@ def read_elimination(path: Path) -> EliminationData:
             ev = g["evaluated"]
             cols: dict[str, np.ndarray] = {}
             for name, kind in EVALUATED_COLUMNS.items():
+                if kind == "str":
+                    continue  # the figures need the numbers only; millions of strings would fill memory
                 if name not in ev:
                     out.problems.append(f"/elimination/evaluated has no column {name!r}")
                     continue
