@@ -109,11 +109,14 @@ def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
     drawn_solved = _thin(np.flatnonzero(solved), cost)
     sorted_pruned = np.sort(pruned_lb)
     drawn_pruned = sorted_pruned[_thin(np.arange(sorted_pruned.size), sorted_pruned)]
-    fig = new_figure(6.6, 5.0)
+    fig = new_figure(6.6, 5.6)
     ax = fig.subplots()
-    vals = np.concatenate([cost[solved], lb[solved], lb[no_motion], pruned_lb])
-    lo = float(vals.min()) * 0.92 if vals.size else 0.0
-    hi = float(vals.max()) * 1.08 if vals.size else 1.0
+    thr = [threshold] if math.isfinite(threshold) else []
+    xs = np.concatenate([lb[solved], lb[no_motion], pruned_lb, thr])
+    ys = np.concatenate([cost[solved], thr])
+    x_lo, x_hi = (0.92 * float(xs.min()), 1.08 * float(xs.max())) if xs.size else (0.0, 1.0)
+    y_lo, y_hi = (0.92 * float(ys.min()), 1.08 * float(ys.max())) if ys.size else (x_lo, x_hi)
+    lo, hi = y_lo, y_hi  # the edges where the pruned bounds and the failed plans are drawn
     ax.plot(
         lb[drawn_solved],
         cost[drawn_solved],
@@ -158,7 +161,8 @@ def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
             label=f"pruned, never planned ({pruned_lb.size}): their bound",
             gid="pruned",
         )
-    ax.plot([lo, hi], [lo, hi], color="#333333", lw=0.8, ls="--", label="cost = bound")
+    d_lo, d_hi = min(x_lo, y_lo), max(x_hi, y_hi)
+    ax.plot([d_lo, d_hi], [d_lo, d_hi], color="#333333", lw=0.8, ls="--", label="cost = bound")
     if math.isfinite(threshold):
         ax.axvline(threshold, color=LIMIT_COLOUR, lw=1.0, ls="-.", gid="threshold")
         ax.axhline(
@@ -169,12 +173,12 @@ def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
             gid="threshold",
             label=f"pruning threshold {threshold:.3f} s",
         )
-    ax.set_xlim(lo, hi)
-    ax.set_ylim(lo, hi * 1.02)
+    ax.set_xlim(x_lo, x_hi)
+    ax.set_ylim(y_lo, y_hi * 1.02)
     ax.set_xlabel("lower bound LB_seq [s]")
     ax.set_ylabel("motion duration [s]")
     ax.grid(True, lw=0.3, alpha=0.6)
-    ax.legend(fontsize=7, loc="lower right")  # below the diagonal nothing lies (cost >= bound)
+    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="outside lower center", ncol=3)
     ax.set_title("cost against lower bound of every planned composition", fontsize=9)
     return FigureItem(
         id="elimination-bound",
