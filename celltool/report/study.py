@@ -432,6 +432,10 @@ def consistency_figure(data: StudyData) -> FigureItem:
     right.axhline(1.0, color="#333333", lw=0.6)
     right.set_ylabel("run cost / sample mean")
     right.set_title(f"the {data.repeats} runs of every sample", fontsize=9)
+    handles = [
+        right.plot([], [], marker="o", ms=3, ls="none", color=colour(i))[0] for i in range(len(data.variants))
+    ]
+    right.legend(handles, data.variants, fontsize=7)
     return FigureItem(
         id="study-consistency",
         title="consistency per sample",
