@@ -16,7 +16,7 @@ from celltool.robot import DEFAULT_COMPOSITION_5AXIS
 
 @pytest.mark.slow
 def test_report_of_a_real_metrics_study(run_cli, tmp_path) -> None:
-    from celltool.scene import build_population
+    from celltool.scenarios import build_population
 
     population = tmp_path / "population.json"
     population.write_text(json.dumps(build_population(1, 5, boxes=1)), encoding="utf-8")

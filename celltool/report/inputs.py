@@ -86,7 +86,8 @@ class InputResolver:
         scenes: list[Any] = []
         try:
             if request.get("environments") is not None:
-                from celltool.scene import Scene, build_population
+                from celltool.scenarios import build_population
+                from celltool.scene import Scene
 
                 data = build_population(
                     int(request["environments"]),
@@ -96,7 +97,7 @@ class InputResolver:
                 )
                 scenes = [Scene.from_dict(e["scene"], source=f"scene {e['index']}") for e in data["scenes"]]
             elif request.get("population") is not None:
-                from celltool.scene import load_population
+                from celltool.scenarios import load_population
 
                 path = Path(str(request["population"]))
                 if not path.is_file():
