@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import base64
 import io
+import json
 import math
 import subprocess
 import sys
@@ -418,13 +419,15 @@ def test_existing_outputs_need_force(tmp_path, run_cli) -> None:
     assert r.code == 2 and "out of range" in r.err
 
 
-def test_startup_does_not_import_matplotlib() -> None:
+@pytest.mark.parametrize("args", [["--help"], ["plugins"], ["report", "--help"]], ids=" ".join)
+def test_startup_does_not_import_matplotlib(args: list[str]) -> None:
     code = (
-        "import sys; from celltool.cli.main import get_app; get_app(); "
-        "print('matplotlib' in sys.modules, 'celltool.report' in sys.modules)"
+        "import contextlib, io, json, sys; from celltool.cli.main import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n    rc = main(json.loads(sys.argv[1]))\n"
+        "print(rc, 'matplotlib' in sys.modules, 'celltool.report' in sys.modules)"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.split() == ["False", "False"]
+    proc = subprocess.run([sys.executable, "-c", code, json.dumps(args)], capture_output=True, text=True)
+    assert proc.stdout.split() == ["0", "False", "False"], proc.stderr
 
 
 def test_interrupted_elimination_shows_the_committed_rows(tmp_path) -> None:
