@@ -163,6 +163,7 @@ LAYERS: dict[str, int] = {
     "celltool.metrics": 5,
     "celltool.render": 5,
     "celltool.cli": 6,
+    "celltool.report": 6,
 }
 
 
