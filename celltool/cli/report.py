@@ -41,11 +41,7 @@ def report_command(
 
     state = get_state(ctx)
     html = out if out is not None else default_output(path)
-    if html.resolve() == path.resolve():
-        from celltool.errors import UsageError
-
-        raise UsageError(f"the report would overwrite its result file {path}; choose another --out")
-    check_outputs(html, png, None, force)  # fail before the work when the page exists
+    check_outputs(html, png, None, force, inputs=[path])  # fail before the work when the page exists
     report = build_report(path, plan=plan)
     written = write_report(report, html, png_dir=png, force=force)
     n_fig = len(report.figures)

@@ -2,15 +2,13 @@
 
 Every figure is embedded as ``<img id="ID" alt="TITLE" src="data:image/png;base64,...">`` inside
 ``<figure id="fig-ID">``; the style sheet is inline; the page loads nothing (no script, no font, no
-network) and opens from disk. Files are written atomically (a temporary file renamed into place) and
+network) and opens from disk. Files are written atomically (celltool.fileio: a temporary file renamed into place) and
 never over an existing file unless ``force``.
 """
 
 from __future__ import annotations
 
 import base64
-import os
-import tempfile
 from html import escape
 from pathlib import Path
 
@@ -106,41 +104,36 @@ def to_html(report: Report, pngs: dict[str, bytes] | None = None) -> str:
     )
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; a report is an ordinary file
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+def _atomic_write(path: Path, data: bytes, *, force: bool, what: str) -> None:
+    from celltool.fileio import atomic_output
+
+    with atomic_output(path, force=force, what=what) as tmp:
+        tmp.write_bytes(data)
 
 
-def check_outputs(html: Path | None, png_dir: Path | None, figure_ids: list[str] | None, force: bool) -> None:
-    """Refuse existing outputs (without ``force``) and outputs that cannot be created.
+def check_outputs(
+    html: Path | None,
+    png_dir: Path | None,
+    figure_ids: list[str] | None,
+    force: bool,
+    inputs: list[Path] | None = None,
+) -> None:
+    """Refuse existing outputs (without ``force``) and outputs that cannot be created, before any work.
 
     Raises:
-        UsageError: an output exists and ``force`` is False, or the PNG directory is a file.
+        UsageError: an output exists and ``force`` is False, is an input, or cannot be created; the PNG
+            directory is a file.
     """
+    from celltool.fileio import check_output
+
     if html is not None:
-        if html.is_dir():
-            raise UsageError(f"report output {html} is a directory")
-        if html.exists() and not force:
-            raise UsageError(f"report file {html} exists; choose another name or pass --force")
+        check_output(html, force=force, what="report file", inputs=list(inputs or []))
     if png_dir is not None:
         if png_dir.exists() and not png_dir.is_dir():
             raise UsageError(f"--png {png_dir} is a file, not a directory")
-        for fid in figure_ids or []:
-            p = png_dir / f"{fid}.png"
-            if p.exists() and not force:
-                raise UsageError(f"figure file {p} exists; choose another directory or pass --force")
+        if png_dir.is_dir():
+            for fid in figure_ids or []:
+                check_output(png_dir / f"{fid}.png", force=force, what="figure file")
 
 
 def write_report(
@@ -164,12 +157,10 @@ def write_report(
             png_dir.mkdir(parents=True, exist_ok=True)
             for fid in ids:
                 p = png_dir / f"{fid}.png"
-                _atomic_write(p, pngs[fid])
+                _atomic_write(p, pngs[fid], force=force, what="figure file")
                 written.append(p)
         if html is not None:
-            if html.parent and not html.parent.exists():
-                html.parent.mkdir(parents=True, exist_ok=True)
-            _atomic_write(html, to_html(report, pngs).encode("utf-8"))
+            _atomic_write(html, to_html(report, pngs).encode("utf-8"), force=force, what="report file")
             written.append(html)
     except OSError as exc:
         raise ResultFileError(f"cannot write the report: {exc}") from None
