@@ -18,7 +18,7 @@ not import this module (its names are loaded on first use).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
@@ -29,11 +29,18 @@ from celltool.components import COMPONENT_KINDS, check_component
 from celltool.errors import OptionsError
 
 if TYPE_CHECKING:  # pragma: no cover
+    from collections.abc import Callable
+
     import numpy as np
 
+    from celltool.elimination.criteria import Candidate, Setup, Verdict
+    from celltool.evaluate import EvalJob, Outcome
     from celltool.motion.trajectory import Trajectory
+    from celltool.optimize import OptimizationResult, OptimizerContext
+    from celltool.parallel.base import Executor
     from celltool.planning.context import PlanContext
     from celltool.robot.model import RobotModel
+    from celltool.robot.space import DesignSpace
     from celltool.scene import Scene
 
 
@@ -149,8 +156,35 @@ class Scenario(Protocol):
 
 
 @runtime_checkable
+class Criterion(Protocol):
+    """An elimination criterion (see :mod:`celltool.elimination.criteria`).
+
+    Constructed once per worker process with its validated options and the run's ``Setup``; ``check``
+    answers one ``Verdict`` (pass/fail and a one-line reason) per ``Candidate`` of a block, and may leave
+    results in ``Candidate.data`` for later criteria. ``cost`` documents what it costs per composition;
+    ``needs_model`` is False when it works from module data alone (it then sees whole blocks).
+    """
+
+    name: ClassVar[str]
+    version: ClassVar[str]
+    Options: ClassVar[type[Options]]
+    cost: ClassVar[str]
+    needs_model: ClassVar[bool]
+
+    def __init__(self, options: ComponentOptions, setup: Setup) -> None: ...
+
+    def check(self, candidates: Sequence[Candidate]) -> list[Verdict]: ...
+
+
+@runtime_checkable
 class Optimizer(Protocol):
-    """A high-level optimizer over a design space of compositions."""
+    """A high-level optimizer over a design space of compositions (see :mod:`celltool.optimize`).
+
+    ``optimize`` gets the design space, the scene, the evaluation service (one ``EvalJob`` -> one
+    ``Outcome``, never raising for a design that fails), its validated options, an executor, a generator
+    derived from the user's seed and the run's :class:`celltool.optimize.OptimizerContext`, and returns an
+    :class:`celltool.optimize.OptimizationResult`.
+    """
 
     name: ClassVar[str]
     version: ClassVar[str]
@@ -158,20 +192,21 @@ class Optimizer(Protocol):
 
     def optimize(
         self,
-        space: Any,
-        scene: Any,
-        evaluate: Any,
-        options: Any,
+        space: DesignSpace,
+        scene: Scene,
+        evaluate: Callable[[EvalJob], Outcome],
+        options: ComponentOptions,
         *,
-        executor: Any,
+        executor: Executor,
         rng: np.random.Generator,
-        context: Any,
-    ) -> Any: ...
+        context: OptimizerContext,
+    ) -> OptimizationResult: ...
 
 
 __all__ = [
     "COMPONENT_KINDS",
     "ComponentOptions",
+    "Criterion",
     "MotionProblem",
     "MotionResult",
     "Optimizer",

@@ -66,6 +66,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "show",
     "render",
     "metrics",
+    "eliminate",
     "report",
 )
 

@@ -1,0 +1,103 @@
+"""Summaries of elimination result files (``celltool show``) and the robot of a stored plan."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def is_elimination_file(path: str | Path) -> bool:
+    """Whether ``path`` is an HDF5 result file with root attribute ``kind = "elimination"``."""
+    try:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("kind") == "elimination"
+    except OSError:
+        return False
+
+
+def summarize_elimination(path: str | Path) -> dict[str, Any]:
+    """The JSON-able summary of an elimination result file.
+
+    Raises:
+        ResultFileError: the file is not a readable elimination result file.
+    """
+    from celltool.elimination.store import read_elimination
+
+    ef = read_elimination(path)
+    ev = ef.evaluated
+    el = ef.elimination
+    chain = el.get("chain") or []
+    names = [c.get("name", "?") for c in chain]
+    per_stage = []
+    stage = ev["stage"]
+    for s, name in enumerate(names):
+        per_stage.append(
+            {
+                "stage": name,
+                "rows": int(np.count_nonzero(stage == s)),
+                "cpu_s": float(ev["cpu_s"][stage == s].sum()),
+            }
+        )
+    top = []
+    for rec in ef.plans:
+        meta = (rec.stats or {}).get("elimination", {})
+        top.append(
+            {
+                "top_rank": meta.get("top_rank"),
+                "rank": meta.get("rank"),
+                "composition": meta.get("composition"),
+                "cost": float(rec.cost),
+                "lower_bound": meta.get("lower_bound"),
+                "seed": rec.seed,
+                "samples": 0 if rec.t is None else int(len(rec.t)),
+            }
+        )
+    return {
+        "path": str(path),
+        "kind": "elimination",
+        "celltool_version": ef.attrs.get("celltool_version"),
+        "created": ef.attrs.get("created"),
+        "command": ef.attrs.get("command"),
+        "status": el.get("status"),
+        "complete": bool(el.get("complete", False)),
+        "planner": el.get("planner"),
+        "planner_overrides": el.get("planner_overrides"),
+        "seed": el.get("seed"),
+        "space": ef.space,
+        "scene": {
+            "name": ef.scene.get("name"),
+            "boxes": len(ef.scene.get("boxes", [])),
+            "poses": len(ef.scene.get("poses", [])),
+            "obstacles": len(ef.scene.get("obstacles", [])),
+        },
+        "evaluated": int(len(ev["rank"])),
+        "planned": int(np.count_nonzero(stage == len(names) - 1)) if names else 0,
+        "pruned_by_bound": int(np.count_nonzero(ev["pruned"])),
+        "passed": int(np.count_nonzero(ev["passed"])),
+        "funnel": ef.funnel,
+        "rows_per_stage": per_stage,
+        "top": top,
+        "consistency": ef.consistency,
+    }
+
+
+def plan_robot(path: str | Path, record: Any) -> Any:
+    """The robot of a plan stored in an elimination file (its composition, the file's module library).
+
+    Raises:
+        ResultFileError: the plan does not name its composition.
+    """
+    from celltool.elimination.store import read_elimination
+    from celltool.errors import ResultFileError
+    from celltool.robot import resolve_robot
+
+    meta = (record.stats or {}).get("elimination", {})
+    comp = meta.get("composition")
+    if not comp:
+        raise ResultFileError(f"plan {record.name} of {path} does not name its composition")
+    space = read_elimination(path).space
+    return resolve_robot(composition=str(comp), modules=space.get("library"))
