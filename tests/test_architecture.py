@@ -166,6 +166,7 @@ LAYERS: dict[str, int] = {
     "celltool.optimize": 5,
     "celltool.elimination": 5,
     "celltool.cli": 6,
+    "celltool.report": 6,
 }
 
 

@@ -67,6 +67,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "render",
     "metrics",
     "eliminate",
+    "report",
 )
 
 ENV_DEBUG = "CELLTOOL_DEBUG"
