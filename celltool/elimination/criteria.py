@@ -171,13 +171,21 @@ def _pose_arrays(scene: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return positions, np.array(frames).reshape(-1, 4, 4), owner
 
 
+class _Builtin:
+    """What every built-in criterion keeps: its validated options and the run's set-up."""
+
+    def __init__(self, options: Any, setup: Setup) -> None:
+        self.options = options
+        self.setup = setup
+
+
 class MotorCountOptions(Options):
     """Options of ``motors``: ``min_motors``, the fewest actuated joints a composition may have."""
 
     min_motors: int = Field(default=4, ge=0, le=64)
 
 
-class MotorCount:
+class MotorCount(_Builtin):
     """At least ``min_motors`` motors. The design space applies this bound itself when it is built
     (``DesignSpace(min_motors=...)``), so the compositions below it are never enumerated; the check
     here only guards a space built otherwise."""
@@ -187,10 +195,6 @@ class MotorCount:
     Options: ClassVar[type[Options]] = MotorCountOptions
     cost: ClassVar[str] = "none: applied by the design space's counting, nothing is enumerated"
     needs_model: ClassVar[bool] = False
-
-    def __init__(self, options: Any, setup: Setup) -> None:
-        self.options = options
-        self.setup = setup
 
     def check(self, candidates: Sequence[Candidate]) -> list[Verdict]:
         k = self.options.min_motors
@@ -206,7 +210,7 @@ class GeometryOptions(Options):
     tolerance: float = Field(default=GEOMETRY_TOL, ge=0.0, le=0.5)
 
 
-class Reach:
+class Reach(_Builtin):
     """No task position farther from the first motor axis' origin than the chain reaches.
 
     Exact (a necessary condition): every joint rotation keeps the next joint's origin at a fixed
@@ -222,8 +226,7 @@ class Reach:
     needs_model: ClassVar[bool] = False
 
     def __init__(self, options: Any, setup: Setup) -> None:
-        self.options = options
-        self.setup = setup
+        super().__init__(options, setup)
         self.positions, _, _ = _pose_arrays(setup.scene)
 
     def check(self, candidates: Sequence[Candidate]) -> list[Verdict]:
@@ -258,7 +261,7 @@ class Reach:
         return out
 
 
-class WristCentre:
+class WristCentre(_Builtin):
     """The frame of the last motor is fixed by the task frame; the one before it lies on a circle.
 
     At a task frame F (the TCP pose), the last joint's frame after its rotation is ``F @ inv(tcp)``:
@@ -276,8 +279,7 @@ class WristCentre:
     needs_model: ClassVar[bool] = False
 
     def __init__(self, options: Any, setup: Setup) -> None:
-        self.options = options
-        self.setup = setup
+        super().__init__(options, setup)
         _, self.frames, self.owner = _pose_arrays(setup.scene)
         self.n_poses = setup.scene.n_poses
 
@@ -351,7 +353,7 @@ class RankOptions(Options):
     tolerance: float = Field(default=1e-6, gt=0.0)
 
 
-class Rank:
+class Rank(_Builtin):
     """The TCP Jacobian must reach rank ``min_rank`` (default 5) somewhere.
 
     A chain of generic rank r moves the tool on an r-dimensional set of poses. Holding the tool down
@@ -369,10 +371,6 @@ class Rank:
     Options: ClassVar[type[Options]] = RankOptions
     cost: ClassVar[str] = "about 60 us per composition: batched kinematics from module data, no robot model"
     needs_model: ClassVar[bool] = False
-
-    def __init__(self, options: Any, setup: Setup) -> None:
-        self.options = options
-        self.setup = setup
 
     def check(self, candidates: Sequence[Candidate]) -> list[Verdict]:
         from celltool.elimination.geometry import jacobian_rank
@@ -407,7 +405,7 @@ def _adjacent_checkers(ctx: Any, i: int) -> list[Any]:
     return [ctx.checker(k) for k in ctx.adjacent_segments(i)]
 
 
-class InverseKinematicsCriterion:
+class InverseKinematicsCriterion(_Builtin):
     """At every task pose, at least one IK solution free of collision.
 
     Pose by pose, in task order, with early exit: the first pose without a solution rejects the
@@ -426,10 +424,6 @@ class InverseKinematicsCriterion:
         "most compositions stop at the first pose"
     )
     needs_model: ClassVar[bool] = True
-
-    def __init__(self, options: Any, setup: Setup) -> None:
-        self.options = options
-        self.setup = setup
 
     def check(self, candidates: Sequence[Candidate]) -> list[Verdict]:
         return [self._one(c) for c in candidates]
@@ -479,7 +473,7 @@ class InverseKinematicsCriterion:
         return PASS
 
 
-class Payload:
+class Payload(_Builtin):
     """At every task pose, some collision-free IK solution holds the adjacent payloads at rest within
     the torque limits (the box carried on the segment before or after the pose hangs below the TCP;
     poses without one are checked without payload, which the model's own weight can already fail).
@@ -495,10 +489,6 @@ class Payload:
     Options: ClassVar[type[Options]] = NoOptions
     cost: ClassVar[str] = "static torques (RNEA) of the collision-free IK solutions: about 0.1 ms per pose"
     needs_model: ClassVar[bool] = True
-
-    def __init__(self, options: Any, setup: Setup) -> None:
-        self.options = options
-        self.setup = setup
 
     def check(self, candidates: Sequence[Candidate]) -> list[Verdict]:
         return [self._one(c) for c in candidates]
