@@ -98,11 +98,14 @@ def _state(job: ScreenJob) -> dict[str, Any]:
         return _STATE
     from celltool.api import parse_options
     from celltool.elimination.registry import criterion_class
-    from celltool.plugins import get_plugin_manager
+    from celltool.evaluate import CacheSpec, worker_state
     from celltool.robot import DesignSpace, ModuleLibrary
     from celltool.scene import Scene
 
-    pm = get_plugin_manager()
+    # the process's worker state: one plugin manager and one handle per cache, shared with the plans
+    # the evaluation service runs in this worker
+    worker = worker_state()
+    pm = worker.plugin_manager()
     library = ModuleLibrary.load(job.space["library"]) if job.space.get("library") else ModuleLibrary.load()
     space = DesignSpace(
         library,
@@ -113,11 +116,7 @@ def _state(job: ScreenJob) -> dict[str, Any]:
     scene = Scene.from_dict(job.scene, source="elimination scene")
     planner_cls: Any = pm.get_planner(job.planner)
     planner_options = parse_options(planner_cls.Options, job.planner_options, component=job.planner)
-    cache = None
-    if job.cache is not None and job.cache.get("enabled", True):
-        from celltool.cache import open_cache
-
-        cache = open_cache(job.cache.get("directory"), refresh=bool(job.cache.get("refresh", False)))
+    cache = None if job.cache is None else worker.cache(CacheSpec(**job.cache))
     setup = Setup(
         scene=scene,
         library=library,

@@ -292,7 +292,6 @@ def eliminate(
         finite = [c for c, _ in results]
         return finite[top_k - 1] if len(finite) >= top_k else math.inf
 
-    cache_spec = cache if cache is not None else None
     library = context.library
 
     def eval_job(s: Survivor, seed: int, keep: bool, tag: Any) -> EvalJob:
@@ -302,7 +301,7 @@ def eliminate(
             planner=context.planner,
             options=context.planner_options,
             seed=int(seed),
-            cache=cache_spec,
+            cache=cache,
             keep_trajectory=keep,
             lower_bound=False,
             tag=tag,
