@@ -3,8 +3,6 @@ every composition, resume after kill -9, worker-count independence, bad input.""
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import os
 import signal
@@ -16,42 +14,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from elimination_fixtures import CHEAP, comparable, eliminate_args, run_in_process, subspace
 
-from celltool.robot import DEFAULT_COMPOSITION, DesignSpace
+from celltool.robot import DesignSpace
 
-CHEAP = [
-    "max_nodes=3",
-    "stage1.n_eval=30",
-    "stage1.pop_size=12",
-    "stage1.max_iter=15",
-    "stage2.n_eval=30",
-    "stage2.pop_size=12",
-    "stage2.max_iter=20",
-]
 HALF = 40  # compositions on each side of the default arm's rank
 CELLTOOL = [sys.executable, "-c", "import sys; from celltool.cli.main import main; sys.exit(main())"]
 
 
 def _range() -> str:
-    c = DesignSpace(min_motors=4).rank(DEFAULT_COMPOSITION)
-    return f"{c - HALF}:{c + HALF}"
+    return subspace(HALF)
 
 
 def _args(*extra: str) -> list[str]:
-    out = [
-        "eliminate",
-        "--scenario",
-        "palletization:simple",
-        "--seed",
-        "0",
-        "--boxes",
-        "1",
-        "--range",
-        _range(),
-    ]
-    for o in CHEAP:
-        out += ["-o", o]
-    return out + list(extra)
+    return eliminate_args(HALF, *extra)
 
 
 @dataclass
@@ -63,27 +39,10 @@ class Done:
 
 def _run(args: list[str], cache: Path, check: bool = True) -> Done:
     """Run a celltool command line in this process (the cache directory given)."""
-    from celltool.cli.main import run
-
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        code = run(["--cache-dir", str(cache), *args])
-    done = Done(code, out.getvalue(), err.getvalue())
-    if check and code != 0:
-        raise AssertionError(f"exit {code}: {done.stderr[-2000:]}")
+    done = Done(*run_in_process(args, cache))
+    if check and done.returncode != 0:
+        raise AssertionError(f"exit {done.returncode}: {done.stderr[-2000:]}")
     return done
-
-
-def _strip(obj: dict) -> dict:
-    """The result without CPU times and resume counters (which legitimately differ)."""
-    return {
-        "status": obj["status"],
-        "top": obj["top"],
-        "funnel": [{k: v for k, v in s.items() if k != "cpu_s"} for s in obj["funnel"]],
-        "evaluated": obj["evaluated"],
-        "planned": obj["planned"],
-        "pruned_by_bound": obj["pruned_by_bound"],
-    }
 
 
 @pytest.fixture(scope="module")
@@ -243,7 +202,7 @@ def test_workers_1_and_2_identical(exhaustive, tmp_path):
     two = json.loads(
         _run(_args("--top", "2", "--json", "--block", "20", "--workers", "2"), tmp_path / "c2").stdout
     )
-    assert _strip(one) == _strip(two)
+    assert comparable(one) == comparable(two)
     exh = exhaustive[0]
     assert one["top"] == exh["top"]
 
@@ -279,7 +238,7 @@ def test_kill_9_and_resume_identical(exhaustive, tmp_path):
     )
     assert again.returncode == 0, again.stderr[-2000:]
     resumed = json.loads(again.stdout)
-    assert _strip(resumed) == _strip(exh)
+    assert comparable(resumed) == comparable(exh)
     assert resumed["blocks_resumed"] >= 3  # blocks committed before the kill were not screened again
     with h5py.File(out, "r") as f:
         assert bool(f["elimination"].attrs["complete"])

@@ -4,34 +4,19 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from elimination_fixtures import eliminate_args
 from test_report import check_figures, lines
 
 from celltool.report import build_report
 from celltool.report.elimination import TOP_RENDERED
-from celltool.robot import DEFAULT_COMPOSITION, DesignSpace
-
-CHEAP = [
-    "max_nodes=3",
-    "stage1.n_eval=30",
-    "stage1.pop_size=12",
-    "stage1.max_iter=15",
-    "stage2.n_eval=30",
-    "stage2.pop_size=12",
-    "stage2.max_iter=20",
-]
 
 
 @pytest.mark.slow
 def test_report_of_a_real_elimination(run_cli, tmp_path) -> None:
     import h5py
 
-    c = DesignSpace(min_motors=4).rank(DEFAULT_COMPOSITION)
     out = tmp_path / "elim.h5"
-    args = ["--no-cache", "eliminate", "--scenario", "palletization:simple", "--seed", "0", "--boxes", "1"]
-    args += ["--range", f"{c - 20}:{c + 20}", "--top", "3", "--out", str(out)]
-    for o in CHEAP:
-        args += ["-o", o]
-    res = run_cli(args)
+    res = run_cli(["--no-cache", *eliminate_args(20, "--top", "3", "--out", str(out))])
     assert res.code == 0, res.err
     r = run_cli(["report", str(out), "-o", str(tmp_path / "elim.html")])
     assert r.code == 0, r.err
