@@ -16,6 +16,7 @@ import sys
 import time
 
 import pytest
+from cli_fixtures import study_flags
 
 from celltool.parallel.dask import DaskExecutor
 from celltool.robot import DEFAULT_COMPOSITION_5AXIS
@@ -36,17 +37,6 @@ OPTIONS = {
 }
 # the metrics that depend on costs only (the time gain T compares wall times, which vary run to run)
 COST_METRICS = ("optimality", "robustness", "consistency")
-
-
-def _options() -> list[str]:
-    out = []
-    for planner, opts in OPTIONS.items():
-        for key, value in opts.items():
-            if isinstance(value, dict):
-                out += [f"-o{planner}.{key}.{k}={json.dumps(v)}" for k, v in value.items()]
-            else:
-                out.append(f"-o{planner}.{key}={json.dumps(value)}")
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +62,7 @@ def _args(population: str, *engine: str, out: str | None = None) -> list[str]:
         "spline",
         "--repeats",
         "2",
-        *_options(),
+        *study_flags(OPTIONS),
         *engine,
         "--json",
     ]

@@ -8,6 +8,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from cli_fixtures import option_flags, study_flags
 
 from celltool.evaluate import EvalJob, Outcome, RobotSpec, evaluate, plan_seed
 from celltool.robot import DEFAULT_COMPOSITION_5AXIS
@@ -18,16 +19,6 @@ STAGE2 = {"n_via": 4, "n_eval": 30, "pop_size": 12, "max_iter": 20, "sigma_init"
 SPLINE = {"ik": IK, "max_nodes": 2, "stage1": STAGE1, "stage2": STAGE2}
 VP = {"n_via": 4, "n_eval": 30, "pop_size": 12, "max_iter": 30}
 NEAR = {"ik": IK, "vpsto": VP, "max_nodes": 2}
-
-
-def _flags(prefix: str, options: dict) -> list[str]:
-    out = []
-    for key, value in options.items():
-        if isinstance(value, dict):
-            out += [f"-o{prefix}{key}.{k}={json.dumps(v)}" for k, v in value.items()]
-        else:
-            out.append(f"-o{prefix}{key}={json.dumps(value)}")
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -96,8 +87,7 @@ def test_a_study_plan_is_reproduced_exactly_by_celltool_plan_with_its_recorded_s
             DEFAULT_COMPOSITION_5AXIS,
             "--variants",
             "spline",
-            *_flags("near-optimal.", NEAR),
-            *_flags("spline.", SPLINE),
+            *study_flags({"near-optimal": NEAR, "spline": SPLINE}),
             "--json",
         ]
     )
@@ -121,7 +111,7 @@ def test_a_study_plan_is_reproduced_exactly_by_celltool_plan_with_its_recorded_s
             "spline",
             "--seed",
             str(plan["plan_seed"]),
-            *_flags("", SPLINE),
+            *option_flags(SPLINE),
             "--json",
         ]
     )

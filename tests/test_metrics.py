@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from cli_fixtures import study_flags
 
 from celltool.errors import UsageError
 from celltool.metrics import (
@@ -36,17 +37,6 @@ OPTIONS = {
     "spline": {"ik": IK, "max_nodes": 2, "stage1": STAGE1, "stage2": STAGE2},
 }
 SEED = 11
-
-
-def _cli_options() -> list[str]:
-    out = []
-    for planner, opts in OPTIONS.items():
-        for key, value in opts.items():
-            if isinstance(value, dict):
-                out += [f"-o{planner}.{key}.{k}={json.dumps(v)}" for k, v in value.items()]
-            else:
-                out.append(f"-o{planner}.{key}={json.dumps(value)}")
-    return out
 
 
 # ------------------------------------------------------------------------------------ estimators
@@ -240,7 +230,7 @@ def test_cli_metrics_json_and_result_file(run_cli, tmp_path) -> None:
             DEFAULT_COMPOSITION_5AXIS,
             "--variants",
             "spline",
-            *_cli_options(),
+            *study_flags(OPTIONS),
             "--out",
             str(out),
             "--json",

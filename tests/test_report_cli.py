@@ -7,7 +7,8 @@ import json
 
 import numpy as np
 import pytest
-from test_metrics import SEED, _cli_options
+from cli_fixtures import study_flags
+from test_metrics import OPTIONS, SEED
 from test_report import check_figures, lines
 
 from celltool.report import build_report
@@ -32,7 +33,7 @@ def test_report_of_a_real_metrics_study(run_cli, tmp_path) -> None:
             DEFAULT_COMPOSITION_5AXIS,
             "--variants",
             "spline",
-            *_cli_options(),
+            *study_flags(OPTIONS),
             "--out",
             str(out),
         ]
