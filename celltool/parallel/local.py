@@ -20,6 +20,7 @@ module)::
 
 from __future__ import annotations
 
+import itertools
 import math
 import multiprocessing
 import os
@@ -228,20 +229,10 @@ class LocalExecutor:
         def submit() -> None:
             nonlocal exhausted
             while not exhausted and len(pending) < limit:
-                chunk: list[Any] = []
-                start = -1
-                for index, job in source:
-                    if start < 0:
-                        start = index
-                    chunk.append(job)
-                    if len(chunk) == size:
-                        break
-                if not chunk:
-                    exhausted = True
-                    return
-                pending[pool.submit(_run_chunk, fn, chunk)] = start
-                if len(chunk) < size:
-                    exhausted = True
+                chunk = list(itertools.islice(source, size))
+                if chunk:
+                    pending[pool.submit(_run_chunk, fn, [job for _, job in chunk])] = chunk[0][0]
+                exhausted = len(chunk) < size
 
         try:
             submit()
