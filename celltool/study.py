@@ -141,6 +141,7 @@ class PlanJob:
         seed: the user's seed (the plan's own seed is :attr:`plan_seed`).
         repeat: repeat index (0 for the run used by O, T and R).
         keep_record: also return a :class:`celltool.results.PlanRecord` with the sampled trajectory.
+        scene_key: the content hash of the scene (recorded with the plan).
     """
 
     sample: int
@@ -153,13 +154,7 @@ class PlanJob:
     seed: int
     repeat: int
     keep_record: bool = False
-
-    @property
-    def scene_key(self) -> str:
-        """The content hash of the sample's scene."""
-        from celltool.scene import Scene
-
-        return Scene.from_dict(self.scene, source=f"sample {self.sample}").key
+    scene_key: str = ""
 
     @property
     def plan_seed(self) -> int:
@@ -395,6 +390,7 @@ def study_jobs(
     jobs: list[PlanJob] = []
     for i, s in enumerate(samples):
         scene = s.scene.to_dict()
+        scene_key = s.scene.key
         key = s.key
         plan = [(reference, 0)] + [(v, r) for v in variants for r in range(max(1, repeats))]
         for planner, r in plan:
@@ -410,6 +406,7 @@ def study_jobs(
                     seed=int(seed),
                     repeat=r,
                     keep_record=keep_records,
+                    scene_key=scene_key,
                 )
             )
     return jobs
