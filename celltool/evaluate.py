@@ -233,7 +233,10 @@ class WorkerState:
             return
         import importlib
 
-        for name in ("celltool.planning.context", "celltool.planning.search", "cma", "coal"):
+        from celltool.motion.cmaes import import_cma
+
+        import_cma()  # pycma without its plotting and statistics imports
+        for name in ("celltool.planning.context", "celltool.planning.search", "coal"):
             try:
                 importlib.import_module(name)
             except ImportError:  # pragma: no cover - an optional dependency missing

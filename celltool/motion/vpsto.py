@@ -526,8 +526,9 @@ def _optimize(
     rng: np.random.Generator | None,
     warm_start: np.ndarray | Trajectory | None,
 ) -> VPSTOResult:
-    import cma
+    from celltool.motion.cmaes import import_cma
 
+    cma = import_cma()
     q0 = _vector(q0, None, "q0")
     nq = q0.shape[0]
     qT = _vector(qT, nq, "qT")
