@@ -1,14 +1,17 @@
-"""pycma without its optional plotting and statistics imports.
+"""pycma as celltool uses it: without its optional plotting and statistics imports, without its archive.
 
 ``import cma`` (pycma 3-4) also imports ``matplotlib.pyplot`` (for ``cma.plot`` and ``cma.s``) and
 ``scipy.stats`` (for the Kendall tau of the surrogate models in ``cma.fitness_models``), each inside a
 ``try: ... except ImportError`` with a fallback. celltool uses neither: it only runs
-``cma.CMAEvolutionStrategy`` through ask and tell. The two imports cost more than a second of CPU in every
-process that plans (about a tenth of a whole default plan), so :func:`import_cma` imports pycma while
+``cma.CMAEvolutionStrategy`` through ask and tell. The two imports cost 0.8-1 s of CPU in every
+process that plans (3-4 % of the default plan), so :func:`import_cma` imports pycma while
 those two modules are unimportable and then puts ``sys.modules`` back as it was. pycma then takes its own
 fallbacks (``cma.plot`` is unavailable and the surrogate models use pycma's own Kendall tau); the
 evolution strategy is the same code with the same numbers. Modules already imported are never hidden, and
 importing matplotlib or scipy.stats later works as usual.
+
+:func:`strategy_without_archive` builds an evolution strategy that skips pycma's per-solution archive,
+which celltool's unbounded, untransformed search does not need (same numbers, less bookkeeping).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from __future__ import annotations
 import sys
 import warnings
 from types import ModuleType
+from typing import Any
 
 #: Optional imports of pycma that celltool does not need, each as the chain of modules to hide: the
 #: first one of a chain that is not imported yet is made unimportable while pycma is imported.
@@ -50,3 +54,27 @@ def import_cma() -> ModuleType:
             if sys.modules.get(name, False) is None:
                 del sys.modules[name]
     return cma
+
+
+def strategy_without_archive(x0: Any, sigma0: float, options: dict[str, Any]) -> Any:
+    """A ``cma.CMAEvolutionStrategy`` that does not archive the solutions it sends out.
+
+    By default pycma keeps every solution ``ask`` returns in a dictionary keyed by a hash of its bytes
+    (``sent_solutions``) so that ``tell`` can look up its genotype instead of inverting the
+    genotype-phenotype map; with a population of 25-50 that bookkeeping (about 250 hashes and dictionary
+    operations per iteration) is about a sixth of the time of ask and tell. Without bounds, scaling or integer
+    variables (celltool's case) the genotype is the solution itself, so the archive buys nothing: this
+    builds the strategy with pycma's documented module switch
+    ``cma.evolution_strategy.archive_sent_solutions`` off (for this instance only; the switch is put back
+    at once). Tell it with ``es.tell(X, f, check_points=False)``: the genotype is then the solution as
+    sent, exactly what the archive would have returned (the archive path never repairs the solutions of
+    the current iteration either), so the run gives the same numbers bit for bit.
+    """
+    cma = import_cma()
+    module = cma.evolution_strategy
+    previous = module.archive_sent_solutions
+    module.archive_sent_solutions = False
+    try:
+        return cma.CMAEvolutionStrategy(x0, sigma0, options)
+    finally:
+        module.archive_sent_solutions = previous

@@ -526,9 +526,8 @@ def _optimize(
     rng: np.random.Generator | None,
     warm_start: np.ndarray | Trajectory | None,
 ) -> VPSTOResult:
-    from celltool.motion.cmaes import import_cma
+    from celltool.motion.cmaes import strategy_without_archive
 
-    cma = import_cma()
     q0 = _vector(q0, None, "q0")
     nq = q0.shape[0]
     qT = _vector(qT, nq, "qT")
@@ -578,7 +577,7 @@ def _optimize(
             return seed_rng.standard_normal(shape)
 
         t0 = time.perf_counter()
-        es = cma.CMAEvolutionStrategy(
+        es = strategy_without_archive(
             x0,
             opts.sigma_init,
             {
@@ -608,7 +607,7 @@ def _optimize(
             if opts.stop_at_first_feasible or at_bound or iterations % opts.dense_every == 0:
                 found = track.verify(cost)
             t0 = time.perf_counter()
-            es.tell(list(X), cost.tolist())
+            es.tell(list(X), cost.tolist(), check_points=False)  # see strategy_without_archive
             track.timing["cma"] += time.perf_counter() - t0
             if opts.stop_at_first_feasible and found:
                 stop_reason = "feasible"
