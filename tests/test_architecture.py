@@ -405,6 +405,17 @@ def test_help_imports_neither_numpy_nor_pydantic_nor_the_planners() -> None:
     }
 
 
+def test_a_plan_without_a_result_file_imports_neither_h5py_nor_pycmas_optional_modules() -> None:
+    quick = ["-oik.n_seeds=16", "-omax_nodes=3", "-ostage1.n_eval=30", "-ostage1.pop_size=12"]
+    quick += ["-ostage1.max_iter=15", "-ostage2.n_eval=30", "-ostage2.pop_size=12", "-ostage2.max_iter=20"]
+    scene = ["--scenario", "palletization:simple", "--seed", "3", "--boxes", "1"]
+    code, modules = _imported_by(["--no-cache", "plan", *scene, "--planner", "spline", *quick, "--json"])
+    assert code == 0
+    assert "cma" in modules and "celltool.motion.vpsto" in modules  # it planned with VP-STO
+    assert not _top(modules) & {"h5py", "matplotlib"}
+    assert "scipy.stats" not in modules and "celltool.results" not in modules
+
+
 def test_the_lazy_builtins_table_lists_exactly_the_hooks_of_those_modules() -> None:
     import importlib
     import inspect

@@ -102,7 +102,6 @@ def plan_command(
     """Plan the motion of one robot design through the task poses of one scene."""
     from celltool.evaluate import EvalJob, RobotSpec, evaluate
     from celltool.overrides import planner_options
-    from celltool.results import ResultWriter
     from celltool.robot import resolve_robot
     from celltool.scenarios import resolve_scene
 
@@ -132,6 +131,8 @@ def plan_command(
     options = planner_options(planner_cls, option)
     writer = None
     if out is not None:  # created (and locked) now: an output that cannot be written fails before planning
+        from celltool.results import ResultWriter  # h5py: only when a result file is written
+
         request = {
             "command": "plan",
             "scene": spec,
