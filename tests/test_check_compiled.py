@@ -179,3 +179,63 @@ def test_environment_selects_the_default_backend(monkeypatch: pytest.MonkeyPatch
     monkeypatch.setenv("CELLTOOL_CHECKER", "gpu")
     with pytest.raises(UsageError, match="unknown checker backend 'gpu'"):
         BatchChecker(UR5Robot(), cluttered_scene())
+
+
+def test_block_sines_and_cosines_match_the_c_library() -> None:
+    from celltool.motion.check_compiled import sincos1m
+
+    rng = np.random.default_rng(11)
+    quarter = np.pi / 2 * np.arange(-40, 41)
+    x = np.concatenate(
+        [
+            rng.uniform(-100.0, 100.0, 200_000),
+            quarter,  # quadrant boundaries and just beside them
+            np.nextafter(quarter, np.inf),
+            np.nextafter(quarter, -np.inf),
+            quarter + rng.uniform(-1e-9, 1e-9, quarter.size),
+            [0.0, -0.0, 1e-300, -1e-300],
+        ]
+    )
+    s, c1 = np.empty_like(x), np.empty_like(x)
+    sincos1m(x, s, c1)
+    np.testing.assert_allclose(s, np.sin(x), rtol=0, atol=4.5e-16)
+    np.testing.assert_allclose(c1, 1.0 - np.cos(x), rtol=0, atol=4.5e-16)
+    assert s[-2] == 1e-300 and s[-1] == -1e-300 and c1[-2] == 0.0
+    # 1 - cos is computed directly, so it keeps its relative accuracy where 1 - np.cos(x) cancels
+    small = rng.uniform(-1e-4, 1e-4, 10_000)
+    s, c1 = np.empty_like(small), np.empty_like(small)
+    sincos1m(small, s, c1)
+    exact = 2.0 * np.sin(0.5 * small) ** 2
+    np.testing.assert_allclose(c1, exact, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(s, np.sin(small), rtol=1e-15, atol=0)
+
+
+@pytest.mark.parametrize("robot_name", ["6-axis", "ur5"])
+def test_answers_do_not_depend_on_the_block_a_configuration_falls_in(robot_name: str) -> None:
+    """Batches of every size around the block length give each configuration the answer it gets alone."""
+    from celltool.motion.check_compiled import NB
+
+    robot = _robot(robot_name)
+    reference, compiled = _pair(robot, *_environment(robot_name, "complex", True))
+    rng = np.random.default_rng(21)
+    Q = _random(robot, 3 * NB + 5, seed=9)
+    Qd = rng.normal(scale=1.5, size=Q.shape)
+    Qdd = rng.normal(scale=4.0, size=Q.shape)
+    whole = reference.violations(Q, Qd, Qdd)
+    assert 0.05 < whole.mean() < 0.95
+    np.testing.assert_array_equal(compiled.violations(Q, Qd, Qdd), whole)
+    one_by_one = np.array(
+        [compiled.violations(Q[i : i + 1], Qd[i : i + 1], Qdd[i : i + 1])[0] for i in range(len(Q))]
+    )
+    np.testing.assert_array_equal(one_by_one, whole)
+    for size in (1, NB - 1, NB, NB + 1, 2 * NB + 3):
+        order = rng.permutation(len(Q))[:size]
+        np.testing.assert_array_equal(compiled.violations(Q[order], Qd[order], Qdd[order]), whole[order])
+        np.testing.assert_array_equal(compiled.collisions(Q[order]), reference.collisions(Q[order]))
+        np.testing.assert_allclose(
+            compiled.torques(Q[order], Qd[order], Qdd[order]),
+            reference.torques(Q[order], Qd[order], Qdd[order]),
+            rtol=0,
+            atol=1e-9,
+        )
+    assert compiled.violations(Q[:0], Qd[:0], Qdd[:0]).shape == (0,)

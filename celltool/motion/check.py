@@ -3,8 +3,8 @@
 The planners ask one question thousands of times: which of these configurations (one row per
 trajectory sample, a whole CMA-ES population at once) are invalid? :class:`BatchChecker` answers it for
 a matrix ``Q`` of shape (B, nq), by default with the compiled kernels of
-:mod:`celltool.motion.check_compiled` (one configuration at a time, cheapest test first, stopping at the
-first violation), or with ``backend="numpy"`` by the vectorized numpy geometry and one batched pinocchio
+:mod:`celltool.motion.check_compiled` (blocks of configurations in SIMD loops, exact tests only where
+a broad phase is hit), or with ``backend="numpy"`` by the vectorized numpy geometry and one batched pinocchio
 call described here, the reference the compiled kernels are tested against. Both test:
 
 * **robot self collision**: sphere pairs ``robot.self_pairs`` (sphere-sphere distance);
@@ -120,7 +120,7 @@ class BatchChecker:
             collisions).
         margin: safety distance [m] (>= 0); see the module docstring.
         backend: ``"compiled"`` (the default, :data:`DEFAULT_BACKEND`): the compiled kernels of
-            :mod:`celltool.motion.check_compiled`, one thread, fused per configuration; ``"numpy"``: the
+            :mod:`celltool.motion.check_compiled`, one thread, in blocks of configurations; ``"numpy"``: the
             vectorized numpy path with pinocchio's batched RNEA, the reference the compiled kernels are
             tested against. Both give the same answers (see :mod:`celltool.motion.check_compiled`).
             None: ``CELLTOOL_CHECKER`` from the environment, else :data:`DEFAULT_BACKEND`.

@@ -1,28 +1,43 @@
 """Compiled kernels of the batched checker (numba, cached machine code, no Python per configuration).
 
 :class:`celltool.motion.check.BatchChecker` with ``backend="compiled"`` (the default) answers its
-questions with the kernels of this module. They compute exactly what the numpy reference path of the
-checker computes, with the same formulas, the same broad phase and the same pairs, but one configuration
-at a time inside compiled loops:
+questions with the kernels of this module. They compute what the numpy reference path of the checker
+computes, with the same formulas, the same broad phase and the same pairs:
 
-1. position limits (the cheapest test);
+1. position limits;
 2. forward kinematics of the chain (the same product ``Rp_i (I + sin q K_i + (1 - cos q) K_i^2)`` as
    :class:`celltool.motion.kinematics.SerialChain`);
 3. self collisions, the spheres of the moving bodies against the obstacles, the carried box against the
-   obstacles and against the robot spheres; sphere centres are computed only when a broad-phase cluster
-   needs them;
+   obstacles and against the robot spheres;
 4. the joint torques by the recursive Newton-Euler algorithm in the joint frames (pinocchio's ``rnea``
    with the payload's inertia at the TCP, joint armature included) against ``tau_max``.
 
-The fused :func:`violations` kernel stops at the first violation of a configuration. The only memory a
-call needs is a few scratch vectors per call (frames, sphere centres, spatial velocities), so nothing
-grows with the batch apart from the (B,) answer.
+**Blocks of configurations.** A batch is processed in blocks of :data:`NB` configurations. Inside a
+block every quantity is stored "structure of arrays": one row of ``NB`` numbers per scalar (a rotation
+entry of joint 3, the x of sphere 17, ...), so that each step of the kinematics, the sphere centres, the
+broad phases and the dynamics is a straight loop over the configurations of the block, which the compiler
+turns into SIMD instructions (4 configurations per instruction with AVX2). The exact narrow-phase tests
+(sphere pairs, sphere-box distances, the box-box separating axes) run per configuration, only where a
+broad-phase bounding sphere or box is hit. Nearly every configuration a planner checks is valid, so the
+tests do not stop early per configuration: all of them run for the whole block (a first violation still
+decides the answer; the other tests of that configuration are wasted work only for the few invalid
+ones).
 
-The kernels are compiled once per machine and cached next to this module (``cache=True``, numba's
-cache directory rules apply, e.g. ``NUMBA_CACHE_DIR``); they release the GIL (``nogil=True``).
-Sphere centres and torques may differ from the numpy path in the last bits (a different summation order
-than BLAS), so a configuration closer than about 1e-15 m to a contact can in principle be answered
-differently; anything farther gets the same answer.
+Two rules keep the loops vectorizable: the kinematic and dynamic rows of a block live in one workspace
+array (one record of :data:`REC` rows per joint frame), so that the compiler sees constant
+distances between the rows it reads and writes; and every index into a workspace is an unsigned integer
+(``U(...)``), because numba's handling of negative indices would otherwise make each address depend on a
+comparison and defeat vectorization.
+
+Sines and cosines come from :func:`_sincos_rows`, a branch-free port of the fdlibm kernels (Cody-Waite
+reduction by pi/2, minimax polynomials on [-pi/4, pi/4]): within 1 ulp of the C library for the joint
+angles a robot reaches (|q| < 1e5 rad), and it returns ``1 - cos q`` directly (accurate near 0).
+
+The kernels are compiled once per machine and cached next to this module (``cache=True``, numba's cache
+directory rules apply, e.g. ``NUMBA_CACHE_DIR``); they release the GIL (``nogil=True``). Sphere centres
+and torques may differ from the numpy path in the last bits (another summation order than BLAS, another
+sine), so a configuration within about 1e-15 m of a contact can in principle be answered differently;
+anything farther gets the same answer.
 """
 
 from __future__ import annotations
@@ -34,58 +49,184 @@ from numba import njit
 
 #: Compiled once per machine and cached (no compile on a later start), GIL released, IEEE arithmetic.
 _jit: Any = njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
-_jit_inline: Any = njit(inline="always", cache=True, nogil=True, fastmath=False, boundscheck=False)
+
+#: Unsigned workspace indices (see the module docstring).
+U = np.uint64
+
+#: Configurations per block.
+NB = 64
+
+# One record of rows per joint frame r = 0..nq in the workspace (row-major: record, row, configuration).
+_R = 0  # 9 rows: world rotation of frame r (row-major)
+_P = 9  # 3 rows: world position of frame r
+_V = 12  # 6 rows: spatial velocity of body r in its frame ([linear, angular])
+_ACC = 18  # 6 rows: spatial acceleration
+_F = 24  # 6 rows: spatial force
+_ROT = 30  # 9 rows: rotation of joint r (frame r -> r + 1), for r < nq
+_Q = 39  # joint r's angle, velocity, acceleration (r < nq)
+_QD = 40
+_QDD = 41
+_SN = 42  # sin q_r
+_C1 = 43  # 1 - cos q_r
+_TAU = 44  # torque of joint r
+#: Rows per record.
+REC = 45
+
+# fdlibm: 2/pi, pi/2 in three parts (Cody-Waite), the sine and cosine kernels' coefficients.
+_INVPIO2 = 6.36619772367581382433e-01
+_PIO2_1 = 1.57079632673412561417e00
+_PIO2_2 = 6.07710050630396597660e-11
+_PIO2_3 = 2.02226624871116645580e-21
+_S1 = -1.66666666666666324348e-01
+_S2 = 8.33333333332248946124e-03
+_S3 = -1.98412698298579493134e-04
+_S4 = 2.75573137070700676789e-06
+_S5 = -2.50507602534068634195e-08
+_S6 = 1.58969099521155010221e-10
+_C1C = 4.16666666666666019037e-02
+_C2C = -1.38888888888741095749e-03
+_C3C = 2.48015872894767294178e-05
+_C4C = -2.75573143513906633035e-07
+_C5C = 2.08757232129817482790e-09
+_C6C = -1.13596475577881948265e-11
 
 
 @_jit
-def _fk(Q, row, Rp, pp, M1, M2, R, p, Arot):  # type: ignore[no-untyped-def]
-    """World frames of the base and every joint of configuration Q[row] into R (nq+1, 3, 3), p (nq+1, 3).
+def sincos1m(x, s_out, c1_out):  # type: ignore[no-untyped-def]
+    """sin(x) and 1 - cos(x) of the 1-D arrays x into s_out and c1_out (the kernel of _sincos_rows)."""
+    for n in range(x.shape[0]):
+        s, c1 = _sincos1m_scalar(x[n])
+        s_out[n] = s
+        c1_out[n] = c1
+
+
+@njit(inline="always", cache=True, nogil=True, fastmath=False)
+def _sincos1m_scalar(v):  # type: ignore[no-untyped-def]
+    k = np.floor(v * _INVPIO2 + 0.5)
+    r = ((v - k * _PIO2_1) - k * _PIO2_2) - k * _PIO2_3
+    z = r * r
+    sr = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    cp = z * z * (_C1C + z * (_C2C + z * (_C3C + z * (_C4C + z * (_C5C + z * _C6C)))))
+    hz = 0.5 * z
+    om = hz - cp  # 1 - cos r
+    cr = 1.0 - om  # cos r
+    quadrant = k - 4.0 * np.floor(k * 0.25)  # 0, 1, 2 or 3
+    odd = quadrant == 1.0 or quadrant == 3.0
+    high = quadrant >= 2.0
+    # sin x: sr, cr, -sr, -cr; 1 - cos x: om, 1 + sr, 2 - om, 1 - sr (quadrants 0..3)
+    s = cr if odd else sr
+    if high:
+        s = -s
+    if odd:
+        c1 = 1.0 - sr if high else 1.0 + sr
+    else:
+        c1 = 2.0 - om if high else om
+    return s, c1
+
+
+@_jit
+def _sincos_rows(W, nq, nb):  # type: ignore[no-untyped-def]
+    """sin q and 1 - cos q of every joint of the block (rows _SN and _C1 from row _Q)."""
+    for i in range(nq):
+        o = i * REC * NB
+        for n in range(nb):
+            s, c1 = _sincos1m_scalar(W[U(o + _Q * NB + n)])
+            W[U(o + _SN * NB + n)] = s
+            W[U(o + _C1 * NB + n)] = c1
+
+
+@_jit
+def _block_fk(W, nq, nb, Rp, pp, M1, M2):  # type: ignore[no-untyped-def]
+    """World frames (rows _R, _P of records 0..nq) and joint rotations (_ROT) of the block.
 
     The same arithmetic as :meth:`SerialChain.frames_soa`: ``A_i = Rp_i + sin q M1_i + (1 - cos q) M2_i``,
-    ``p_{i+1} = p_i + R_i pp_i``, ``R_{i+1} = R_i A_i``. The joint rotations A_i go to Arot (nq, 3, 3)
-    for the dynamics (one sine and cosine per joint).
+    ``p_{i+1} = p_i + R_i pp_i``, ``R_{i+1} = R_i A_i``.
     """
-    nq = Q.shape[1]
+    _sincos_rows(W, nq, nb)
+    for a in range(9):
+        one = 1.0 if a % 4 == 0 else 0.0
+        for n in range(nb):
+            W[U((_R + a) * NB + n)] = one
     for a in range(3):
-        p[0, a] = 0.0
-        for b in range(3):
-            R[0, a, b] = 1.0 if a == b else 0.0
+        for n in range(nb):
+            W[U((_P + a) * NB + n)] = 0.0
     for i in range(nq):
-        s = np.sin(Q[row, i])
-        c1 = 1.0 - np.cos(Q[row, i])
-        a0 = Rp[i, 0, 0] + M1[i, 0, 0] * s + M2[i, 0, 0] * c1
-        a1 = Rp[i, 0, 1] + M1[i, 0, 1] * s + M2[i, 0, 1] * c1
-        a2 = Rp[i, 0, 2] + M1[i, 0, 2] * s + M2[i, 0, 2] * c1
-        a3 = Rp[i, 1, 0] + M1[i, 1, 0] * s + M2[i, 1, 0] * c1
-        a4 = Rp[i, 1, 1] + M1[i, 1, 1] * s + M2[i, 1, 1] * c1
-        a5 = Rp[i, 1, 2] + M1[i, 1, 2] * s + M2[i, 1, 2] * c1
-        a6 = Rp[i, 2, 0] + M1[i, 2, 0] * s + M2[i, 2, 0] * c1
-        a7 = Rp[i, 2, 1] + M1[i, 2, 1] * s + M2[i, 2, 1] * c1
-        a8 = Rp[i, 2, 2] + M1[i, 2, 2] * s + M2[i, 2, 2] * c1
-        Arot[i, 0, 0], Arot[i, 0, 1], Arot[i, 0, 2] = a0, a1, a2
-        Arot[i, 1, 0], Arot[i, 1, 1], Arot[i, 1, 2] = a3, a4, a5
-        Arot[i, 2, 0], Arot[i, 2, 1], Arot[i, 2, 2] = a6, a7, a8
-        for a in range(3):
-            r0, r1, r2 = R[i, a, 0], R[i, a, 1], R[i, a, 2]
-            p[i + 1, a] = p[i, a] + (r0 * pp[i, 0] + r1 * pp[i, 1] + r2 * pp[i, 2])
-            R[i + 1, a, 0] = r0 * a0 + r1 * a3 + r2 * a6
-            R[i + 1, a, 1] = r0 * a1 + r1 * a4 + r2 * a7
-            R[i + 1, a, 2] = r0 * a2 + r1 * a5 + r2 * a8
+        r00, r01, r02 = Rp[i, 0, 0], Rp[i, 0, 1], Rp[i, 0, 2]
+        r10, r11, r12 = Rp[i, 1, 0], Rp[i, 1, 1], Rp[i, 1, 2]
+        r20, r21, r22 = Rp[i, 2, 0], Rp[i, 2, 1], Rp[i, 2, 2]
+        m00, m01, m02 = M1[i, 0, 0], M1[i, 0, 1], M1[i, 0, 2]
+        m10, m11, m12 = M1[i, 1, 0], M1[i, 1, 1], M1[i, 1, 2]
+        m20, m21, m22 = M1[i, 2, 0], M1[i, 2, 1], M1[i, 2, 2]
+        k00, k01, k02 = M2[i, 0, 0], M2[i, 0, 1], M2[i, 0, 2]
+        k10, k11, k12 = M2[i, 1, 0], M2[i, 1, 1], M2[i, 1, 2]
+        k20, k21, k22 = M2[i, 2, 0], M2[i, 2, 1], M2[i, 2, 2]
+        px, py, pz = pp[i, 0], pp[i, 1], pp[i, 2]
+        o = i * REC * NB
+        u = (i + 1) * REC * NB
+        for n in range(nb):
+            s = W[U(o + _SN * NB + n)]
+            c = W[U(o + _C1 * NB + n)]
+            a0 = r00 + m00 * s + k00 * c
+            a1 = r01 + m01 * s + k01 * c
+            a2 = r02 + m02 * s + k02 * c
+            a3 = r10 + m10 * s + k10 * c
+            a4 = r11 + m11 * s + k11 * c
+            a5 = r12 + m12 * s + k12 * c
+            a6 = r20 + m20 * s + k20 * c
+            a7 = r21 + m21 * s + k21 * c
+            a8 = r22 + m22 * s + k22 * c
+            W[U(o + (_ROT + 0) * NB + n)] = a0
+            W[U(o + (_ROT + 1) * NB + n)] = a1
+            W[U(o + (_ROT + 2) * NB + n)] = a2
+            W[U(o + (_ROT + 3) * NB + n)] = a3
+            W[U(o + (_ROT + 4) * NB + n)] = a4
+            W[U(o + (_ROT + 5) * NB + n)] = a5
+            W[U(o + (_ROT + 6) * NB + n)] = a6
+            W[U(o + (_ROT + 7) * NB + n)] = a7
+            W[U(o + (_ROT + 8) * NB + n)] = a8
+            for a in range(3):
+                q0 = W[U(o + (_R + 3 * a) * NB + n)]
+                q1 = W[U(o + (_R + 3 * a + 1) * NB + n)]
+                q2 = W[U(o + (_R + 3 * a + 2) * NB + n)]
+                W[U(u + (_P + a) * NB + n)] = W[U(o + (_P + a) * NB + n)] + (q0 * px + q1 * py + q2 * pz)
+                W[U(u + (_R + 3 * a) * NB + n)] = q0 * a0 + q1 * a3 + q2 * a6
+                W[U(u + (_R + 3 * a + 1) * NB + n)] = q0 * a1 + q1 * a4 + q2 * a7
+                W[U(u + (_R + 3 * a + 2) * NB + n)] = q0 * a2 + q1 * a5 + q2 * a8
 
 
-@_jit_inline
-def _centre(R, p, j, local, c, out, k):  # type: ignore[no-untyped-def]
-    """World position of point local[c] fixed in joint frame j into out[k]."""
-    x, y, z = local[c, 0], local[c, 1], local[c, 2]
-    if j == 0:
-        out[k, 0], out[k, 1], out[k, 2] = x, y, z
-    else:
-        out[k, 0] = (R[j, 0, 0] * x + R[j, 0, 1] * y + R[j, 0, 2] * z) + p[j, 0]
-        out[k, 1] = (R[j, 1, 0] * x + R[j, 1, 1] * y + R[j, 1, 2] * z) + p[j, 1]
-        out[k, 2] = (R[j, 2, 0] * x + R[j, 2, 1] * y + R[j, 2, 2] * z) + p[j, 2]
+@_jit
+def _block_points(W, nb, joint, local, X, first):  # type: ignore[no-untyped-def]
+    """World positions of the points local (m, 3) fixed in the frames joint (m,): X rows 3 (first + s) + a."""
+    for s in range(joint.shape[0]):
+        j = joint[s]
+        x, y, z = local[s, 0], local[s, 1], local[s, 2]
+        o = (3 * (first + s)) * NB
+        if j == 0:  # fixed to the base: the local coordinates are world coordinates
+            for n in range(nb):
+                X[U(o + n)] = x
+                X[U(o + NB + n)] = y
+                X[U(o + 2 * NB + n)] = z
+        else:
+            f = j * REC * NB
+            for n in range(nb):
+                X[U(o + n)] = (
+                    W[U(f + _R * NB + n)] * x
+                    + W[U(f + (_R + 1) * NB + n)] * y
+                    + W[U(f + (_R + 2) * NB + n)] * z
+                ) + W[U(f + _P * NB + n)]
+                X[U(o + NB + n)] = (
+                    W[U(f + (_R + 3) * NB + n)] * x
+                    + W[U(f + (_R + 4) * NB + n)] * y
+                    + W[U(f + (_R + 5) * NB + n)] * z
+                ) + W[U(f + (_P + 1) * NB + n)]
+                X[U(o + 2 * NB + n)] = (
+                    W[U(f + (_R + 6) * NB + n)] * x
+                    + W[U(f + (_R + 7) * NB + n)] * y
+                    + W[U(f + (_R + 8) * NB + n)] * z
+                ) + W[U(f + (_P + 2) * NB + n)]
 
 
-@_jit_inline
+@_jit
 def _box_dist2(dx, dy, dz, Rb, o, h, ho):  # type: ignore[no-untyped-def]
     """Squared distance of a point (offset dx, dy, dz from the centre of box o) to the box.
 
@@ -137,223 +278,400 @@ def _boxes_overlap(RA, pA, hA, RB, pB, hB):  # type: ignore[no-untyped-def]
 
 
 @_jit
-def _centres(R, p, s_joint, s_local, S, cl_joint, cl_local, CL):  # type: ignore[no-untyped-def]
-    """World centres of the robot spheres (S) and of the broad-phase clusters (CL)."""
-    for s in range(s_joint.shape[0]):
-        _centre(R, p, s_joint[s], s_local, s, S, s)
-    for c in range(cl_joint.shape[0]):
-        _centre(R, p, cl_joint[c], cl_local, c, CL, c)
+def _block_self(nb, X, ncl0, cp_a, cp_b, cp_r2, np_a, np_b, np_r2, d2, hit):  # type: ignore[no-untyped-def]
+    """Self collisions: cluster pairs (bounding spheres, the whole block), then their sphere pairs.
 
-
-@_jit
-def _self_collides(S, CL, cp_a, cp_b, cp_r2, np_a, np_b, np_r2):  # type: ignore[no-untyped-def]
-    """Self collisions: cluster pairs (bounding spheres), then their sphere pairs."""
+    X: sphere rows then cluster rows (cluster c at point index ncl0 + c).
+    """
     for k in range(cp_a.shape[0]):
-        a, b = cp_a[k], cp_b[k]
-        dx = CL[a, 0] - CL[b, 0]
-        dy = CL[a, 1] - CL[b, 1]
-        dz = CL[a, 2] - CL[b, 2]
-        if dx * dx + dy * dy + dz * dz < cp_r2[k]:
-            for m in range(np_a.shape[1]):
-                r2 = np_r2[k, m]
-                if r2 < 0.0:
-                    continue
-                sa, sb = np_a[k, m], np_b[k, m]
-                ex = S[sa, 0] - S[sb, 0]
-                ey = S[sa, 1] - S[sb, 1]
-                ez = S[sa, 2] - S[sb, 2]
-                if ex * ex + ey * ey + ez * ez < r2:
-                    return True
-    return False
+        a = 3 * (ncl0 + cp_a[k]) * NB
+        b = 3 * (ncl0 + cp_b[k]) * NB
+        r2k = cp_r2[k]
+        close = 0
+        for n in range(nb):
+            dx = X[U(a + n)] - X[U(b + n)]
+            dy = X[U(a + NB + n)] - X[U(b + NB + n)]
+            dz = X[U(a + 2 * NB + n)] - X[U(b + 2 * NB + n)]
+            d2[n] = dx * dx + dy * dy + dz * dz
+            close += d2[n] < r2k
+        if close == 0:
+            continue
+        for n in range(nb):
+            if d2[n] < r2k and not hit[n]:
+                for m in range(np_a.shape[1]):
+                    r2 = np_r2[k, m]
+                    if r2 < 0.0:
+                        continue
+                    sa = 3 * np_a[k, m] * NB + n
+                    sb = 3 * np_b[k, m] * NB + n
+                    ex = X[U(sa)] - X[U(sb)]
+                    ey = X[U(sa + NB)] - X[U(sb + NB)]
+                    ez = X[U(sa + 2 * NB)] - X[U(sb + 2 * NB)]
+                    if ex * ex + ey * ey + ez * ez < r2:
+                        hit[n] = True
+                        break
 
 
 @_jit
-def _obstacles_collide(S, CL, moving, o_reach, cl_members, cl_r2, oR, op, oh):  # type: ignore[no-untyped-def]
-    """Spheres of moving bodies vs obstacles: cluster bounding spheres vs the obstacles' world AABBs,
-    then each sphere of a candidate cluster vs the box (exact distance)."""
-    no = op.shape[0]
+def _block_sphere_box(nb, X, s, r2, Rb, pb, hb, inside, hit):  # type: ignore[no-untyped-def]
+    """hit |= inside and (squared distance of the point rows s of X to the box < r2), the whole block.
+
+    The arithmetic of :func:`_box_dist2`, branch-free. Rb: (3, 3) box axes as columns; pb, hb: centre, half
+    extents.
+    """
+    ox, oy, oz = pb[0], pb[1], pb[2]
+    r00, r10, r20 = Rb[0, 0], Rb[1, 0], Rb[2, 0]
+    r01, r11, r21 = Rb[0, 1], Rb[1, 1], Rb[2, 1]
+    r02, r12, r22 = Rb[0, 2], Rb[1, 2], Rb[2, 2]
+    h0, h1, h2 = hb[0], hb[1], hb[2]
+    for n in range(nb):
+        dx = X[U(s + n)] - ox
+        dy = X[U(s + NB + n)] - oy
+        dz = X[U(s + 2 * NB + n)] - oz
+        e0 = abs(dx * r00 + dy * r10 + dz * r20) - h0
+        e1 = abs(dx * r01 + dy * r11 + dz * r21) - h1
+        e2 = abs(dx * r02 + dy * r12 + dz * r22) - h2
+        e0 = e0 if e0 > 0.0 else 0.0
+        e1 = e1 if e1 > 0.0 else 0.0
+        e2 = e2 if e2 > 0.0 else 0.0
+        hit[n] = hit[n] | (inside[n] & ((e0 * e0 + e1 * e1) + e2 * e2 < r2))
+
+
+@_jit
+def _block_obstacles(nb, X, ncl0, moving, o_reach, cl_members, cl_r2, oR, op, oh, inside, hit):  # type: ignore[no-untyped-def]
+    """Spheres of moving bodies vs obstacles: cluster bounding spheres vs the obstacles' world AABBs (the
+    whole block), then each sphere of a candidate cluster vs the box (exact distance)."""
     width = cl_members.shape[1]
     for mi in range(moving.shape[0]):
         c = moving[mi]
-        cx, cy, cz = CL[c, 0], CL[c, 1], CL[c, 2]
-        for o in range(no):
-            if (
-                abs(cx - op[o, 0]) <= o_reach[mi, o, 0]
-                and abs(cy - op[o, 1]) <= o_reach[mi, o, 1]
-                and abs(cz - op[o, 2]) <= o_reach[mi, o, 2]
-            ):
+        oc = 3 * (ncl0 + c) * NB
+        for o in range(op.shape[0]):
+            ox, oy, oz = op[o, 0], op[o, 1], op[o, 2]
+            rx, ry, rz = o_reach[mi, o, 0], o_reach[mi, o, 1], o_reach[mi, o, 2]
+            near = 0
+            for n in range(nb):
+                inside[n] = (
+                    (abs(X[U(oc + n)] - ox) <= rx)
+                    & (abs(X[U(oc + NB + n)] - oy) <= ry)
+                    & (abs(X[U(oc + 2 * NB + n)] - oz) <= rz)
+                )
+                near += inside[n]
+            if near == 0:
+                continue
+            if 4 * near >= nb:  # many candidates: the exact distances for the whole block
                 for m in range(width):
                     r2 = cl_r2[c, m]
                     if r2 < 0.0:
                         continue
-                    s = cl_members[c, m]
-                    d2 = _box_dist2(S[s, 0] - op[o, 0], S[s, 1] - op[o, 1], S[s, 2] - op[o, 2], oR, o, oh, o)
-                    if d2 < r2:
-                        return True
-    return False
+                    _block_sphere_box(nb, X, 3 * cl_members[c, m] * NB, r2, oR[o], op[o], oh[o], inside, hit)
+                continue
+            for n in range(nb):
+                if inside[n] and not hit[n]:
+                    for m in range(width):
+                        r2 = cl_r2[c, m]
+                        if r2 < 0.0:
+                            continue
+                        s = 3 * cl_members[c, m] * NB + n
+                        d2 = _box_dist2(X[U(s)] - ox, X[U(s + NB)] - oy, X[U(s + 2 * NB)] - oz, oR, o, oh, o)
+                        if d2 < r2:
+                            hit[n] = True
+                            break
 
 
 @_jit
-def _payload_collides(  # type: ignore[no-untyped-def]
-    R, p, S, CL, tcp_joint, pl_R, pl_p, pl_h, pl_h_grown, pl_clusters, o_reach_payload, margin, PR, Pp,
-    cl_bound, cl_members, cl_r2, oR, op, oh,
+def _block_payload(  # type: ignore[no-untyped-def]
+    W, nb, X, ncl0, tcp_joint, pl_R, pl_p, pl_h, pl_h_grown, pl_clusters, o_reach_payload, margin, PB, PR, Pp,
+    cl_bound, cl_members, cl_r2, oR, op, oh, inside, hit,
 ):  # fmt: skip
-    """The carried box vs the obstacles (separating axes) and vs the robot spheres (exact distance)."""
-    j = tcp_joint
+    """The carried box vs the obstacles (separating axes) and vs the robot spheres (exact distance).
+
+    PB: 12 rows, the box pose of the block (rotation row-major, then position).
+    """
+    f = tcp_joint * REC * NB
     for a in range(3):
-        Pp[a] = p[j, a] + (R[j, a, 0] * pl_p[0] + R[j, a, 1] * pl_p[1] + R[j, a, 2] * pl_p[2])
+        ra0, ra1, ra2 = (_R + 3 * a) * NB, (_R + 3 * a + 1) * NB, (_R + 3 * a + 2) * NB
+        for n in range(nb):
+            PB[U((9 + a) * NB + n)] = W[U(f + (_P + a) * NB + n)] + (
+                W[U(f + ra0 + n)] * pl_p[0] + W[U(f + ra1 + n)] * pl_p[1] + W[U(f + ra2 + n)] * pl_p[2]
+            )
         for b in range(3):
-            PR[0, a, b] = R[j, a, 0] * pl_R[0, b] + R[j, a, 1] * pl_R[1, b] + R[j, a, 2] * pl_R[2, b]
+            for n in range(nb):
+                PB[U((3 * a + b) * NB + n)] = (
+                    W[U(f + ra0 + n)] * pl_R[0, b]
+                    + W[U(f + ra1 + n)] * pl_R[1, b]
+                    + W[U(f + ra2 + n)] * pl_R[2, b]
+                )
     for o in range(op.shape[0]):
-        if (
-            abs(Pp[0] - op[o, 0]) <= o_reach_payload[o, 0]
-            and abs(Pp[1] - op[o, 1]) <= o_reach_payload[o, 1]
-            and abs(Pp[2] - op[o, 2]) <= o_reach_payload[o, 2]
-        ):
-            if _boxes_overlap(PR[0], Pp, pl_h_grown, oR[o], op[o], oh[o]):
-                return True
+        ox, oy, oz = op[o, 0], op[o, 1], op[o, 2]
+        rx, ry, rz = o_reach_payload[o, 0], o_reach_payload[o, 1], o_reach_payload[o, 2]
+        near = 0
+        for n in range(nb):
+            inside[n] = (
+                (abs(PB[U(9 * NB + n)] - ox) <= rx)
+                & (abs(PB[U(10 * NB + n)] - oy) <= ry)
+                & (abs(PB[U(11 * NB + n)] - oz) <= rz)
+            )
+            near += inside[n]
+        if near == 0:
+            continue
+        for n in range(nb):
+            if inside[n] and not hit[n]:
+                for a in range(3):
+                    Pp[a] = PB[U((9 + a) * NB + n)]
+                    for b in range(3):
+                        PR[0, a, b] = PB[U((3 * a + b) * NB + n)]
+                if _boxes_overlap(PR[0], Pp, pl_h_grown, oR[o], op[o], oh[o]):
+                    hit[n] = True
     width = cl_members.shape[1]
     # The box's bounding sphere first (the exact box distance is at least the centre distance minus its
     # radius; the 1e-9 m slack keeps this pre-test conservative under rounding), then the box distance.
     radius = np.sqrt(pl_h[0, 0] * pl_h[0, 0] + pl_h[0, 1] * pl_h[0, 1] + pl_h[0, 2] * pl_h[0, 2]) + 1e-9
     for ci in range(pl_clusters.shape[0]):
         c = pl_clusters[ci]
-        dx, dy, dz = CL[c, 0] - Pp[0], CL[c, 1] - Pp[1], CL[c, 2] - Pp[2]
+        oc = 3 * (ncl0 + c) * NB
         bound = cl_bound[c] + margin
         reach = bound + radius
-        if dx * dx + dy * dy + dz * dz >= reach * reach:
+        reach2 = reach * reach
+        near = 0
+        for n in range(nb):
+            dx = X[U(oc + n)] - PB[U(9 * NB + n)]
+            dy = X[U(oc + NB + n)] - PB[U(10 * NB + n)]
+            dz = X[U(oc + 2 * NB + n)] - PB[U(11 * NB + n)]
+            inside[n] = dx * dx + dy * dy + dz * dz < reach2
+            near += inside[n]
+        if near == 0:
             continue
-        d2 = _box_dist2(dx, dy, dz, PR, 0, pl_h, 0)
-        if d2 < bound * bound:
-            for m in range(width):
-                r2 = cl_r2[c, m]
-                if r2 < 0.0:
-                    continue
-                s = cl_members[c, m]
-                d2s = _box_dist2(S[s, 0] - Pp[0], S[s, 1] - Pp[1], S[s, 2] - Pp[2], PR, 0, pl_h, 0)
-                if d2s < r2:
-                    return True
-    return False
-
-
-@_jit_inline
-def _cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-
-
-@_jit_inline
-def _act_inv(X, i, Arot, px, py, pz):  # type: ignore[no-untyped-def]
-    """X[i + 1] = liMi^-1 X[i] for a spatial motion X (rows [linear, angular])."""
-    lx, ly, lz = X[i, 0], X[i, 1], X[i, 2]
-    ax_, ay_, az_ = X[i, 3], X[i, 4], X[i, 5]
-    cx, cy, cz = _cross(px, py, pz, ax_, ay_, az_)
-    ux, uy, uz = lx - cx, ly - cy, lz - cz
-    for b in range(3):
-        X[i + 1, b] = Arot[i, 0, b] * ux + Arot[i, 1, b] * uy + Arot[i, 2, b] * uz
-        X[i + 1, 3 + b] = Arot[i, 0, b] * ax_ + Arot[i, 1, b] * ay_ + Arot[i, 2, b] * az_
+        for n in range(nb):
+            if inside[n] and not hit[n]:
+                for a in range(3):
+                    Pp[a] = PB[U((9 + a) * NB + n)]
+                    for b in range(3):
+                        PR[0, a, b] = PB[U((3 * a + b) * NB + n)]
+                d2 = _box_dist2(
+                    X[U(oc + n)] - Pp[0],
+                    X[U(oc + NB + n)] - Pp[1],
+                    X[U(oc + 2 * NB + n)] - Pp[2],
+                    PR,
+                    0,
+                    pl_h,
+                    0,
+                )
+                if d2 < bound * bound:
+                    for m in range(width):
+                        r2 = cl_r2[c, m]
+                        if r2 < 0.0:
+                            continue
+                        s = 3 * cl_members[c, m] * NB + n
+                        d2s = _box_dist2(
+                            X[U(s)] - Pp[0], X[U(s + NB)] - Pp[1], X[U(s + 2 * NB)] - Pp[2], PR, 0, pl_h, 0
+                        )
+                        if d2s < r2:
+                            hit[n] = True
+                            break
 
 
 @_jit
-def _rnea(
-    q, qd, qdd, Rp, pp, M1, M2, axes, mass, lever, inertia, armature, gravity, V, Acc, F, Arot, tau, need_rot
-):  # type: ignore[no-untyped-def]
-    """Joint torques of one configuration (pinocchio's RNEA in local joint frames) into ``tau``.
+def _block_rnea(W, nq, nb, pp, axes, mass, lever, inertia, armature, gravity):  # type: ignore[no-untyped-def]
+    """Joint torques of the block (rows _TAU) by RNEA in the joint frames (pinocchio's ``rnea``).
 
-    V, Acc, F: (nq + 1, 6) scratch spatial velocities, accelerations, forces ([linear, angular]);
-    Arot: (nq, 3, 3) joint rotations relative to the parent: computed here when ``need_rot``, else
-    as :func:`_fk` left them.
+    Reads the joint rotations (_ROT, from :func:`_block_fk`), velocities and accelerations (_QD, _QDD);
+    the base accelerates against gravity. Spatial vectors are [linear, angular].
     """
-    nq = q.shape[0]
+    gx0, gy0, gz0 = -gravity[0], -gravity[1], -gravity[2]
     for a in range(6):
-        V[0, a] = 0.0
-        Acc[0, a] = 0.0
-    Acc[0, 0], Acc[0, 1], Acc[0, 2] = -gravity[0], -gravity[1], -gravity[2]
+        for n in range(nb):
+            W[U((_V + a) * NB + n)] = 0.0
+            W[U((_ACC + a) * NB + n)] = 0.0
+    for n in range(nb):
+        W[U((_ACC + 0) * NB + n)] = gx0
+        W[U((_ACC + 1) * NB + n)] = gy0
+        W[U((_ACC + 2) * NB + n)] = gz0
     for i in range(nq):
-        if need_rot:
-            s = np.sin(q[i])
-            c1 = 1.0 - np.cos(q[i])
-            for a in range(3):
-                for b in range(3):
-                    Arot[i, a, b] = Rp[i, a, b] + M1[i, a, b] * s + M2[i, a, b] * c1
         px, py, pz = pp[i, 0], pp[i, 1], pp[i, 2]
         wx, wy, wz = axes[i, 0], axes[i, 1], axes[i, 2]
-        # v_i = X^-1 v_{i-1} + S qd ; a_i = X^-1 a_{i-1} + S qdd + v_i x S qd.
-        _act_inv(V, i, Arot, px, py, pz)
-        _act_inv(Acc, i, Arot, px, py, pz)
-        k = i + 1
-        V[k, 3] += wx * qd[i]
-        V[k, 4] += wy * qd[i]
-        V[k, 5] += wz * qd[i]
-        sx, sy, sz = wx * qd[i], wy * qd[i], wz * qd[i]
-        # v x (0, s): linear v_lin x s, angular w x s.
-        lx, ly, lz = _cross(V[k, 0], V[k, 1], V[k, 2], sx, sy, sz)
-        ax_, ay_, az_ = _cross(V[k, 3], V[k, 4], V[k, 5], sx, sy, sz)
-        Acc[k, 0] += lx
-        Acc[k, 1] += ly
-        Acc[k, 2] += lz
-        Acc[k, 3] += ax_ + wx * qdd[i]
-        Acc[k, 4] += ay_ + wy * qdd[i]
-        Acc[k, 5] += az_ + wz * qdd[i]
-        # f = I a + v x* (I v); I (v, w) = (m (v - c x w), I_c w + c x f_lin).
         m = mass[i]
         cx, cy, cz = lever[i, 0], lever[i, 1], lever[i, 2]
-        # I a
-        tx, ty, tz = _cross(cx, cy, cz, Acc[k, 3], Acc[k, 4], Acc[k, 5])
-        fax, fay, faz = m * (Acc[k, 0] - tx), m * (Acc[k, 1] - ty), m * (Acc[k, 2] - tz)
-        gx, gy, gz = _cross(cx, cy, cz, fax, fay, faz)
-        nax = inertia[i, 0, 0] * Acc[k, 3] + inertia[i, 0, 1] * Acc[k, 4] + inertia[i, 0, 2] * Acc[k, 5] + gx
-        nay = inertia[i, 1, 0] * Acc[k, 3] + inertia[i, 1, 1] * Acc[k, 4] + inertia[i, 1, 2] * Acc[k, 5] + gy
-        naz = inertia[i, 2, 0] * Acc[k, 3] + inertia[i, 2, 1] * Acc[k, 4] + inertia[i, 2, 2] * Acc[k, 5] + gz
-        # I v
-        tx, ty, tz = _cross(cx, cy, cz, V[k, 3], V[k, 4], V[k, 5])
-        fvx, fvy, fvz = m * (V[k, 0] - tx), m * (V[k, 1] - ty), m * (V[k, 2] - tz)
-        gx, gy, gz = _cross(cx, cy, cz, fvx, fvy, fvz)
-        nvx = inertia[i, 0, 0] * V[k, 3] + inertia[i, 0, 1] * V[k, 4] + inertia[i, 0, 2] * V[k, 5] + gx
-        nvy = inertia[i, 1, 0] * V[k, 3] + inertia[i, 1, 1] * V[k, 4] + inertia[i, 1, 2] * V[k, 5] + gy
-        nvz = inertia[i, 2, 0] * V[k, 3] + inertia[i, 2, 1] * V[k, 4] + inertia[i, 2, 2] * V[k, 5] + gz
-        # v x* (f, n) = (w x f, w x n + v x f)
-        ex, ey, ez = _cross(V[k, 3], V[k, 4], V[k, 5], fvx, fvy, fvz)
-        hx, hy, hz = _cross(V[k, 3], V[k, 4], V[k, 5], nvx, nvy, nvz)
-        jx, jy, jz = _cross(V[k, 0], V[k, 1], V[k, 2], fvx, fvy, fvz)
-        F[k, 0], F[k, 1], F[k, 2] = fax + ex, fay + ey, faz + ez
-        F[k, 3], F[k, 4], F[k, 5] = nax + hx + jx, nay + hy + jy, naz + hz + jz
+        I00, I01, I02 = inertia[i, 0, 0], inertia[i, 0, 1], inertia[i, 0, 2]
+        I10, I11, I12 = inertia[i, 1, 0], inertia[i, 1, 1], inertia[i, 1, 2]
+        I20, I21, I22 = inertia[i, 2, 0], inertia[i, 2, 1], inertia[i, 2, 2]
+        k = i + 1
+        for n in range(nb):
+            a0, a1, a2 = (
+                W[U((i * REC + _ROT + 0) * NB + n)],
+                W[U((i * REC + _ROT + 1) * NB + n)],
+                W[U((i * REC + _ROT + 2) * NB + n)],
+            )
+            a3, a4, a5 = (
+                W[U((i * REC + _ROT + 3) * NB + n)],
+                W[U((i * REC + _ROT + 4) * NB + n)],
+                W[U((i * REC + _ROT + 5) * NB + n)],
+            )
+            a6, a7, a8 = (
+                W[U((i * REC + _ROT + 6) * NB + n)],
+                W[U((i * REC + _ROT + 7) * NB + n)],
+                W[U((i * REC + _ROT + 8) * NB + n)],
+            )
+            qd = W[U((i * REC + _QD) * NB + n)]
+            qdd = W[U((i * REC + _QDD) * NB + n)]
+            # v_k = A^T (v_lin - p x w, w) + S qd
+            lx, ly, lz = (
+                W[U((i * REC + _V + 0) * NB + n)],
+                W[U((i * REC + _V + 1) * NB + n)],
+                W[U((i * REC + _V + 2) * NB + n)],
+            )
+            ax_, ay_, az_ = (
+                W[U((i * REC + _V + 3) * NB + n)],
+                W[U((i * REC + _V + 4) * NB + n)],
+                W[U((i * REC + _V + 5) * NB + n)],
+            )
+            ux = lx - (py * az_ - pz * ay_)
+            uy = ly - (pz * ax_ - px * az_)
+            uz = lz - (px * ay_ - py * ax_)
+            vlx = a0 * ux + a3 * uy + a6 * uz
+            vly = a1 * ux + a4 * uy + a7 * uz
+            vlz = a2 * ux + a5 * uy + a8 * uz
+            vax = (a0 * ax_ + a3 * ay_ + a6 * az_) + wx * qd
+            vay = (a1 * ax_ + a4 * ay_ + a7 * az_) + wy * qd
+            vaz = (a2 * ax_ + a5 * ay_ + a8 * az_) + wz * qd
+            # a_k = A^T (a_lin - p x a_ang, a_ang) + S qdd + v x S qd
+            lx, ly, lz = (
+                W[U((i * REC + _ACC + 0) * NB + n)],
+                W[U((i * REC + _ACC + 1) * NB + n)],
+                W[U((i * REC + _ACC + 2) * NB + n)],
+            )
+            ax_, ay_, az_ = (
+                W[U((i * REC + _ACC + 3) * NB + n)],
+                W[U((i * REC + _ACC + 4) * NB + n)],
+                W[U((i * REC + _ACC + 5) * NB + n)],
+            )
+            ux = lx - (py * az_ - pz * ay_)
+            uy = ly - (pz * ax_ - px * az_)
+            uz = lz - (px * ay_ - py * ax_)
+            sx, sy, sz = wx * qd, wy * qd, wz * qd
+            alx = (a0 * ux + a3 * uy + a6 * uz) + (vly * sz - vlz * sy)
+            aly = (a1 * ux + a4 * uy + a7 * uz) + (vlz * sx - vlx * sz)
+            alz = (a2 * ux + a5 * uy + a8 * uz) + (vlx * sy - vly * sx)
+            aax = (a0 * ax_ + a3 * ay_ + a6 * az_) + ((vay * sz - vaz * sy) + wx * qdd)
+            aay = (a1 * ax_ + a4 * ay_ + a7 * az_) + ((vaz * sx - vax * sz) + wy * qdd)
+            aaz = (a2 * ax_ + a5 * ay_ + a8 * az_) + ((vax * sy - vay * sx) + wz * qdd)
+            (
+                W[U((k * REC + _V + 0) * NB + n)],
+                W[U((k * REC + _V + 1) * NB + n)],
+                W[U((k * REC + _V + 2) * NB + n)],
+            ) = vlx, vly, vlz
+            (
+                W[U((k * REC + _V + 3) * NB + n)],
+                W[U((k * REC + _V + 4) * NB + n)],
+                W[U((k * REC + _V + 5) * NB + n)],
+            ) = vax, vay, vaz
+            (
+                W[U((k * REC + _ACC + 0) * NB + n)],
+                W[U((k * REC + _ACC + 1) * NB + n)],
+                W[U((k * REC + _ACC + 2) * NB + n)],
+            ) = alx, aly, alz
+            (
+                W[U((k * REC + _ACC + 3) * NB + n)],
+                W[U((k * REC + _ACC + 4) * NB + n)],
+                W[U((k * REC + _ACC + 5) * NB + n)],
+            ) = aax, aay, aaz
+            # I a
+            tx, ty, tz = cy * aaz - cz * aay, cz * aax - cx * aaz, cx * aay - cy * aax
+            fax, fay, faz = m * (alx - tx), m * (aly - ty), m * (alz - tz)
+            gx, gy, gz = cy * faz - cz * fay, cz * fax - cx * faz, cx * fay - cy * fax
+            nax = I00 * aax + I01 * aay + I02 * aaz + gx
+            nay = I10 * aax + I11 * aay + I12 * aaz + gy
+            naz = I20 * aax + I21 * aay + I22 * aaz + gz
+            # I v
+            tx, ty, tz = cy * vaz - cz * vay, cz * vax - cx * vaz, cx * vay - cy * vax
+            fvx, fvy, fvz = m * (vlx - tx), m * (vly - ty), m * (vlz - tz)
+            gx, gy, gz = cy * fvz - cz * fvy, cz * fvx - cx * fvz, cx * fvy - cy * fvx
+            nvx = I00 * vax + I01 * vay + I02 * vaz + gx
+            nvy = I10 * vax + I11 * vay + I12 * vaz + gy
+            nvz = I20 * vax + I21 * vay + I22 * vaz + gz
+            ex, ey, ez = vay * fvz - vaz * fvy, vaz * fvx - vax * fvz, vax * fvy - vay * fvx
+            hx, hy, hz = vay * nvz - vaz * nvy, vaz * nvx - vax * nvz, vax * nvy - vay * nvx
+            jx, jy, jz = vly * fvz - vlz * fvy, vlz * fvx - vlx * fvz, vlx * fvy - vly * fvx
+            (
+                W[U((k * REC + _F + 0) * NB + n)],
+                W[U((k * REC + _F + 1) * NB + n)],
+                W[U((k * REC + _F + 2) * NB + n)],
+            ) = fax + ex, fay + ey, faz + ez
+            (
+                W[U((k * REC + _F + 3) * NB + n)],
+                W[U((k * REC + _F + 4) * NB + n)],
+                W[U((k * REC + _F + 5) * NB + n)],
+            ) = nax + hx + jx, nay + hy + jy, naz + hz + jz
     for i in range(nq - 1, -1, -1):
         k = i + 1
-        tau[i] = axes[i, 0] * F[k, 3] + axes[i, 1] * F[k, 4] + axes[i, 2] * F[k, 5] + armature[i] * qdd[i]
+        wx, wy, wz = axes[i, 0], axes[i, 1], axes[i, 2]
+        arm = armature[i]
+        px, py, pz = pp[i, 0], pp[i, 1], pp[i, 2]
+        for n in range(nb):
+            W[U((i * REC + _TAU) * NB + n)] = (
+                wx * W[U((k * REC + _F + 3) * NB + n)]
+                + wy * W[U((k * REC + _F + 4) * NB + n)]
+                + wz * W[U((k * REC + _F + 5) * NB + n)]
+                + arm * W[U((i * REC + _QDD) * NB + n)]
+            )
         if i > 0:
-            # f_parent += X f: (A f, A n + p x (A f)).
-            flx = Arot[i, 0, 0] * F[k, 0] + Arot[i, 0, 1] * F[k, 1] + Arot[i, 0, 2] * F[k, 2]
-            fly = Arot[i, 1, 0] * F[k, 0] + Arot[i, 1, 1] * F[k, 1] + Arot[i, 1, 2] * F[k, 2]
-            flz = Arot[i, 2, 0] * F[k, 0] + Arot[i, 2, 1] * F[k, 1] + Arot[i, 2, 2] * F[k, 2]
-            nlx = Arot[i, 0, 0] * F[k, 3] + Arot[i, 0, 1] * F[k, 4] + Arot[i, 0, 2] * F[k, 5]
-            nly = Arot[i, 1, 0] * F[k, 3] + Arot[i, 1, 1] * F[k, 4] + Arot[i, 1, 2] * F[k, 5]
-            nlz = Arot[i, 2, 0] * F[k, 3] + Arot[i, 2, 1] * F[k, 4] + Arot[i, 2, 2] * F[k, 5]
-            qx, qy, qz = _cross(pp[i, 0], pp[i, 1], pp[i, 2], flx, fly, flz)
-            F[i, 0] += flx
-            F[i, 1] += fly
-            F[i, 2] += flz
-            F[i, 3] += nlx + qx
-            F[i, 4] += nly + qy
-            F[i, 5] += nlz + qz
+            for n in range(nb):
+                a0, a1, a2 = (
+                    W[U((i * REC + _ROT + 0) * NB + n)],
+                    W[U((i * REC + _ROT + 1) * NB + n)],
+                    W[U((i * REC + _ROT + 2) * NB + n)],
+                )
+                a3, a4, a5 = (
+                    W[U((i * REC + _ROT + 3) * NB + n)],
+                    W[U((i * REC + _ROT + 4) * NB + n)],
+                    W[U((i * REC + _ROT + 5) * NB + n)],
+                )
+                a6, a7, a8 = (
+                    W[U((i * REC + _ROT + 6) * NB + n)],
+                    W[U((i * REC + _ROT + 7) * NB + n)],
+                    W[U((i * REC + _ROT + 8) * NB + n)],
+                )
+                f0, f1, f2 = (
+                    W[U((k * REC + _F + 0) * NB + n)],
+                    W[U((k * REC + _F + 1) * NB + n)],
+                    W[U((k * REC + _F + 2) * NB + n)],
+                )
+                g0, g1, g2 = (
+                    W[U((k * REC + _F + 3) * NB + n)],
+                    W[U((k * REC + _F + 4) * NB + n)],
+                    W[U((k * REC + _F + 5) * NB + n)],
+                )
+                flx = a0 * f0 + a1 * f1 + a2 * f2
+                fly = a3 * f0 + a4 * f1 + a5 * f2
+                flz = a6 * f0 + a7 * f1 + a8 * f2
+                nlx = a0 * g0 + a1 * g1 + a2 * g2
+                nly = a3 * g0 + a4 * g1 + a5 * g2
+                nlz = a6 * g0 + a7 * g1 + a8 * g2
+                W[U((i * REC + _F + 0) * NB + n)] += flx
+                W[U((i * REC + _F + 1) * NB + n)] += fly
+                W[U((i * REC + _F + 2) * NB + n)] += flz
+                W[U((i * REC + _F + 3) * NB + n)] += nlx + (py * flz - pz * fly)
+                W[U((i * REC + _F + 4) * NB + n)] += nly + (pz * flx - px * flz)
+                W[U((i * REC + _F + 5) * NB + n)] += nlz + (px * fly - py * flx)
 
 
 @_jit
-def _outside_limits(q, limited, lower, upper):  # type: ignore[no-untyped-def]
-    for k in range(limited.shape[0]):
-        j = limited[k]
-        if q[j] < lower[j] or q[j] > upper[j]:
-            return True
-    return False
+def _load_block(W, M, b0, nb, row):  # type: ignore[no-untyped-def]
+    """Rows ``row`` of the first nq records <- the (nb, nq) slice of M starting at configuration b0."""
+    nq = M.shape[1]
+    for i in range(nq):
+        o = (i * REC + row) * NB
+        for n in range(nb):
+            W[U(o + n)] = M[b0 + n, i]
 
 
 @_jit
 def violations_kernel(  # type: ignore[no-untyped-def]
     Q, Qd, Qdd, mode, out, chain, geo, dyn
 ):
-    """The checker's questions for a batch, one configuration at a time, into ``out`` (B,) bool.
+    """The checker's questions for a batch, block by block, into ``out`` (B,) bool.
 
-    mode: 0 collisions only; 1 position limits, collisions and torques (stopping at the first
-    violation); 2 torque violations only; 3 position limits only.
+    mode: 0 collisions only; 1 position limits, collisions and torques; 2 torque violations only;
+    3 position limits only.
     """
     Rp, pp, M1, M2 = chain
     (
@@ -388,75 +706,54 @@ def violations_kernel(  # type: ignore[no-untyped-def]
     ) = geo
     axes, mass, lever, inertia, armature, gravity, tau_max, limited, lower, upper = dyn
     B, nq = Q.shape
-    R = np.empty((nq + 1, 3, 3))
-    p = np.empty((nq + 1, 3))
-    S = np.empty((s_joint.shape[0], 3))
-    CL = np.empty((cl_joint.shape[0], 3))
+    limits = mode == 1 or mode == 3
+    collisions = mode <= 1
+    torques = mode == 1 or mode == 2
+    ns = s_joint.shape[0]
+    W = np.zeros((nq + 1) * REC * NB)
+    X = np.empty(3 * (ns + cl_joint.shape[0]) * NB)
+    PB = np.empty(12 * NB)
     PR = np.empty((1, 3, 3))
     Pp = np.empty(3)
-    V = np.empty((nq + 1, 6))
-    Acc = np.empty((nq + 1, 6))
-    F = np.zeros((nq + 1, 6))
-    Arot = np.empty((nq, 3, 3))
-    tau = np.empty(nq)
-    for b in range(B):
-        q = Q[b]
-        if mode == 1 or mode == 3:
-            if _outside_limits(q, limited, lower, upper):
-                out[b] = True
-                continue
-            if mode == 3:
-                out[b] = False
-                continue
-        if mode <= 1:
-            _fk(Q, b, Rp, pp, M1, M2, R, p, Arot)
-            _centres(R, p, s_joint, s_local, S, cl_joint, cl_local, CL)
-            if (
-                _self_collides(S, CL, cp_a, cp_b, cp_r2, np_a, np_b, np_r2)
-                or _obstacles_collide(S, CL, moving, o_reach, cl_members, cl_r2, oR, op, oh)
-                or (
-                    has_payload
-                    and _payload_collides(
-                        R, p, S, CL, tcp_joint, pl_R, pl_p, pl_h, pl_h_grown, pl_clusters, o_reach_payload,
-                        margin, PR, Pp, cl_bound, cl_members, cl_r2, oR, op, oh,
-                    )
-                )
-            ):  # fmt: skip
-                out[b] = True
-                continue
-            if mode == 0:
-                out[b] = False
-                continue
-        for a in range(6):
-            for k in range(nq + 1):
-                F[k, a] = 0.0
-        _rnea(
-            q,
-            Qd[b],
-            Qdd[b],
-            Rp,
-            pp,
-            M1,
-            M2,
-            axes,
-            mass,
-            lever,
-            inertia,
-            armature,
-            gravity,
-            V,
-            Acc,
-            F,
-            Arot,
-            tau,
-            mode == 2,
-        )
-        bad = False
-        for j in range(nq):
-            if abs(tau[j]) > tau_max[j]:
-                bad = True
-                break
-        out[b] = bad
+    d2 = np.empty(NB)
+    inside = np.empty(NB, np.bool_)
+    hit = np.empty(NB, np.bool_)
+    for b0 in range(0, B, NB):
+        nb = min(NB, B - b0)
+        _load_block(W, Q, b0, nb, _Q)
+        for n in range(nb):
+            hit[n] = False
+        if limits:
+            for kk in range(limited.shape[0]):
+                j = limited[kk]
+                lo, hi = lower[j], upper[j]
+                o = (j * REC + _Q) * NB
+                for n in range(nb):
+                    q = W[U(o + n)]
+                    hit[n] = hit[n] | (q < lo) | (q > hi)
+        if collisions or torques:
+            _block_fk(W, nq, nb, Rp, pp, M1, M2)
+        if collisions:
+            _block_points(W, nb, s_joint, s_local, X, 0)
+            _block_points(W, nb, cl_joint, cl_local, X, ns)
+            _block_self(nb, X, ns, cp_a, cp_b, cp_r2, np_a, np_b, np_r2, d2, hit)
+            _block_obstacles(nb, X, ns, moving, o_reach, cl_members, cl_r2, oR, op, oh, inside, hit)
+            if has_payload:
+                _block_payload(
+                    W, nb, X, ns, tcp_joint, pl_R, pl_p, pl_h, pl_h_grown, pl_clusters, o_reach_payload,
+                    margin, PB, PR, Pp, cl_bound, cl_members, cl_r2, oR, op, oh, inside, hit,
+                )  # fmt: skip
+        if torques:
+            _load_block(W, Qd, b0, nb, _QD)
+            _load_block(W, Qdd, b0, nb, _QDD)
+            _block_rnea(W, nq, nb, pp, axes, mass, lever, inertia, armature, gravity)
+            for i in range(nq):
+                tm = tau_max[i]
+                o = (i * REC + _TAU) * NB
+                for n in range(nb):
+                    hit[n] = hit[n] | (abs(W[U(o + n)]) > tm)
+        for n in range(nb):
+            out[b0 + n] = hit[n]
 
 
 @_jit
@@ -465,35 +762,18 @@ def torques_kernel(Q, Qd, Qdd, out, chain, dyn):  # type: ignore[no-untyped-def]
     Rp, pp, M1, M2 = chain
     axes, mass, lever, inertia, armature, gravity, tau_max, limited, lower, upper = dyn
     B, nq = Q.shape
-    V = np.empty((nq + 1, 6))
-    Acc = np.empty((nq + 1, 6))
-    F = np.zeros((nq + 1, 6))
-    Arot = np.empty((nq, 3, 3))
-    for b in range(B):
-        for a in range(6):
-            for k in range(nq + 1):
-                F[k, a] = 0.0
-        _rnea(
-            Q[b],
-            Qd[b],
-            Qdd[b],
-            Rp,
-            pp,
-            M1,
-            M2,
-            axes,
-            mass,
-            lever,
-            inertia,
-            armature,
-            gravity,
-            V,
-            Acc,
-            F,
-            Arot,
-            out[b],
-            True,
-        )
+    W = np.zeros((nq + 1) * REC * NB)
+    for b0 in range(0, B, NB):
+        nb = min(NB, B - b0)
+        _load_block(W, Q, b0, nb, _Q)
+        _load_block(W, Qd, b0, nb, _QD)
+        _load_block(W, Qdd, b0, nb, _QDD)
+        _block_fk(W, nq, nb, Rp, pp, M1, M2)
+        _block_rnea(W, nq, nb, pp, axes, mass, lever, inertia, armature, gravity)
+        for i in range(nq):
+            o = (i * REC + _TAU) * NB
+            for n in range(nb):
+                out[b0 + n, i] = W[U(o + n)]
 
 
 def dynamics_tables(model: Any) -> tuple[np.ndarray, ...]:
