@@ -12,8 +12,13 @@ time / default time):
    ``celltool_plugins`` link to its ``plugins`` folder is made if missing) the same command also runs on
    that tree (``PYTHONPATH=DIR``), the real "before".
 2. ``fail`` (with ``--fail-composition C``): the CPU of a composition that fails in the planner (a
-   segment that no candidate connects) against the default composition that succeeds, same scene, both
-   variants; the target is fail / success <= 1.5 with the defaults. ``hopeless``: the CPU of one failed
+   segment that no candidate connects) against the default composition that succeeds, same scene;
+   ``--fail-variants`` picks ``reference``, ``default`` or both, ``--repeat`` the runs of each pair
+   (alternating). The reference tries every candidate with the numpy checker, about 1.7 s each, so a
+   failing segment of a thousand candidates costs it about half an hour. The target is fail / success
+   <= 1.5 with the defaults; ``base-ml-mma-l45-mla-mla-r45-msa-ms-vac`` fails on the default scene (segment
+   2 is given up after 32 failed candidates): ``--fail-composition base-ml-mma-l45-mla-mla-r45-msa-ms-vac
+   --fail-variants default --repeat 2 --skip plan,hopeless,graph``. ``hopeless``: the CPU of one failed
    stage-1 run (a candidate whose end configuration collides, so no VP-STO candidate is feasible), the
    price of every failed candidate of a hopeless segment, and what 384 of them (a 6-axis segment) and
    ``failure_budget`` of them cost.
@@ -87,18 +92,26 @@ def bench_plan(baseline: str | None, repeat: int) -> None:
         print(f"  best {label:<33} {best[label]:7.1f} s   ratio {best[label] / best['default']:.2f}x")
 
 
-def bench_fail(composition: str) -> None:
+def bench_fail(composition: str, variants: list[str], repeat: int) -> None:
     print(f"\n== a composition that fails ({composition}) vs the default composition, default scene")
-    rows = {}
-    for label, (env, extra) in (("reference", REFERENCE), ("default", DEFAULT)):
-        for what, comp in (("succeeds", None), ("fails", composition)):
-            args = extra + ([] if comp is None else ["-c", comp])
-            t, ans = celltool_plan(args, env)
-            rows[(label, what)] = t
-            tried = ans.get("stats", {}).get("tried")
-            print(f"  {label:<10} {what:<9} CPU {t:7.1f} s  {ans.get('status')}  tried {tried}", flush=True)
-        ratio = rows[(label, "fails")] / rows[(label, "succeeds")]
-        print(f"  {label:<10} fails / succeeds: {ratio:.2f}x")
+    chosen = {"reference": REFERENCE, "default": DEFAULT}
+    cpu: dict[tuple[str, str], list[float]] = {}
+    for label in variants:
+        env, extra = chosen[label]
+        for _ in range(repeat):
+            for what, comp in (("succeeds", None), ("fails", composition)):  # alternate
+                args = extra + ([] if comp is None else ["-c", comp])
+                t, ans = celltool_plan(args, env)
+                cpu.setdefault((label, what), []).append(t)
+                tried = ans.get("stats", {}).get("tried")
+                print(
+                    f"  {label:<10} {what:<9} CPU {t:7.1f} s  {ans.get('status')}  tried {tried}", flush=True
+                )
+        fails, succeeds = cpu[(label, "fails")], cpu[(label, "succeeds")]
+        print(
+            f"  {label:<10} fails / succeeds: best {min(fails) / min(succeeds):.2f}x, "
+            f"mean {np.mean(fails) / np.mean(succeeds):.2f}x"
+        )
 
 
 def bench_hopeless(runs: int) -> None:
@@ -198,13 +211,22 @@ def bench_graph(n_ways: int) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", help="source tree of an earlier celltool to time as well")
-    ap.add_argument("--repeat", type=int, default=1, help="runs of the default plan per variant")
+    ap.add_argument("--repeat", type=int, default=1, help="runs of each plan per variant (plan, fail)")
     ap.add_argument("--fail-composition", default=None, help="a composition that fails in the planner")
+    ap.add_argument(
+        "--fail-variants",
+        default="reference,default",
+        help="comma-separated variants of the fail figure: reference, default",
+    )
     ap.add_argument("--hopeless", type=int, default=4, help="failed stage-1 runs per backend")
     ap.add_argument("--ways", type=int, default=6, help="near-optimal way runs per backend")
     ap.add_argument("--skip", default="", help="comma-separated figures to skip: plan, fail, hopeless, graph")
     args = ap.parse_args()
     skip = set(filter(None, args.skip.split(",")))
+    variants = [v for v in args.fail_variants.split(",") if v]
+    unknown = sorted(set(variants) - {"reference", "default"})
+    if unknown:
+        ap.error(f"unknown --fail-variants {','.join(unknown)} (known: reference, default)")
     if args.baseline:
         link = Path(args.baseline) / "celltool_plugins"
         if not link.exists():
@@ -213,7 +235,7 @@ def main() -> None:
     if "plan" not in skip:
         bench_plan(args.baseline, args.repeat)
     if "fail" not in skip and args.fail_composition:
-        bench_fail(args.fail_composition)
+        bench_fail(args.fail_composition, variants, args.repeat)
     if "hopeless" not in skip:
         bench_hopeless(args.hopeless)
     if "graph" not in skip:

@@ -379,6 +379,81 @@ def _block_obstacles(nb, X, ncl0, moving, o_reach, cl_members, cl_r2, oR, op, oh
 
 
 @_jit
+def _block_box_box(nb, PB, hA, RB, pB, hB, inside, hit):  # type: ignore[no-untyped-def]
+    """hit |= inside and (the block's box PB, half extents hA, overlaps box (RB, pB, hB)), the whole block.
+
+    The separating-axis test of :func:`_boxes_overlap` (the same 15 axes and arithmetic), branch-free.
+    PB: 12 rows, the rotation (row-major, axes as columns) and the centre of the block's box.
+    """
+    b00 = RB[0, 0]
+    b01 = RB[0, 1]
+    b02 = RB[0, 2]
+    b10 = RB[1, 0]
+    b11 = RB[1, 1]
+    b12 = RB[1, 2]
+    b20 = RB[2, 0]
+    b21 = RB[2, 1]
+    b22 = RB[2, 2]
+    hA0, hA1, hA2 = hA[0], hA[1], hA[2]
+    hB0, hB1, hB2 = hB[0], hB[1], hB[2]
+    for n in range(nb):
+        a00 = PB[U(0 * NB + n)]
+        a01 = PB[U(1 * NB + n)]
+        a02 = PB[U(2 * NB + n)]
+        a10 = PB[U(3 * NB + n)]
+        a11 = PB[U(4 * NB + n)]
+        a12 = PB[U(5 * NB + n)]
+        a20 = PB[U(6 * NB + n)]
+        a21 = PB[U(7 * NB + n)]
+        a22 = PB[U(8 * NB + n)]
+        d0 = pB[0] - PB[U(9 * NB + n)]
+        d1 = pB[1] - PB[U(10 * NB + n)]
+        d2 = pB[2] - PB[U(11 * NB + n)]
+        t0 = a00 * d0 + a10 * d1 + a20 * d2
+        t1 = a01 * d0 + a11 * d1 + a21 * d2
+        t2 = a02 * d0 + a12 * d1 + a22 * d2
+        m00 = a00 * b00 + a10 * b10 + a20 * b20
+        e00 = abs(m00) + 1e-12
+        m01 = a00 * b01 + a10 * b11 + a20 * b21
+        e01 = abs(m01) + 1e-12
+        m02 = a00 * b02 + a10 * b12 + a20 * b22
+        e02 = abs(m02) + 1e-12
+        m10 = a01 * b00 + a11 * b10 + a21 * b20
+        e10 = abs(m10) + 1e-12
+        m11 = a01 * b01 + a11 * b11 + a21 * b21
+        e11 = abs(m11) + 1e-12
+        m12 = a01 * b02 + a11 * b12 + a21 * b22
+        e12 = abs(m12) + 1e-12
+        m20 = a02 * b00 + a12 * b10 + a22 * b20
+        e20 = abs(m20) + 1e-12
+        m21 = a02 * b01 + a12 * b11 + a22 * b21
+        e21 = abs(m21) + 1e-12
+        m22 = a02 * b02 + a12 * b12 + a22 * b22
+        e22 = abs(m22) + 1e-12
+        tb0 = m00 * t0 + m10 * t1 + m20 * t2
+        tb1 = m01 * t0 + m11 * t1 + m21 * t2
+        tb2 = m02 * t0 + m12 * t1 + m22 * t2
+        separated = (
+            (abs(t0) > hA0 + (e00 * hB0 + e01 * hB1 + e02 * hB2))
+            | (abs(t1) > hA1 + (e10 * hB0 + e11 * hB1 + e12 * hB2))
+            | (abs(t2) > hA2 + (e20 * hB0 + e21 * hB1 + e22 * hB2))
+            | (abs(tb0) > (e00 * hA0 + e10 * hA1 + e20 * hA2) + hB0)
+            | (abs(tb1) > (e01 * hA0 + e11 * hA1 + e21 * hA2) + hB1)
+            | (abs(tb2) > (e02 * hA0 + e12 * hA1 + e22 * hA2) + hB2)
+            | (abs(t2 * m10 - t1 * m20) > (hA1 * e20 + hA2 * e10) + (hB1 * e02 + hB2 * e01))
+            | (abs(t2 * m11 - t1 * m21) > (hA1 * e21 + hA2 * e11) + (hB2 * e00 + hB0 * e02))
+            | (abs(t2 * m12 - t1 * m22) > (hA1 * e22 + hA2 * e12) + (hB0 * e01 + hB1 * e00))
+            | (abs(t0 * m20 - t2 * m00) > (hA2 * e00 + hA0 * e20) + (hB1 * e12 + hB2 * e11))
+            | (abs(t0 * m21 - t2 * m01) > (hA2 * e01 + hA0 * e21) + (hB2 * e10 + hB0 * e12))
+            | (abs(t0 * m22 - t2 * m02) > (hA2 * e02 + hA0 * e22) + (hB0 * e11 + hB1 * e10))
+            | (abs(t1 * m00 - t0 * m10) > (hA0 * e10 + hA1 * e00) + (hB1 * e22 + hB2 * e21))
+            | (abs(t1 * m01 - t0 * m11) > (hA0 * e11 + hA1 * e01) + (hB2 * e20 + hB0 * e22))
+            | (abs(t1 * m02 - t0 * m12) > (hA0 * e12 + hA1 * e02) + (hB0 * e21 + hB1 * e20))
+        )
+        hit[n] = hit[n] | (inside[n] & (not separated))
+
+
+@_jit
 def _block_payload(  # type: ignore[no-untyped-def]
     W, nb, X, ncl0, tcp_joint, pl_R, pl_p, pl_h, pl_h_grown, pl_clusters, o_reach_payload, margin, PB, PR, Pp,
     cl_bound, cl_members, cl_r2, oR, op, oh, inside, hit,
@@ -413,6 +488,9 @@ def _block_payload(  # type: ignore[no-untyped-def]
             )
             near += inside[n]
         if near == 0:
+            continue
+        if 4 * near >= nb:  # many candidates: the separating axes for the whole block
+            _block_box_box(nb, PB, pl_h_grown, oR[o], op[o], oh[o], inside, hit)
             continue
         for n in range(nb):
             if inside[n] and not hit[n]:
