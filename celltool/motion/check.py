@@ -53,7 +53,7 @@ from celltool.motion.kinematics import SerialChain
 CHUNK = 1024
 #: Spheres per broad-phase cluster.
 CLUSTER_SIZE = 3
-#: The checker implementations: compiled kernels (fused per configuration) and the numpy reference.
+#: The checker implementations: compiled kernels (blocks of configurations, SIMD loops) and the numpy path.
 BACKENDS = ("compiled", "numpy")
 #: The backend a checker uses when none is named (the environment variable ``CELLTOOL_CHECKER``,
 #: ``compiled`` or ``numpy``, overrides it when a checker is created).
@@ -592,8 +592,8 @@ class BatchChecker:
         """Which configurations collide, exceed a torque limit or a position limit: (B,) bool.
 
         This is the cost function's question in VP-STO (one call per population). The compiled
-        backend answers it per configuration, cheapest test first (position limits, then collisions,
-        then torques), and stops at the first violation.
+        backend answers it for blocks of configurations at once (position limits, collisions and torques
+        of every configuration of the block, combined).
         """
         if self._kernel_args is not None:
             Q, Qd, Qdd = self._batches(Q, Qd, Qdd)
