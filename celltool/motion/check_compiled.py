@@ -548,22 +548,37 @@ def _block_payload(  # type: ignore[no-untyped-def]
                             break
 
 
+@njit(inline="always", cache=True, nogil=True, fastmath=False)
+def _get3(W, o, n):  # type: ignore[no-untyped-def]
+    """Rows o, o + 1, o + 2 (in rows of NB) of the workspace at configuration n."""
+    return W[U(o * NB + n)], W[U((o + 1) * NB + n)], W[U((o + 2) * NB + n)]
+
+
+@njit(inline="always", cache=True, nogil=True, fastmath=False)
+def _set3(W, o, n, x, y, z):  # type: ignore[no-untyped-def]
+    W[U(o * NB + n)] = x
+    W[U((o + 1) * NB + n)] = y
+    W[U((o + 2) * NB + n)] = z
+
+
+@njit(inline="always", cache=True, nogil=True, fastmath=False)
+def _cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
 @_jit
 def _block_rnea(W, nq, nb, pp, axes, mass, lever, inertia, armature, gravity):  # type: ignore[no-untyped-def]
     """Joint torques of the block (rows _TAU) by RNEA in the joint frames (pinocchio's ``rnea``).
 
     Reads the joint rotations (_ROT, from :func:`_block_fk`), velocities and accelerations (_QD, _QDD);
-    the base accelerates against gravity. Spatial vectors are [linear, angular].
+    the base accelerates against gravity. Spatial vectors are [linear, angular]; the rotation A of joint
+    i maps frame i + 1 to frame i, its translation is pp[i].
     """
-    gx0, gy0, gz0 = -gravity[0], -gravity[1], -gravity[2]
-    for a in range(6):
-        for n in range(nb):
-            W[U((_V + a) * NB + n)] = 0.0
-            W[U((_ACC + a) * NB + n)] = 0.0
     for n in range(nb):
-        W[U((_ACC + 0) * NB + n)] = gx0
-        W[U((_ACC + 1) * NB + n)] = gy0
-        W[U((_ACC + 2) * NB + n)] = gz0
+        _set3(W, _V, n, 0.0, 0.0, 0.0)
+        _set3(W, _V + 3, n, 0.0, 0.0, 0.0)
+        _set3(W, _ACC, n, -gravity[0], -gravity[1], -gravity[2])
+        _set3(W, _ACC + 3, n, 0.0, 0.0, 0.0)
     for i in range(nq):
         px, py, pz = pp[i, 0], pp[i, 1], pp[i, 2]
         wx, wy, wz = axes[i, 0], axes[i, 1], axes[i, 2]
@@ -572,39 +587,19 @@ def _block_rnea(W, nq, nb, pp, axes, mass, lever, inertia, armature, gravity):  
         I00, I01, I02 = inertia[i, 0, 0], inertia[i, 0, 1], inertia[i, 0, 2]
         I10, I11, I12 = inertia[i, 1, 0], inertia[i, 1, 1], inertia[i, 1, 2]
         I20, I21, I22 = inertia[i, 2, 0], inertia[i, 2, 1], inertia[i, 2, 2]
-        k = i + 1
+        ri = i * REC
+        rk = (i + 1) * REC
         for n in range(nb):
-            a0, a1, a2 = (
-                W[U((i * REC + _ROT + 0) * NB + n)],
-                W[U((i * REC + _ROT + 1) * NB + n)],
-                W[U((i * REC + _ROT + 2) * NB + n)],
-            )
-            a3, a4, a5 = (
-                W[U((i * REC + _ROT + 3) * NB + n)],
-                W[U((i * REC + _ROT + 4) * NB + n)],
-                W[U((i * REC + _ROT + 5) * NB + n)],
-            )
-            a6, a7, a8 = (
-                W[U((i * REC + _ROT + 6) * NB + n)],
-                W[U((i * REC + _ROT + 7) * NB + n)],
-                W[U((i * REC + _ROT + 8) * NB + n)],
-            )
-            qd = W[U((i * REC + _QD) * NB + n)]
-            qdd = W[U((i * REC + _QDD) * NB + n)]
+            a0, a1, a2 = _get3(W, ri + _ROT, n)
+            a3, a4, a5 = _get3(W, ri + _ROT + 3, n)
+            a6, a7, a8 = _get3(W, ri + _ROT + 6, n)
+            qd = W[U((ri + _QD) * NB + n)]
+            qdd = W[U((ri + _QDD) * NB + n)]
             # v_k = A^T (v_lin - p x w, w) + S qd
-            lx, ly, lz = (
-                W[U((i * REC + _V + 0) * NB + n)],
-                W[U((i * REC + _V + 1) * NB + n)],
-                W[U((i * REC + _V + 2) * NB + n)],
-            )
-            ax_, ay_, az_ = (
-                W[U((i * REC + _V + 3) * NB + n)],
-                W[U((i * REC + _V + 4) * NB + n)],
-                W[U((i * REC + _V + 5) * NB + n)],
-            )
-            ux = lx - (py * az_ - pz * ay_)
-            uy = ly - (pz * ax_ - px * az_)
-            uz = lz - (px * ay_ - py * ax_)
+            lx, ly, lz = _get3(W, ri + _V, n)
+            ax_, ay_, az_ = _get3(W, ri + _V + 3, n)
+            tx, ty, tz = _cross(px, py, pz, ax_, ay_, az_)
+            ux, uy, uz = lx - tx, ly - ty, lz - tz
             vlx = a0 * ux + a3 * uy + a6 * uz
             vly = a1 * ux + a4 * uy + a7 * uz
             vlz = a2 * ux + a5 * uy + a8 * uz
@@ -612,124 +607,70 @@ def _block_rnea(W, nq, nb, pp, axes, mass, lever, inertia, armature, gravity):  
             vay = (a1 * ax_ + a4 * ay_ + a7 * az_) + wy * qd
             vaz = (a2 * ax_ + a5 * ay_ + a8 * az_) + wz * qd
             # a_k = A^T (a_lin - p x a_ang, a_ang) + S qdd + v x S qd
-            lx, ly, lz = (
-                W[U((i * REC + _ACC + 0) * NB + n)],
-                W[U((i * REC + _ACC + 1) * NB + n)],
-                W[U((i * REC + _ACC + 2) * NB + n)],
-            )
-            ax_, ay_, az_ = (
-                W[U((i * REC + _ACC + 3) * NB + n)],
-                W[U((i * REC + _ACC + 4) * NB + n)],
-                W[U((i * REC + _ACC + 5) * NB + n)],
-            )
-            ux = lx - (py * az_ - pz * ay_)
-            uy = ly - (pz * ax_ - px * az_)
-            uz = lz - (px * ay_ - py * ax_)
+            lx, ly, lz = _get3(W, ri + _ACC, n)
+            ax_, ay_, az_ = _get3(W, ri + _ACC + 3, n)
+            tx, ty, tz = _cross(px, py, pz, ax_, ay_, az_)
+            ux, uy, uz = lx - tx, ly - ty, lz - tz
             sx, sy, sz = wx * qd, wy * qd, wz * qd
-            alx = (a0 * ux + a3 * uy + a6 * uz) + (vly * sz - vlz * sy)
-            aly = (a1 * ux + a4 * uy + a7 * uz) + (vlz * sx - vlx * sz)
-            alz = (a2 * ux + a5 * uy + a8 * uz) + (vlx * sy - vly * sx)
-            aax = (a0 * ax_ + a3 * ay_ + a6 * az_) + ((vay * sz - vaz * sy) + wx * qdd)
-            aay = (a1 * ax_ + a4 * ay_ + a7 * az_) + ((vaz * sx - vax * sz) + wy * qdd)
-            aaz = (a2 * ax_ + a5 * ay_ + a8 * az_) + ((vax * sy - vay * sx) + wz * qdd)
-            (
-                W[U((k * REC + _V + 0) * NB + n)],
-                W[U((k * REC + _V + 1) * NB + n)],
-                W[U((k * REC + _V + 2) * NB + n)],
-            ) = vlx, vly, vlz
-            (
-                W[U((k * REC + _V + 3) * NB + n)],
-                W[U((k * REC + _V + 4) * NB + n)],
-                W[U((k * REC + _V + 5) * NB + n)],
-            ) = vax, vay, vaz
-            (
-                W[U((k * REC + _ACC + 0) * NB + n)],
-                W[U((k * REC + _ACC + 1) * NB + n)],
-                W[U((k * REC + _ACC + 2) * NB + n)],
-            ) = alx, aly, alz
-            (
-                W[U((k * REC + _ACC + 3) * NB + n)],
-                W[U((k * REC + _ACC + 4) * NB + n)],
-                W[U((k * REC + _ACC + 5) * NB + n)],
-            ) = aax, aay, aaz
-            # I a
-            tx, ty, tz = cy * aaz - cz * aay, cz * aax - cx * aaz, cx * aay - cy * aax
+            ex, ey, ez = _cross(vlx, vly, vlz, sx, sy, sz)
+            alx = (a0 * ux + a3 * uy + a6 * uz) + ex
+            aly = (a1 * ux + a4 * uy + a7 * uz) + ey
+            alz = (a2 * ux + a5 * uy + a8 * uz) + ez
+            ex, ey, ez = _cross(vax, vay, vaz, sx, sy, sz)
+            aax = (a0 * ax_ + a3 * ay_ + a6 * az_) + (ex + wx * qdd)
+            aay = (a1 * ax_ + a4 * ay_ + a7 * az_) + (ey + wy * qdd)
+            aaz = (a2 * ax_ + a5 * ay_ + a8 * az_) + (ez + wz * qdd)
+            _set3(W, rk + _V, n, vlx, vly, vlz)
+            _set3(W, rk + _V + 3, n, vax, vay, vaz)
+            _set3(W, rk + _ACC, n, alx, aly, alz)
+            _set3(W, rk + _ACC + 3, n, aax, aay, aaz)
+            # f = I a + v x* (I v); I (v, w) = (m (v - c x w), I_c w + c x f_lin)
+            tx, ty, tz = _cross(cx, cy, cz, aax, aay, aaz)
             fax, fay, faz = m * (alx - tx), m * (aly - ty), m * (alz - tz)
-            gx, gy, gz = cy * faz - cz * fay, cz * fax - cx * faz, cx * fay - cy * fax
+            gx, gy, gz = _cross(cx, cy, cz, fax, fay, faz)
             nax = I00 * aax + I01 * aay + I02 * aaz + gx
             nay = I10 * aax + I11 * aay + I12 * aaz + gy
             naz = I20 * aax + I21 * aay + I22 * aaz + gz
-            # I v
-            tx, ty, tz = cy * vaz - cz * vay, cz * vax - cx * vaz, cx * vay - cy * vax
+            tx, ty, tz = _cross(cx, cy, cz, vax, vay, vaz)
             fvx, fvy, fvz = m * (vlx - tx), m * (vly - ty), m * (vlz - tz)
-            gx, gy, gz = cy * fvz - cz * fvy, cz * fvx - cx * fvz, cx * fvy - cy * fvx
+            gx, gy, gz = _cross(cx, cy, cz, fvx, fvy, fvz)
             nvx = I00 * vax + I01 * vay + I02 * vaz + gx
             nvy = I10 * vax + I11 * vay + I12 * vaz + gy
             nvz = I20 * vax + I21 * vay + I22 * vaz + gz
-            ex, ey, ez = vay * fvz - vaz * fvy, vaz * fvx - vax * fvz, vax * fvy - vay * fvx
-            hx, hy, hz = vay * nvz - vaz * nvy, vaz * nvx - vax * nvz, vax * nvy - vay * nvx
-            jx, jy, jz = vly * fvz - vlz * fvy, vlz * fvx - vlx * fvz, vlx * fvy - vly * fvx
-            (
-                W[U((k * REC + _F + 0) * NB + n)],
-                W[U((k * REC + _F + 1) * NB + n)],
-                W[U((k * REC + _F + 2) * NB + n)],
-            ) = fax + ex, fay + ey, faz + ez
-            (
-                W[U((k * REC + _F + 3) * NB + n)],
-                W[U((k * REC + _F + 4) * NB + n)],
-                W[U((k * REC + _F + 5) * NB + n)],
-            ) = nax + hx + jx, nay + hy + jy, naz + hz + jz
+            # v x* (f, n) = (w x f, w x n + v x f)
+            ex, ey, ez = _cross(vax, vay, vaz, fvx, fvy, fvz)
+            hx, hy, hz = _cross(vax, vay, vaz, nvx, nvy, nvz)
+            jx, jy, jz = _cross(vlx, vly, vlz, fvx, fvy, fvz)
+            _set3(W, rk + _F, n, fax + ex, fay + ey, faz + ez)
+            _set3(W, rk + _F + 3, n, nax + hx + jx, nay + hy + jy, naz + hz + jz)
     for i in range(nq - 1, -1, -1):
-        k = i + 1
+        ri = i * REC
+        rk = (i + 1) * REC
         wx, wy, wz = axes[i, 0], axes[i, 1], axes[i, 2]
         arm = armature[i]
         px, py, pz = pp[i, 0], pp[i, 1], pp[i, 2]
         for n in range(nb):
-            W[U((i * REC + _TAU) * NB + n)] = (
-                wx * W[U((k * REC + _F + 3) * NB + n)]
-                + wy * W[U((k * REC + _F + 4) * NB + n)]
-                + wz * W[U((k * REC + _F + 5) * NB + n)]
-                + arm * W[U((i * REC + _QDD) * NB + n)]
-            )
+            g0, g1, g2 = _get3(W, rk + _F + 3, n)
+            W[U((ri + _TAU) * NB + n)] = wx * g0 + wy * g1 + wz * g2 + arm * W[U((ri + _QDD) * NB + n)]
         if i > 0:
+            # f_parent += X f: (A f, A n + p x (A f))
             for n in range(nb):
-                a0, a1, a2 = (
-                    W[U((i * REC + _ROT + 0) * NB + n)],
-                    W[U((i * REC + _ROT + 1) * NB + n)],
-                    W[U((i * REC + _ROT + 2) * NB + n)],
-                )
-                a3, a4, a5 = (
-                    W[U((i * REC + _ROT + 3) * NB + n)],
-                    W[U((i * REC + _ROT + 4) * NB + n)],
-                    W[U((i * REC + _ROT + 5) * NB + n)],
-                )
-                a6, a7, a8 = (
-                    W[U((i * REC + _ROT + 6) * NB + n)],
-                    W[U((i * REC + _ROT + 7) * NB + n)],
-                    W[U((i * REC + _ROT + 8) * NB + n)],
-                )
-                f0, f1, f2 = (
-                    W[U((k * REC + _F + 0) * NB + n)],
-                    W[U((k * REC + _F + 1) * NB + n)],
-                    W[U((k * REC + _F + 2) * NB + n)],
-                )
-                g0, g1, g2 = (
-                    W[U((k * REC + _F + 3) * NB + n)],
-                    W[U((k * REC + _F + 4) * NB + n)],
-                    W[U((k * REC + _F + 5) * NB + n)],
-                )
+                a0, a1, a2 = _get3(W, ri + _ROT, n)
+                a3, a4, a5 = _get3(W, ri + _ROT + 3, n)
+                a6, a7, a8 = _get3(W, ri + _ROT + 6, n)
+                f0, f1, f2 = _get3(W, rk + _F, n)
+                g0, g1, g2 = _get3(W, rk + _F + 3, n)
                 flx = a0 * f0 + a1 * f1 + a2 * f2
                 fly = a3 * f0 + a4 * f1 + a5 * f2
                 flz = a6 * f0 + a7 * f1 + a8 * f2
                 nlx = a0 * g0 + a1 * g1 + a2 * g2
                 nly = a3 * g0 + a4 * g1 + a5 * g2
                 nlz = a6 * g0 + a7 * g1 + a8 * g2
-                W[U((i * REC + _F + 0) * NB + n)] += flx
-                W[U((i * REC + _F + 1) * NB + n)] += fly
-                W[U((i * REC + _F + 2) * NB + n)] += flz
-                W[U((i * REC + _F + 3) * NB + n)] += nlx + (py * flz - pz * fly)
-                W[U((i * REC + _F + 4) * NB + n)] += nly + (pz * flx - px * flz)
-                W[U((i * REC + _F + 5) * NB + n)] += nlz + (px * fly - py * flx)
+                qx, qy, qz = _cross(px, py, pz, flx, fly, flz)
+                b0, b1, b2 = _get3(W, ri + _F, n)
+                _set3(W, ri + _F, n, b0 + flx, b1 + fly, b2 + flz)
+                b0, b1, b2 = _get3(W, ri + _F + 3, n)
+                _set3(W, ri + _F + 3, n, b0 + (nlx + qx), b1 + (nly + qy), b2 + (nlz + qz))
 
 
 @_jit
