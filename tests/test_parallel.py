@@ -221,7 +221,9 @@ def test_a_killed_metrics_run_leaves_no_process_behind(tmp_path: Path, sig: sign
 
 def test_ctrl_c_says_interrupted_and_exits_130(tmp_path: Path) -> None:
     env = dict(os.environ, CELLTOOL_CACHE_DIR=str(tmp_path / "cache"))
+    # near-optimal at its default settings plans for minutes, so the signal always falls inside planning
     args = ["--no-cache", "plan", "--scenario", "palletization:simple", "--seed", "3", "--boxes", "1"]
+    args += ["--planner", "near-optimal"]
     proc = subprocess.Popen(
         [sys.executable, "-c", "import sys; from celltool.cli.main import main; sys.exit(main())", *args],
         stdout=subprocess.PIPE,
@@ -230,9 +232,14 @@ def test_ctrl_c_says_interrupted_and_exits_130(tmp_path: Path) -> None:
         start_new_session=True,
         env=env,
     )
-    time.sleep(3.0)  # planning (imports, IK, VP-STO) takes longer than this
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
+    time.sleep(3.0)  # after the imports, inside planning
+    try:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
     assert proc.returncode == 130
     assert [line for line in err.splitlines() if line.strip()][-1] == "celltool: interrupted"
     assert "Traceback" not in err
