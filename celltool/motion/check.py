@@ -318,7 +318,6 @@ class BatchChecker:
             c(self._np_b, i8),
             c(self._np_r2, f8),
             c(self._moving, i8),
-            c(self._op, f8).reshape(no, 3),
             c(self._o_reach[..., 0].transpose(1, 2, 0)).reshape(nm, no, 3),
             c(self._oR, f8).reshape(no, 3, 3),
             c(self._op, f8).reshape(no, 3),

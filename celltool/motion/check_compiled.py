@@ -16,9 +16,10 @@ computes, with the same formulas, the same broad phase and the same pairs:
 block every quantity is stored "structure of arrays": one row of ``NB`` numbers per scalar (a rotation
 entry of joint 3, the x of sphere 17, ...), so that each step of the kinematics, the sphere centres, the
 broad phases and the dynamics is a straight loop over the configurations of the block, which the compiler
-turns into SIMD instructions (4 configurations per instruction with AVX2). The exact narrow-phase tests
-(sphere pairs, sphere-box distances, the box-box separating axes) run per configuration, only where a
-broad-phase bounding sphere or box is hit. Nearly every configuration a planner checks is valid, so the
+turns into SIMD instructions (4 configurations per instruction with AVX2). The exact sphere-box distances
+and the carried box's separating axes run for the whole block, masked by their broad phase, as soon as
+one configuration of the block passes it; the sphere-pair tests and the carried box against the robot run
+per configuration, only where a broad-phase bounding sphere is hit. Nearly every configuration a planner checks is valid, so the
 tests do not stop early per configuration: all of them run for the whole block (a first violation still
 decides the answer; the other tests of that configuration are wasted work only for the few invalid
 ones).
@@ -124,6 +125,24 @@ def _sincos1m_scalar(v):  # type: ignore[no-untyped-def]
     return s, c1
 
 
+@njit(inline="always", cache=True, nogil=True, fastmath=False)
+def _get3(W, o, n):  # type: ignore[no-untyped-def]
+    """Rows o, o + 1, o + 2 (in rows of NB) of the workspace at configuration n."""
+    return W[U(o * NB + n)], W[U((o + 1) * NB + n)], W[U((o + 2) * NB + n)]
+
+
+@njit(inline="always", cache=True, nogil=True, fastmath=False)
+def _set3(W, o, n, x, y, z):  # type: ignore[no-untyped-def]
+    W[U(o * NB + n)] = x
+    W[U((o + 1) * NB + n)] = y
+    W[U((o + 2) * NB + n)] = z
+
+
+@njit(inline="always", cache=True, nogil=True, fastmath=False)
+def _cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
 @_jit
 def _sincos_rows(W, nq, nb):  # type: ignore[no-untyped-def]
     """sin q and 1 - cos q of every joint of the block (rows _SN and _C1 from row _Q)."""
@@ -161,11 +180,11 @@ def _block_fk(W, nq, nb, Rp, pp, M1, M2):  # type: ignore[no-untyped-def]
         k10, k11, k12 = M2[i, 1, 0], M2[i, 1, 1], M2[i, 1, 2]
         k20, k21, k22 = M2[i, 2, 0], M2[i, 2, 1], M2[i, 2, 2]
         px, py, pz = pp[i, 0], pp[i, 1], pp[i, 2]
-        o = i * REC * NB
-        u = (i + 1) * REC * NB
+        ri = i * REC
+        rk = (i + 1) * REC
         for n in range(nb):
-            s = W[U(o + _SN * NB + n)]
-            c = W[U(o + _C1 * NB + n)]
+            s = W[U((ri + _SN) * NB + n)]
+            c = W[U((ri + _C1) * NB + n)]
             a0 = r00 + m00 * s + k00 * c
             a1 = r01 + m01 * s + k01 * c
             a2 = r02 + m02 * s + k02 * c
@@ -175,23 +194,20 @@ def _block_fk(W, nq, nb, Rp, pp, M1, M2):  # type: ignore[no-untyped-def]
             a6 = r20 + m20 * s + k20 * c
             a7 = r21 + m21 * s + k21 * c
             a8 = r22 + m22 * s + k22 * c
-            W[U(o + (_ROT + 0) * NB + n)] = a0
-            W[U(o + (_ROT + 1) * NB + n)] = a1
-            W[U(o + (_ROT + 2) * NB + n)] = a2
-            W[U(o + (_ROT + 3) * NB + n)] = a3
-            W[U(o + (_ROT + 4) * NB + n)] = a4
-            W[U(o + (_ROT + 5) * NB + n)] = a5
-            W[U(o + (_ROT + 6) * NB + n)] = a6
-            W[U(o + (_ROT + 7) * NB + n)] = a7
-            W[U(o + (_ROT + 8) * NB + n)] = a8
+            _set3(W, ri + _ROT, n, a0, a1, a2)
+            _set3(W, ri + _ROT + 3, n, a3, a4, a5)
+            _set3(W, ri + _ROT + 6, n, a6, a7, a8)
             for a in range(3):
-                q0 = W[U(o + (_R + 3 * a) * NB + n)]
-                q1 = W[U(o + (_R + 3 * a + 1) * NB + n)]
-                q2 = W[U(o + (_R + 3 * a + 2) * NB + n)]
-                W[U(u + (_P + a) * NB + n)] = W[U(o + (_P + a) * NB + n)] + (q0 * px + q1 * py + q2 * pz)
-                W[U(u + (_R + 3 * a) * NB + n)] = q0 * a0 + q1 * a3 + q2 * a6
-                W[U(u + (_R + 3 * a + 1) * NB + n)] = q0 * a1 + q1 * a4 + q2 * a7
-                W[U(u + (_R + 3 * a + 2) * NB + n)] = q0 * a2 + q1 * a5 + q2 * a8
+                q0, q1, q2 = _get3(W, ri + _R + 3 * a, n)
+                W[U((rk + _P + a) * NB + n)] = W[U((ri + _P + a) * NB + n)] + (q0 * px + q1 * py + q2 * pz)
+                _set3(
+                    W,
+                    rk + _R + 3 * a,
+                    n,
+                    q0 * a0 + q1 * a3 + q2 * a6,
+                    q0 * a1 + q1 * a4 + q2 * a7,
+                    q0 * a2 + q1 * a5 + q2 * a8,
+                )
 
 
 @_jit
@@ -200,30 +216,25 @@ def _block_points(W, nb, joint, local, X, first):  # type: ignore[no-untyped-def
     for s in range(joint.shape[0]):
         j = joint[s]
         x, y, z = local[s, 0], local[s, 1], local[s, 2]
-        o = (3 * (first + s)) * NB
+        o = 3 * (first + s)
         if j == 0:  # fixed to the base: the local coordinates are world coordinates
             for n in range(nb):
-                X[U(o + n)] = x
-                X[U(o + NB + n)] = y
-                X[U(o + 2 * NB + n)] = z
+                _set3(X, o, n, x, y, z)
         else:
-            f = j * REC * NB
+            f = j * REC
             for n in range(nb):
-                X[U(o + n)] = (
-                    W[U(f + _R * NB + n)] * x
-                    + W[U(f + (_R + 1) * NB + n)] * y
-                    + W[U(f + (_R + 2) * NB + n)] * z
-                ) + W[U(f + _P * NB + n)]
-                X[U(o + NB + n)] = (
-                    W[U(f + (_R + 3) * NB + n)] * x
-                    + W[U(f + (_R + 4) * NB + n)] * y
-                    + W[U(f + (_R + 5) * NB + n)] * z
-                ) + W[U(f + (_P + 1) * NB + n)]
-                X[U(o + 2 * NB + n)] = (
-                    W[U(f + (_R + 6) * NB + n)] * x
-                    + W[U(f + (_R + 7) * NB + n)] * y
-                    + W[U(f + (_R + 8) * NB + n)] * z
-                ) + W[U(f + (_P + 2) * NB + n)]
+                r0, r1, r2 = _get3(W, f + _R, n)
+                r3, r4, r5 = _get3(W, f + _R + 3, n)
+                r6, r7, r8 = _get3(W, f + _R + 6, n)
+                px, py, pz = _get3(W, f + _P, n)
+                _set3(
+                    X,
+                    o,
+                    n,
+                    (r0 * x + r1 * y + r2 * z) + px,
+                    (r3 * x + r4 * y + r5 * z) + py,
+                    (r6 * x + r7 * y + r8 * z) + pz,
+                )
 
 
 @_jit
@@ -240,41 +251,6 @@ def _box_dist2(dx, dy, dz, Rb, o, h, ho):  # type: ignore[no-untyped-def]
             e = 0.0
         d2 += e * e
     return d2
-
-
-@_jit
-def _boxes_overlap(RA, pA, hA, RB, pB, hB):  # type: ignore[no-untyped-def]
-    """Separating-axis test of two oriented boxes (the 15 axes), as :func:`check.boxes_overlap`."""
-    Rm = np.empty((3, 3))
-    absR = np.empty((3, 3))
-    t = np.empty(3)
-    d = np.empty(3)
-    for a in range(3):
-        d[a] = pB[a] - pA[a]
-    for i in range(3):
-        t[i] = RA[0, i] * d[0] + RA[1, i] * d[1] + RA[2, i] * d[2]
-        for k in range(3):
-            Rm[i, k] = RA[0, i] * RB[0, k] + RA[1, i] * RB[1, k] + RA[2, i] * RB[2, k]
-            absR[i, k] = abs(Rm[i, k]) + 1e-12
-    for i in range(3):
-        rB = absR[i, 0] * hB[0] + absR[i, 1] * hB[1] + absR[i, 2] * hB[2]
-        if abs(t[i]) > hA[i] + rB:
-            return False
-    for k in range(3):
-        rA = absR[0, k] * hA[0] + absR[1, k] * hA[1] + absR[2, k] * hA[2]
-        tB = Rm[0, k] * t[0] + Rm[1, k] * t[1] + Rm[2, k] * t[2]
-        if abs(tB) > rA + hB[k]:
-            return False
-    for i in range(3):
-        i1, i2 = (i + 1) % 3, (i + 2) % 3
-        for k in range(3):
-            k1, k2 = (k + 1) % 3, (k + 2) % 3
-            ra = hA[i1] * absR[i2, k] + hA[i2] * absR[i1, k]
-            rb = hB[k1] * absR[i, k2] + hB[k2] * absR[i, k1]
-            tl = abs(t[i2] * Rm[i1, k] - t[i1] * Rm[i2, k])
-            if tl > ra + rb:
-                return False
-    return True
 
 
 @_jit
@@ -358,31 +334,18 @@ def _block_obstacles(nb, X, ncl0, moving, o_reach, cl_members, cl_r2, oR, op, oh
                 near += inside[n]
             if near == 0:
                 continue
-            if 4 * near >= nb:  # many candidates: the exact distances for the whole block
-                for m in range(width):
-                    r2 = cl_r2[c, m]
-                    if r2 < 0.0:
-                        continue
+            for m in range(width):  # the exact distances, for the whole block
+                r2 = cl_r2[c, m]
+                if r2 >= 0.0:
                     _block_sphere_box(nb, X, 3 * cl_members[c, m] * NB, r2, oR[o], op[o], oh[o], inside, hit)
-                continue
-            for n in range(nb):
-                if inside[n] and not hit[n]:
-                    for m in range(width):
-                        r2 = cl_r2[c, m]
-                        if r2 < 0.0:
-                            continue
-                        s = 3 * cl_members[c, m] * NB + n
-                        d2 = _box_dist2(X[U(s)] - ox, X[U(s + NB)] - oy, X[U(s + 2 * NB)] - oz, oR, o, oh, o)
-                        if d2 < r2:
-                            hit[n] = True
-                            break
 
 
 @_jit
 def _block_box_box(nb, PB, hA, RB, pB, hB, inside, hit):  # type: ignore[no-untyped-def]
     """hit |= inside and (the block's box PB, half extents hA, overlaps box (RB, pB, hB)), the whole block.
 
-    The separating-axis test of :func:`_boxes_overlap` (the same 15 axes and arithmetic), branch-free.
+    The separating-axis test of :func:`celltool.geometry.obb_overlap` (the same 15 axes and arithmetic),
+    branch-free.
     PB: 12 rows, the rotation (row-major, axes as columns) and the centre of the block's box.
     """
     b00 = RB[0, 0]
@@ -462,20 +425,21 @@ def _block_payload(  # type: ignore[no-untyped-def]
 
     PB: 12 rows, the box pose of the block (rotation row-major, then position).
     """
-    f = tcp_joint * REC * NB
+    f = tcp_joint * REC
     for a in range(3):
-        ra0, ra1, ra2 = (_R + 3 * a) * NB, (_R + 3 * a + 1) * NB, (_R + 3 * a + 2) * NB
         for n in range(nb):
-            PB[U((9 + a) * NB + n)] = W[U(f + (_P + a) * NB + n)] + (
-                W[U(f + ra0 + n)] * pl_p[0] + W[U(f + ra1 + n)] * pl_p[1] + W[U(f + ra2 + n)] * pl_p[2]
+            r0, r1, r2 = _get3(W, f + _R + 3 * a, n)
+            PB[U((9 + a) * NB + n)] = W[U((f + _P + a) * NB + n)] + (
+                r0 * pl_p[0] + r1 * pl_p[1] + r2 * pl_p[2]
             )
-        for b in range(3):
-            for n in range(nb):
-                PB[U((3 * a + b) * NB + n)] = (
-                    W[U(f + ra0 + n)] * pl_R[0, b]
-                    + W[U(f + ra1 + n)] * pl_R[1, b]
-                    + W[U(f + ra2 + n)] * pl_R[2, b]
-                )
+            _set3(
+                PB,
+                3 * a,
+                n,
+                r0 * pl_R[0, 0] + r1 * pl_R[1, 0] + r2 * pl_R[2, 0],
+                r0 * pl_R[0, 1] + r1 * pl_R[1, 1] + r2 * pl_R[2, 1],
+                r0 * pl_R[0, 2] + r1 * pl_R[1, 2] + r2 * pl_R[2, 2],
+            )
     for o in range(op.shape[0]):
         ox, oy, oz = op[o, 0], op[o, 1], op[o, 2]
         rx, ry, rz = o_reach_payload[o, 0], o_reach_payload[o, 1], o_reach_payload[o, 2]
@@ -487,19 +451,8 @@ def _block_payload(  # type: ignore[no-untyped-def]
                 & (abs(PB[U(11 * NB + n)] - oz) <= rz)
             )
             near += inside[n]
-        if near == 0:
-            continue
-        if 4 * near >= nb:  # many candidates: the separating axes for the whole block
+        if near > 0:  # the separating axes, for the whole block
             _block_box_box(nb, PB, pl_h_grown, oR[o], op[o], oh[o], inside, hit)
-            continue
-        for n in range(nb):
-            if inside[n] and not hit[n]:
-                for a in range(3):
-                    Pp[a] = PB[U((9 + a) * NB + n)]
-                    for b in range(3):
-                        PR[0, a, b] = PB[U((3 * a + b) * NB + n)]
-                if _boxes_overlap(PR[0], Pp, pl_h_grown, oR[o], op[o], oh[o]):
-                    hit[n] = True
     width = cl_members.shape[1]
     # The box's bounding sphere first (the exact box distance is at least the centre distance minus its
     # radius; the 1e-9 m slack keeps this pre-test conservative under rounding), then the box distance.
@@ -546,24 +499,6 @@ def _block_payload(  # type: ignore[no-untyped-def]
                         if d2s < r2:
                             hit[n] = True
                             break
-
-
-@njit(inline="always", cache=True, nogil=True, fastmath=False)
-def _get3(W, o, n):  # type: ignore[no-untyped-def]
-    """Rows o, o + 1, o + 2 (in rows of NB) of the workspace at configuration n."""
-    return W[U(o * NB + n)], W[U((o + 1) * NB + n)], W[U((o + 2) * NB + n)]
-
-
-@njit(inline="always", cache=True, nogil=True, fastmath=False)
-def _set3(W, o, n, x, y, z):  # type: ignore[no-untyped-def]
-    W[U(o * NB + n)] = x
-    W[U((o + 1) * NB + n)] = y
-    W[U((o + 2) * NB + n)] = z
-
-
-@njit(inline="always", cache=True, nogil=True, fastmath=False)
-def _cross(a0, a1, a2, b0, b1, b2):  # type: ignore[no-untyped-def]
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
 
 
 @_jit
@@ -708,7 +643,6 @@ def violations_kernel(  # type: ignore[no-untyped-def]
         np_b,
         np_r2,
         moving,
-        o_centre,
         o_reach,
         oR,
         op,
