@@ -114,12 +114,27 @@ def bench_fail(composition: str, variants: list[str], repeat: int) -> None:
         )
 
 
+def timed_edge(problem, seed: int, backend: str, k: int, qs, qe, opts, stage: str, planner: str):
+    """One VP-STO edge run in a fresh plan context with the checker ``backend``: (edge, CPU seconds)."""
+    from celltool.motion import check
+    from celltool.planning.context import PlanContext
+
+    old = check.DEFAULT_BACKEND
+    check.DEFAULT_BACKEND = backend
+    try:
+        ctx = PlanContext(problem, cache=None, seed=seed)
+        t0 = time.process_time()
+        ev = ctx.vpsto_edge(k, qs, qe, opts, stage=stage, planner=planner)
+        return ev, time.process_time() - t0
+    finally:
+        check.DEFAULT_BACKEND = old
+
+
 def bench_hopeless(runs: int) -> None:
     """CPU of failed stage-1 runs (the price of every failed candidate of a hopeless segment)."""
     from celltool_plugins.planner_spline import STAGE1
 
     from celltool.api import MotionProblem
-    from celltool.motion import check
     from celltool.planning.context import PlanContext
     from celltool.planning.greedy import DEFAULT_FAILURE_BUDGET
     from celltool.robot import resolve_robot
@@ -137,16 +152,9 @@ def bench_hopeless(runs: int) -> None:
     cpu = {"numpy": 0.0, "compiled": 0.0}
     for i, qe in enumerate(targets):
         for backend in ("numpy", "compiled"):  # alternate
-            old = check.DEFAULT_BACKEND
-            check.DEFAULT_BACKEND = backend
-            try:
-                c = PlanContext(problem, cache=None, seed=5)
-                t0 = time.process_time()
-                ev = c.vpsto_edge(k, qs, qe, STAGE1, stage="feasibility", planner=f"bench/{i}")
-                cpu[backend] += time.process_time() - t0
-                assert not ev.valid
-            finally:
-                check.DEFAULT_BACKEND = old
+            ev, t = timed_edge(problem, 5, backend, k, qs, qe, STAGE1, "feasibility", f"bench/{i}")
+            cpu[backend] += t
+            assert not ev.valid
     print(
         f"\n== failed stage-1 runs (hopeless candidates, segment {k} of the default plan), {runs} per backend"
     )
@@ -160,7 +168,6 @@ def bench_hopeless(runs: int) -> None:
 
 def bench_graph(n_ways: int) -> None:
     from celltool.api import MotionProblem
-    from celltool.motion import check
     from celltool.motion.vpsto import VPSTOOptions
     from celltool.motion.ways import extend_many
     from celltool.planning.context import PlanContext
@@ -190,16 +197,9 @@ def bench_graph(n_ways: int) -> None:
     for i, (k, qs, qe) in enumerate(jobs):
         T = {}
         for backend in ("numpy", "compiled"):  # alternate
-            old = check.DEFAULT_BACKEND
-            check.DEFAULT_BACKEND = backend
-            try:
-                ctx = PlanContext(problem, cache=None, seed=2)
-                t0 = time.process_time()
-                ev = ctx.vpsto_edge(k, qs, qe, opts, stage="graph", planner=GRAPH_EDGE_LABEL)
-                cpu[backend] += time.process_time() - t0
-                T[backend] = ev.T
-            finally:
-                check.DEFAULT_BACKEND = old
+            ev, t = timed_edge(problem, 2, backend, k, qs, qe, opts, "graph", GRAPH_EDGE_LABEL)
+            cpu[backend] += t
+            T[backend] = ev.T
         print(f"  way {i}: segment {k}, T numpy {T['numpy']:.4f} compiled {T['compiled']:.4f}", flush=True)
     ratio = cpu["numpy"] / cpu["compiled"]
     print(
