@@ -169,25 +169,15 @@ def eliminate(
     sink = context.sink
 
     def job(b: int) -> ScreenJob:
-        if options.sample is not None:
-            part = tuple(ranks[b * block : (b + 1) * block])
-            return ScreenJob(
-                b,
-                part,
-                True,
-                space_dict,
-                scene_dict,
-                chain,
-                context.planner,
-                planner_opts,
-                context.seed,
-                cache_dict,
-            )
-        a = lo + b * block
+        if options.sample is not None:  # block b of the sampled ranks
+            part, explicit = tuple(ranks[b * block : (b + 1) * block]), True
+        else:  # block b of the rank range, as (first, end)
+            a = lo + b * block
+            part, explicit = (a, min(a + block, hi)), False
         return ScreenJob(
             b,
-            (a, min(a + block, hi)),
-            False,
+            part,
+            explicit,
             space_dict,
             scene_dict,
             chain,
