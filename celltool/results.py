@@ -433,11 +433,12 @@ def _write_record(g: Any, r: PlanRecord) -> None:
         traj.create_dataset("segment_start", data=np.asarray(starts, dtype=np.int64))
 
 
-def _text(value: Any) -> str:
+def attr_text(value: Any) -> str:
+    """An HDF5 string attribute or scalar dataset value as text (bytes decoded as UTF-8)."""
     if isinstance(value, bytes):
         return value.decode("utf-8")
     if isinstance(value, np.ndarray) and value.shape == ():
-        return _text(value[()])
+        return attr_text(value[()])
     return str(value)
 
 
@@ -445,15 +446,15 @@ def _read_record(name: str, g: Any) -> PlanRecord:
     a = g.attrs
     seed = int(a["seed"])
     record = PlanRecord(
-        planner=_text(a["planner"]),
-        planner_version=_text(a["planner_version"]),
-        options=json.loads(_text(a["options"])),
+        planner=attr_text(a["planner"]),
+        planner_version=attr_text(a["planner_version"]),
+        options=json.loads(attr_text(a["options"])),
         seed=None if seed < 0 else seed,
-        status=_text(a["status"]),
+        status=attr_text(a["status"]),
         cost=float(a["cost"]),
         wall_time_s=float(a["wall_time_s"]),
-        stats=json.loads(_text(a["stats"])),
-        message=_text(a["message"]),
+        stats=json.loads(attr_text(a["stats"])),
+        message=attr_text(a["message"]),
         segments=np.asarray(g["segments"][()], dtype=float),
         waypoints=np.asarray(g["waypoints"][()], dtype=float) if "waypoints" in g else None,
         name=name,
@@ -482,7 +483,7 @@ def read_results(path: str | os.PathLike[str]) -> ResultFile:
         raise ResultFileError(f"cannot read result file {path}: not a readable HDF5 file ({exc})") from None
     try:
         with f:
-            if _text(f.attrs.get("format", "")) != FORMAT_NAME:
+            if attr_text(f.attrs.get("format", "")) != FORMAT_NAME:
                 raise ResultFileError(
                     f"{path} is not a celltool result file (no format={FORMAT_NAME!r} attribute)"
                 )
@@ -498,11 +499,11 @@ def read_results(path: str | os.PathLike[str]) -> ResultFile:
                     attrs[key] = attrs[key].decode("utf-8")
             for key in ("request", "plugins"):
                 if key in attrs:
-                    attrs[key] = json.loads(_text(attrs[key]))
+                    attrs[key] = json.loads(attr_text(attrs[key]))
             inputs = {}
             if "inputs" in f:
                 for key in f["inputs"]:
-                    inputs[key] = json.loads(_text(f["inputs"][key][()]))
+                    inputs[key] = json.loads(attr_text(f["inputs"][key][()]))
             plans: list[PlanRecord] = []
             incomplete: list[str] = []
             for name in sorted(f.get("plans", {})):

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from celltool.errors import ResultFileError
-from celltool.results import ResultFile, read_results
+from celltool.results import ResultFile, attr_text, read_results
 
 #: The kinds of result file a report knows.
 KINDS = ("plan", "metrics", "elimination")
@@ -87,14 +87,6 @@ class Source:
     elimination: EliminationData | None = None
 
 
-def _text(value: Any) -> str:
-    if isinstance(value, bytes):
-        return value.decode("utf-8")
-    if isinstance(value, np.ndarray) and value.shape == ():
-        return _text(value[()])
-    return str(value)
-
-
 def detect_kind(rf: ResultFile, has_elimination_group: bool) -> str:
     """The kind of a result file: its ``kind`` attribute, else what its request and contents say.
 
@@ -103,7 +95,7 @@ def detect_kind(rf: ResultFile, has_elimination_group: bool) -> str:
     """
     kind = rf.attrs.get("kind")
     if kind is not None:
-        kind = _text(kind)
+        kind = attr_text(kind)
         if kind not in KINDS:
             raise ResultFileError(
                 f"result file {rf.path} is of kind {kind!r}, which this celltool cannot report on "
@@ -125,7 +117,7 @@ def _json_attr(attrs: Any, key: str, problems: list[str]) -> Any:
     raw = attrs[key]
     if isinstance(raw, bytes | str | np.ndarray):
         try:
-            return json.loads(_text(raw))
+            return json.loads(attr_text(raw))
         except (json.JSONDecodeError, TypeError):
             problems.append(f"the elimination attribute {key!r} is not valid JSON")
             return None
@@ -167,7 +159,7 @@ def read_elimination(path: Path) -> EliminationData:
     with f:
         if "inputs" in f and "space" in f["inputs"]:
             try:
-                space = json.loads(_text(f["inputs"]["space"][()]))
+                space = json.loads(attr_text(f["inputs"]["space"][()]))
                 out.space = space if isinstance(space, dict) else None
             except (json.JSONDecodeError, TypeError, ValueError):
                 out.problems.append("the stored design space (/inputs/space) is not valid JSON")
@@ -225,7 +217,7 @@ def read_elimination(path: Path) -> EliminationData:
                     out.problems.append("the file has no /elimination/funnel")
                 continue
             try:
-                value = json.loads(_text(g[key][()]))
+                value = json.loads(attr_text(g[key][()]))
             except (json.JSONDecodeError, TypeError, ValueError):
                 out.problems.append(f"/elimination/{key} is not valid JSON")
                 continue
