@@ -16,7 +16,7 @@ import sys
 import time
 
 import pytest
-from cli_fixtures import study_flags
+from cli_fixtures import population_file, study_flags
 
 from celltool.parallel.dask import DaskExecutor
 from celltool.robot import DEFAULT_COMPOSITION_5AXIS
@@ -41,11 +41,7 @@ COST_METRICS = ("optimality", "robustness", "consistency")
 
 @pytest.fixture(scope="module")
 def population(tmp_path_factory) -> str:
-    from celltool.scenarios import build_population
-
-    path = tmp_path_factory.mktemp("population") / "population.json"
-    path.write_text(json.dumps(build_population(1, 5, boxes=1)), encoding="utf-8")
-    return str(path)
+    return str(population_file(tmp_path_factory.mktemp("population")))
 
 
 def _args(population: str, *engine: str, out: str | None = None) -> list[str]:

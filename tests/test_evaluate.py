@@ -8,7 +8,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
-from cli_fixtures import option_flags, study_flags
+from cli_fixtures import option_flags, population_file, study_flags
 
 from celltool.evaluate import EvalJob, Outcome, RobotSpec, evaluate, plan_seed
 from celltool.robot import DEFAULT_COMPOSITION_5AXIS
@@ -71,10 +71,7 @@ def test_plan_seeds_depend_on_the_user_seed_and_the_content_only() -> None:
 def test_a_study_plan_is_reproduced_exactly_by_celltool_plan_with_its_recorded_seed(
     run_cli, scene, tmp_path: Path
 ) -> None:
-    from celltool.scenarios import build_population
-
-    population = tmp_path / "population.json"
-    population.write_text(json.dumps(build_population(1, 5, boxes=1)), encoding="utf-8")
+    population = population_file(tmp_path)
     res = run_cli(
         [
             "--quiet",

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from cli_fixtures import study_flags
+from cli_fixtures import population_file, study_flags
 
 from celltool.errors import UsageError
 from celltool.metrics import (
@@ -213,10 +213,8 @@ def test_study_rejects_bad_settings(samples) -> None:
 
 def test_cli_metrics_json_and_result_file(run_cli, tmp_path) -> None:
     from celltool.results import read_results
-    from celltool.scenarios import build_population
 
-    population = tmp_path / "population.json"
-    population.write_text(json.dumps(build_population(1, 5, boxes=1)), encoding="utf-8")
+    population = population_file(tmp_path)
     out = tmp_path / "study.h5"
     res = run_cli(
         [

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from cli_fixtures import study_flags
+from cli_fixtures import population_file, study_flags
 from test_metrics import OPTIONS, SEED
 from test_report import check_figures, lines
 
@@ -17,10 +17,7 @@ from celltool.robot import DEFAULT_COMPOSITION_5AXIS
 
 @pytest.mark.slow
 def test_report_of_a_real_metrics_study(run_cli, tmp_path) -> None:
-    from celltool.scenarios import build_population
-
-    population = tmp_path / "population.json"
-    population.write_text(json.dumps(build_population(1, 5, boxes=1)), encoding="utf-8")
+    population = population_file(tmp_path)
     out = tmp_path / "study.h5"
     res = run_cli(
         [
