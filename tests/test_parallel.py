@@ -171,10 +171,9 @@ def test_workers_exit_when_the_owner_is_killed(tmp_path: Path) -> None:
     assert _wait_empty(proc.pid, 10) == []
 
 
-def _metrics_run(tmp_path: Path, out: Path) -> subprocess.Popen[str]:
+def _celltool(tmp_path: Path, args: list[str]) -> subprocess.Popen[str]:
+    """``celltool ARGS`` in a new session (its own process group), with a cache under ``tmp_path``."""
     env = dict(os.environ, CELLTOOL_CACHE_DIR=str(tmp_path / "cache"))
-    args = ["metrics", "--environments", "2", "--seed", "1", "--boxes", "1", "--workers", "2"]
-    args += ["-o", "near-optimal.max_nodes=2", "--out", str(out)]
     return subprocess.Popen(
         [sys.executable, "-c", "import sys; from celltool.cli.main import main; sys.exit(main())", *args],
         stdout=subprocess.PIPE,
@@ -183,6 +182,11 @@ def _metrics_run(tmp_path: Path, out: Path) -> subprocess.Popen[str]:
         start_new_session=True,
         env=env,
     )
+
+
+def _metrics_run(tmp_path: Path, out: Path) -> subprocess.Popen[str]:
+    args = ["metrics", "--environments", "2", "--seed", "1", "--boxes", "1", "--workers", "2"]
+    return _celltool(tmp_path, [*args, "-o", "near-optimal.max_nodes=2", "--out", str(out)])
 
 
 def _wait_for_workers(pgid: int, n: int = 4, seconds: float = 60) -> None:
@@ -220,18 +224,9 @@ def test_a_killed_metrics_run_leaves_no_process_behind(tmp_path: Path, sig: sign
 
 
 def test_ctrl_c_says_interrupted_and_exits_130(tmp_path: Path) -> None:
-    env = dict(os.environ, CELLTOOL_CACHE_DIR=str(tmp_path / "cache"))
     # near-optimal at its default settings plans for minutes, so the signal always falls inside planning
     args = ["--no-cache", "plan", "--scenario", "palletization:simple", "--seed", "3", "--boxes", "1"]
-    args += ["--planner", "near-optimal"]
-    proc = subprocess.Popen(
-        [sys.executable, "-c", "import sys; from celltool.cli.main import main; sys.exit(main())", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        env=env,
-    )
+    proc = _celltool(tmp_path, [*args, "--planner", "near-optimal"])
     time.sleep(3.0)  # after the imports, inside planning
     try:
         proc.send_signal(signal.SIGINT)
