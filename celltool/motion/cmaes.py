@@ -17,6 +17,7 @@ which celltool's unbounded, untransformed search does not need (same numbers, le
 from __future__ import annotations
 
 import sys
+import threading
 import warnings
 from types import ModuleType
 from typing import Any
@@ -24,6 +25,9 @@ from typing import Any
 #: Optional imports of pycma that celltool does not need, each as the chain of modules to hide: the
 #: first one of a chain that is not imported yet is made unimportable while pycma is imported.
 OPTIONAL_IMPORTS: tuple[tuple[str, ...], ...] = (("matplotlib", "matplotlib.pyplot"), ("scipy.stats",))
+
+#: Held while pycma's module-wide archive switch is turned off for one new strategy (threads may plan).
+_SWITCH = threading.Lock()
 
 
 def import_cma() -> ModuleType:
@@ -72,9 +76,10 @@ def strategy_without_archive(x0: Any, sigma0: float, options: dict[str, Any]) ->
     """
     cma = import_cma()
     module = cma.evolution_strategy
-    previous = module.archive_sent_solutions
-    module.archive_sent_solutions = False
-    try:
-        return cma.CMAEvolutionStrategy(x0, sigma0, options)
-    finally:
-        module.archive_sent_solutions = previous
+    with _SWITCH:
+        previous = module.archive_sent_solutions
+        module.archive_sent_solutions = False
+        try:
+            return cma.CMAEvolutionStrategy(x0, sigma0, options)
+        finally:
+            module.archive_sent_solutions = previous
