@@ -17,9 +17,10 @@ block every quantity is stored "structure of arrays": one row of ``NB`` numbers 
 entry of joint 3, the x of sphere 17, ...), so that each step of the kinematics, the sphere centres, the
 broad phases and the dynamics is a straight loop over the configurations of the block, which the compiler
 turns into SIMD instructions (4 configurations per instruction with AVX2). The exact sphere-box distances
-and the carried box's separating axes run for the whole block, masked by their broad phase, as soon as
-one configuration of the block passes it; the sphere-pair tests and the carried box against the robot run
-per configuration, only where a broad-phase bounding sphere is hit. Nearly every configuration a planner checks is valid, so the
+(robot spheres vs obstacles and vs the carried box) and the carried box's separating axes run for the
+whole block, masked by their broad phase, as soon as one configuration of the block passes it; the
+sphere-pair tests of self collisions run per configuration, only where a cluster pair's bounding spheres
+meet. Nearly every configuration a planner checks is valid, so the
 tests do not stop early per configuration: all of them run for the whole block (a first violation still
 decides the answer; the other tests of that configuration are wasted work only for the few invalid
 ones).
@@ -238,19 +239,24 @@ def _block_points(W, nb, joint, local, X, first):  # type: ignore[no-untyped-def
 
 
 @_jit
-def _box_dist2(dx, dy, dz, Rb, o, h, ho):  # type: ignore[no-untyped-def]
-    """Squared distance of a point (offset dx, dy, dz from the centre of box o) to the box.
+def _block_box_dist2(nb, X, s, PB, h, d2):  # type: ignore[no-untyped-def]
+    """d2 <- squared distance of the point rows s of X to the block's box PB (half extents h[0]).
 
-    Rb[o]: (3, 3) box axes as columns; h[ho]: (3,) half extents.
+    PB: 12 rows, the box's rotation (row-major, axes as columns) and centre. The exact point-box distance:
+    the offset in the box's axes, clamped to the faces.
     """
-    d2 = 0.0
-    for a in range(3):
-        La = dx * Rb[o, 0, a] + dy * Rb[o, 1, a] + dz * Rb[o, 2, a]
-        e = abs(La) - h[ho, a]
-        if e < 0.0:
-            e = 0.0
-        d2 += e * e
-    return d2
+    h0, h1, h2 = h[0, 0], h[0, 1], h[0, 2]
+    for n in range(nb):
+        dx = X[U(s + n)] - PB[U(9 * NB + n)]
+        dy = X[U(s + NB + n)] - PB[U(10 * NB + n)]
+        dz = X[U(s + 2 * NB + n)] - PB[U(11 * NB + n)]
+        e0 = abs(dx * PB[U(n)] + dy * PB[U(3 * NB + n)] + dz * PB[U(6 * NB + n)]) - h0
+        e1 = abs(dx * PB[U(NB + n)] + dy * PB[U(4 * NB + n)] + dz * PB[U(7 * NB + n)]) - h1
+        e2 = abs(dx * PB[U(2 * NB + n)] + dy * PB[U(5 * NB + n)] + dz * PB[U(8 * NB + n)]) - h2
+        e0 = e0 if e0 > 0.0 else 0.0
+        e1 = e1 if e1 > 0.0 else 0.0
+        e2 = e2 if e2 > 0.0 else 0.0
+        d2[n] = (e0 * e0 + e1 * e1) + e2 * e2
 
 
 @_jit
@@ -292,8 +298,8 @@ def _block_self(nb, X, ncl0, cp_a, cp_b, cp_r2, np_a, np_b, np_r2, d2, hit):  # 
 def _block_sphere_box(nb, X, s, r2, Rb, pb, hb, inside, hit):  # type: ignore[no-untyped-def]
     """hit |= inside and (squared distance of the point rows s of X to the box < r2), the whole block.
 
-    The arithmetic of :func:`_box_dist2`, branch-free. Rb: (3, 3) box axes as columns; pb, hb: centre, half
-    extents.
+    The exact point-box distance (the offset in the box's axes, clamped to the faces), branch-free. Rb: (3, 3)
+    box axes as columns; pb, hb: centre, half extents.
     """
     ox, oy, oz = pb[0], pb[1], pb[2]
     r00, r10, r20 = Rb[0, 0], Rb[1, 0], Rb[2, 0]
@@ -418,7 +424,7 @@ def _block_box_box(nb, PB, hA, RB, pB, hB, inside, hit):  # type: ignore[no-unty
 
 @_jit
 def _block_payload(  # type: ignore[no-untyped-def]
-    W, nb, X, ncl0, tcp_joint, pl_R, pl_p, pl_h, pl_h_grown, pl_clusters, o_reach_payload, margin, PB, PR, Pp,
+    W, nb, X, ncl0, tcp_joint, pl_R, pl_p, pl_h, pl_h_grown, pl_clusters, o_reach_payload, margin, PB, d2,
     cl_bound, cl_members, cl_r2, oR, op, oh, inside, hit,
 ):  # fmt: skip
     """The carried box vs the obstacles (separating axes) and vs the robot spheres (exact distance).
@@ -472,33 +478,17 @@ def _block_payload(  # type: ignore[no-untyped-def]
             near += inside[n]
         if near == 0:
             continue
+        _block_box_dist2(nb, X, oc, PB, pl_h, d2)  # the cluster's centre to the box: within its bound?
+        b2 = bound * bound
         for n in range(nb):
-            if inside[n] and not hit[n]:
-                for a in range(3):
-                    Pp[a] = PB[U((9 + a) * NB + n)]
-                    for b in range(3):
-                        PR[0, a, b] = PB[U((3 * a + b) * NB + n)]
-                d2 = _box_dist2(
-                    X[U(oc + n)] - Pp[0],
-                    X[U(oc + NB + n)] - Pp[1],
-                    X[U(oc + 2 * NB + n)] - Pp[2],
-                    PR,
-                    0,
-                    pl_h,
-                    0,
-                )
-                if d2 < bound * bound:
-                    for m in range(width):
-                        r2 = cl_r2[c, m]
-                        if r2 < 0.0:
-                            continue
-                        s = 3 * cl_members[c, m] * NB + n
-                        d2s = _box_dist2(
-                            X[U(s)] - Pp[0], X[U(s + NB)] - Pp[1], X[U(s + 2 * NB)] - Pp[2], PR, 0, pl_h, 0
-                        )
-                        if d2s < r2:
-                            hit[n] = True
-                            break
+            inside[n] = inside[n] & (d2[n] < b2)
+        for m in range(width):  # then each sphere of the cluster, for the whole block
+            r2 = cl_r2[c, m]
+            if r2 < 0.0:
+                continue
+            _block_box_dist2(nb, X, 3 * cl_members[c, m] * NB, PB, pl_h, d2)
+            for n in range(nb):
+                hit[n] = hit[n] | (inside[n] & (d2[n] < r2))
 
 
 @_jit
@@ -666,8 +656,6 @@ def violations_kernel(  # type: ignore[no-untyped-def]
     W = np.zeros((nq + 1) * REC * NB)
     X = np.empty(3 * (ns + cl_joint.shape[0]) * NB)
     PB = np.empty(12 * NB)
-    PR = np.empty((1, 3, 3))
-    Pp = np.empty(3)
     d2 = np.empty(NB)
     inside = np.empty(NB, np.bool_)
     hit = np.empty(NB, np.bool_)
@@ -694,7 +682,7 @@ def violations_kernel(  # type: ignore[no-untyped-def]
             if has_payload:
                 _block_payload(
                     W, nb, X, ns, tcp_joint, pl_R, pl_p, pl_h, pl_h_grown, pl_clusters, o_reach_payload,
-                    margin, PB, PR, Pp, cl_bound, cl_members, cl_r2, oR, op, oh, inside, hit,
+                    margin, PB, d2, cl_bound, cl_members, cl_r2, oR, op, oh, inside, hit,
                 )  # fmt: skip
         if torques:
             _load_block(W, Qd, b0, nb, _QD)
