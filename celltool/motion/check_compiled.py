@@ -336,6 +336,7 @@ def _block_obstacles(nb, X, ncl0, moving, o_reach, cl_members, cl_r2, oR, op, oh
                     (abs(X[U(oc + n)] - ox) <= rx)
                     & (abs(X[U(oc + NB + n)] - oy) <= ry)
                     & (abs(X[U(oc + 2 * NB + n)] - oz) <= rz)
+                    & (not hit[n])  # a configuration already in collision needs no more tests
                 )
                 near += inside[n]
             if near == 0:
@@ -455,6 +456,7 @@ def _block_payload(  # type: ignore[no-untyped-def]
                 (abs(PB[U(9 * NB + n)] - ox) <= rx)
                 & (abs(PB[U(10 * NB + n)] - oy) <= ry)
                 & (abs(PB[U(11 * NB + n)] - oz) <= rz)
+                & (not hit[n])
             )
             near += inside[n]
         if near > 0:  # the separating axes, for the whole block
@@ -474,7 +476,7 @@ def _block_payload(  # type: ignore[no-untyped-def]
             dx = X[U(oc + n)] - PB[U(9 * NB + n)]
             dy = X[U(oc + NB + n)] - PB[U(10 * NB + n)]
             dz = X[U(oc + 2 * NB + n)] - PB[U(11 * NB + n)]
-            inside[n] = dx * dx + dy * dy + dz * dz < reach2
+            inside[n] = (dx * dx + dy * dy + dz * dz < reach2) & (not hit[n])
             near += inside[n]
         if near == 0:
             continue
