@@ -18,12 +18,11 @@ entry of joint 3, the x of sphere 17, ...), so that each step of the kinematics,
 broad phases and the dynamics is a straight loop over the configurations of the block, which the compiler
 turns into SIMD instructions (4 configurations per instruction with AVX2). The exact sphere-box distances
 (robot spheres vs obstacles and vs the carried box) and the carried box's separating axes run for the
-whole block, masked by their broad phase, as soon as one configuration of the block passes it; the
-sphere-pair tests of self collisions run per configuration, only where a cluster pair's bounding spheres
-meet. Nearly every configuration a planner checks is valid, so the
-tests do not stop early per configuration: all of them run for the whole block (a first violation still
-decides the answer; the other tests of that configuration are wasted work only for the few invalid
-ones).
+whole block, masked by their broad phase, as soon as one configuration of the block not yet in collision
+passes it; the sphere-pair tests of self collisions run per configuration, only where a cluster pair's
+bounding spheres meet. Nearly every configuration a planner checks is valid, so a configuration does not
+stop at its first violation: the tests run for the whole block, and a configuration found in collision
+only drops out of the later exact tests.
 
 Two rules keep the loops vectorizable: the kinematic and dynamic rows of a block live in one workspace
 array (one record of :data:`REC` rows per joint frame), so that the compiler sees constant
