@@ -22,6 +22,7 @@ class ExitCode(IntEnum):
     CACHE = 6  #: the cache directory cannot be used
     RESULTS = 7  #: a result file is unreadable or has an unknown schema
     CLUSTER = 8  #: the Dask scheduler cannot be reached, or the cluster lost a job on every worker
+    PLAN_ERROR = 9  #: a planner raised on at least one job; every result is still written, errors counted
     INTERRUPTED = 130  #: Ctrl-C or SIGTERM; results finished so far are kept
 
 
