@@ -94,15 +94,23 @@ class Entry:
 
 @dataclass
 class FunnelStage:
-    """One stage of a funnel: compositions in and out, CPU time spent [s]."""
+    """One stage of a funnel: compositions in and out, CPU time spent [s], and of those that did not
+    pass, how many because the stage raised (``errors``: a planner that raised, never "no solution")."""
 
     stage: str
     n_in: int
     n_out: int
     cpu_s: float
+    errors: int = 0
 
     def as_dict(self) -> dict[str, Any]:
-        return {"stage": self.stage, "in": int(self.n_in), "out": int(self.n_out), "cpu_s": float(self.cpu_s)}
+        return {
+            "stage": self.stage,
+            "in": int(self.n_in),
+            "out": int(self.n_out),
+            "cpu_s": float(self.cpu_s),
+            "errors": int(self.errors),
+        }
 
 
 @dataclass
@@ -115,9 +123,13 @@ class OptimizationResult:
         best: the best entry (the first of ``top``), or None.
         top: the best entries, best first (sorted by cost, then rank).
         funnel: the stages in chain order.
-        counts: ``evaluated``, ``planned``, ``pruned_by_bound`` and optimizer-specific counts.
+        counts: ``evaluated``, ``planned``, ``pruned_by_bound``, ``errors`` (plans that raised) and
+            optimizer-specific counts.
         consistency: re-planning results of the best ones (``{"composition", "costs", "seeds", "value"}``).
         message: a one-line summary (why it is empty, when it is).
+        errors_first: the first (at most 5) distinct messages of the plans that raised.
+        stats: optimizer-specific JSON-able figures of the run (wall-clock ones such as
+            ``plan_occupancy`` included: they vary from run to run, the results do not).
     """
 
     status: str
@@ -128,6 +140,8 @@ class OptimizationResult:
     consistency: list[dict[str, Any]] = field(default_factory=list)
     consistency_value: float = math.nan
     message: str = ""
+    errors_first: list[str] = field(default_factory=list)
+    stats: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -139,6 +153,8 @@ class OptimizationResult:
             "consistency": self.consistency,
             "consistency_value": _num(self.consistency_value),
             "message": self.message,
+            "errors_first": list(self.errors_first),
+            **{k: _num(v) if isinstance(v, float) else v for k, v in self.stats.items()},
         }
 
 

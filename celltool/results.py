@@ -302,6 +302,10 @@ class ResultWriter:
                 raise ResultFileError(f"cannot create result file {display(self.path)}: {exc}") from None
         except OSError as exc:
             raise ResultFileError(f"cannot create result file {display(self.path)}: {exc}") from None
+        self._take_lock(fd)
+
+    def _take_lock(self, fd: int) -> None:
+        """Hold ``fd`` and take the exclusive writer lock on it, or fail at once (another run has it)."""
         self._lock_fd = fd
         try:
             import fcntl
@@ -315,6 +319,41 @@ class ResultWriter:
                 f"result file {display(self.path)} is being written by another celltool run; "
                 "choose another name or wait for it to finish"
             ) from None
+
+    @classmethod
+    def reopen(cls, path: str | os.PathLike[str]) -> ResultWriter:
+        """Take an existing result file over for a resumed run (``--resume``), without changing it.
+
+        The returned writer holds the same lock as one that created the file: a run writing the file
+        (new or resumed) makes this fail at once, and while the returned writer is open, any other
+        ``--resume`` or ``--force`` of the file fails. Release it with :meth:`close`.
+
+        Raises:
+            ResultFileError: the file cannot be opened, or another run is writing it.
+        """
+        writer = cls.__new__(cls)
+        writer.path = Path(path)
+        writer._make_parents = False
+        writer.overwrite = False
+        writer._count = 0
+        writer._created_new = False
+        writer._lock_fd = None
+        try:
+            fd = os.open(writer.path, os.O_RDWR)
+        except OSError as exc:
+            raise ResultFileError(f"cannot open result file {display(writer.path)}: {exc}") from None
+        writer._take_lock(fd)
+        try:
+            with _h5py().File(writer.path, "r", locking=False) as f:
+                writer.command = attr_text(f.attrs.get("command", ""))
+                writer.request_json = attr_text(f.attrs.get("request", "{}"))
+                writer.plugins_json = attr_text(f.attrs.get("plugins", "[]"))
+        except OSError as exc:
+            writer.close()
+            raise ResultFileError(f"cannot read result file {display(writer.path)}: {exc}") from None
+        writer._share_lock()
+        writer._created = True
+        return writer
 
     def _share_lock(self) -> None:
         if self._lock_fd is None:

@@ -33,8 +33,9 @@ class EliminationOptions(Options):
         criterion_options: options per criterion name (e.g. ``{"rank": {"min_rank": 4}}``).
         top: K, the number of best compositions kept (with their full plans).
         exhaustive: plan every survivor (no pruning by the bound), to check or measure the pruning.
-        batch: survivors planned per wave of the branch and bound (independent of the worker count, so
-            the set of planned compositions is too).
+        plan_window: the most plans in flight during the branch and bound (None: the executor's worker
+            count). The rows do not depend on it (the bound decides from earlier survivors' results
+            only); a larger window only starts more speculative plans.
         block: compositions per screening job.
         window: screening jobs in flight (None: the executor's default).
         range: ``[a, b)`` ranks of the design space to eliminate (None: all of it).
@@ -48,7 +49,7 @@ class EliminationOptions(Options):
     criterion_options: dict[str, dict[str, Any]] = Field(default_factory=dict)
     top: int = Field(default=10, ge=1, le=100_000)
     exhaustive: bool = False
-    batch: int = Field(default=4, ge=1, le=100_000)
+    plan_window: int | None = Field(default=None, ge=1, le=100_000)
     block: int = Field(default=500, ge=1, le=1_000_000)
     window: int | None = Field(default=None, ge=1)
     range: tuple[int, int] | None = None
@@ -74,7 +75,7 @@ class HierarchicalElimination:
     """Hierarchical elimination with exact geometric bounds and branch and bound (see the module)."""
 
     name: ClassVar[str] = "hierarchical-elimination"
-    version: ClassVar[str] = "1"
+    version: ClassVar[str] = "2"
     Options: ClassVar[type[Options]] = EliminationOptions
 
     def optimize(

@@ -7,8 +7,11 @@ plans. Shows a live funnel on stderr, prints the funnel and the top K (or one JS
 ``--json``), and writes the HDF5 result file (``--out``), which ``--resume`` continues after any stop.
 
 Exit codes: 0 a best composition was found; 2 bad options (unknown criterion, ``--range`` outside the
-space, ...); 3 no composition passed (the funnel and the file are still written; the line names the
-stage that emptied the funnel); 4 a bad scene or module file; 7 a result file problem.
+space, a design space larger than 2^63 - 1, ...); 3 no composition passed (the funnel and the file are
+still written; the line names the stage that emptied the funnel); 4 a bad scene or module file; 7 a
+result file problem (also: another run writes the file); 9 a planner raised on some survivors (every
+result is written, the errors counted apart and the first messages printed). ``--resume`` of a complete
+file changes nothing and ends with the exit code of the run that finished it.
 """
 
 from __future__ import annotations
@@ -105,12 +108,15 @@ class LiveFunnel:
         funnel = ", ".join(f"{stages[k]} {reached[k + 1]}" for k in range(min(len(reached) - 1, len(stages))))
         line = f"celltool: eliminate: screened {seen}/{total}, {rate:.0f}/s, ETA {_fmt(eta, 0)} s; passed: {funnel}"
         if self.plan:
-            p = self.plan
-            line += (
-                f"; planned {p.get('planned', 0)}/{p.get('survivors', 0)}, pruned {p.get('pruned', 0)}, "
-                f"best {_fmt(p.get('best', math.inf))} s"
-            )
+            line += "; " + self._plan_text()
         return line
+
+    def _plan_text(self) -> str:
+        p = self.plan
+        return (
+            f"planned {p.get('planned', 0)}/{p.get('survivors', 0)} ({p.get('in_flight', 0)} in flight), "
+            f"best {_fmt(p.get('best', math.inf))} s"
+        )
 
     def _render(self) -> Any:
         from rich.table import Table
@@ -121,11 +127,7 @@ class LiveFunnel:
         eta = (total - seen) / rate if rate > 0 else math.inf
         title = f"screening {seen}/{total} ({100 * seen / total:.1f} %), {rate:.0f}/s, ETA {_fmt(eta, 0)} s"
         if self.plan:
-            p = self.plan
-            title += (
-                f" | planned {p.get('planned', 0)}/{p.get('survivors', 0)}, pruned {p.get('pruned', 0)}, "
-                f"best {_fmt(p.get('best', math.inf))} s"
-            )
+            title += " | " + self._plan_text()
         t = Table(title=title)
         for col in ("stage", "in", "passed", "failed"):
             t.add_column(col, justify="right" if col != "stage" else "left")
@@ -145,19 +147,27 @@ def _final_table(result: Any, planner: str, total_cpu: float) -> None:
     tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
     console = Console(file=sys.stdout, highlight=False, width=None if tty else 140)
     funnel = Table(title="elimination funnel")
-    for col in ("stage", "in", "out", "keep", "CPU [s]", "share"):
+    for col in ("stage", "in", "out", "errors", "keep", "CPU [s]", "share"):
         funnel.add_column(col, justify="left" if col == "stage" else "right", no_wrap=True)
     for st in result.funnel:
         keep = st.n_out / st.n_in if st.n_in else math.nan
         share = st.cpu_s / total_cpu if total_cpu > 0 else math.nan
         funnel.add_row(
-            st.stage, str(st.n_in), str(st.n_out), _fmt(keep, 4), _fmt(st.cpu_s, 2), _fmt(share, 3)
+            st.stage,
+            str(st.n_in),
+            str(st.n_out),
+            str(st.errors),
+            _fmt(keep, 4),
+            _fmt(st.cpu_s, 2),
+            _fmt(share, 3),
         )
     console.print(funnel)
     c = result.counts
+    occupancy = result.stats.get("plan_occupancy", math.nan)
     console.print(
-        f"evaluated {c['evaluated']}, survivors {c['survivors']}, planned {c['planned']}, "
-        f"pruned by the bound {c['pruned_by_bound']}"
+        f"evaluated {c['evaluated']}, survivors {c['survivors']}, planned {c['planned']} "
+        f"({c.get('errors', 0)} raised), pruned by the bound {c['pruned_by_bound']}; "
+        f"{c.get('plans_wasted', 0)} speculative plans discarded, plan occupancy {_fmt(occupancy, 2)}"
     )
     if result.top:
         top = Table(title=f"top {len(result.top)} ({planner})")
@@ -279,6 +289,7 @@ def eliminate_command(
     """Find the time-optimal composition for a cell by hierarchical elimination."""
     from celltool.api import parse_options
     from celltool.elimination.registry import criterion_class
+    from celltool.elimination.run import check_space_size
     from celltool.elimination.store import EliminationStore
     from celltool.evaluate import CacheSpec, evaluate, init_worker
     from celltool.hashing import derive_rng
@@ -325,6 +336,7 @@ def eliminate_command(
     library = ModuleLibrary.load(lib_path) if lib_path else ModuleLibrary.load()
     space = DesignSpace(library, max_modules=max_modules, max_motors=max_motors, min_motors=min_motors)
     total = space.count()
+    check_space_size(total)
     rng_range = None
     if range_ is not None:
         rng_range = parse_range(range_)
@@ -431,15 +443,22 @@ def eliminate_command(
     if out is not None:
         store = EliminationStore(out)
         if resume:
-            stored = store.request()
-            diff = [
-                k
-                for k in sorted(set(stored) | set(request))
-                if stored.get(k) != json.loads(json.dumps(request)).get(k)
-            ]
-            if diff:
-                raise UsageError(f"--resume: {out} holds another run (differs in {', '.join(diff)})")
-            done = store.committed()
+            store.take_over()  # another run writing the file: refused at once
+            try:
+                stored = store.request()
+                diff = [
+                    k
+                    for k in sorted(set(stored) | set(request))
+                    if stored.get(k) != json.loads(json.dumps(request)).get(k)
+                ]
+                if diff:
+                    raise UsageError(f"--resume: {out} holds another run (differs in {', '.join(diff)})")
+                done = store.resume()
+            except BaseException:
+                store.close()
+                raise
+            if done.complete:
+                info(state, f"celltool: eliminate: {out} is complete; nothing to resume (it is not changed)")
         else:
             provenance = pm.provenance() if hasattr(pm, "provenance") else []
             store.create(
@@ -492,11 +511,12 @@ def eliminate_command(
         library=lib_path,
         pm=pm,
         resume=done,
-        sink=store,
+        sink=None if done is not None and done.complete else store,
     )
     t0 = time.process_time()
     try:
-        with LiveFunnel(state.show_progress and not json_output) as live:
+        # progress goes to stderr, so it shows with --json (stdout) too
+        with LiveFunnel(state.show_progress) as live:
             context.progress = live
             result = opt_cls().optimize(
                 space,
@@ -507,15 +527,19 @@ def eliminate_command(
                 rng=derive_rng(user_seed, "elimination", "sample"),
                 context=context,
             )
-    except KeyboardInterrupt:
-        if out is None:
+    except BaseException as exc:
+        if store is not None:
+            store.close()  # the file stays as committed: --resume continues it
+        if out is None or not isinstance(exc, KeyboardInterrupt):
             raise
         raise RunInterrupted(
             f"what finished is in {out}; continue with the same command and --resume"
         ) from None
     finally:
         executor.close()
-    if store is not None:
+    if store is not None and context.sink is None:
+        store.close()  # a complete file, only read
+    elif store is not None:
         store.finish(
             funnel=[s.as_dict() for s in result.funnel],
             consistency=result.consistency,
@@ -536,6 +560,14 @@ def eliminate_command(
         _final_table(result, planner, total_cpu)
     if out is not None:
         info(state, f"celltool: report: celltool report {out} -o report.html")
+    n_errors = int(result.counts.get("errors", 0))
+    if n_errors:
+        first = "; ".join(result.errors_first)
+        raise CelltoolError(
+            f"{n_errors} of {result.counts['planned']} plans raised (counted as errors, not 'no "
+            f"solution'; every result is written): {first}",
+            exit_code=ExitCode.PLAN_ERROR,
+        )
     if result.status != "ok":
         raise CelltoolError(result.message, exit_code=ExitCode.NO_SOLUTION)
 

@@ -1,35 +1,44 @@
 """The hierarchical elimination: screening (criteria), branch and bound, planning, top K, consistency.
 
-:func:`eliminate` is the body of the ``hierarchical-elimination`` optimizer (see docs/elimination.md).
+:func:`eliminate` is the body of the ``hierarchical-elimination`` optimizer (see docs/elimination.md). A
+run is three phases around one :class:`celltool.elimination.store.ResumeState`, what the result file
+holds so far; a fresh run starts from the empty state, so a run and its resume are one code path:
 
-1. **Screening.** The part of the design space asked for (a rank range, or a uniform sample of ranks) is
-   cut into blocks of consecutive ranks; each block is one executor job (:func:`screen_block`): the
-   module-data criteria vectorised over the block, the model criteria one composition at a time, and the
-   exact sequence lower bound LB_seq of each survivor. Blocks complete in any order; they are committed
-   to the result file in block order, so the file and the funnel do not depend on the worker count.
-2. **Branch and bound.** The survivors are planned in ascending order of (LB_seq, rank), in waves of a
-   fixed size (``batch``, independent of the worker count). Before a wave is formed, a survivor whose
-   lower bound exceeds the k-th best cost found so far by more than ``BOUND_SLACK`` is pruned: its cost is
-   at least its bound, so it cannot enter the top k. Because the waves' results, not their completion
-   order, decide every pruning, the set of planned compositions is deterministic too; ``exhaustive``
-   plans every survivor.
-3. **Top K and consistency.** The K best are planned again with their trajectories (served from the
-   cache when it is on; the plan is deterministic in its seed either way), and the N best are re-planned
-   M times with seeds ``plan_seed(user seed, scene key, composition, planner, "repeat", r)``.
+1. **Screening** (:func:`screen`). The part of the design space asked for (a rank range, or a uniform
+   sample of ranks) is cut into blocks of consecutive ranks; each block not yet committed is one executor
+   job (:func:`celltool.elimination.chain.screen_block`): the module-data criteria vectorised over the
+   block, the model criteria one composition at a time, and the exact sequence lower bound LB_seq of each
+   survivor. Blocks complete in any order; they are committed in block order, so the file and the funnel
+   do not depend on the worker count.
+2. **Bound and plan** (:func:`bound_and_plan`). Speculative branch and bound over the survivors in
+   ascending (LB_seq, rank) order. The *reference* is sequential: survivor i is pruned when its bound
+   exceeds the k-th best cost of the survivors before it by more than ``BOUND_SLACK`` (then so is every
+   later one, their bounds being larger), else it is planned. Up to ``window`` (the worker count) plans
+   are in flight at once, started in that order as long as no finished result proves the next survivor
+   prunable; a plan is *decided* (committed as a planned row, in order) only when every survivor before
+   it is decided and the reference does not prune it. The decisions use only the results of earlier
+   survivors, which do not depend on when plans finish, so the rows are the reference's for any window,
+   worker count or engine; a speculative plan of a survivor the reference prunes is discarded (counted in
+   ``plans_wasted``) and the survivor recorded as pruned.
+3. **Top K and consistency** (:func:`top_and_consistency`). The K best are planned again with their
+   trajectories (served from the cache when it is on; the plan is deterministic in its seed either way),
+   and the N best are re-planned M times with seeds ``plan_seed(user seed, scene key, composition,
+   planner, "repeat", r)``. A complete file is only read back.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from celltool.elimination.chain import ScreenJob, ScreenResult, screen_block
-from celltool.elimination.store import PHASE_BLOCK, PHASE_PRUNED, PHASE_WAVE, Committed
+from celltool.elimination.store import PHASE_BLOCK, PHASE_PLAN, PHASE_PRUNED, PlanResult, ResumeState
 from celltool.optimize import Entry, FunnelStage, OptimizationResult, OptimizerContext
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -42,10 +51,31 @@ if TYPE_CHECKING:  # pragma: no cover
 
 #: [s] a survivor is pruned only when LB_seq exceeds the k-th best cost by more than this (float safety)
 BOUND_SLACK = 1e-6
+#: the largest design space an elimination takes: its ranks are int64 columns of the result file
+MAX_SPACE = 2**63 - 1
+#: distinct planner error messages kept for the summary line and ``errors_first``
+FIRST_ERRORS = 5
+
+
+def check_space_size(total: int) -> None:
+    """Refuse a design space whose ranks a result file cannot hold (more than :data:`MAX_SPACE`).
+
+    Raises:
+        UsageError: the space is larger (e.g. ``--max-modules 30``).
+    """
+    if total > MAX_SPACE:
+        from celltool.errors import UsageError
+
+        raise UsageError(
+            f"the design space holds {total} compositions, more than the 2^63 - 1 = {MAX_SPACE} ranks an "
+            "elimination result file can hold (int64): lower --max-modules"
+        )
 
 
 @dataclass(frozen=True)
 class Survivor:
+    """A composition that passed every criterion, waiting for the bound and the planner."""
+
     rank: int
     composition: str
     n_motors: int
@@ -55,19 +85,21 @@ class Survivor:
 
     @property
     def order(self) -> tuple[float, int]:
+        """The planning order: ascending (LB_seq, rank); no bound (nan) first."""
         lb = self.lower_bound
         return (-math.inf if math.isnan(lb) else lb, self.rank)
 
 
 def sample_ranks(total: int, n: int, rng: np.random.Generator) -> list[int]:
-    """``n`` distinct ranks drawn uniformly from ``[0, total)``, sorted."""
+    """``n`` distinct ranks drawn uniformly from ``[0, total)``, sorted (``total`` <= :data:`MAX_SPACE`)."""
     if not 0 <= n <= total:
         from celltool.errors import UsageError
 
         raise UsageError(f"cannot sample {n} compositions from a space of {total}")
+    check_space_size(total)
     seen: set[int] = set()
     while len(seen) < n:
-        for i in rng.integers(0, total, size=n - len(seen)).tolist():
+        for i in rng.integers(0, total, size=n - len(seen), dtype=np.int64).tolist():
             seen.add(int(i))
             if len(seen) == n:
                 break
@@ -92,6 +124,8 @@ def _rows(n: int) -> dict[str, Any]:
         "cost": np.full(n, math.nan),
         "cpu_s": np.zeros(n),
         "seed": np.full(n, -1, dtype=np.int64),
+        "t_start": np.full(n, math.nan),
+        "t_end": np.full(n, math.nan),
     }
 
 
@@ -118,290 +152,441 @@ def _block_rows(res: ScreenResult) -> tuple[dict[str, Any], dict[str, Any]]:
     return rows, survivors
 
 
-def eliminate(
+def _survivors(columns: dict[str, Any]) -> list[Survivor]:
+    return [
+        Survivor(
+            int(columns["rank"][i]),
+            str(columns["composition"][i]),
+            int(columns["n_motors"][i]),
+            float(columns["lower_bound"][i]),
+            float(columns["cpu_s"][i]),
+            int(columns["seed"][i]),
+        )
+        for i in range(len(columns.get("rank", [])))
+    ]
+
+
+@dataclass
+class Run:
+    """The fixed inputs of one elimination run, and the helpers its phases share."""
+
+    space: DesignSpace
+    scene: Scene
+    evaluate: Callable[[EvalJob], Outcome]
+    options: Any
+    executor: Executor
+    context: OptimizerContext
+    chain: tuple[tuple[str, dict[str, Any]], ...]
+    names: list[str]
+    total: int
+    lo: int
+    hi: int
+    ranks: list[int]
+    t0: float = field(default_factory=time.perf_counter)
+
+    @property
+    def n_crit(self) -> int:
+        return len(self.chain)
+
+    @property
+    def bound_stage(self) -> int:
+        return self.n_crit
+
+    @property
+    def plan_stage(self) -> int:
+        return self.n_crit + 1
+
+    @property
+    def sampled(self) -> bool:
+        return self.options.sample is not None
+
+    @property
+    def n_items(self) -> int:
+        return len(self.ranks) if self.sampled else self.hi - self.lo
+
+    @property
+    def block(self) -> int:
+        return int(self.options.block)
+
+    @property
+    def n_blocks(self) -> int:
+        return (self.n_items + self.block - 1) // self.block
+
+    @property
+    def top_k(self) -> int:
+        return int(self.options.top)
+
+    def elapsed(self) -> float:
+        """Wall-clock seconds since the run started."""
+        return time.perf_counter() - self.t0
+
+    def commit(self, phase: int, index: int, **data: Any) -> None:
+        if self.context.sink is not None:
+            self.context.sink.commit(phase, index, **data)
+
+    def screen_job(self, b: int) -> ScreenJob:
+        if self.sampled:  # block b of the sampled ranks
+            part, explicit = tuple(self.ranks[b * self.block : (b + 1) * self.block]), True
+        else:  # block b of the rank range, as (first, end)
+            a = self.lo + b * self.block
+            part, explicit = (a, min(a + self.block, self.hi)), False
+        cache = self.context.cache
+        cache_dict = None
+        if cache is not None:
+            cache_dict = {"directory": cache.directory, "enabled": cache.enabled, "refresh": cache.refresh}
+        return ScreenJob(
+            b,
+            part,
+            explicit,
+            {
+                "library": self.context.library,
+                "max_modules": self.space.max_modules,
+                "max_motors": self.space.max_motors,
+                "min_motors": self.space.min_motors,
+            },
+            self.scene.to_dict(),
+            self.chain,
+            self.context.planner,
+            self.context.planner_options.model_dump(mode="python"),
+            self.context.seed,
+            cache_dict,
+        )
+
+    def eval_job(self, s: Survivor, seed: int, keep: bool, tag: Any) -> EvalJob:
+        from celltool.evaluate import EvalJob, RobotSpec
+
+        return EvalJob(
+            robot=RobotSpec(composition=s.composition, modules=self.context.library),
+            scene=self.scene.to_dict(),
+            planner=self.context.planner,
+            options=self.context.planner_options,
+            seed=int(seed),
+            cache=self.context.cache,
+            keep_trajectory=keep,
+            lower_bound=False,
+            tag=tag,
+        )
+
+
+def _setup(
     space: DesignSpace,
     scene: Scene,
     evaluate: Callable[[EvalJob], Outcome],
     options: Any,
-    *,
     executor: Executor,
     rng: np.random.Generator,
     context: OptimizerContext,
-) -> OptimizationResult:
-    """Run the hierarchical elimination (see the module docstring); ``options`` are the optimizer's."""
+) -> Run:
     from celltool.elimination.registry import criterion_class
-    from celltool.evaluate import EvalJob, RobotSpec, plan_seed
+    from celltool.errors import UsageError
 
     chain_names = list(options.criteria)
     for name in chain_names:
         criterion_class(name, context.pm)  # unknown names fail before any work
-    chain = tuple((name, dict(options.criterion_options.get(name, {}))) for name in chain_names)
-    n_crit = len(chain)
-    names = stage_names(chain_names, context.planner)
-    bound_stage, plan_stage = n_crit, n_crit + 1
     total = space.count()
+    check_space_size(total)
+    ranks: list[int] = []
     if options.sample is not None:
         ranks = sample_ranks(total, int(options.sample), rng)
         lo, hi = 0, total
     else:
         lo, hi = options.range if options.range is not None else (0, total)
         if not (0 <= lo < hi <= total):
-            from celltool.errors import UsageError
-
             raise UsageError(f"--range {lo}:{hi} is outside the design space [0, {total})")
-        ranks = []
-    n_items = len(ranks) if options.sample is not None else hi - lo
-    block = int(options.block)
-    n_blocks = (n_items + block - 1) // block
-    scene_dict = scene.to_dict()
-    planner_opts = context.planner_options.model_dump(mode="python")
-    cache = context.cache
-    cache_dict = None
-    if cache is not None:
-        cache_dict = {"directory": cache.directory, "enabled": cache.enabled, "refresh": cache.refresh}
-    space_dict = {
-        "library": context.library,
-        "max_modules": space.max_modules,
-        "max_motors": space.max_motors,
-        "min_motors": space.min_motors,
-    }
-    done: Committed = context.resume if context.resume is not None else Committed()
-    sink = context.sink
+    return Run(
+        space=space,
+        scene=scene,
+        evaluate=evaluate,
+        options=options,
+        executor=executor,
+        context=context,
+        chain=tuple((name, dict(options.criterion_options.get(name, {}))) for name in chain_names),
+        names=stage_names(chain_names, context.planner),
+        total=total,
+        lo=lo,
+        hi=hi,
+        ranks=ranks,
+    )
 
-    def job(b: int) -> ScreenJob:
-        if options.sample is not None:  # block b of the sampled ranks
-            part, explicit = tuple(ranks[b * block : (b + 1) * block]), True
-        else:  # block b of the rank range, as (first, end)
-            a = lo + b * block
-            part, explicit = (a, min(a + block, hi)), False
-        return ScreenJob(
-            b,
-            part,
-            explicit,
-            space_dict,
-            scene_dict,
-            chain,
-            context.planner,
-            planner_opts,
-            context.seed,
-            cache_dict,
-        )
 
-    # ------------------------------------------------------------------ 1. screening
-    stage_cpu = np.zeros(n_crit + 1)  # per criterion, then the lower bound
-    if done.stage_cpu is not None and done.stage_cpu.size:
-        stage_cpu += done.stage_cpu.sum(axis=0)
-    reached = np.zeros(n_crit + 1, dtype=np.int64)  # compositions that reached each criterion / survived
-    n_surv = len(done.survivors.get("rank", []))
-    if done.rows and len(done.rows.get("rank", [])):
-        st = done.rows["stage"][done.rows["stage"] < n_crit]
+# ---------------------------------------------------------------------------------------- 1. screening
+
+
+@dataclass
+class Screening:
+    """What the screening phase hands on: the survivors, the compositions that reached each criterion
+    (and, last, survived them all), the CPU time per criterion and of the bounds."""
+
+    survivors: list[Survivor]
+    reached: np.ndarray
+    stage_cpu: np.ndarray
+
+
+def screen(run: Run, state: ResumeState) -> Screening:
+    """Phase 1: screen the blocks the state lacks, commit them in block order."""
+    n_crit = run.n_crit
+    stage_cpu = np.zeros(n_crit + 1)
+    if state.stage_cpu is not None and state.stage_cpu.size:
+        stage_cpu += state.stage_cpu.sum(axis=0)
+    reached = np.zeros(n_crit + 1, dtype=np.int64)
+    survivors = _survivors(state.survivors)
+    if len(state.rows.get("rank", [])):
+        st = state.rows["stage"][state.rows["stage"] < n_crit]
         for k in range(n_crit + 1):
             reached[k] += int(np.count_nonzero(st >= k))
-    reached += n_surv
-    seen = int(sum(min(block, n_items - b * block) for b in done.blocks))
-    todo = [b for b in range(n_blocks) if b not in done.blocks]
-    t_start = time.perf_counter()
+    reached += len(survivors)
+    seen = int(sum(min(run.block, run.n_items - b * run.block) for b in state.blocks))
+    todo = [b for b in range(run.n_blocks) if b not in state.blocks]
 
-    def screen_event() -> dict[str, Any]:
+    def event(**extra: Any) -> dict[str, Any]:
         return {
             "phase": "screen",
             "seen": seen,
-            "total": n_items,
+            "total": run.n_items,
             "reached": reached.tolist(),
-            "stages": names,
-            "elapsed": time.perf_counter() - t_start,
+            "stages": run.names,
+            "elapsed": run.elapsed(),
+            **extra,
         }
 
-    context.emit(screen_event())
+    run.context.emit(event())
     pending: dict[int, ScreenResult] = {}
-    order = iter(todo)
     pos = 0
-    new_survivors: list[Survivor] = []
 
     def jobs() -> Iterator[ScreenJob]:
-        for b in order:
-            yield job(b)
+        for b in todo:
+            yield run.screen_job(b)
 
-    for _, res in executor.imap(screen_block, jobs(), window=options.window or None):
+    for _, res in run.executor.imap(screen_block, jobs(), window=run.options.window or None):
         pending[res.block] = res
         while pos < len(todo) and todo[pos] in pending:
             r = pending.pop(todo[pos])
             pos += 1
             rows, surv = _block_rows(r)
             cpu_row = [*r.stage_cpu, r.bound_cpu]
-            if sink is not None:
-                sink.commit(PHASE_BLOCK, r.block, rows=rows, survivors=surv, stage_cpu=cpu_row)
+            run.commit(PHASE_BLOCK, r.block, rows=rows, survivors=surv, stage_cpu=cpu_row)
             stage_cpu += np.asarray(cpu_row)
             for k in range(n_crit + 1):
                 reached[k] += int(np.count_nonzero(r.stage >= k))
-            for i in range(len(surv["rank"])):
-                new_survivors.append(
-                    Survivor(
-                        int(surv["rank"][i]),
-                        surv["composition"][i],
-                        int(surv["n_motors"][i]),
-                        float(surv["lower_bound"][i]),
-                        float(surv["cpu_s"][i]),
-                        int(surv["seed"][i]),
-                    )
-                )
+            survivors.extend(_survivors(surv))
             seen += len(r.rank)
-            context.emit(screen_event())
-
-    context.emit({**screen_event(), "final": True})
-
-    # ------------------------------------------------------------------ 2. branch and bound
-    survivors = [
-        Survivor(
-            int(done.survivors["rank"][i]),
-            str(done.survivors["composition"][i]),
-            int(done.survivors["n_motors"][i]),
-            float(done.survivors["lower_bound"][i]),
-            float(done.survivors["cpu_s"][i]),
-            int(done.survivors["seed"][i]),
-        )
-        for i in range(n_surv)
-    ] + new_survivors
+            run.context.emit(event())
+    run.context.emit(event(final=True))
     survivors.sort(key=lambda s: s.order)
-    planned: dict[int, dict[str, Any]] = {}
-    if done.rows and len(done.rows.get("rank", [])):
-        m = done.rows["stage"] == plan_stage
-        for j in np.flatnonzero(m).tolist():
-            planned[int(done.rows["rank"][j])] = {
-                "cost": float(done.rows["cost"][j]),
-                "reason": "",
-                "cpu_s": float(done.rows["cpu_s"][j]),
-            }
-    n_resumed_plans = len(planned)
-    top_k = int(options.top)
-    results: list[tuple[float, int]] = sorted(
-        (v["cost"], r) for r, v in planned.items() if math.isfinite(v["cost"])
-    )
+    return Screening(survivors, reached, stage_cpu)
 
-    def kth() -> float:
-        finite = [c for c, _ in results]
-        return finite[top_k - 1] if len(finite) >= top_k else math.inf
 
-    library = context.library
+# ---------------------------------------------------------------------------------------- 2. bound and plan
 
-    def eval_job(s: Survivor, seed: int, keep: bool, tag: Any) -> EvalJob:
-        return EvalJob(
-            robot=RobotSpec(composition=s.composition, modules=library),
-            scene=scene_dict,
-            planner=context.planner,
-            options=context.planner_options,
-            seed=int(seed),
-            cache=cache,
-            keep_trajectory=keep,
-            lower_bound=False,
-            tag=tag,
+
+@dataclass
+class Planning:
+    """What the bound-and-plan phase decided.
+
+    Attributes:
+        planned: rank -> result of every planned survivor, in (LB_seq, rank) order.
+        pruned: the survivors pruned by the bound, in that order.
+        wasted: speculative plans of this process whose survivors the bound pruned (discarded).
+        occupancy: mean plans in flight over this process's planning phase / workers (nan: none).
+        window: the plans in flight at most.
+    """
+
+    planned: dict[int, PlanResult]
+    pruned: list[Survivor]
+    wasted: int = 0
+    occupancy: float = math.nan
+    window: int = 1
+
+
+def _kth(costs: list[float], k: int) -> float:
+    """The k-th best of the sorted finite ``costs`` (inf while there are fewer)."""
+    return costs[k - 1] if len(costs) >= k else math.inf
+
+
+def _occupancy(intervals: list[tuple[float, float]], start: float, end: float, workers: int) -> float:
+    """Mean number of the ``intervals`` open over ``[start, end]``, divided by ``workers``."""
+    span = end - start
+    if not intervals or span <= 0:
+        return math.nan
+    busy = sum(max(0.0, min(b, end) - max(a, start)) for a, b in intervals)
+    return busy / (span * max(1, workers))
+
+
+def bound_and_plan(run: Run, survivors: list[Survivor], state: ResumeState) -> Planning:
+    """Phase 2: speculative branch and bound (see the module docstring), committing each decided plan in
+    (LB_seq, rank) order and, at the end, the pruned rows."""
+    from celltool.errors import ResultFileError
+
+    order = survivors
+    n = len(order)
+    exhaustive = bool(run.options.exhaustive)
+    k = run.top_k
+    planned: dict[int, PlanResult] = {}
+    decided_costs: list[float] = []  # sorted finite costs of the decided plans
+    finished: dict[int, PlanResult] = {}  # position -> result, not yet decided
+    all_costs: list[float] = []  # sorted finite costs of every finished plan of this process
+    committed = list(state.plans)
+    if [s.rank for s in order[: len(committed)]] != committed:
+        raise ResultFileError(
+            "--resume: the planned rows of the result file do not follow the (lower bound, rank) order of "
+            "its survivors; it was not written by this version of celltool"
         )
+    for s in order[: len(committed)]:
+        r = state.plans[s.rank]
+        planned[s.rank] = r
+        if math.isfinite(r.cost):
+            bisect.insort(decided_costs, r.cost)
+    p = len(committed)  # the first survivor not decided
 
-    pruned: list[Survivor] = []
-    queue = list(survivors)
-    wave = 0
-    n_planned = len(planned)
-    context.emit(
-        {
+    def prunable(pos: int, costs: list[float]) -> bool:
+        lb = order[pos].lower_bound
+        return not exhaustive and not math.isnan(lb) and lb - BOUND_SLACK > _kth(costs, k)
+
+    def commit_plan(pos: int, r: PlanResult) -> None:
+        s = order[pos]
+        rows = _rows(1)
+        ok = math.isfinite(r.cost)
+        for name, value in (
+            ("rank", s.rank),
+            ("composition", s.composition),
+            ("n_motors", s.n_motors),
+            ("stage", run.plan_stage),
+            ("passed", ok),
+            ("reason", r.reason),
+            ("lower_bound", s.lower_bound),
+            ("cost", r.cost),
+            ("cpu_s", r.cpu_s),
+            ("seed", s.seed),
+            ("t_start", r.t_start),
+            ("t_end", r.t_end),
+        ):
+            rows[name][0] = value
+        run.commit(PHASE_PLAN, pos, rows=rows)
+
+    def advance() -> bool:
+        """Decide and commit what the results allow, in order; True when the planning is over."""
+        nonlocal p
+        while p < n:
+            if prunable(p, decided_costs):
+                return True
+            r = finished.pop(p, None)
+            if r is None:
+                return False
+            commit_plan(p, r)
+            planned[order[p].rank] = r
+            if math.isfinite(r.cost):
+                bisect.insort(decided_costs, r.cost)
+            p += 1
+        return True
+
+    window = int(run.options.plan_window or max(1, int(run.executor.workers)))
+    submitted: dict[int, float] = {}  # position -> wall-clock time its plan was started
+    received: set[int] = set()
+    intervals: list[tuple[float, float]] = []  # (start, end) of every plan of this process
+    nxt = p
+
+    def event() -> dict[str, Any]:
+        return {
             "phase": "plan",
-            "planned": n_planned,
-            "survivors": len(survivors),
+            "planned": len(planned),
+            "in_flight": len(submitted) - len(received),
+            "survivors": n,
             "pruned": 0,
-            "best": results[0][0] if results else math.inf,
-            "elapsed": time.perf_counter() - t_start,
+            "best": decided_costs[0] if decided_costs else math.inf,
+            "elapsed": run.elapsed(),
         }
-    )
-    while queue:
-        bound = math.inf if options.exhaustive else kth()
-        keep_q: list[Survivor] = []
-        batch: list[Survivor] = []
-        for s in queue:
-            if (
-                not options.exhaustive
-                and not math.isnan(s.lower_bound)
-                and s.lower_bound - BOUND_SLACK > bound
-            ):
-                pruned.append(s)
-            elif len(batch) < int(options.batch):
-                batch.append(s)
-            else:
-                keep_q.append(s)
-        queue = keep_q
-        if not batch:
-            break
-        fresh = [s for s in batch if s.rank not in planned]
-        if fresh:
-            outcomes: dict[int, Outcome] = {}
-            for _, out in executor.imap(evaluate, [eval_job(s, s.seed, False, s.rank) for s in fresh]):
-                outcomes[int(out.tag)] = out
-            rows = _rows(len(fresh))
-            for i, s in enumerate(fresh):
-                out = outcomes[s.rank]
+
+    start = run.elapsed()
+    end = start
+    if not advance():
+        run.context.emit(event())
+
+        def jobs() -> Iterator[EvalJob]:
+            nonlocal nxt
+            while nxt < n and not prunable(nxt, all_costs):
+                pos, nxt = nxt, nxt + 1
+                submitted[pos] = run.elapsed()
+                s = order[pos]
+                yield run.eval_job(s, s.seed, False, pos)
+
+        stream = run.executor.imap(run.evaluate, jobs(), window=window)
+        try:
+            for _, out in stream:
+                pos = int(out.tag)
+                t_end = run.elapsed()
+                received.add(pos)
+                intervals.append((submitted[pos], t_end))
                 ok = out.status == "ok" and math.isfinite(out.cost)
                 reason = "" if ok else (out.message or out.status)
                 if out.status == "error":
                     reason = f"error: {out.message}"
-                rows["rank"][i] = s.rank
-                rows["composition"][i] = s.composition
-                rows["n_motors"][i] = s.n_motors
-                rows["stage"][i] = plan_stage
-                rows["passed"][i] = ok
-                rows["reason"][i] = reason
-                rows["lower_bound"][i] = s.lower_bound
-                rows["cost"][i] = out.cost if ok else math.inf
-                rows["cpu_s"][i] = s.cpu_s + out.cpu_s
-                rows["seed"][i] = s.seed
-                planned[s.rank] = {
-                    "cost": float(rows["cost"][i]),
-                    "reason": reason,
-                    "cpu_s": float(rows["cpu_s"][i]),
-                }
-            if sink is not None:
-                sink.commit(PHASE_WAVE, wave, rows=rows)
-        for s in batch:
-            c = planned[s.rank]["cost"]
-            if math.isfinite(c):
-                results.append((c, s.rank))
-        results.sort()
-        wave += 1
-        context.emit(
-            {
-                "phase": "plan",
-                "planned": len(planned),
-                "survivors": len(survivors),
-                "pruned": len(pruned),
-                "best": results[0][0] if results else math.inf,
-                "elapsed": time.perf_counter() - t_start,
-            }
-        )
-    if not done.pruned_written:
+                r = PlanResult(
+                    out.cost if ok else math.inf, order[pos].cpu_s + out.cpu_s, reason, submitted[pos], t_end
+                )
+                finished[pos] = r
+                if ok:
+                    bisect.insort(all_costs, r.cost)
+                done = advance()
+                run.context.emit(event())
+                if done:
+                    break
+        finally:
+            close = getattr(stream, "close", None)
+            if close is not None:
+                close()  # speculative plans still in flight are not needed: cancel them
+        end = run.elapsed()
+        # plans abandoned in flight (speculative ones the bound pruned meanwhile) end with the phase
+        intervals.extend((t, end) for pos, t in submitted.items() if pos not in received)
+    if p < n and not prunable(p, decided_costs):  # pragma: no cover - the loop decides every survivor
+        raise AssertionError("branch and bound ended with undecided survivors")
+    pruned = order[p:]
+    if not state.pruned_written:
         rows = _rows(len(pruned))
         for i, s in enumerate(pruned):
             rows["rank"][i] = s.rank
             rows["composition"][i] = s.composition
             rows["n_motors"][i] = s.n_motors
-            rows["stage"][i] = bound_stage
+            rows["stage"][i] = run.bound_stage
             rows["pruned"][i] = True
-            rows["reason"][i] = f"lower bound {s.lower_bound:.4f} s exceeds the {top_k}-th best cost"
+            rows["reason"][i] = f"lower bound {s.lower_bound:.4f} s exceeds the {k}-th best cost"
             rows["lower_bound"][i] = s.lower_bound
             rows["cpu_s"][i] = s.cpu_s
-        if sink is not None:
-            sink.commit(PHASE_PRUNED, 0, rows=rows)
+        run.commit(PHASE_PRUNED, 0, rows=rows)
+    wasted = sum(1 for pos in submitted if pos >= p)
+    workers = max(1, int(run.executor.workers))
+    return Planning(planned, pruned, wasted, _occupancy(intervals, start, end, workers), window)
 
-    # ------------------------------------------------------------------ 3. top K, consistency, funnel
+
+# ---------------------------------------------------------------------------------------- 3. top K
+
+
+def top_and_consistency(
+    run: Run, survivors: list[Survivor], planning: Planning, state: ResumeState
+) -> tuple[list[Entry], list[dict[str, Any]], float]:
+    """Phase 3: the top K (re-planned with their trajectories for the file) and the consistency of the N
+    best. A complete state is only read: its plans and consistency are in the file already."""
+    from celltool.evaluate import plan_seed
+    from celltool.metrics import consistency as consistency_of
+
+    options, context, executor = run.options, run.context, run.executor
     by_rank = {s.rank: s for s in survivors}
-    top_pairs = sorted(results)[:top_k]
+    ranked = sorted((r.cost, rank) for rank, r in planning.planned.items() if math.isfinite(r.cost))
     top = [
-        Entry(r, by_rank[r].composition, c, by_rank[r].lower_bound, by_rank[r].seed, by_rank[r].n_motors)
-        for c, r in top_pairs
+        Entry(rank, by_rank[rank].composition, c, by_rank[rank].lower_bound, by_rank[rank].seed,
+              by_rank[rank].n_motors)
+        for c, rank in ranked[: run.top_k]
     ]
+    if state.complete:
+        runs = [np.asarray([float(c) for c in item["costs"]]) for item in state.consistency]
+        value = consistency_of(runs).value if runs else math.nan
+        return top, list(state.consistency), value
     if top and options.keep_plans:
         recs: dict[int, Any] = {}
-        for _, out in executor.imap(evaluate, [eval_job(by_rank[e.rank], e.seed, True, e.rank) for e in top]):
+        jobs = [run.eval_job(by_rank[e.rank], e.seed, True, e.rank) for e in top]
+        for _, out in executor.imap(run.evaluate, jobs):
             recs[int(out.tag)] = out
         for i, e in enumerate(top):
-            out = recs[e.rank]
-            rec = out.record
+            rec = recs[e.rank].record
             if rec is not None:
                 rec.stats = {
                     **dict(rec.stats or {}),
@@ -414,98 +599,131 @@ def eliminate(
                 }
             e.record = rec
     consistency: list[dict[str, Any]] = []
-    consistency_value = math.nan
+    value = math.nan
     if options.consistency_top and options.repeats and top:
-        from celltool.metrics import consistency as consistency_of
-
         chosen = top[: int(options.consistency_top)]
-        jobs_c = []
-        for e in chosen:
-            for rep in range(int(options.repeats)):
-                seed = plan_seed(context.seed, scene.key, e.composition, context.planner, "repeat", rep)
-                jobs_c.append(eval_job(by_rank[e.rank], seed, False, [e.rank, rep]))
+        repeats = int(options.repeats)
+        jobs = [
+            run.eval_job(
+                by_rank[e.rank],
+                plan_seed(context.seed, run.scene.key, e.composition, context.planner, "repeat", rep),
+                False,
+                [e.rank, rep],
+            )
+            for e in chosen
+            for rep in range(repeats)
+        ]
         got: dict[tuple[int, int], Outcome] = {}
-        for _, out in executor.imap(evaluate, jobs_c):
+        for _, out in executor.imap(run.evaluate, jobs):
             got[(int(out.tag[0]), int(out.tag[1]))] = out
         runs = []
         for e in chosen:
-            outs = [got[(e.rank, r)] for r in range(int(options.repeats))]
+            outs = [got[(e.rank, r)] for r in range(repeats)]
             costs = [float(o.cost) if o.status == "ok" else math.inf for o in outs]
             runs.append(np.asarray(costs))
-            one = consistency_of([np.asarray(costs)])
             consistency.append(
                 {
                     "composition": e.composition,
                     "rank": e.rank,
                     "costs": costs,
                     "seeds": [int(o.seed) for o in outs],
-                    "value": one.value,
+                    "value": consistency_of([np.asarray(costs)]).value,
                 }
             )
-        consistency_value = consistency_of(runs).value
+        value = consistency_of(runs).value
+    return top, consistency, value
 
-    n_in = n_items
-    if options.sample is None and (lo, hi) == (0, total) and chain_names and chain_names[0] == "motors":
+
+def eliminate(
+    space: DesignSpace,
+    scene: Scene,
+    evaluate: Callable[[EvalJob], Outcome],
+    options: Any,
+    *,
+    executor: Executor,
+    rng: np.random.Generator,
+    context: OptimizerContext,
+) -> OptimizationResult:
+    """Run the hierarchical elimination (see the module docstring); ``options`` are the optimizer's.
+
+    ``context.resume`` is the :class:`ResumeState` of the result file (None: a fresh run, the empty
+    state); ``context.sink`` receives every commit (None: nothing is written).
+    """
+    run = _setup(space, scene, evaluate, options, executor, rng, context)
+    state = context.resume if context.resume is not None else ResumeState()
+    screening = screen(run, state)
+    planning = bound_and_plan(run, screening.survivors, state)
+    top, consistency, consistency_value = top_and_consistency(run, screening.survivors, planning, state)
+    return _result(run, state, screening, planning, top, consistency, consistency_value)
+
+
+def _result(
+    run: Run,
+    state: ResumeState,
+    screening: Screening,
+    planning: Planning,
+    top: list[Entry],
+    consistency: list[dict[str, Any]],
+    consistency_value: float,
+) -> OptimizationResult:
+    n_in = run.n_items
+    chain_names = [name for name, _ in run.chain]
+    if not run.sampled and (run.lo, run.hi) == (0, run.total) and chain_names and chain_names[0] == "motors":
         from celltool.robot import DesignSpace
 
+        space = run.space
         n_in = DesignSpace(space.library, max_modules=space.max_modules, max_motors=space.max_motors).count()
-    plan_cpu = sum(v["cpu_s"] for v in planned.values()) - sum(by_rank[r].cpu_s for r in planned)
-    funnel = _funnel(names, reached, survivors, planned, pruned, stage_cpu, n_in, plan_cpu)
-    evaluated = n_items
-    passed = sum(1 for v in planned.values() if math.isfinite(v["cost"]))
-    status = "ok" if top else "empty"
-    message = ""
-    if not top:
-        for i, fs in enumerate(funnel):
-            if fs.n_out == 0:
-                message = f"no composition passed stage {i + 1} ({fs.stage})"
-                break
-        else:  # pragma: no cover - a finite cost always lands in the top
-            message = "no composition passed"
+    by_rank = {s.rank: s for s in screening.survivors}
+    planned = planning.planned
+    plan_cpu = sum(r.cpu_s - by_rank[rank].cpu_s for rank, r in planned.items())
+    errors = [r.reason[len("error: ") :] for r in planned.values() if r.error]
+    passed = sum(1 for r in planned.values() if math.isfinite(r.cost))
+    funnel = [
+        FunnelStage(
+            run.names[s],
+            n_in if s == 0 else int(screening.reached[s]),
+            int(screening.reached[s + 1]),
+            float(screening.stage_cpu[s]),
+        )
+        for s in range(run.n_crit)
+    ]
+    funnel.append(
+        FunnelStage(
+            run.names[run.n_crit], len(screening.survivors), len(planned), float(screening.stage_cpu[run.n_crit])
+        )
+    )
+    funnel.append(FunnelStage(run.names[run.n_crit + 1], len(planned), passed, float(plan_cpu), len(errors)))
+    if top:
+        status, message = "ok", f"best: {top[0].composition} in {top[0].cost:.3f} s"
     else:
-        message = f"best: {top[0].composition} in {top[0].cost:.3f} s"
+        status = "empty"
+        stage = next((i for i, fs in enumerate(funnel) if fs.n_out == 0), None)
+        message = (
+            "no composition passed"
+            if stage is None  # pragma: no cover - a finite cost always lands in the top
+            else f"no composition passed stage {stage + 1} ({funnel[stage].stage})"
+        )
     return OptimizationResult(
         status=status,
         best=top[0] if top else None,
         top=top,
         funnel=funnel,
         counts={
-            "evaluated": evaluated,
+            "evaluated": run.n_items,
             "planned": len(planned),
-            "pruned_by_bound": len(pruned),
-            "survivors": len(survivors),
+            "pruned_by_bound": len(planning.pruned),
+            "survivors": len(screening.survivors),
             "passed": passed,
-            "blocks": n_blocks,
-            "blocks_resumed": len(done.blocks),
-            "plans_resumed": n_resumed_plans,
+            "errors": len(errors),
+            "blocks": run.n_blocks,
+            "blocks_resumed": len(state.blocks),
+            "plans_resumed": len(state.plans),
+            "plans_wasted": planning.wasted,
+            "plan_window": planning.window,
         },
         consistency=consistency,
         consistency_value=consistency_value,
         message=message,
+        errors_first=list(dict.fromkeys(errors))[:FIRST_ERRORS],
+        stats={"plan_occupancy": float(planning.occupancy)},
     )
-
-
-def _funnel(
-    names: list[str],
-    reached: np.ndarray,
-    survivors: list[Survivor],
-    planned: dict[int, dict[str, Any]],
-    pruned: list[Survivor],
-    stage_cpu: np.ndarray,
-    n_in: int,
-    plan_cpu: float,
-) -> list[FunnelStage]:
-    """The funnel in chain order: each criterion, the bound (in: survivors, out: planned; its CPU time is
-    the lower bounds'), the planner (in: planned, out: a finite cost)."""
-    n_crit = len(names) - 2
-    out = []
-    for s in range(n_crit):
-        out.append(
-            FunnelStage(
-                names[s], n_in if s == 0 else int(reached[s]), int(reached[s + 1]), float(stage_cpu[s])
-            )
-        )
-    out.append(FunnelStage(names[n_crit], len(survivors), len(planned), float(stage_cpu[n_crit])))
-    passed = sum(1 for v in planned.values() if math.isfinite(v["cost"]))
-    out.append(FunnelStage(names[n_crit + 1], len(planned), passed, float(plan_cpu)))
-    return out

@@ -1,15 +1,23 @@
 """The elimination result file (``kind = "elimination"``; the layout is in docs/elimination.md).
 
-Columns of ``/elimination/evaluated`` are chunked, resizable datasets appended a block at a time. Every
-append opens, writes, flushes and closes the file, then records a commit (``/elimination/commits``:
-phase, index, rows and survivors written so far); a run resumed after any stop (even SIGKILL) truncates
-the columns to the last commit and carries on from there, so a half-written block is recomputed and
-nothing committed is.
+Columns of ``/elimination/evaluated`` are chunked, resizable datasets appended a block (or a plan) at a
+time. Every append opens, writes, flushes and closes the file, then records a commit
+(``/elimination/commits``: phase, index, rows and survivors written so far); a run resumed after any stop
+(even SIGKILL) truncates the columns to the last commit and carries on from there, so a half-written
+block is recomputed and nothing committed is. :meth:`EliminationStore.resume` reads what was committed
+into a :class:`ResumeState` (a fresh run starts from ``ResumeState()``, the empty state); it takes the
+same writer lock as a new run (:meth:`celltool.results.ResultWriter.reopen`), so a second writer of the
+file is refused at once, and it leaves a complete file untouched, byte for byte.
+
+Fault injection (tests only): with ``CELLTOOL_FAULT_EXIT_AFTER_COMMIT=k`` in the environment, the process
+ends with ``os._exit(FAULT_EXIT_STATUS)`` right after its k-th commit, as a crash at that point would.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,9 +44,15 @@ COLUMNS: dict[str, Any] = {
     "cost": np.float64,
     "cpu_s": np.float64,
     "seed": np.int64,
+    "t_start": np.float64,
+    "t_end": np.float64,
 }
-#: the columns a resumed run reads back (numbers only: a run over millions of rows stays small)
+#: columns a file written before they existed lacks (read back as NaN)
+OPTIONAL_COLUMNS = frozenset({"t_start", "t_end"})
+#: the columns a resumed run reads back for every row (numbers only: a run over millions stays small)
 RESUME_COLUMNS = {k: COLUMNS[k] for k in ("rank", "stage", "cost", "cpu_s")}
+#: the columns a resumed run reads back for the planned rows (few)
+PLAN_COLUMNS = {k: COLUMNS[k] for k in ("rank", "cost", "cpu_s", "reason", "t_start", "t_end")}
 #: survivors of the criteria, waiting for the bound and the planner (the run's own bookkeeping)
 SURVIVOR_COLUMNS: dict[str, Any] = {
     "rank": np.int64,
@@ -48,7 +62,13 @@ SURVIVOR_COLUMNS: dict[str, Any] = {
     "cpu_s": np.float64,
     "seed": np.int64,
 }
-PHASE_BLOCK, PHASE_WAVE, PHASE_PRUNED = 0, 1, 2
+#: commit phases: a screened block, one planned survivor (index: its position in (LB_seq, rank) order),
+#: the rows of the survivors pruned by the bound
+PHASE_BLOCK, PHASE_PLAN, PHASE_PRUNED = 0, 1, 2
+#: the environment variable of the fault injection (see the module docstring)
+ENV_FAULT = "CELLTOOL_FAULT_EXIT_AFTER_COMMIT"
+#: the exit status of an injected fault (no celltool exit code uses it)
+FAULT_EXIT_STATUS = 86
 
 
 def _h5py() -> Any:
@@ -61,16 +81,54 @@ def _dtype(kind: Any) -> Any:
     return _h5py().string_dtype("utf-8") if kind == "str" else np.dtype(kind)
 
 
+@dataclass(frozen=True)
+class PlanResult:
+    """The outcome of one planned survivor as a row records it.
+
+    Attributes:
+        cost: the plan's cost [s] (inf: no motion, or the planner raised).
+        cpu_s: CPU time of the composition (screening and plan) [s].
+        reason: "" for a motion, the planner's message, or ``"error: ..."`` when it raised.
+        t_start, t_end: wall-clock seconds since the start of the run that planned it.
+    """
+
+    cost: float
+    cpu_s: float
+    reason: str = ""
+    t_start: float = math.nan
+    t_end: float = math.nan
+
+    @property
+    def error(self) -> bool:
+        """Whether the planner raised (the row's reason starts with ``"error: "``)."""
+        return self.reason.startswith("error: ")
+
+
 @dataclass
-class Committed:
-    """What a previous run of the same file committed (for ``--resume``)."""
+class ResumeState:
+    """What a run of the file committed so far; ``ResumeState()`` is the empty state of a fresh run.
+
+    Attributes:
+        blocks: the screening blocks committed.
+        rows: numeric columns of every committed row (``RESUME_COLUMNS``), for the funnel counts.
+        survivors: the criteria's survivors committed (``SURVIVOR_COLUMNS``).
+        stage_cpu: (blocks, criteria + 1) CPU time per criterion and of the bounds [s], or None.
+        plans: rank -> :class:`PlanResult` of every planned survivor, in commit order (the first ones
+            of the (LB_seq, rank) order: plans are committed in that order).
+        pruned_written: the rows of the survivors pruned by the bound are written (planning is over).
+        complete: the file is finished (then nothing is truncated or written).
+        status: the stored status; consistency: the stored consistency results (of a complete file).
+    """
 
     blocks: set[int] = field(default_factory=set)
-    waves: int = 0
-    pruned_written: bool = False
     rows: dict[str, np.ndarray] = field(default_factory=dict)
     survivors: dict[str, np.ndarray] = field(default_factory=dict)
     stage_cpu: np.ndarray | None = None
+    plans: dict[int, PlanResult] = field(default_factory=dict)
+    pruned_written: bool = False
+    complete: bool = False
+    status: str = "interrupted"
+    consistency: list[dict[str, Any]] = field(default_factory=list)
 
 
 class EliminationStore:
@@ -83,6 +141,9 @@ class EliminationStore:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self._writer: Any = None
+        self._commits = 0
+        fault = os.environ.get(ENV_FAULT, "").strip()
+        self._fault_after = int(fault) if fault.isdigit() else 0
 
     def _open(self, mode: str = "a") -> Any:
         # Writes go through HDF5 without its own file lock: the result writer that created the file
@@ -192,20 +253,93 @@ class EliminationStore:
             c.resize((c.shape[0] + 1, 4))
             c[-1] = (phase, index, n_rows, n_surv)
             f.flush()
+        self._commits += 1
+        if self._commits == self._fault_after:
+            os._exit(FAULT_EXIT_STATUS)  # the injected crash, right after the commit (tests only)
 
     # ------------------------------------------------------------------ resume
-    def committed(self) -> Committed:
-        """Truncate everything written after the last commit and return what was committed."""
+    def take_over(self) -> None:
+        """Take the writer lock of an existing file for ``--resume`` (nothing in it changes).
+
+        Raises:
+            ResultFileError: another run writes the file (new or resumed), or it cannot be opened.
+        """
+        from celltool.results import ResultWriter
+
+        if self._writer is None:
+            self._writer = ResultWriter.reopen(self.path)
+
+    def resume(self) -> ResumeState:
+        """Return what was committed (after :meth:`take_over`, which it calls if needed).
+
+        A complete file is only read (not a byte of it changes); otherwise everything written after the
+        last commit is truncated and the outputs of the end (funnel, consistency, top plans) removed.
+
+        Raises:
+            ResultFileError: another run writes the file (the writer lock), or it is not an elimination
+                result file.
+        """
+        self.take_over()
+        try:
+            with self._open("r") as f:
+                complete = bool(self._group(f).attrs.get("complete", False))
+            return self._read_complete() if complete else self._truncate()
+        except BaseException:
+            self.close()
+            raise
+
+    def _group(self, f: Any) -> Any:
+        if GROUP not in f or "commits" not in f[GROUP]:
+            raise ResultFileError(f"{self.path} is not an elimination result file (no /{GROUP}/commits)")
+        return f[GROUP]
+
+    @staticmethod
+    def _state(g: Any, commits: np.ndarray, **extra: Any) -> ResumeState:
+        rows = read_columns(g["evaluated"], RESUME_COLUMNS)
+        planned = np.flatnonzero(~np.isnan(rows["cost"]))
+        plan_rows = read_columns(g["evaluated"], PLAN_COLUMNS, planned)
+        plans = {
+            int(plan_rows["rank"][i]): PlanResult(
+                float(plan_rows["cost"][i]),
+                float(plan_rows["cpu_s"][i]),
+                str(plan_rows["reason"][i]),
+                float(plan_rows["t_start"][i]),
+                float(plan_rows["t_end"][i]),
+            )
+            for i in range(len(planned))
+        }
+        return ResumeState(
+            blocks={int(i) for p, i, _, _ in commits if p == PHASE_BLOCK},
+            rows=rows,
+            survivors=read_columns(g["survivors"], SURVIVOR_COLUMNS),
+            stage_cpu=np.asarray(g["stage_cpu"][...]),
+            plans=plans,
+            pruned_written=bool(np.any(commits[:, 0] == PHASE_PRUNED)),
+            **extra,
+        )
+
+    def _read_complete(self) -> ResumeState:
+        with self._open("r") as f:
+            g = self._group(f)
+            commits = np.asarray(g["commits"][...]).reshape(-1, 4)
+            consistency = json.loads(g["consistency"][()]) if "consistency" in g else []
+            status = str(g.attrs.get("status", "ok"))
+            return self._state(g, commits, complete=True, status=status, consistency=consistency)
+
+    def _truncate(self) -> ResumeState:
         with self._open() as f:
-            if GROUP not in f or "commits" not in f[GROUP]:
-                raise ResultFileError(f"{self.path} is not an elimination result file (no /{GROUP}/commits)")
-            g = f[GROUP]
+            g = self._group(f)
             commits = np.asarray(g["commits"][...]).reshape(-1, 4)
             n_rows = int(commits[-1, 2]) if len(commits) else 0
             n_surv = int(commits[-1, 3]) if len(commits) else 0
-            n_blocks = int(np.count_nonzero(commits[:, 0] == PHASE_BLOCK)) if len(commits) else 0
-            for name in COLUMNS:
-                g["evaluated"][name].resize((n_rows,))
+            n_blocks = int(np.count_nonzero(commits[:, 0] == PHASE_BLOCK))
+            ev = g["evaluated"]
+            for name, kind in COLUMNS.items():
+                if name not in ev:  # a file of an older celltool: the column, NaN so far
+                    ev.create_dataset(
+                        name, data=np.full(ev["rank"].shape[0], math.nan), maxshape=(None,), chunks=(CHUNK,)
+                    )
+                ev[name].resize((n_rows,))
             for name in SURVIVOR_COLUMNS:
                 g["survivors"][name].resize((n_surv,))
             g["stage_cpu"].resize((n_blocks, g["stage_cpu"].shape[1]))
@@ -217,14 +351,7 @@ class EliminationStore:
                     del f["plans"][name]
             g.attrs["complete"] = False
             g.attrs["status"] = "interrupted"
-            out = Committed(
-                blocks={int(i) for p, i, _, _ in commits if p == PHASE_BLOCK},
-                waves=int(np.count_nonzero(commits[:, 0] == PHASE_WAVE)) if len(commits) else 0,
-                pruned_written=bool(np.any(commits[:, 0] == PHASE_PRUNED)) if len(commits) else False,
-                rows=read_columns(g["evaluated"], RESUME_COLUMNS),
-                survivors=read_columns(g["survivors"], SURVIVOR_COLUMNS),
-                stage_cpu=np.asarray(g["stage_cpu"][...]),
-            )
+            out = self._state(g, commits)
             f.flush()
         return out
 
@@ -268,15 +395,23 @@ class EliminationStore:
             writer.close()
 
 
-def read_columns(group: Any, spec: Mapping[str, Any]) -> dict[str, np.ndarray]:
-    """The columns of ``group`` as numpy arrays (strings decoded)."""
+def read_columns(group: Any, spec: Mapping[str, Any], rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The columns of ``group`` as numpy arrays (strings decoded), all rows or the sorted ``rows``.
+
+    A column of :data:`OPTIONAL_COLUMNS` that the file lacks (written by an older celltool) reads as NaN.
+    """
     out: dict[str, np.ndarray] = {}
+    n = group[next(iter(spec))].shape[0] if rows is None else len(rows)
     for name, kind in spec.items():
-        ds = group[name]
-        if kind == "str":
-            out[name] = np.asarray(ds.asstr()[...], dtype=object)
+        if name not in group and name in OPTIONAL_COLUMNS:
+            out[name] = np.full(n, math.nan)
+            continue
+        ds = group[name].asstr() if kind == "str" else group[name]
+        if rows is None:
+            data = ds[...]
         else:
-            out[name] = np.asarray(ds[...])
+            data = ds[np.asarray(rows, dtype=np.int64)] if len(rows) else ds[0:0]
+        out[name] = np.asarray(data, dtype=object) if kind == "str" else np.asarray(data)
     return out
 
 

@@ -1,0 +1,292 @@
+"""Long elimination runs a user can trust, through the real CLI, with the ``bound-stub`` test planner
+(tests/elimination_planners.py: LB_seq times a factor in [1, 1.25), so the bound prunes; no VP-STO):
+
+- a crash right after every commit of a run, then ``--resume``, gives the uninterrupted run's file;
+- ``--resume`` of a complete file changes nothing; a ``--resume`` while another run writes is refused;
+- the speculative branch and bound writes the same file for 1, 2 and 8 workers and on a Dask
+  LocalCluster, equals ``--exhaustive``, and keeps 8 workers busy (plan occupancy);
+- plans that raise are counted apart, summarised and end the run with exit code 9;
+- a design space too large for int64 ranks is a usage error; ``--progress`` shows with ``--json``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from elimination_fixtures import run_in_process, subspace
+
+HERE = Path(__file__).parent
+HALF = 40  # 80 compositions around the default arm: 16 survivors on the one-box scene
+CELLTOOL = [sys.executable, "-c", "import sys; from celltool.cli.main import main; sys.exit(main())"]
+#: what differs between runs of the same elimination: CPU and wall-clock figures, the command line
+TIMES = {"cpu_s", "t_start", "t_end", "wall_time_s", "created", "command"}
+
+
+def _args(out: Path, *extra: str, sleep: float = 0.2) -> list[str]:
+    """``eliminate`` of :data:`HALF` compositions on each side of the default arm with ``bound-stub``
+    (sleeping ``sleep`` seconds per plan: long enough for plans to overlap on several workers)."""
+    return [
+        "eliminate",
+        "--scenario",
+        "palletization:simple",
+        "--seed",
+        "0",
+        "--boxes",
+        "1",
+        "--range",
+        subspace(HALF),
+        "--planner",
+        "bound-stub",
+        "-o",
+        "max_nodes=3",
+        "-o",
+        f"sleep={sleep}",
+        "--top",
+        "2",
+        "--block",
+        "20",
+        "--json",
+        "--out",
+        str(out),
+        *extra,
+    ]
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory) -> Path:
+    """One cache for the module: the IK sets of the first run serve the others (content-keyed)."""
+    return tmp_path_factory.mktemp("stub-cache")
+
+
+@pytest.fixture
+def stub(monkeypatch, cache) -> dict[str, str]:
+    """The test planner plugin for this process and for subprocesses; returns the subprocess env."""
+    monkeypatch.setenv("CELLTOOL_LOAD_PLUGINS", "elimination_planners")
+    path = os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    monkeypatch.setenv("PYTHONPATH", path)
+    monkeypatch.setenv("CELLTOOL_CACHE_DIR", str(cache))
+    return {**os.environ, "HDF5_USE_FILE_LOCKING": "FALSE"}
+
+
+def _sub(args: list[str], env: dict[str, str], **extra_env: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [*CELLTOOL, *args], capture_output=True, text=True, env={**env, **extra_env}, timeout=900
+    )
+
+
+def contents(path: Path) -> dict[str, object]:
+    """Every dataset and attribute of a result file, CPU and wall-clock figures left out."""
+    out: dict[str, object] = {}
+
+    def strip(value: object) -> object:
+        if isinstance(value, dict):
+            return {k: strip(v) for k, v in value.items() if k not in TIMES}
+        if isinstance(value, list):
+            return [strip(v) for v in value]
+        return value
+
+    def text(value: object) -> object:
+        if isinstance(value, bytes):
+            value = value.decode()
+        if isinstance(value, str) and value[:1] in "[{":
+            try:
+                return strip(json.loads(value))
+            except ValueError:
+                pass
+        return value.tolist() if isinstance(value, np.ndarray) else value
+
+    def visit(name: str, obj: object) -> None:
+        for key, value in obj.attrs.items():
+            if key not in TIMES:
+                out[f"{name}@{key}"] = text(value)
+        if isinstance(obj, h5py.Dataset) and name.rsplit("/", 1)[-1] not in TIMES | {"stage_cpu"}:
+            data = obj.asstr()[...] if h5py.check_string_dtype(obj.dtype) else obj[...]
+            out[name] = text(data if np.ndim(data) == 0 else np.asarray(data))
+            if isinstance(out[name], float | np.floating) and np.isnan(out[name]):
+                out[name] = "nan"
+
+    with h5py.File(path, "r") as f:
+        visit("/", f)
+        f.visititems(visit)
+    return {k: (repr(v) if isinstance(v, list) else v) for k, v in out.items()}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, cache) -> tuple[Path, dict]:
+    """The uninterrupted run (1 worker)."""
+    out = tmp_path_factory.mktemp("ref") / "ref.h5"
+    env = {
+        **os.environ,
+        "CELLTOOL_LOAD_PLUGINS": "elimination_planners",
+        "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep),
+        "CELLTOOL_CACHE_DIR": str(cache),
+    }
+    done = _sub(_args(out), env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    got = json.loads(done.stdout)
+    assert got["planned"] >= 2 and got["pruned_by_bound"] >= 5  # the bound decides something
+    return out, got
+
+
+def test_a_crash_after_every_commit_then_resume_gives_the_uninterrupted_file(reference, stub, tmp_path):
+    ref, ref_json = reference
+    with h5py.File(ref, "r") as f:
+        phases = f["elimination/commits"][:, 0].tolist()
+    assert phases.count(0) == 4 and phases.count(1) == ref_json["planned"] and phases[-1] == 2
+    expected = contents(ref)
+    for k in range(1, len(phases) + 1):
+        out = tmp_path / f"crash{k}.h5"
+        crashed = _sub(_args(out), stub, CELLTOOL_FAULT_EXIT_AFTER_COMMIT=str(k))
+        assert crashed.returncode == 86, (k, crashed.stderr[-2000:])
+        with h5py.File(out, "r") as f:
+            assert f["elimination/commits"].shape[0] == k and not f["elimination"].attrs["complete"]
+        code, stdout, err = run_in_process([*_args(out), "--resume"], stub["CELLTOOL_CACHE_DIR"])
+        assert code == 0, (k, err[-2000:])
+        resumed = json.loads(stdout)
+        assert resumed["top"] == ref_json["top"] and resumed["blocks_resumed"] == min(k, 4)
+        assert contents(out) == expected, f"the file resumed after commit {k} differs"
+
+
+def test_resume_of_a_complete_file_changes_nothing(reference, stub, tmp_path):
+    ref, ref_json = reference
+    out = tmp_path / "done.h5"
+    shutil.copy(ref, out)
+    before = out.read_bytes()
+    code, stdout, err = run_in_process([*_args(out), "--resume"], stub["CELLTOOL_CACHE_DIR"])
+    assert code == 0, err
+    assert out.read_bytes() == before
+    assert f"{out} is complete; nothing to resume" in err
+    got = json.loads(stdout)
+    for key in ("top", "planned", "pruned_by_bound", "survivors", "evaluated", "consistency"):
+        assert got[key] == ref_json[key]
+    assert [{**s, "cpu_s": 0} for s in got["funnel"]] == [{**s, "cpu_s": 0} for s in ref_json["funnel"]]
+
+
+def test_a_resume_while_another_run_writes_the_file_is_refused(stub, tmp_path):
+    out = tmp_path / "busy.h5"
+    # a run that plans for a long time (the stub sleeps 60 s per plan): it holds the file meanwhile
+    proc = subprocess.Popen(
+        [*CELLTOOL, *_args(out, sleep=60)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=stub
+    )
+    try:
+        deadline = time.time() + 600
+        commits = 0
+        while time.time() < deadline and proc.poll() is None and commits < 4:
+            try:
+                with h5py.File(out, "r", locking=False) as f:
+                    commits = f["elimination/commits"].shape[0]
+            except (OSError, KeyError):
+                pass
+            time.sleep(0.1)
+        assert proc.poll() is None and commits == 4, "the run should be planning now"
+        before = out.read_bytes()
+        code, _, err = run_in_process([*_args(out, sleep=60), "--resume"], stub["CELLTOOL_CACHE_DIR"])
+        assert code == 7, err
+        assert err.strip().splitlines()[-1] == (
+            f"celltool: error: result file {out} is being written by another celltool run; "
+            "choose another name or wait for it to finish"
+        )
+        assert out.read_bytes() == before
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_same_file_for_1_2_8_workers_and_dask_and_equal_to_exhaustive(reference, stub, tmp_path):
+    ref, ref_json = reference
+    expected = contents(ref)
+    for flags in (["--workers", "2"], ["--workers", "8"], ["--dask-local", "2"]):
+        out = tmp_path / f"w{'-'.join(flags)}.h5"
+        done = _sub(_args(out, *flags), stub)
+        assert done.returncode == 0, (flags, done.stderr[-2000:])
+        got = json.loads(done.stdout)
+        assert contents(out) == expected, flags
+        assert got["plan_window"] == int(flags[1])
+        # the first `window` plans start before any result: those beyond the reference's are wasted
+        assert got["plans_wasted"] >= min(int(flags[1]), ref_json["survivors"]) - ref_json["planned"]
+    exh = tmp_path / "exh.h5"
+    done = _sub(_args(exh, "--exhaustive", "--workers", "2"), stub)
+    assert done.returncode == 0, done.stderr[-2000:]
+    got = json.loads(done.stdout)
+    assert got["top"] == ref_json["top"] and got["pruned_by_bound"] == 0
+    assert got["planned"] == ref_json["planned"] + ref_json["pruned_by_bound"]
+
+
+def test_eight_workers_stay_busy_while_planning(stub, tmp_path):
+    """Occupancy is structural: the scheduler keeps min(workers, undecided) plans submitted; the stub
+    sleeps 1.5 s per plan (no CPU), so the client's own work between results is small beside it."""
+    out = tmp_path / "busy.h5"
+    done = _sub(_args(out, "--workers", "8", "--exhaustive", sleep=1.5), stub)
+    assert done.returncode == 0, done.stderr[-2000:]
+    got = json.loads(done.stdout)
+    assert got["planned"] == got["survivors"] >= 16
+    assert got["plan_occupancy"] >= 0.9
+    with h5py.File(out, "r") as f:
+        ev = f["elimination/evaluated"]
+        planned = ev["stage"][...] == len(got["funnel"]) - 1
+        t0, t1 = ev["t_start"][...][planned], ev["t_end"][...][planned]
+    assert np.all(np.isfinite(t0)) and np.all(t1 >= t0 + 1.5)
+    # from the file: at every plan's start, the plans in flight (itself included)
+    starts = np.sort(t0)
+    in_flight = [int(np.count_nonzero((t0 <= s) & (t1 > s))) for s in starts]
+    assert max(in_flight) == 8
+
+
+def test_plans_that_raise_are_counted_apart_and_end_with_exit_9(stub, tmp_path):
+    out = tmp_path / "err.h5"
+    code, stdout, err = run_in_process(
+        _args(out, "--exhaustive", "-o", "fail=0.4"), stub["CELLTOOL_CACHE_DIR"]
+    )
+    assert code == 9, err
+    got = json.loads(stdout)
+    plan = got["funnel"][-1]
+    assert 0 < got["errors"] == plan["errors"] < plan["in"]
+    assert plan["out"] == plan["in"] - plan["errors"]  # the stub finds a motion whenever it does not raise
+    assert got["errors_first"] and all("stub failure for base-" in m for m in got["errors_first"])
+    assert len(got["errors_first"]) == min(5, got["errors"])
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"celltool: error: {got['errors']} of {got['planned']} plans raised")
+    assert got["errors_first"][0] in last and "Traceback" not in err
+    with h5py.File(out, "r") as f:
+        assert bool(f["elimination"].attrs["complete"])
+        reasons = f["elimination/evaluated/reason"].asstr()[...]
+        assert sum(r.startswith("error: ") for r in reasons) == got["errors"]
+        assert len(f["plans"]) == 2
+
+
+def test_a_design_space_too_large_for_the_result_file_is_a_usage_error(tmp_path):
+    out = tmp_path / "huge.h5"
+    code, stdout, err = run_in_process(
+        ["eliminate", "--max-modules", "30", "--sample", "10", "--out", str(out)], tmp_path
+    )
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "2^63 - 1" in lines[0] and "--max-modules" in lines[0]
+    assert not out.exists()
+
+
+def test_a_sample_of_a_large_space_is_drawn_deterministically():
+    from celltool.elimination.run import MAX_SPACE, sample_ranks
+    from celltool.hashing import derive_rng
+
+    a = sample_ranks(MAX_SPACE, 10, derive_rng(0, "s"))
+    assert a == sample_ranks(MAX_SPACE, 10, derive_rng(0, "s")) and len(set(a)) == 10
+    assert all(0 <= r < MAX_SPACE for r in a) and max(a) > 2**62  # spread over the whole space
+
+
+def test_progress_shows_with_json(reference, stub, tmp_path):
+    out = tmp_path / "p.h5"
+    shutil.copy(reference[0], out)
+    code, stdout, err = run_in_process(["--progress", *_args(out), "--resume"], stub["CELLTOOL_CACHE_DIR"])
+    assert code == 0, err
+    assert json.loads(stdout)["top"] == reference[1]["top"]
+    assert "celltool: eliminate: screened 80/80" in err
