@@ -11,6 +11,11 @@ bounded *window* of them in flight, so memory does not grow with the number of j
 millions of compositions streams through it). Results come back in completion order, each with the index
 of its job; :meth:`Executor.map` builds the job-order list on top for small job lists.
 
+Feedback: the next job is drawn from the iterable only when a slot of the window frees, after the results
+before it have been yielded to the caller. A job source may therefore decide what to run next from the
+results seen so far (the elimination's speculative branch and bound draws plans this way, with a window
+of the worker count); closing the iterator early cancels the jobs not yet finished.
+
 Determinism: an executor never hands out random numbers. Each job carries its own seed, so results do not
 depend on the engine, the worker count or the completion order.
 
