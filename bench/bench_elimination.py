@@ -6,6 +6,12 @@ scene, single process, and extrapolates the per-stage rates to the whole space.
 
     python bench/bench_elimination.py --n 2000 --n6 2000 --boxes 4 --kind simple --seed 0
 
+``--default-run 1 2`` runs ``celltool --no-cache eliminate --workers W --json`` (the default run) for each
+W given, alternating the worker counts ``--repeat`` times, and prints wall time, CPU time (the process and
+its workers), ``plan_occupancy``, the plans decided and the speculative plans discarded:
+
+    python bench/bench_elimination.py --default-run 1 2
+
 ``--full OUT.h5`` eliminates the whole design space unattended instead (``celltool eliminate --range 0:N
 --out OUT.h5``, continued with ``--resume`` when OUT.h5 exists, so the script can simply be started again
 after any stop); the sample mode measures the rates that predict its cost.
@@ -61,6 +67,37 @@ def run(space, scene, n, seed, label, planner="spline"):
     return stage, stage_cpu, names
 
 
+def default_run(workers: int) -> None:
+    """Time ``celltool --no-cache eliminate --workers W --json`` in a child process and print its figures.
+
+    CPU is the jobs' CPU time as the run measures it (the sum of the funnel's ``cpu_s``: every stage, in
+    whichever process ran it; the pool's workers are not children of this process, so ``getrusage``
+    cannot see them) plus the run's own process.
+    """
+    import json
+    import resource
+    import subprocess
+    import sys
+
+    main = "import sys; from celltool.cli.main import main; sys.exit(main())"
+    cmd = [sys.executable, "-c", main, "--no-cache", "eliminate", "--workers", str(workers), "--json"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    own = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    got = json.loads(done.stdout)
+    jobs = sum(float(s["cpu_s"]) for s in got["funnel"])
+    occ = got.get("plan_occupancy")
+    print(
+        f"celltool --no-cache eliminate --workers {workers}: wall {wall:.1f} s, job CPU {jobs:.1f} s "
+        f"(main process {own:.1f} s), plan_occupancy {'-' if occ is None else f'{occ:.2f}'}, "
+        f"planned {got['planned']}, wasted {got.get('plans_wasted', '-')}, best {got['best']['cost']:.4f} s",
+        flush=True,
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=2000, help="uniform sample size (>= 4 motors)")
@@ -71,7 +108,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--full", default=None, help="eliminate the whole space into this result file")
     ap.add_argument("--workers", type=int, default=2, help="workers of the --full run")
+    ap.add_argument("--default-run", type=int, nargs="+", default=None, metavar="W", help="time the default run")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds of --default-run")
     args = ap.parse_args()
+    if args.default_run:
+        for _ in range(args.repeat):
+            for w in args.default_run:
+                default_run(w)
+        return
     if args.full:
         import os
         import subprocess

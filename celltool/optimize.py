@@ -31,6 +31,7 @@ class ResultSink(Protocol):
         rows: Mapping[str, Any] | None = None,
         survivors: Mapping[str, Any] | None = None,
         stage_cpu: Any = None,
+        stage_errors: Any = None,
     ) -> None: ...
 
 

@@ -31,9 +31,10 @@ CELLTOOL = [sys.executable, "-c", "import sys; from celltool.cli.main import mai
 TIMES = {"cpu_s", "t_start", "t_end", "wall_time_s", "created", "command"}
 
 
-def _args(out: Path, *extra: str, sleep: float = 0.2) -> list[str]:
+def _args(out: Path, *extra: str, sleep: float = 0.2, block: int = 20) -> list[str]:
     """``eliminate`` of :data:`HALF` compositions on each side of the default arm with ``bound-stub``
-    (sleeping ``sleep`` seconds per plan: long enough for plans to overlap on several workers)."""
+    (sleeping ``sleep`` seconds per plan: long enough for plans to overlap on several workers), in
+    screening blocks of ``block``."""
     return [
         "eliminate",
         "--scenario",
@@ -53,7 +54,7 @@ def _args(out: Path, *extra: str, sleep: float = 0.2) -> list[str]:
         "--top",
         "2",
         "--block",
-        "20",
+        str(block),
         "--json",
         "--out",
         str(out),
@@ -109,15 +110,14 @@ def contents(path: Path) -> dict[str, object]:
             if key not in TIMES:
                 out[f"{name}@{key}"] = text(value)
         if isinstance(obj, h5py.Dataset) and name.rsplit("/", 1)[-1] not in TIMES | {"stage_cpu"}:
-            data = obj.asstr()[...] if h5py.check_string_dtype(obj.dtype) else obj[...]
-            out[name] = text(data if np.ndim(data) == 0 else np.asarray(data))
-            if isinstance(out[name], float | np.floating) and np.isnan(out[name]):
-                out[name] = "nan"
+            view = obj.asstr() if h5py.check_string_dtype(obj.dtype) else obj
+            out[name] = text(view[()] if obj.shape == () else np.asarray(view[...]))
 
     with h5py.File(path, "r") as f:
         visit("/", f)
         f.visititems(visit)
-    return {k: (repr(v) if isinstance(v, list) else v) for k, v in out.items()}
+    # repr: NaN compares equal to NaN in text (nan is "not planned" and "no time" in the columns)
+    return {k: repr(v) for k, v in out.items()}
 
 
 @pytest.fixture(scope="module")
@@ -223,9 +223,10 @@ def test_same_file_for_1_2_8_workers_and_dask_and_equal_to_exhaustive(reference,
 
 def test_eight_workers_stay_busy_while_planning(stub, tmp_path):
     """Occupancy is structural: the scheduler keeps min(workers, undecided) plans submitted; the stub
-    sleeps 1.5 s per plan (no CPU), so the client's own work between results is small beside it."""
+    sleeps 3 s per plan (no CPU), so the client's own work between results is small beside it, and 16
+    survivors make two rounds of 8. Blocks of 10 start all 8 worker processes during the screening."""
     out = tmp_path / "busy.h5"
-    done = _sub(_args(out, "--workers", "8", "--exhaustive", sleep=1.5), stub)
+    done = _sub(_args(out, "--workers", "8", "--exhaustive", sleep=3.0, block=10), stub)
     assert done.returncode == 0, done.stderr[-2000:]
     got = json.loads(done.stdout)
     assert got["planned"] == got["survivors"] >= 16
@@ -234,7 +235,7 @@ def test_eight_workers_stay_busy_while_planning(stub, tmp_path):
         ev = f["elimination/evaluated"]
         planned = ev["stage"][...] == len(got["funnel"]) - 1
         t0, t1 = ev["t_start"][...][planned], ev["t_end"][...][planned]
-    assert np.all(np.isfinite(t0)) and np.all(t1 >= t0 + 1.5)
+    assert np.all(np.isfinite(t0)) and np.all(t1 >= t0 + 3.0)
     # from the file: at every plan's start, the plans in flight (itself included)
     starts = np.sort(t0)
     in_flight = [int(np.count_nonzero((t0 <= s) & (t1 > s))) for s in starts]
@@ -290,3 +291,69 @@ def test_progress_shows_with_json(reference, stub, tmp_path):
     assert code == 0, err
     assert json.loads(stdout)["top"] == reference[1]["top"]
     assert "celltool: eliminate: screened 80/80" in err
+
+
+BOOM_PLUGIN = """
+import celltool
+from celltool.api import Options
+from celltool.elimination.criteria import PASS
+
+
+class BoomOptions(Options):
+    pass
+
+
+class Boom:
+    name = "boom"
+    version = "1"
+    Options = BoomOptions
+    cost = "nothing: it raises for odd ranks"
+    needs_model = False
+
+    def __init__(self, options, setup):
+        pass
+
+    def check(self, candidates):
+        if any(c.rank % 2 for c in candidates):
+            raise ValueError("odd rank")
+        return [PASS for _ in candidates]
+
+
+@celltool.hookimpl
+def celltool_register_criteria(register):
+    register(Boom)
+"""
+
+
+def test_a_criterion_that_raises_is_counted_in_its_stage(stub, tmp_path, monkeypatch):
+    (tmp_path / "boom_criterion.py").write_text(BOOM_PLUGIN)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setenv("CELLTOOL_LOAD_PLUGINS", "elimination_planners,boom_criterion")
+    chain = "motors,reach,wrist-centre,rank,ik,payload,boom"
+    out = tmp_path / "boom.h5"
+    code, stdout, err = run_in_process(_args(out, "--criteria", chain), stub["CELLTOOL_CACHE_DIR"])
+    assert code == 0, err
+    got = json.loads(stdout)
+    boom = got["funnel"][6]
+    assert boom["stage"] == "boom" and 0 < boom["errors"] == boom["in"] - boom["out"] < boom["in"]
+    assert got["criteria_errors"] == boom["errors"] and got["errors"] == 0
+    assert f"{boom['errors']} compositions were rejected because a criterion raised (boom {boom['errors']}" in err
+    with h5py.File(out, "r") as f:
+        ev = f["elimination/evaluated"]
+        odd = ev["rank"][...] % 2 == 1
+        rejected = ev["stage"][...] == 6
+        assert np.all(odd[rejected]) and rejected.sum() == boom["errors"]
+        assert all(r.startswith("error in boom: ValueError: odd rank") for r in ev["reason"].asstr()[...][rejected])
+
+
+def test_a_crash_while_speculative_plans_are_in_flight_resumes_to_the_same_file(reference, stub, tmp_path):
+    """8 workers start 8 plans at once; the crash comes right after the first plan is committed (commit
+    5), the resume runs on 2 workers: the uninterrupted 1-worker run's file all the same."""
+    ref, ref_json = reference
+    out = tmp_path / "spec.h5"
+    crashed = _sub(_args(out, "--workers", "8"), stub, CELLTOOL_FAULT_EXIT_AFTER_COMMIT="5")
+    assert crashed.returncode == 86, crashed.stderr[-2000:]
+    done = _sub([*_args(out, "--workers", "2"), "--resume"], stub)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads(done.stdout)["plans_resumed"] == 1
+    assert contents(out) == contents(ref)

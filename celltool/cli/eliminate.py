@@ -560,6 +560,14 @@ def eliminate_command(
         _final_table(result, planner, total_cpu)
     if out is not None:
         info(state, f"celltool: report: celltool report {out} -o report.html")
+    n_crit_errors = int(result.counts.get("criteria_errors", 0))
+    if n_crit_errors:
+        stages = ", ".join(f"{st.stage} {st.errors}" for st in result.funnel[:-2] if st.errors)
+        info(
+            state,
+            f"celltool: warning: {n_crit_errors} compositions were rejected because a criterion raised "
+            f"({stages}; their reason starts with 'error in')",
+        )
     n_errors = int(result.counts.get("errors", 0))
     if n_errors:
         first = "; ".join(result.errors_first)

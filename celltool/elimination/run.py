@@ -55,6 +55,8 @@ BOUND_SLACK = 1e-6
 MAX_SPACE = 2**63 - 1
 #: distinct planner error messages kept for the summary line and ``errors_first``
 FIRST_ERRORS = 5
+#: how the reason of a composition rejected by a criterion that raised begins (celltool.elimination.chain)
+CRITERION_ERROR = "error in "
 
 
 def check_space_size(total: int) -> None:
@@ -315,11 +317,13 @@ def _setup(
 @dataclass
 class Screening:
     """What the screening phase hands on: the survivors, the compositions that reached each criterion
-    (and, last, survived them all), the CPU time per criterion and of the bounds."""
+    (and, last, survived them all), the CPU time per criterion and of the bounds, and the compositions
+    each criterion rejected because it raised (``error in <name>: ...``)."""
 
     survivors: list[Survivor]
     reached: np.ndarray
     stage_cpu: np.ndarray
+    stage_errors: np.ndarray
 
 
 def screen(run: Run, state: ResumeState) -> Screening:
@@ -329,6 +333,9 @@ def screen(run: Run, state: ResumeState) -> Screening:
     if state.stage_cpu is not None and state.stage_cpu.size:
         stage_cpu += state.stage_cpu.sum(axis=0)
     reached = np.zeros(n_crit + 1, dtype=np.int64)
+    stage_errors = np.zeros(n_crit, dtype=np.int64)
+    if state.stage_errors is not None and len(state.stage_errors) == n_crit:
+        stage_errors += state.stage_errors
     survivors = _survivors(state.survivors)
     if len(state.rows.get("rank", [])):
         st = state.rows["stage"][state.rows["stage"] < n_crit]
@@ -364,7 +371,14 @@ def screen(run: Run, state: ResumeState) -> Screening:
             pos += 1
             rows, surv = _block_rows(r)
             cpu_row = [*r.stage_cpu, r.bound_cpu]
-            run.commit(PHASE_BLOCK, r.block, rows=rows, survivors=surv, stage_cpu=cpu_row)
+            errors = np.zeros(n_crit, dtype=np.int64)
+            for st, reason in zip(rows["stage"].tolist(), rows["reason"], strict=True):
+                if reason.startswith(CRITERION_ERROR):
+                    errors[st] += 1
+            run.commit(
+                PHASE_BLOCK, r.block, rows=rows, survivors=surv, stage_cpu=cpu_row, stage_errors=errors.tolist()
+            )
+            stage_errors += errors
             stage_cpu += np.asarray(cpu_row)
             for k in range(n_crit + 1):
                 reached[k] += int(np.count_nonzero(r.stage >= k))
@@ -373,7 +387,7 @@ def screen(run: Run, state: ResumeState) -> Screening:
             run.context.emit(event())
     run.context.emit(event(final=True))
     survivors.sort(key=lambda s: s.order)
-    return Screening(survivors, reached, stage_cpu)
+    return Screening(survivors, reached, stage_cpu, stage_errors)
 
 
 # ---------------------------------------------------------------------------------------- 2. bound and plan
@@ -424,7 +438,6 @@ def bound_and_plan(run: Run, survivors: list[Survivor], state: ResumeState) -> P
     planned: dict[int, PlanResult] = {}
     decided_costs: list[float] = []  # sorted finite costs of the decided plans
     finished: dict[int, PlanResult] = {}  # position -> result, not yet decided
-    all_costs: list[float] = []  # sorted finite costs of every finished plan of this process
     committed = list(state.plans)
     if [s.rank for s in order[: len(committed)]] != committed:
         raise ResultFileError(
@@ -437,6 +450,8 @@ def bound_and_plan(run: Run, survivors: list[Survivor], state: ResumeState) -> P
         if math.isfinite(r.cost):
             bisect.insort(decided_costs, r.cost)
     p = len(committed)  # the first survivor not decided
+    # sorted finite costs of every finished plan, decided or speculative (the resumed ones included)
+    all_costs = list(decided_costs)
 
     def prunable(pos: int, costs: list[float]) -> bool:
         lb = order[pos].lower_bound
@@ -491,7 +506,6 @@ def bound_and_plan(run: Run, survivors: list[Survivor], state: ResumeState) -> P
             "planned": len(planned),
             "in_flight": len(submitted) - len(received),
             "survivors": n,
-            "pruned": 0,
             "best": decided_costs[0] if decided_costs else math.inf,
             "elapsed": run.elapsed(),
         }
@@ -684,6 +698,7 @@ def _result(
             n_in if s == 0 else int(screening.reached[s]),
             int(screening.reached[s + 1]),
             float(screening.stage_cpu[s]),
+            int(screening.stage_errors[s]),
         )
         for s in range(run.n_crit)
     ]
@@ -715,6 +730,7 @@ def _result(
             "survivors": len(screening.survivors),
             "passed": passed,
             "errors": len(errors),
+            "criteria_errors": int(screening.stage_errors.sum()),
             "blocks": run.n_blocks,
             "blocks_resumed": len(state.blocks),
             "plans_resumed": len(state.plans),

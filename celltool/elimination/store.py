@@ -113,6 +113,7 @@ class ResumeState:
         rows: numeric columns of every committed row (``RESUME_COLUMNS``), for the funnel counts.
         survivors: the criteria's survivors committed (``SURVIVOR_COLUMNS``).
         stage_cpu: (blocks, criteria + 1) CPU time per criterion and of the bounds [s], or None.
+        stage_errors: (criteria,) compositions each criterion rejected because it raised.
         plans: rank -> :class:`PlanResult` of every planned survivor, in commit order (the first ones
             of the (LB_seq, rank) order: plans are committed in that order).
         pruned_written: the rows of the survivors pruned by the bound are written (planning is over).
@@ -124,6 +125,7 @@ class ResumeState:
     rows: dict[str, np.ndarray] = field(default_factory=dict)
     survivors: dict[str, np.ndarray] = field(default_factory=dict)
     stage_cpu: np.ndarray | None = None
+    stage_errors: np.ndarray | None = None
     plans: dict[int, PlanResult] = field(default_factory=dict)
     pruned_written: bool = False
     complete: bool = False
@@ -200,6 +202,7 @@ class EliminationStore:
                 dtype=np.float64,
                 chunks=(1024, n_criteria),
             )
+            _stage_errors_dataset(g, n_criteria - 1)
 
     def request(self) -> dict[str, Any]:
         """The stored request (root attribute ``request``)."""
@@ -231,8 +234,10 @@ class EliminationStore:
         rows: Mapping[str, Any] | None = None,
         survivors: Mapping[str, Any] | None = None,
         stage_cpu: Sequence[float] | None = None,
+        stage_errors: Sequence[int] | None = None,
     ) -> None:
-        """Append rows (and survivors, and a block's per-criterion CPU times), then the commit record."""
+        """Append rows (and survivors, and a block's per-criterion CPU times and error counts), then the
+        commit record."""
         with self._open() as f:
             g = f[GROUP]
             n_rows = (
@@ -249,6 +254,10 @@ class EliminationStore:
                 ds = g["stage_cpu"]
                 ds.resize((ds.shape[0] + 1, ds.shape[1]))
                 ds[-1] = np.asarray(stage_cpu, dtype=float)
+            if stage_errors is not None:
+                ds = g["stage_errors"]
+                ds.resize((ds.shape[0] + 1, ds.shape[1]))
+                ds[-1] = np.asarray(stage_errors, dtype=np.int64)
             c = g["commits"]
             c.resize((c.shape[0] + 1, 4))
             c[-1] = (phase, index, n_rows, n_surv)
@@ -313,6 +322,9 @@ class EliminationStore:
             rows=rows,
             survivors=read_columns(g["survivors"], SURVIVOR_COLUMNS),
             stage_cpu=np.asarray(g["stage_cpu"][...]),
+            stage_errors=(
+                np.asarray(g["stage_errors"][...]).sum(axis=0) if "stage_errors" in g else None
+            ),
             plans=plans,
             pruned_written=bool(np.any(commits[:, 0] == PHASE_PRUNED)),
             **extra,
@@ -343,6 +355,9 @@ class EliminationStore:
             for name in SURVIVOR_COLUMNS:
                 g["survivors"][name].resize((n_surv,))
             g["stage_cpu"].resize((n_blocks, g["stage_cpu"].shape[1]))
+            if "stage_errors" not in g:  # a file of an older celltool: no criterion raised in it
+                _stage_errors_dataset(g, g["stage_cpu"].shape[1] - 1, n_blocks)
+            g["stage_errors"].resize((n_blocks, g["stage_errors"].shape[1]))
             for name in ("funnel", "consistency"):
                 if name in g:
                     del g[name]
@@ -393,6 +408,16 @@ class EliminationStore:
         writer, self._writer = self._writer, None
         if writer is not None:
             writer.close()
+
+
+def _stage_errors_dataset(g: Any, n_criteria: int, n_blocks: int = 0) -> None:
+    """``/elimination/stage_errors``: (blocks, criteria) compositions each criterion rejected by raising."""
+    g.create_dataset(
+        "stage_errors",
+        data=np.zeros((n_blocks, n_criteria), dtype=np.int64),
+        maxshape=(None, n_criteria),
+        chunks=(1024, max(1, n_criteria)),
+    )
 
 
 def read_columns(group: Any, spec: Mapping[str, Any], rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
