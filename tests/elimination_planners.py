@@ -4,7 +4,8 @@ directory on ``PYTHONPATH``): ``bound-stub`` costs a survivor's exact lower boun
 lower bound (the IK sets come from the criteria through the cache). Its options are ``spline``'s (the
 criteria solve the IK with them) plus:
 
-- ``sleep`` [s]: wall time each plan sleeps (a planning-bound run that costs no CPU);
+- ``sleep`` [s]: the wall time each plan lasts at least: it sleeps for what its own work left (a
+  planning-bound run of plans of one length that costs little CPU);
 - ``fail``: the fraction of compositions (by their text's hash) for which the planner raises.
 """
 
@@ -19,7 +20,7 @@ from celltool_plugins.planner_spline import SplineOptions
 
 
 class StubOptions(SplineOptions):
-    """``spline``'s options, plus ``sleep`` [s] per plan and the ``fail`` fraction."""
+    """``spline``'s options, plus ``sleep`` [s], the least wall time of a plan, and the ``fail`` fraction."""
 
     sleep: float = 0.0
     fail: float = 0.0
@@ -40,15 +41,14 @@ class BoundStub:
     def plan(self, problem, options, *, context) -> MotionResult:
         from celltool.planning.bounds import sequence_lower_bound
 
+        start = time.perf_counter()
         text = str(problem.robot.name)  # the composition text
-        if options.sleep:
-            time.sleep(options.sleep)
-        u = unit(text)
-        if u < options.fail:
+        if unit(text) < options.fail:
             raise RuntimeError(f"stub failure for {text}")
         lb = float(sequence_lower_bound(context, options))
         n_seg = max(1, len(problem.scene.poses) - 1)
         cost = lb * (1.0 + 0.25 * unit(text + "/cost"))
+        time.sleep(max(0.0, options.sleep - (time.perf_counter() - start)))
         return MotionResult(status=Status.OK, cost=cost, segments=[cost / n_seg] * n_seg)
 
 

@@ -223,10 +223,11 @@ def test_same_file_for_1_2_8_workers_and_dask_and_equal_to_exhaustive(reference,
 
 def test_eight_workers_stay_busy_while_planning(stub, tmp_path):
     """Occupancy is structural: the scheduler keeps min(workers, undecided) plans submitted; the stub
-    sleeps 3 s per plan (no CPU), so the client's own work between results is small beside it, and 16
-    survivors make two rounds of 8. Blocks of 10 start all 8 worker processes during the screening."""
+    makes every plan last 8 s (sleeping, no CPU), so the client's own work between results and the
+    spread of the workers' own work (the robot model, the bound) are small beside it, and 16 survivors
+    make two rounds of 8. Blocks of 10 start all 8 worker processes during the screening."""
     out = tmp_path / "busy.h5"
-    done = _sub(_args(out, "--workers", "8", "--exhaustive", sleep=3.0, block=10), stub)
+    done = _sub(_args(out, "--workers", "8", "--exhaustive", sleep=8.0, block=10), stub)
     assert done.returncode == 0, done.stderr[-2000:]
     got = json.loads(done.stdout)
     assert got["planned"] == got["survivors"] >= 16
@@ -235,7 +236,7 @@ def test_eight_workers_stay_busy_while_planning(stub, tmp_path):
         ev = f["elimination/evaluated"]
         planned = ev["stage"][...] == len(got["funnel"]) - 1
         t0, t1 = ev["t_start"][...][planned], ev["t_end"][...][planned]
-    assert np.all(np.isfinite(t0)) and np.all(t1 >= t0 + 3.0)
+    assert np.all(np.isfinite(t0)) and np.all(t1 >= t0 + 8.0)
     # from the file: at every plan's start, the plans in flight (itself included)
     starts = np.sort(t0)
     in_flight = [int(np.count_nonzero((t0 <= s) & (t1 > s))) for s in starts]
@@ -262,6 +263,8 @@ def test_plans_that_raise_are_counted_apart_and_end_with_exit_9(stub, tmp_path):
         reasons = f["elimination/evaluated/reason"].asstr()[...]
         assert sum(r.startswith("error: ") for r in reasons) == got["errors"]
         assert len(f["plans"]) == 2
+    shown = json.loads(run_in_process(["show", str(out), "--json"], stub["CELLTOOL_CACHE_DIR"])[1])
+    assert shown["errors"] == got["errors"] and shown["criteria_errors"] == 0
 
 
 def test_a_design_space_too_large_for_the_result_file_is_a_usage_error(tmp_path):

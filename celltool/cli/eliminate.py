@@ -218,14 +218,17 @@ def print_elimination(summary: dict[str, Any]) -> None:
     console.print(f"planner     {summary['planner']} {summary['planner_overrides'] or ''}".rstrip())
     console.print(
         f"evaluated   {summary['evaluated']}, planned {summary['planned']}, pruned by the bound "
-        f"{summary['pruned_by_bound']}, passed {summary['passed']}"
+        f"{summary['pruned_by_bound']}, passed {summary['passed']}, plans that raised "
+        f"{summary.get('errors', 0)}, rejected by a criterion that raised {summary.get('criteria_errors', 0)}"
     )
     if summary["funnel"]:
         t = Table(title="funnel")
-        for col in ("stage", "in", "out", "CPU [s]"):
+        for col in ("stage", "in", "out", "errors", "CPU [s]"):
             t.add_column(col, justify="left" if col == "stage" else "right")
         for st in summary["funnel"]:
-            t.add_row(st["stage"], str(st["in"]), str(st["out"]), f"{st['cpu_s']:.2f}")
+            t.add_row(
+                st["stage"], str(st["in"]), str(st["out"]), str(st.get("errors", 0)), f"{st['cpu_s']:.2f}"
+            )
         console.print(t)
     if summary["top"]:
         t = Table(title="top compositions (with plans)")

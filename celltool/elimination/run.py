@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import bisect
 import math
+import queue
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -168,6 +170,62 @@ def _survivors(columns: dict[str, Any]) -> list[Survivor]:
     ]
 
 
+class Committer:
+    """Hands the commits to the result sink in order, from one background thread.
+
+    The run goes on while the file is written: a plan's slot is refilled at once when its result comes
+    back, not after the file was opened, appended and closed (which takes 0.05-0.3 s on a loaded machine
+    and would idle a worker each time). :meth:`drain` waits for every commit handed over so far and
+    raises the sink's error, if any; the phases drain before they hand on.
+    """
+
+    def __init__(self, sink: Any) -> None:
+        self.sink = sink
+        self._queue: queue.Queue[Any] = queue.Queue()
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+
+    def commit(self, phase: int, index: int, **data: Any) -> None:
+        """Queue one commit (the sink's ``commit(phase, index, **data)``)."""
+        if self.sink is None:
+            return
+        self._raise()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._work, name="celltool-commits", daemon=True)
+            self._thread.start()
+        self._queue.put((phase, index, data))
+
+    def _work(self) -> None:
+        while True:
+            item = self._queue.get()
+            try:
+                if item is None:
+                    return
+                if self._error is None:  # after a failure nothing more is written
+                    self.sink.commit(item[0], item[1], **item[2])
+            except BaseException as exc:  # handed to the run's thread by drain()
+                self._error = exc
+            finally:
+                self._queue.task_done()
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def drain(self) -> None:
+        """Wait until every queued commit is written; raise the sink's error, if one failed."""
+        if self._thread is not None:
+            self._queue.join()
+        self._raise()
+
+    def close(self) -> None:
+        """Write what is queued and stop the thread (idempotent; errors are left to :meth:`drain`)."""
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            self._queue.put(None)
+            thread.join()
+
+
 @dataclass
 class Run:
     """The fixed inputs of one elimination run, and the helpers its phases share."""
@@ -184,6 +242,7 @@ class Run:
     lo: int
     hi: int
     ranks: list[int]
+    committer: Committer
     t0: float = field(default_factory=time.perf_counter)
 
     @property
@@ -223,8 +282,8 @@ class Run:
         return time.perf_counter() - self.t0
 
     def commit(self, phase: int, index: int, **data: Any) -> None:
-        if self.context.sink is not None:
-            self.context.sink.commit(phase, index, **data)
+        """Hand one commit to the result sink (in order, written in the background)."""
+        self.committer.commit(phase, index, **data)
 
     def screen_job(self, b: int) -> ScreenJob:
         if self.sampled:  # block b of the sampled ranks
@@ -308,6 +367,7 @@ def _setup(
         lo=lo,
         hi=hi,
         ranks=ranks,
+        committer=Committer(context.sink),
     )
 
 
@@ -385,6 +445,7 @@ def screen(run: Run, state: ResumeState) -> Screening:
             survivors.extend(_survivors(surv))
             seen += len(r.rank)
             run.context.emit(event())
+    run.committer.drain()
     run.context.emit(event(final=True))
     survivors.sort(key=lambda s: s.order)
     return Screening(survivors, reached, stage_cpu, stage_errors)
@@ -566,6 +627,7 @@ def bound_and_plan(run: Run, survivors: list[Survivor], state: ResumeState) -> P
             rows["lower_bound"][i] = s.lower_bound
             rows["cpu_s"][i] = s.cpu_s
         run.commit(PHASE_PRUNED, 0, rows=rows)
+    run.committer.drain()
     wasted = sum(1 for pos in submitted if pos >= p)
     workers = max(1, int(run.executor.workers))
     return Planning(planned, pruned, wasted, _occupancy(intervals, start, end, workers), window)
@@ -665,8 +727,11 @@ def eliminate(
     """
     run = _setup(space, scene, evaluate, options, executor, rng, context)
     state = context.resume if context.resume is not None else ResumeState()
-    screening = screen(run, state)
-    planning = bound_and_plan(run, screening.survivors, state)
+    try:
+        screening = screen(run, state)
+        planning = bound_and_plan(run, screening.survivors, state)
+    finally:
+        run.committer.close()  # also after an interrupt: what was handed over is written
     top, consistency, consistency_value = top_and_consistency(run, screening.survivors, planning, state)
     return _result(run, state, screening, planning, top, consistency, consistency_value)
 

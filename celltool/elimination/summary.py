@@ -78,6 +78,9 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
         "planned": int(np.count_nonzero(stage == len(names) - 1)) if names else 0,
         "pruned_by_bound": int(np.count_nonzero(ev["pruned"])),
         "passed": int(np.count_nonzero(ev["passed"])),
+        # plans that raised ("error: ..."), and compositions a criterion rejected by raising ("error in ...")
+        "errors": int(sum(1 for r in ev["reason"] if str(r).startswith("error: "))),
+        "criteria_errors": int(sum(1 for r in ev["reason"] if str(r).startswith("error in "))),
         "funnel": ef.funnel,
         "rows_per_stage": per_stage,
         "top": top,
