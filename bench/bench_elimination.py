@@ -108,7 +108,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--full", default=None, help="eliminate the whole space into this result file")
     ap.add_argument("--workers", type=int, default=2, help="workers of the --full run")
-    ap.add_argument("--default-run", type=int, nargs="+", default=None, metavar="W", help="time the default run")
+    ap.add_argument(
+        "--default-run", type=int, nargs="+", default=None, metavar="W", help="time the default run"
+    )
     ap.add_argument("--repeat", type=int, default=1, help="rounds of --default-run")
     args = ap.parse_args()
     if args.default_run:

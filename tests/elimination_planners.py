@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import time
 
+from celltool_plugins.planner_spline import SplineOptions
+
 import celltool
 from celltool.api import MotionResult, Status
 from celltool.hashing import content_hash
-from celltool_plugins.planner_spline import SplineOptions
 
 
 class StubOptions(SplineOptions):

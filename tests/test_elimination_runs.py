@@ -340,13 +340,18 @@ def test_a_criterion_that_raises_is_counted_in_its_stage(stub, tmp_path, monkeyp
     boom = got["funnel"][6]
     assert boom["stage"] == "boom" and 0 < boom["errors"] == boom["in"] - boom["out"] < boom["in"]
     assert got["criteria_errors"] == boom["errors"] and got["errors"] == 0
-    assert f"{boom['errors']} compositions were rejected because a criterion raised (boom {boom['errors']}" in err
+    assert (
+        f"{boom['errors']} compositions were rejected because a criterion raised (boom {boom['errors']}"
+        in err
+    )
     with h5py.File(out, "r") as f:
         ev = f["elimination/evaluated"]
         odd = ev["rank"][...] % 2 == 1
         rejected = ev["stage"][...] == 6
         assert np.all(odd[rejected]) and rejected.sum() == boom["errors"]
-        assert all(r.startswith("error in boom: ValueError: odd rank") for r in ev["reason"].asstr()[...][rejected])
+        assert all(
+            r.startswith("error in boom: ValueError: odd rank") for r in ev["reason"].asstr()[...][rejected]
+        )
 
 
 def test_a_crash_while_speculative_plans_are_in_flight_resumes_to_the_same_file(reference, stub, tmp_path):

@@ -436,7 +436,12 @@ def screen(run: Run, state: ResumeState) -> Screening:
                 if reason.startswith(CRITERION_ERROR):
                     errors[st] += 1
             run.commit(
-                PHASE_BLOCK, r.block, rows=rows, survivors=surv, stage_cpu=cpu_row, stage_errors=errors.tolist()
+                PHASE_BLOCK,
+                r.block,
+                rows=rows,
+                survivors=surv,
+                stage_cpu=cpu_row,
+                stage_errors=errors.tolist(),
             )
             stage_errors += errors
             stage_cpu += np.asarray(cpu_row)
@@ -648,8 +653,14 @@ def top_and_consistency(
     by_rank = {s.rank: s for s in survivors}
     ranked = sorted((r.cost, rank) for rank, r in planning.planned.items() if math.isfinite(r.cost))
     top = [
-        Entry(rank, by_rank[rank].composition, c, by_rank[rank].lower_bound, by_rank[rank].seed,
-              by_rank[rank].n_motors)
+        Entry(
+            rank,
+            by_rank[rank].composition,
+            c,
+            by_rank[rank].lower_bound,
+            by_rank[rank].seed,
+            by_rank[rank].n_motors,
+        )
         for c, rank in ranked[: run.top_k]
     ]
     if state.complete:
@@ -769,7 +780,10 @@ def _result(
     ]
     funnel.append(
         FunnelStage(
-            run.names[run.n_crit], len(screening.survivors), len(planned), float(screening.stage_cpu[run.n_crit])
+            run.names[run.n_crit],
+            len(screening.survivors),
+            len(planned),
+            float(screening.stage_cpu[run.n_crit]),
         )
     )
     funnel.append(FunnelStage(run.names[run.n_crit + 1], len(planned), passed, float(plan_cpu), len(errors)))

@@ -322,9 +322,7 @@ class EliminationStore:
             rows=rows,
             survivors=read_columns(g["survivors"], SURVIVOR_COLUMNS),
             stage_cpu=np.asarray(g["stage_cpu"][...]),
-            stage_errors=(
-                np.asarray(g["stage_errors"][...]).sum(axis=0) if "stage_errors" in g else None
-            ),
+            stage_errors=(np.asarray(g["stage_errors"][...]).sum(axis=0) if "stage_errors" in g else None),
             plans=plans,
             pruned_written=bool(np.any(commits[:, 0] == PHASE_PRUNED)),
             **extra,
@@ -346,8 +344,8 @@ class EliminationStore:
             n_surv = int(commits[-1, 3]) if len(commits) else 0
             n_blocks = int(np.count_nonzero(commits[:, 0] == PHASE_BLOCK))
             ev = g["evaluated"]
-            for name, kind in COLUMNS.items():
-                if name not in ev:  # a file of an older celltool: the column, NaN so far
+            for name in COLUMNS:
+                if name not in ev and name in OPTIONAL_COLUMNS:  # an older celltool's file: NaN so far
                     ev.create_dataset(
                         name, data=np.full(ev["rank"].shape[0], math.nan), maxshape=(None,), chunks=(CHUNK,)
                     )
@@ -420,7 +418,9 @@ def _stage_errors_dataset(g: Any, n_criteria: int, n_blocks: int = 0) -> None:
     )
 
 
-def read_columns(group: Any, spec: Mapping[str, Any], rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def read_columns(
+    group: Any, spec: Mapping[str, Any], rows: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
     """The columns of ``group`` as numpy arrays (strings decoded), all rows or the sorted ``rows``.
 
     A column of :data:`OPTIONAL_COLUMNS` that the file lacks (written by an older celltool) reads as NaN.
