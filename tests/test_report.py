@@ -192,7 +192,12 @@ def test_plan_margins_and_segment_bounds(plan_report) -> None:
     assert np.all(margin.data["peaks"]["qd"] < 1.0)
     assert np.all(margin.data["peaks"]["qd"] > 0.3)
     limit_lines = lines(margin.figure, "limit")
-    assert len(limit_lines) == len(margin.figure.axes) and all(ln.get_ydata()[0] == 1.0 for ln in limit_lines)
+    line_panels = [ax for ax in margin.figure.axes if any(ln.get_gid() == "ratio" for ln in ax.get_lines())]
+    assert [ax.get_ylabel() for ax in line_panels] == ["velocity", "torque"]  # endless joints: no position
+    assert len(limit_lines) == len(line_panels) and all(ln.get_ydata()[0] == 1.0 for ln in limit_lines)
+    # the acceleration: one strip per joint, coloured by the very ratios (time along x)
+    (strips,) = [c for ax in margin.figure.axes for c in ax.collections if c.get_gid() == "ratio-strips"]
+    np.testing.assert_allclose(np.asarray(strips.get_array()).reshape(robot.nq, -1).T, margin.data["ratios"]["qdd"])
 
 
 def test_plan_scene_figure_draws_the_tcp_path(plan_report) -> None:
@@ -202,7 +207,17 @@ def test_plan_scene_figure_draws_the_tcp_path(plan_report) -> None:
     path = lines(item.figure, "tcp-path")
     assert len(path) == len(rec.segments)
     assert sum(len(ln.get_xdata()) for ln in path) == len(rec.t)
-    assert len(lines(item.figure, "task-pose")) == scene.n_poses
+    (poses,) = lines(item.figure, "task-pose")
+    np.testing.assert_allclose(poses.get_xydata(), [p.position[:2] for p in scene.poses])
+    # one label per place: the two picks on the conveyor share "0, 2"
+    labels = sorted(t.get_text() for ax in item.figure.axes for t in ax.texts if t.get_gid() == "pose-label")
+    assert labels == ["0, 2", "1", "3"]
+    # the path over the picture: one line per segment, at the TCP's projection (inside the picture)
+    over = lines(item.figure, "tcp-path-picture")
+    assert len(over) == len(rec.segments)
+    uv = item.data["pixels"]
+    assert uv.shape == (len(rec.t), 2) and np.isfinite(uv).all()
+    assert (uv[:, 0] > 0).all() and (uv[:, 0] < 480).all() and (uv[:, 1] > 0).all() and (uv[:, 1] < 360).all()
     img = item.data["image"]
     assert img.shape == (360, 480, 3) and img.std() > 10
 

@@ -24,7 +24,16 @@ from typing import Any
 import numpy as np
 
 from celltool.report.model import FigureItem, Section, Table
-from celltool.report.plotting import BOUNDARY_COLOUR, LIMIT_COLOUR, colour, fmt, new_figure
+from celltool.report.plotting import (
+    BOUNDARY_COLOUR,
+    LIMIT_COLOUR,
+    MIN_FONT_PT,
+    colour,
+    fitted_suptitle,
+    fmt,
+    new_figure,
+    place_labels,
+)
 
 #: Quantities of :func:`joint_figure`: key -> (title, unit).
 QUANTITIES: dict[str, tuple[str, str]] = {
@@ -35,8 +44,6 @@ QUANTITIES: dict[str, tuple[str, str]] = {
 }
 #: Size of the rendered cell picture [px].
 SCENE_PX = (480, 360)
-#: Largest number of path points drawn into the rendered scene.
-PATH_POINTS = 240
 
 
 @dataclass
@@ -142,6 +149,10 @@ def _boundary_times(t: np.ndarray, starts: np.ndarray) -> np.ndarray:
 # ------------------------------------------------------------------------------------------ figures
 
 
+def _joint_name(joint_names: list[str] | None, j: int) -> str:
+    return joint_names[j] if joint_names and j < len(joint_names) else f"joint {j + 1}"
+
+
 def joint_figure(
     fig_id: str,
     key: str,
@@ -186,14 +197,19 @@ def joint_figure(
         for y in (lo[j], hi[j]):
             if math.isfinite(y):
                 ax.axhline(y, color=LIMIT_COLOUR, lw=1.0, ls="--", gid="limit")
-        name = joint_names[j] if joint_names and j < len(joint_names) else f"joint {j + 1}"
-        ax.set_ylabel(f"{j + 1}", rotation=0, labelpad=10)
-        ax.text(0.005, 0.96, name, transform=ax.transAxes, fontsize=7, va="top", color="#444444")
+        endless = key == "q" and not (math.isfinite(lo[j]) or math.isfinite(hi[j]))
+        # the joint's name beside its axes (never over the curve or the limit lines)
+        ax.set_ylabel(
+            _joint_name(joint_names, j) + ("\n(endless)" if endless else ""),
+            rotation=0,
+            ha="right",
+            va="center",
+            fontsize=9,
+            labelpad=6,
+        )
         ax.grid(True, lw=0.3, alpha=0.6)
-        if key == "q" and not (math.isfinite(lo[j]) or math.isfinite(hi[j])):
-            ax.text(0.995, 0.96, "endless", transform=ax.transAxes, fontsize=7, va="top", ha="right")
     axes[-1].set_xlabel("time [s]")
-    fig.suptitle(f"{title} [{unit}] per joint{' — ' + label if label else ''}", fontsize=10)
+    fitted_suptitle(fig, f"{title} [{unit}] per joint{' — ' + label if label else ''}")
     return FigureItem(
         id=fig_id,
         title=f"{title} per joint over time",
@@ -238,43 +254,86 @@ def margin_ratios(robot: Any, q: Any, qd: Any, qdd: Any, tau: Any | None) -> dic
 
 
 def margin_figure(
-    fig_id: str, t: Any, ratios: dict[str, np.ndarray], segment_start: Any, *, label: str = ""
+    fig_id: str,
+    t: Any,
+    ratios: dict[str, np.ndarray],
+    segment_start: Any,
+    *,
+    label: str = "",
+    joint_names: list[str] | None = None,
 ) -> FigureItem:
-    """Per quantity, the ratio of every joint's |value| to its limit over time (1 = at the limit)."""
+    """Per quantity, the ratio of every joint's |value| to its limit over time (1 = at the limit).
+
+    Positions, velocities and torques are one line per joint (the legend beside the axes, never over
+    the curves); the acceleration, which switches between its limits many times per segment, is one
+    strip per joint coloured by the ratio (dark red: at or beyond the limit).
+    """
     t = np.asarray(t, dtype=float)
     keys = [k for k in ("q", "qd", "qdd", "tau") if k in ratios]
     boundaries = _boundary_times(t, np.asarray(segment_start))
-    fig = new_figure(9.0, 0.7 + 1.6 * len(keys))
+    nq = next(iter(ratios.values())).shape[1] if ratios else 0
+    fig = new_figure(10.0, 0.8 + 1.7 * len(keys))
     axes = fig.subplots(len(keys), 1, sharex=True, squeeze=False)[:, 0]
     peaks: dict[str, np.ndarray] = {}
+    mesh = None
     for ax, key in zip(axes, keys, strict=True):
         R = ratios[key]
         peaks[key] = R.max(axis=0) if R.size else np.zeros(0)
-        for j in range(R.shape[1]):
-            ax.plot(t, R[:, j], color=colour(j), lw=1.0, label=f"{j + 1}", gid="ratio")
+        if key in STRIP_QUANTITIES and R.size:
+            mesh = _ratio_strips(ax, t, R, joint_names)
+        else:
+            for j in range(R.shape[1]):
+                ax.plot(t, R[:, j], color=colour(j), lw=1.2, label=_joint_name(joint_names, j), gid="ratio")
+            ax.axhline(1.0, color=LIMIT_COLOUR, lw=1.0, ls="--", gid="limit")
+            top = float(np.nanmax(R)) if R.size else 1.0
+            ax.set_ylim(0.0, max(1.08, 1.05 * top))
+            ax.grid(True, lw=0.3, alpha=0.6)
         for x in boundaries:
             ax.axvline(x, color=BOUNDARY_COLOUR, lw=0.8, ls=":", gid="segment-boundary")
-        ax.axhline(1.0, color=LIMIT_COLOUR, lw=1.0, ls="--", gid="limit")
-        top = float(np.nanmax(R)) if R.size else 1.0
-        ax.set_ylim(0.0, max(1.08, 1.05 * top))
-        ax.set_ylabel(QUANTITIES[key][0].replace("joint ", ""), fontsize=8)
-        ax.grid(True, lw=0.3, alpha=0.6)
-    axes[0].legend(
-        title="joint", ncol=min(8, len(axes[0].lines)), fontsize=7, title_fontsize=7, loc="upper right"
-    )
+        ax.set_ylabel(QUANTITIES[key][0].replace("joint ", ""), fontsize=9)
+    handles = [ln for ax in axes for ln in ax.get_lines() if ln.get_gid() == "ratio"][:nq]
+    if handles:
+        fig.legend(handles=handles, title="joint", loc="outside right upper", fontsize=MIN_FONT_PT + 1)
+    if mesh is not None:
+        strip_ax = axes[keys.index(next(k for k in keys if k in STRIP_QUANTITIES))]
+        bar = fig.colorbar(mesh, ax=strip_ax, extend="max", pad=0.01, aspect=12)
+        bar.set_label("|value| / limit", fontsize=MIN_FONT_PT + 1)
     axes[-1].set_xlabel("time [s]")
-    fig.suptitle(f"margin to the limits: |value| / limit{' — ' + label if label else ''}", fontsize=10)
+    fitted_suptitle(fig, f"margin to the limits: |value| / limit{' — ' + label if label else ''}")
     return FigureItem(
         id=fig_id,
         title="ratio to the limits over time",
         caption=(
             "How close the motion runs to each limit: |value| / limit per joint (1, the dashed line, is at "
             "the limit). Positions (finite-limit joints only): distance from the middle of the range over "
-            "half the range."
+            "half the range. Acceleration: one strip per joint, coloured by the ratio (dark red at the "
+            "limit), since it switches between its limits too often to read as lines."
         ),
         figure=fig,
         data={"t": t, "ratios": ratios, "peaks": peaks, "boundaries": boundaries},
     )
+
+
+#: Quantities of :func:`margin_figure` drawn as one coloured strip per joint instead of lines.
+STRIP_QUANTITIES = ("qdd",)
+
+
+def _ratio_strips(ax: Any, t: np.ndarray, R: np.ndarray, joint_names: list[str] | None) -> Any:
+    """One horizontal strip per joint (top: the first), coloured by ``R`` (n, nq) over ``t``."""
+    from matplotlib import colormaps
+
+    cmap = colormaps["YlOrRd"].with_extremes(over="#5c0011")
+    mid = 0.5 * (t[1:] + t[:-1]) if t.size > 1 else t
+    edges = np.concatenate([[t[0]], mid, [t[-1]]]) if t.size > 1 else np.array([t[0] - 0.5, t[0] + 0.5])
+    nq = R.shape[1]
+    mesh = ax.pcolormesh(
+        edges, np.arange(nq + 1) - 0.5, R.T, cmap=cmap, vmin=0.0, vmax=1.0, shading="flat", gid="ratio-strips"
+    )
+    ax.set_ylim(nq - 0.5, -0.5)
+    ax.set_yticks(np.arange(nq), [str(j + 1) for j in range(nq)], fontsize=MIN_FONT_PT)
+    for j in range(1, nq):
+        ax.axhline(j - 0.5, color="white", lw=1.0)
+    return mesh
 
 
 def segment_figure(
@@ -293,19 +352,19 @@ def segment_figure(
     for i in range(n):
         if math.isfinite(d[i]) and math.isfinite(lb[i]) and lb[i] > 0:
             ax.text(
-                x[i], max(d[i], lb[i]) * 1.02, f"×{d[i] / lb[i]:.2f}", ha="center", va="bottom", fontsize=8
+                x[i], max(d[i], lb[i]) * 1.02, f"×{d[i] / lb[i]:.2f}", ha="center", va="bottom", fontsize=9
             )
     names = [
         f"{k}: {pose_names[k]}→{pose_names[k + 1]}" if pose_names and k + 1 < len(pose_names) else str(k)
         for k in range(n)
     ]
-    ax.set_xticks(x, names, fontsize=7, rotation=20 if n > 4 else 0)
+    ax.set_xticks(x, names, fontsize=MIN_FONT_PT + 1, rotation=20 if n > 4 else 0, ha="right" if n > 4 else "center")
     ax.set_ylabel("time [s]")
     top = np.nanmax(np.concatenate([d[np.isfinite(d)], lb[np.isfinite(lb)], [0.1]]))
     ax.set_ylim(0, 1.15 * top)
-    ax.legend(fontsize=8, loc="upper right")
+    fig.legend(fontsize=MIN_FONT_PT + 1, loc="outside lower center", ncol=2)  # below: never over a bar
     ax.grid(True, axis="y", lw=0.3, alpha=0.6)
-    ax.set_title(f"segment duration against its lower bound{' — ' + label if label else ''}", fontsize=10)
+    fitted_suptitle(fig, f"segment duration against its lower bound{' — ' + label if label else ''}")
     return FigureItem(
         id=fig_id,
         title="segment durations against their exact lower bound",
@@ -319,31 +378,28 @@ def segment_figure(
     )
 
 
-def render_with_path(
-    scene: Any, robot: Any, q0: Any, path: Any, seg: Any, *, width: int, height: int, camera: Any = None
-) -> np.ndarray:
-    """The cell with the robot at ``q0`` and the TCP path drawn into the scene as thin capsules.
+def render_cell(
+    scene: Any, robot: Any, q0: Any, points: Any, *, width: int, height: int, camera: Any = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The cell rendered offscreen with the robot at ``q0``, and where ``points`` fall in the picture.
+
+    The path is not drawn into the 3-D scene (thin geoms fade to a dotted trace at a few hundred
+    pixels): the figures draw it over the picture as matplotlib lines at the projected positions, so it
+    keeps its width, colour and opacity at any picture size.
 
     Args:
         scene, robot: what to draw.
         q0: (nq,) the robot's configuration.
-        path: (n, 3) TCP positions [m] (subsampled to :data:`PATH_POINTS`).
-        seg: (n,) segment index of every point (its colour).
+        points: (n, 3) positions [m] to project (e.g. the TCP path).
         width, height: picture size [px].
         camera: a :class:`celltool.render.CameraView` (default: the automatic one).
 
     Returns:
-        (height, width, 3) uint8 RGB image.
+        (height, width, 3) uint8 RGB image, and (n, 2) pixel coordinates (column, row) of the points in
+        ``imshow``'s convention (NaN for points behind the camera).
     """
-    from matplotlib.colors import to_rgba
-
     from celltool.render import _Stage, auto_camera
 
-    P = np.asarray(path, dtype=float)
-    S = np.asarray(seg, dtype=np.int64)
-    if len(P) > PATH_POINTS:
-        keep = np.unique(np.linspace(0, len(P) - 1, PATH_POINTS).round().astype(int))
-        P, S = P[keep], S[keep]
     stage = _Stage(scene, robot, width, height, motion=False, show_frames=True)
     try:
         mj = stage.mj
@@ -358,18 +414,48 @@ def render_with_path(
         cam.elevation = view.elevation
         stage.renderer.update_scene(stage.data, camera=cam, scene_option=stage.option)
         scn = stage.renderer.scene
-        eye = np.eye(3).reshape(-1)
-        for i in range(len(P) - 1):
-            if scn.ngeom >= scn.maxgeom:
-                break
-            g = scn.geoms[scn.ngeom]
-            rgba = np.asarray(to_rgba(colour(int(S[i]))), dtype=np.float32)
-            mj.mjv_initGeom(g, mj.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), eye, rgba)
-            mj.mjv_connector(g, mj.mjtGeom.mjGEOM_CAPSULE, 0.006, P[i], P[i + 1])
-            scn.ngeom += 1
-        return np.array(stage.renderer.render(), dtype=np.uint8)
+        gl = mj.mjv_averageCamera(scn.camera[0], scn.camera[1])  # the mono view OpenGL renders
+        uv = project_points(gl, points, width, height)
+        return np.array(stage.renderer.render(), dtype=np.uint8), uv
     finally:
         stage.close()
+
+
+def project_points(gl: Any, points: Any, width: int, height: int) -> np.ndarray:
+    """(n, 2) pixel coordinates (column, row; pixel centres at integers) of world ``points`` (n, 3) in
+    the perspective picture of the MuJoCo OpenGL camera ``gl`` (an ``mjvGLCamera``); NaN behind it."""
+    P = np.asarray(points, dtype=float).reshape(-1, 3)
+    pos, fwd, up = (np.asarray(v, dtype=float) for v in (gl.pos, gl.forward, gl.up))
+    right = np.cross(fwd, up)
+    d = P - pos
+    z = d @ fwd
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = (d @ right) * gl.frustum_near / z
+        y = (d @ up) * gl.frustum_near / z
+    bottom, top = float(gl.frustum_bottom), float(gl.frustum_top)
+    half = float(gl.frustum_width) or 0.5 * width / height * (top - bottom)  # 0: from the aspect ratio
+    left = float(gl.frustum_center) - half
+    uv = np.stack([(x - left) / (2 * half) * width - 0.5, (top - y) / (top - bottom) * height - 0.5], axis=-1)
+    uv[z <= 0] = np.nan
+    return uv
+
+
+def draw_path_over(ax: Any, uv: np.ndarray, seg: Any, colours: list[str], *, lw: float = 2.2) -> list[Any]:
+    """The projected path ``uv`` over a picture in ``ax``: one opaque line per segment, in ``colours[k]``
+    (a white casing under it keeps it visible on dark and light parts of the picture)."""
+    S = np.asarray(seg, dtype=np.int64).reshape(-1)
+    out = []
+    for k in np.unique(S):
+        rows = np.flatnonzero(S == k)
+        if rows.size and rows[-1] + 1 < len(S):
+            rows = np.append(rows, rows[-1] + 1)  # joined to the next segment's first point
+        ax.plot(uv[rows, 0], uv[rows, 1], color="white", lw=lw + 1.6, alpha=0.8, solid_capstyle="round")
+        (line,) = ax.plot(
+            uv[rows, 0], uv[rows, 1], color=colours[int(k) % len(colours)], lw=lw, solid_capstyle="round",
+            gid="tcp-path-picture",
+        )
+        out.append(line)
+    return out
 
 
 def _footprint(box: Any) -> np.ndarray:
@@ -390,10 +476,14 @@ def scene_figure(
     Q = np.asarray(q, dtype=float)
     tcp = np.asarray(robot.fk(Q)).reshape(-1, 4, 4)[:, :3, 3]  # batched forward kinematics
     seg = sample_segments(len(Q), segment_start, max(scene.n_segments, 1))
-    img = render_with_path(scene, robot, Q[0], tcp, seg, width=SCENE_PX[0], height=SCENE_PX[1])
-    fig = new_figure(10.0, 4.2)
+    img, uv = render_cell(scene, robot, Q[0], tcp, width=SCENE_PX[0], height=SCENE_PX[1])
+    fig = new_figure(10.0, 4.8)
     left, right = fig.subplots(1, 2, width_ratios=[1.3, 1.0])
     left.imshow(img)
+    n_seg = int(seg.max()) + 1 if len(seg) else 0
+    draw_path_over(left, uv, seg, [colour(k) for k in range(max(n_seg, 1))])
+    left.set_xlim(-0.5, img.shape[1] - 0.5)
+    left.set_ylim(img.shape[0] - 0.5, -0.5)
     left.set_axis_off()
     left.set_title("the cell, robot at the start, TCP path", fontsize=9)
     for o in scene.obstacles:
@@ -406,42 +496,58 @@ def scene_figure(
         right.add_patch(
             Polygon(_footprint(b.box_at("place")), closed=True, fc=COLOURS["target"], ec="#5a3a1a", lw=0.5)
         )
-    for k in range(int(seg.max()) + 1 if len(seg) else 0):
+    for k in range(n_seg):
         rows = np.flatnonzero(seg == k)
         carried = scene.carried_box(k) is not None if k < scene.n_segments else False
         right.plot(
             tcp[rows, 0],
             tcp[rows, 1],
             color=colour(k),
-            lw=1.8 if carried else 1.2,
+            lw=2.0 if carried else 1.4,
             ls="-" if carried else "--",
             label=f"segment {k}{' (carrying)' if carried else ''}",
             gid="tcp-path",
         )
-    for i, p in enumerate(scene.poses):
-        x, y = p.position[:2]
-        right.plot([x], [y], marker="o", ms=4, color="black", gid="task-pose")
-        right.annotate(str(i), (x, y), textcoords="offset points", xytext=(3, 3), fontsize=7)
+    xy = np.array([p.position[:2] for p in scene.poses], dtype=float).reshape(-1, 2)
+    right.plot(xy[:, 0], xy[:, 1], marker="o", ms=4, ls="none", color="black", gid="task-pose")
     right.plot([0.0], [0.0], marker="^", ms=8, color="#555555", gid="robot-base")
     right.set_aspect("equal", adjustable="datalim")
     right.set_xlabel("x [m]")
     right.set_ylabel("y [m]")
     right.grid(True, lw=0.3, alpha=0.6)
-    right.legend(fontsize=6, loc="best")
+    right.legend(
+        fontsize=MIN_FONT_PT, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=min(3, max(n_seg, 1))
+    )
     right.set_title("top view: TCP path, task poses (numbered), base (triangle)", fontsize=9)
-    fig.suptitle(f"scene and TCP path{' — ' + label if label else ''}", fontsize=10)
+    fitted_suptitle(fig, f"scene and TCP path{' — ' + label if label else ''}")
+    groups = pose_groups(xy)
+    place_labels(right, [xy[g[0]] for g in groups], [", ".join(map(str, g)) for g in groups], gid="pose-label")
     return FigureItem(
         id=fig_id,
         title="the scene with the TCP path",
         caption=(
             "Left: the cell rendered offscreen with the robot at the start of the motion and the TCP path "
-            "drawn into the scene (one colour per segment). Right: the same path from above, with the "
-            "conveyor, pallet, obstacles, the pallet targets and the numbered task poses; solid where a box "
-            "is carried."
+            "drawn over the picture (one colour per segment). Right: the same path from above, with the "
+            "conveyor, pallet, obstacles, the pallet targets and the numbered task poses (poses at the "
+            "same place share one label, e.g. every pick on the conveyor); solid where a box is carried."
         ),
         figure=fig,
-        data={"tcp": tcp, "segment": seg, "image": img},
+        data={"tcp": tcp, "segment": seg, "image": img, "pixels": uv, "pose_groups": groups},
     )
+
+
+def pose_groups(xy: Any, tol: float = 0.01) -> list[list[int]]:
+    """Indices of the task poses grouped by place in the top view (within ``tol`` [m]), in pose order."""
+    P = np.asarray(xy, dtype=float).reshape(-1, 2)
+    groups: list[list[int]] = []
+    for i in range(len(P)):
+        for g in groups:
+            if np.linalg.norm(P[g[0]] - P[i]) <= tol:
+                g.append(i)
+                break
+        else:
+            groups.append([i])
+    return groups
 
 
 # ------------------------------------------------------------------------------------------ section
@@ -515,7 +621,7 @@ def plan_section(inputs: PlanInputs, prefix: str, *, render: bool = True) -> Sec
         )
     if robot is not None:
         ratios = margin_ratios(robot, q, qd, qdd, tau)
-        item = margin_figure(f"{prefix}-margin", t, ratios, starts, label=inputs.label)
+        item = margin_figure(f"{prefix}-margin", t, ratios, starts, label=inputs.label, joint_names=names)
         sec.figures.append(item)
         header = ["joint", *[f"peak {QUANTITIES[k][0].replace('joint ', '')}" for k in item.data["peaks"]]]
         peak_rows = [

@@ -31,6 +31,9 @@ PALETTE = (
 LIMIT_COLOUR = "#c0392b"
 #: Colour of the segment boundaries.
 BOUNDARY_COLOUR = "#555555"
+#: Smallest font size of any text in a figure [pt]: 8 pt is 11 px at :data:`DPI` (the figures are shown
+#: at their pixel size, so smaller text is hard to read on a screen).
+MIN_FONT_PT = 8.0
 
 
 def new_figure(width: float, height: float) -> Any:
@@ -48,6 +51,92 @@ def png_bytes(fig: Any) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI, facecolor="white")
     return buf.getvalue()
+
+
+def font_px(size_pt: float) -> float:
+    """A font size in pixels at the figures' resolution (``size_pt * DPI / 72``)."""
+    return float(size_pt) * DPI / 72.0
+
+
+def text_width_px(fig: Any, text: str, fontsize: float) -> float:
+    """Width [px] of one line of ``text`` at ``fontsize`` on the figure's canvas."""
+    from matplotlib.font_manager import FontProperties
+
+    renderer = fig.canvas.get_renderer()
+    w, _, _ = renderer.get_text_width_height_descent(text, FontProperties(size=fontsize), ismath=False)
+    return float(w)
+
+
+def wrap_to_width(fig: Any, text: str, fontsize: float, max_px: float, sep: str = " ") -> str:
+    """``text`` with line breaks at ``sep`` so that no line is wider than ``max_px`` (when possible).
+
+    Each line of ``text`` is wrapped on its own; with ``sep="-"`` (module names of a composition) the
+    dash stays at the end of the broken line. A word wider than ``max_px`` stays whole on its line.
+    """
+    out: list[str] = []
+    for line in text.split("\n"):
+        words = line.split(sep)
+        glue = " " if sep == " " else sep
+        current = words[0]
+        for w in words[1:]:
+            trial = current + glue + w
+            if text_width_px(fig, trial, fontsize) <= max_px:
+                current = trial
+            else:
+                out.append(current if sep == " " else current + sep)
+                current = w
+        out.append(current)
+    return "\n".join(out)
+
+
+def fitted_suptitle(fig: Any, text: str, fontsize: float = 10.0) -> Any:
+    """The figure's title, wrapped at spaces to fit within the figure's width (with a small margin)."""
+    width_px = fig.get_figwidth() * DPI
+    return fig.suptitle(wrap_to_width(fig, text, fontsize, 0.94 * width_px), fontsize=fontsize)
+
+
+def place_labels(
+    ax: Any, xy: Any, texts: list[str], *, fontsize: float = 9.0, gid: str = "label"
+) -> list[Any]:
+    """Annotate the points ``xy`` (data coordinates) with ``texts`` so that no two labels overlap.
+
+    Each label tries offsets around its point (up-right first, then the other diagonals and farther
+    out) and takes the first whose box overlaps no label placed before it (and lies inside the axes);
+    when none is free it keeps the first offset. The figure's layout is computed before (the labels are
+    left out of it), so the boxes measured here are those of the saved picture.
+
+    Returns:
+        The annotations, in the order of ``texts``.
+    """
+    fig = ax.figure
+    fig.draw_without_rendering()
+    renderer = fig.canvas.get_renderer()
+    axes_box = ax.get_window_extent(renderer)
+    steps = [(4, 4), (4, -14), (-14, 4), (-14, -14), (10, -4), (-20, -4), (-4, 12), (-4, -22)]
+    offsets = [(dx * r, dy * r) for r in (1.0, 1.8, 2.6) for dx, dy in steps]
+    placed: list[Any] = []
+    out = []
+    for (x, y), text in zip(np.asarray(xy, dtype=float), texts, strict=True):
+        ann = None
+        for k, off in enumerate(offsets):
+            trial = ax.annotate(
+                text, (x, y), textcoords="offset points", xytext=off, fontsize=fontsize, gid=gid
+            )
+            trial.set_in_layout(False)
+            box = trial.get_window_extent(renderer)
+            inside = axes_box.x0 <= box.x0 and box.x1 <= axes_box.x1 and axes_box.y0 <= box.y0 and box.y1 <= axes_box.y1
+            if inside and not any(box.overlaps(b) for b in placed):
+                ann = trial
+                break
+            trial.remove()
+            if k == len(offsets) - 1:
+                ann = ax.annotate(
+                    text, (x, y), textcoords="offset points", xytext=offsets[0], fontsize=fontsize, gid=gid
+                )
+                ann.set_in_layout(False)
+        placed.append(ann.get_window_extent(renderer))
+        out.append(ann)
+    return out
 
 
 def colour(i: int) -> str:

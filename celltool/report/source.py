@@ -39,6 +39,13 @@ EVALUATED_COLUMNS: dict[str, str] = {
     "seed": "int",
 }
 
+#: ``reason`` of an evaluated row whose plan raised starts with this (the row is not a "no solution").
+ERROR_PREFIX = "error: "
+#: How many distinct error messages a report quotes.
+ERROR_MESSAGES = 5
+#: Rows of the ``reason`` column read at a time when looking for errors (memory bound).
+REASON_CHUNK = 1 << 18
+
 
 @dataclass
 class EliminationData:
@@ -49,7 +56,10 @@ class EliminationData:
             exhaustive, seed, status, complete (whatever of them the file holds).
         space: the design space description (``/inputs/space``), or None.
         evaluated: column name -> (n,) array of the numeric columns (the text columns ``composition``
-            and ``reason`` are not read: the top K's names come with their plans), or None.
+            and ``reason`` are not read: the top K's names come with their plans), or None; plus
+            ``error`` (bool): the row's plan raised (its ``reason`` starts with :data:`ERROR_PREFIX`).
+        error_messages: the first (at most :data:`ERROR_MESSAGES`) distinct messages of the plans that
+            raised, in row order, without the prefix.
         funnel: ``[{"stage", "in", "out", "cpu_s"}, ...]``, or None.
         consistency: ``[{"composition", "costs", "seeds", "value"}, ...]``, or None.
         problems: what is missing or unreadable, one sentence each.
@@ -60,6 +70,7 @@ class EliminationData:
     evaluated: dict[str, np.ndarray] | None = None
     funnel: list[dict[str, Any]] | None = None
     consistency: list[dict[str, Any]] | None = None
+    error_messages: list[str] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
 
     @property
@@ -143,6 +154,31 @@ def _column(ds: Any, kind: str) -> np.ndarray:
     return np.asarray(ds[()], dtype=float).reshape(-1)
 
 
+def _error_rows(ds: Any, candidates: np.ndarray, n: int) -> tuple[np.ndarray, list[str]]:
+    """Which rows' ``reason`` starts with :data:`ERROR_PREFIX`, and the first distinct messages.
+
+    Only the ``candidates`` (rows planned without a finite cost: an error is never anything else) are
+    looked at, read :data:`REASON_CHUNK` rows at a time, so a table of millions of rows costs little.
+    """
+    error = np.zeros(n, dtype=bool)
+    messages: list[str] = []
+    prefix = ERROR_PREFIX.encode()
+    for a in range(0, n, REASON_CHUNK):
+        idx = candidates[(candidates >= a) & (candidates < a + REASON_CHUNK)]
+        if not idx.size:
+            continue
+        chunk = ds[a : min(a + REASON_CHUNK, n)]
+        for i in idx:
+            raw = chunk[i - a]
+            text = raw if isinstance(raw, bytes) else str(raw).encode()
+            if text.startswith(prefix):
+                error[i] = True
+                msg = text[len(prefix) :].decode("utf-8", "replace")
+                if len(messages) < ERROR_MESSAGES and msg not in messages:
+                    messages.append(msg)
+    return error, messages
+
+
 def read_elimination(path: Path) -> EliminationData:
     """The ``/elimination`` group and ``/inputs/space`` of an elimination result file.
 
@@ -208,6 +244,15 @@ def read_elimination(path: Path) -> EliminationData:
                         f"only the {n_rows} committed rows of /elimination/evaluated are shown"
                     )
                     cols = {k: v[:n_rows] for k, v in cols.items()}
+            if cols and "reason" in ev and "cost" in cols:
+                n = min(len(v) for v in cols.values())
+                unsolved = ~np.isfinite(cols["cost"][:n]) & ~np.isnan(cols["cost"][:n])
+                if "pruned" in cols:
+                    unsolved &= ~cols["pruned"][:n]
+                try:
+                    cols["error"], out.error_messages = _error_rows(ev["reason"], np.flatnonzero(unsolved), n)
+                except (TypeError, ValueError, OSError) as exc:
+                    out.problems.append(f"/elimination/evaluated/reason is unreadable ({exc})")
             out.evaluated = cols
         else:
             out.problems.append("the file has no /elimination/evaluated table")
