@@ -219,11 +219,22 @@ def elimination_rows(c_a: float, c_b: float) -> dict[str, np.ndarray]:
     }
 
 
-def write_elimination_file(path: Path, *, top_k: int = 2, with_funnel: bool = True) -> dict[str, np.ndarray]:
-    """An elimination result file; its top K are SMALL (row 3) and SMALL_B (row 5, slower waypoints)."""
+def write_elimination_file(
+    path: Path, *, top_k: int = 2, with_funnel: bool = True, error_rows: tuple[int, ...] = ()
+) -> dict[str, np.ndarray]:
+    """An elimination result file; its top K are SMALL (row 3) and SMALL_B (row 5, slower waypoints).
+
+    ``error_rows``: planned rows (of 3..7, not the top K) whose planner raised, written as the elimination
+    writes them (no cost, ``reason`` "error: RuntimeError: planner exploded on row I"); the funnel, as in
+    files written before it counted errors, has no ``errors``.
+    """
     best = motion_record(small_robot(SMALL))
     second = motion_record(small_robot(SMALL_B), waypoints=1.15 * WAYPOINTS)
     rows = elimination_rows(best.cost, second.cost)
+    for i in error_rows:
+        rows["cost"][i] = math.inf
+        rows["passed"][i] = False
+        rows["reason"][i] = f"error: RuntimeError: planner exploded on row {i}"
     scene = small_scene()
     with ResultWriter(
         path, command="celltool eliminate --max-modules 6", request={"command": "eliminate"}, plugins=[]

@@ -197,7 +197,9 @@ def test_plan_margins_and_segment_bounds(plan_report) -> None:
     assert len(limit_lines) == len(line_panels) and all(ln.get_ydata()[0] == 1.0 for ln in limit_lines)
     # the acceleration: one strip per joint, coloured by the very ratios (time along x)
     (strips,) = [c for ax in margin.figure.axes for c in ax.collections if c.get_gid() == "ratio-strips"]
-    np.testing.assert_allclose(np.asarray(strips.get_array()).reshape(robot.nq, -1).T, margin.data["ratios"]["qdd"])
+    np.testing.assert_allclose(
+        np.asarray(strips.get_array()).reshape(robot.nq, -1).T, margin.data["ratios"]["qdd"]
+    )
 
 
 def test_plan_scene_figure_draws_the_tcp_path(plan_report) -> None:

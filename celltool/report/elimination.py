@@ -68,11 +68,18 @@ def funnel_figure(funnel: list[dict[str, Any]], errors: Any = None) -> FigureIte
     if (err > 0).any():
         raised = err > 0
         left.barh(
-            y[raised] - 0.3, err[raised], 0.16, color=LIMIT_COLOUR, label="planner raised", gid="funnel-errors"
+            y[raised] - 0.3,
+            err[raised],
+            0.16,
+            color=LIMIT_COLOUR,
+            label="planner raised",
+            gid="funnel-errors",
         )
     for yi, a, b, e in zip(y, n_in, n_out, err, strict=True):
         share = f" ({100 * b / a:.3g} %)" if a > 0 else ""
-        left.text(max(a, 1.0) * 1.15, yi, f"{int(a):,} → {int(b):,}{share}", va="center", fontsize=MIN_FONT_PT)
+        left.text(
+            max(a, 1.0) * 1.15, yi, f"{int(a):,} → {int(b):,}{share}", va="center", fontsize=MIN_FONT_PT
+        )
         if e > 0:
             left.text(
                 max(a, 1.0) * 1.15,
@@ -102,7 +109,7 @@ def funnel_figure(funnel: list[dict[str, Any]], errors: Any = None) -> FigureIte
         caption=(
             "Left: compositions entering (light) and leaving (dark) each stage of the elimination chain, on "
             "a logarithmic axis, with the share kept; in red, the plans that raised an error (they left "
-            "the stage without being a \"no solution\"). Right: the CPU time each stage spent over all its "
+            'the stage without being a "no solution"). Right: the CPU time each stage spent over all its '
             "compositions."
         ),
         figure=fig,
@@ -261,14 +268,14 @@ def bound_figure(ev: dict[str, np.ndarray], top_k: int) -> FigureItem:
     )
 
 
-def top_figure(items: list[tuple[str, Any, Any, Any]], scene: Any) -> FigureItem:
+def top_figure(items: list[tuple[str, Any, Any]], scene: Any) -> FigureItem:
     """The top compositions rendered in the scene, each at the start of its motion with its TCP path.
 
     Each design's path is drawn over its picture as an opaque line in the design's own colour (the
     palette's i-th), so the designs are told apart at a glance and no path fades with the picture size.
 
     Args:
-        items: (title, robot, q (n, nq) or None, segment_start or None) per composition, best first.
+        items: (title, robot, q (n, nq) or None) per composition, best first.
         scene: the scene.
     """
     from celltool.report.plan import draw_path_over, render_cell
@@ -280,7 +287,7 @@ def top_figure(items: list[tuple[str, Any, Any, Any]], scene: Any) -> FigureItem
     axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False)).reshape(-1)
     images, colours = [], []
     panel_px = fig.get_figwidth() * DPI / cols * 0.95
-    for i, (ax, (title, robot, q, starts)) in enumerate(zip(axes, items, strict=False)):
+    for i, (ax, (title, robot, q)) in enumerate(zip(axes, items, strict=False)):
         if q is not None and len(q):
             Q = np.asarray(q, dtype=float)
             tcp = np.asarray(robot.fk(Q)).reshape(-1, 4, 4)[:, :3, 3]
@@ -374,11 +381,18 @@ def elimination_sections(source: Source, resolver: Any, *, render: bool = True) 
                 id="elimination-funnel-table",
                 caption=(
                     "compositions per stage and CPU time; raised: plans whose planner raised an error "
-                    "(left the stage, but not as a \"no solution\")"
+                    '(left the stage, but not as a "no solution")'
                 ),
                 header=["stage", "in", "out", "raised", "kept", "CPU [s]"],
                 rows=[
-                    [s, f"{int(i):,}", f"{int(o):,}", f"{int(e):,}", f"{100 * o / i:.3g} %" if i else "-", fmt(c, 2)]
+                    [
+                        s,
+                        f"{int(i):,}",
+                        f"{int(o):,}",
+                        f"{int(e):,}",
+                        f"{100 * o / i:.3g} %" if i else "-",
+                        fmt(c, 2),
+                    ]
                     for s, i, o, e, c in zip(
                         f.data["stages"],
                         f.data["in"],
@@ -407,7 +421,7 @@ def elimination_sections(source: Source, resolver: Any, *, render: bool = True) 
         sec.notes.append("the file holds no top-K plans: the rendered top compositions are left out")
         return [sec]
     rows: list[list[str]] = []
-    items: list[tuple[str, Any, Any, Any]] = []
+    items: list[tuple[str, Any, Any]] = []
     for i, rec in enumerate(plans):
         meta = as_dict(rec.stats.get("elimination"))
         comp = str(meta.get("composition", "?"))
@@ -431,7 +445,6 @@ def elimination_sections(source: Source, resolver: Any, *, render: bool = True) 
                         f"#{meta.get('top_rank', i + 1)} {comp}\n{fmt(rec.cost, 3)} s",
                         pi.robot,
                         rec.q,
-                        rec.segment_start,
                     )
                 )
             else:

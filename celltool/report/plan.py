@@ -358,7 +358,9 @@ def segment_figure(
         f"{k}: {pose_names[k]}→{pose_names[k + 1]}" if pose_names and k + 1 < len(pose_names) else str(k)
         for k in range(n)
     ]
-    ax.set_xticks(x, names, fontsize=MIN_FONT_PT + 1, rotation=20 if n > 4 else 0, ha="right" if n > 4 else "center")
+    ax.set_xticks(
+        x, names, fontsize=MIN_FONT_PT + 1, rotation=20 if n > 4 else 0, ha="right" if n > 4 else "center"
+    )
     ax.set_ylabel("time [s]")
     top = np.nanmax(np.concatenate([d[np.isfinite(d)], lb[np.isfinite(lb)], [0.1]]))
     ax.set_ylim(0, 1.15 * top)
@@ -451,7 +453,11 @@ def draw_path_over(ax: Any, uv: np.ndarray, seg: Any, colours: list[str], *, lw:
             rows = np.append(rows, rows[-1] + 1)  # joined to the next segment's first point
         ax.plot(uv[rows, 0], uv[rows, 1], color="white", lw=lw + 1.6, alpha=0.8, solid_capstyle="round")
         (line,) = ax.plot(
-            uv[rows, 0], uv[rows, 1], color=colours[int(k) % len(colours)], lw=lw, solid_capstyle="round",
+            uv[rows, 0],
+            uv[rows, 1],
+            color=colours[int(k) % len(colours)],
+            lw=lw,
+            solid_capstyle="round",
             gid="tcp-path-picture",
         )
         out.append(line)
@@ -521,7 +527,9 @@ def scene_figure(
     right.set_title("top view: TCP path, task poses (numbered), base (triangle)", fontsize=9)
     fitted_suptitle(fig, f"scene and TCP path{' — ' + label if label else ''}")
     groups = pose_groups(xy)
-    place_labels(right, [xy[g[0]] for g in groups], [", ".join(map(str, g)) for g in groups], gid="pose-label")
+    place_labels(
+        right, [xy[g[0]] for g in groups], [", ".join(map(str, g)) for g in groups], gid="pose-label"
+    )
     return FigureItem(
         id=fig_id,
         title="the scene with the TCP path",

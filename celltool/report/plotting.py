@@ -117,23 +117,26 @@ def place_labels(
     placed: list[Any] = []
     out = []
     for (x, y), text in zip(np.asarray(xy, dtype=float), texts, strict=True):
-        ann = None
-        for k, off in enumerate(offsets):
-            trial = ax.annotate(
+        for off in offsets:
+            ann = ax.annotate(
                 text, (x, y), textcoords="offset points", xytext=off, fontsize=fontsize, gid=gid
             )
-            trial.set_in_layout(False)
-            box = trial.get_window_extent(renderer)
-            inside = axes_box.x0 <= box.x0 and box.x1 <= axes_box.x1 and axes_box.y0 <= box.y0 and box.y1 <= axes_box.y1
+            ann.set_in_layout(False)
+            box = ann.get_window_extent(renderer)
+            inside = (
+                axes_box.x0 <= box.x0
+                and box.x1 <= axes_box.x1
+                and axes_box.y0 <= box.y0
+                and box.y1 <= axes_box.y1
+            )
             if inside and not any(box.overlaps(b) for b in placed):
-                ann = trial
                 break
-            trial.remove()
-            if k == len(offsets) - 1:
-                ann = ax.annotate(
-                    text, (x, y), textcoords="offset points", xytext=offsets[0], fontsize=fontsize, gid=gid
-                )
-                ann.set_in_layout(False)
+            ann.remove()
+        else:  # no free place: the first one
+            ann = ax.annotate(
+                text, (x, y), textcoords="offset points", xytext=offsets[0], fontsize=fontsize, gid=gid
+            )
+            ann.set_in_layout(False)
         placed.append(ann.get_window_extent(renderer))
         out.append(ann)
     return out
