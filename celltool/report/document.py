@@ -24,7 +24,7 @@ h1 { font-size: 1.5em; margin-bottom: 0.2em; } h2 { font-size: 1.2em; border-bot
 table { border-collapse: collapse; margin: 0.6em 0 1em; font-size: 0.88em; }
 th, td { border: 1px solid #d8dde4; padding: 0.25em 0.6em; text-align: left; vertical-align: top; }
 th { background: #f1f4f8; } caption { caption-side: top; text-align: left; color: #4a5566;
-     font-size: 0.95em; padding-bottom: 0.3em; }
+     font-size: 0.95em; padding-bottom: 0.3em; width: max-content; max-width: 60em; }
 figure { margin: 1.2em 0; } figure img { max-width: 100%; height: auto; border: 1px solid #e3e7ec; }
 figcaption { color: #4a5566; font-size: 0.9em; margin-top: 0.3em; }
 p.note { background: #fff8e6; border-left: 3px solid #e0a800; padding: 0.35em 0.7em; margin: 0.4em 0; }

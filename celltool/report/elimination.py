@@ -365,7 +365,8 @@ def elimination_sections(source: Source, resolver: Any, *, render: bool = True) 
             "design space",
             f"{space.get('count', '?')} compositions (≤ {space.get('max_modules', '?')} modules, "
             f"{space.get('min_motors', '?')}–{space.get('max_motors', '?')} motors), range "
-            f"{space.get('range', '-')}, sample {space.get('sample')}, library {space.get('library') or 'shipped'}",
+            f"{space.get('range') or '-'}, sample {space.get('sample') or '-'}, "
+            f"library {space.get('library') or 'shipped'}",
         ],
         ["evaluated", str(data.n_evaluated)],
     ]

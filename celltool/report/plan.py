@@ -6,11 +6,13 @@ Every builder takes plain arrays (and the robot/scene when there are any) and re
 - :func:`joint_figure`: q, qd, qdd or torque per joint over time, the limits as horizontal lines (artist
   gid ``"limit"``), segment boundaries as vertical lines (gid ``"segment-boundary"``), carried segments
   shaded;
-- :func:`margin_figure`: per quantity, ``|x_j(t)| / limit_j`` of every joint (1 = at the limit);
+- :func:`margin_figure`: per quantity, ``|x_j(t)| / limit_j`` of every joint (1 = at the limit): lines,
+  and for the acceleration one coloured strip per joint (gid ``"ratio-strips"``);
 - :func:`segment_figure`: per segment the duration against the exact rest-to-rest minimum time over the
   ways between the segment's end configurations (:func:`celltool.motion.bounds.min_time_over_ways`);
 - :func:`scene_figure`: the cell rendered offscreen (MuJoCo) with the robot at the start of the motion and
-  the TCP path drawn into the scene, beside a top view of the path in the cell.
+  the TCP path drawn over the picture (:func:`render_cell` projects it with the renderer's camera), beside
+  a top view of the path in the cell with the task poses labelled apart.
 
 Torques are inverse dynamics (pinocchio RNEA, batched per segment) with the box carried on the segment.
 """
@@ -633,7 +635,8 @@ def plan_section(inputs: PlanInputs, prefix: str, *, render: bool = True) -> Sec
         sec.figures.append(item)
         header = ["joint", *[f"peak {QUANTITIES[k][0].replace('joint ', '')}" for k in item.data["peaks"]]]
         peak_rows = [
-            [str(j + 1), *[fmt(item.data["peaks"][k][j], 3) for k in item.data["peaks"]]] for j in range(nq)
+            [_joint_name(names, j), *[fmt(item.data["peaks"][k][j], 3) for k in item.data["peaks"]]]
+            for j in range(nq)
         ]
         sec.tables.append(
             Table(
