@@ -364,6 +364,46 @@ class ResultWriter:
         self._share_lock()
         self._created = True
 
+    def reopen(self) -> list[str]:
+        """Continue writing an existing result file (``--resume``): take it over as :meth:`create` does
+        (so a second run on the same file fails at once with the lock message), keep what it holds.
+
+        Plan groups whose writing was interrupted (no ``complete`` flag: the run was killed inside
+        :meth:`add_plan`) are removed, so the reader and the next :meth:`add_plan` see only finished
+        records; a file with none is not written to at all.
+
+        Returns:
+            The names of the interrupted plan groups that were removed.
+
+        Raises:
+            UsageError: the file does not exist.
+            ResultFileError: the file cannot be opened, or another run is writing it.
+        """
+        if self._created:
+            return []
+        if not self.path.is_file():
+            raise UsageError(f"result file {display(self.path)} does not exist (nothing to resume)")
+        overwrite, self.overwrite = self.overwrite, True
+        try:
+            self._lock()  # an existing file is taken over (not truncated) under the exclusive lock
+        finally:
+            self.overwrite = overwrite
+        h5py = _h5py()
+        try:
+            with h5py.File(self.path, "r", locking=False) as f:
+                plans = f.get("plans", {})
+                broken = [name for name in sorted(plans) if not bool(plans[name].attrs.get("complete", False))]
+            if broken:
+                with h5py.File(self.path, "a", locking=False) as f:
+                    for name in broken:
+                        del f["plans"][name]
+        except OSError as exc:
+            self.close()
+            raise ResultFileError(f"cannot continue result file {display(self.path)}: {exc}") from None
+        self._share_lock()
+        self._created = True
+        return broken
+
     def _open(self) -> Any:
         self.create()
         try:

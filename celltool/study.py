@@ -6,25 +6,104 @@ evaluation service (:func:`celltool.evaluate.evaluate`); the estimators of :mod:
 give one :class:`MetricsReport` per variant (optimality, time gain, robustness, consistency, the gap to
 the physical limit).
 
-Determinism: plan j of a study runs with the plan seed ``plan_seed(seed, sample key, planner, repeat)``
-(:func:`celltool.evaluate.plan_seed`), recorded as ``plan_seed`` in its outcome and result-file record:
-``celltool plan --scene S --composition C --planner P --seed <plan_seed>`` with the study's planner
-options reproduces it exactly. The numbers depend on the seed and the inputs only, never on the worker
-count, the engine or the order in which plans finish. Plans share no result cache (each runs with an
-in-memory context of its own), so wall times are comparable.
+Variants: a variant is a planner with option overrides, named ``PLANNER[@KEY=VALUE]...``
+(:func:`parse_variant`; ``spline@sort=min-time@max_nodes=3``), so one study can compare option sets of
+one planner. Its options are the planner's defaults, then the study's options for that planner (``-o
+PLANNER.KEY=VALUE``), then the variant's own overrides (which win). The reference is a variant too.
+
+Determinism: plan j of a study runs with the plan seed ``plan_seed(seed, sample key, variant, repeat)``
+(:func:`celltool.evaluate.plan_seed`; for a plain variant the variant name is the planner name),
+recorded as ``plan_seed`` in its outcome and result-file record: ``celltool plan --scene S --composition
+C --planner P --seed <plan_seed>`` with the variant's options reproduces it exactly. The numbers depend
+on the seed and the inputs only, never on the worker count, the engine, the order in which plans finish
+or an interruption and resume. Plans share no result cache (each runs with an in-memory context of its
+own), so wall times are comparable.
+
+Phases: a study is :func:`prepare_study` (samples, variants and options checked, the jobs listed),
+:func:`run_pending` (the jobs that a :class:`StudyState` does not hold yet, each handed to the caller's
+commit callback as it finishes) and :func:`finish_study` (the metrics). A fresh study runs from the empty
+state; ``celltool metrics --resume`` from the state read back from its result file
+(:func:`resume_state`), which is the only difference between the two.
+
+Errors: a plan whose planner raised is an outcome with status ``"error"``; it is no evidence about the
+planner's motions, so a sample whose reference or variant run raised is left out of O, T and R, a run
+that raised is left out of C, and every summary counts the errors apart from "no solution".
 """
 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from celltool.errors import UsageError
-from celltool.metrics import Consistency, Metric, consistency, optimality, physical_gap, robustness, time_gain
+from celltool.errors import ResultFileError, UsageError
+from celltool.metrics import (
+    Consistency,
+    Interval,
+    Metric,
+    bootstrap_intervals,
+    consistency,
+    optimality,
+    physical_gap,
+    robustness,
+    time_gain,
+)
+
+#: Separates a variant's planner and its options: ``spline@sort=min-time@max_nodes=3``.
+VARIANT_SEP = "@"
+#: Distinct error messages kept per planner and per study.
+FIRST_ERRORS = 5
+#: Testing hook: a study process exits (``os._exit``, as abruptly as a kill) right after its N-th commit.
+ENV_EXIT_AFTER_COMMITS = "CELLTOOL_TEST_EXIT_AFTER_COMMITS"
+#: The exit status of that injected exit.
+INJECTED_EXIT_STATUS = 86
+
+# ---------------------------------------------------------------------------------------- variants
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A planner with option overrides, compared in a study as one variant.
+
+    Attributes:
+        name: ``PLANNER[@KEY=VALUE]...`` as given (spaces around the parts removed): the variant's name
+            in tables, JSON, result files and reports, and part of its plans' seeds.
+        planner: the registered planner name.
+        overrides: the ``KEY=VALUE`` items (the syntax of ``-o``: JSON values, dotted keys).
+    """
+
+    name: str
+    planner: str
+    overrides: tuple[str, ...] = ()
+
+
+def parse_variant(text: str | Variant) -> Variant:
+    """A variant from its name ``PLANNER[@KEY=VALUE]...`` (options separated by ``@``).
+
+    Only the syntax is checked here; the planner and option names are checked by :func:`resolve_options`.
+
+    Raises:
+        UsageError: an empty planner name or an option that is not ``KEY=VALUE`` (``spline@``).
+    """
+    if isinstance(text, Variant):
+        return text
+    if not isinstance(text, str):
+        raise UsageError(f"a variant must be a name PLANNER[@KEY=VALUE]..., not {type(text).__name__}")
+    planner, *items = (part.strip() for part in text.strip().split(VARIANT_SEP))
+    example = "e.g. spline@sort=min-time@max_nodes=3"
+    if not planner:
+        raise UsageError(f"variant {text!r} must be PLANNER[@KEY=VALUE]... ({example})")
+    for item in items:
+        key, sep, _ = item.partition("=")
+        if not sep or not key.strip():
+            raise UsageError(
+                f"variant {text!r}: option {item!r} must be KEY=VALUE (options separated by '@', {example})"
+            )
+    return Variant(VARIANT_SEP.join([planner, *items]), planner, tuple(items))
 
 # ---------------------------------------------------------------------------------------- reports
 
@@ -34,12 +113,15 @@ class PlannerSummary:
     """Plain figures of one planner over the study's first runs (repeat 0).
 
     Attributes:
-        planner: planner name.
+        planner: the variant's name.
         n_plans: plans made (repeat 0, one per sample).
         n_solved: plans with a motion.
         mean_cost: mean finite cost [s] (nan when none).
         mean_wall_time_s: mean planning wall time [s].
         physical_gap: ``g / LB_seq - 1`` (see :func:`physical_gap`).
+        n_errors: plans that raised, over all runs (every repeat).
+        n_runs: plans over all runs.
+        errors_first: the first distinct error messages (at most :data:`FIRST_ERRORS`, in job order).
     """
 
     planner: str
@@ -48,6 +130,9 @@ class PlannerSummary:
     mean_cost: float
     mean_wall_time_s: float
     physical_gap: Metric
+    n_errors: int = 0
+    n_runs: int = 0
+    errors_first: tuple[str, ...] = ()
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -58,6 +143,9 @@ class PlannerSummary:
             "mean_cost": float(self.mean_cost),
             "mean_wall_time_s": float(self.mean_wall_time_s),
             "physical_gap": self.physical_gap.as_dict(),
+            "errors": self.n_errors,
+            "runs": self.n_runs,
+            "errors_first": list(self.errors_first),
         }
 
 
@@ -66,13 +154,15 @@ class MetricsReport:
     """The paper's metrics of one variant against the reference (one row of its Table 1).
 
     Attributes:
-        variant: the variant planner's name.
-        reference: the reference planner's name.
+        variant: the variant's name.
+        reference: the reference's name.
         optimality: O (dimensionless).
         time_gain: T (dimensionless).
         robustness: R in [0, 1].
         consistency: C, or None when the study ran no repeats.
-        summary: the variant's plain figures.
+        summary: the variant's plain figures (with its error count).
+        intervals: 95 % bootstrap intervals of ``"O"``, ``"T"``, ``"R"`` and (with repeats) ``"C"``.
+        planner: the variant's planner.
     """
 
     variant: str
@@ -82,16 +172,33 @@ class MetricsReport:
     robustness: Metric
     consistency: Consistency | None
     summary: PlannerSummary
+    intervals: dict[str, Interval] = field(default_factory=dict)
+    planner: str = ""
+
+    @property
+    def errors(self) -> int:
+        """Plans of the variant that raised (every repeat)."""
+        return self.summary.n_errors
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-able form."""
+        """JSON-able form; every metric with its ``interval`` (None when not computed)."""
+
+        def with_interval(d: dict[str, Any] | None, key: str) -> dict[str, Any] | None:
+            if d is None:
+                return None
+            ci = self.intervals.get(key)
+            return {**d, "interval": None if ci is None else ci.as_dict()}
+
         return {
             "variant": self.variant,
+            "planner": self.planner or self.variant,
             "reference": self.reference,
-            "optimality": self.optimality.as_dict(),
-            "time_gain": self.time_gain.as_dict(),
-            "robustness": self.robustness.as_dict(),
-            "consistency": None if self.consistency is None else self.consistency.as_dict(),
+            "optimality": with_interval(self.optimality.as_dict(), "O"),
+            "time_gain": with_interval(self.time_gain.as_dict(), "T"),
+            "robustness": with_interval(self.robustness.as_dict(), "R"),
+            "consistency": with_interval(None if self.consistency is None else self.consistency.as_dict(), "C"),
+            "errors": self.summary.n_errors,
+            "errors_first": list(self.summary.errors_first),
             "summary": self.summary.as_dict(),
         }
 
@@ -136,8 +243,9 @@ class PlanJob:
         scene: the scene as a dict (:meth:`Scene.to_dict`).
         composition: the composition text.
         modules: an alternative module library path, or None for the shipped one.
-        planner: planner name.
-        options: the validated planner options.
+        planner: the registered planner name.
+        variant: the variant's name (:class:`Variant`; the planner name for a plain variant).
+        options: the variant's validated options.
         seed: the user's seed (the plan's own seed is :attr:`plan_seed`).
         repeat: repeat index (0 for the run used by O, T and R).
         keep_record: also return a :class:`celltool.results.PlanRecord` with the sampled trajectory.
@@ -150,6 +258,7 @@ class PlanJob:
     composition: str
     modules: str | None
     planner: str
+    variant: str
     options: Any
     seed: int
     repeat: int
@@ -158,10 +267,15 @@ class PlanJob:
 
     @property
     def plan_seed(self) -> int:
-        """The plan seed: ``plan_seed(seed, sample key, planner, repeat)``."""
+        """The plan seed: ``plan_seed(seed, sample key, variant, repeat)``."""
         from celltool.evaluate import plan_seed
 
-        return plan_seed(self.seed, self.sample_key, self.planner, self.repeat)
+        return plan_seed(self.seed, self.sample_key, self.variant, self.repeat)
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        """What identifies the plan in a study and its result file: (sample key, variant, repeat)."""
+        return (self.sample_key, self.variant, self.repeat)
 
     def eval_job(self) -> Any:
         """The :class:`celltool.evaluate.EvalJob` of this plan (no shared cache)."""
@@ -175,7 +289,7 @@ class PlanJob:
             seed=self.plan_seed,
             cache=None,
             keep_trajectory=self.keep_record,
-            tag={"sample": self.sample, "planner": self.planner, "repeat": self.repeat},
+            tag={"sample": self.sample, "variant": self.variant, "repeat": self.repeat},
         )
 
 
@@ -185,18 +299,20 @@ class PlanOutcome:
 
     Attributes:
         sample: sample index.
-        planner: planner name.
+        planner: the registered planner name.
         repeat: repeat index.
-        status: a :class:`celltool.api.Status` value.
+        status: ``"ok"``, ``"no solution"`` or ``"error"`` (the planner raised).
         cost: motion duration [s], inf without a motion.
         segments: segment durations [s].
         wall_time_s: planning wall time [s] (the planner call only: IK and motion planning).
         plan_seed: the integer seed of the plan context.
         lower_bound: LB_seq [s] over the plan's own IK graph, or nan when the planner has no IK
-            settings to rebuild it from.
-        message: why no motion was found, or "".
+            settings to rebuild it from (or raised).
+        message: why no motion was found, the error, or "".
         stats: the planner's figures.
         record: the plan record for result files, or None.
+        cpu_time_s: CPU time of the plan and its bound [s].
+        variant: the variant's name (the planner name when empty).
     """
 
     sample: int
@@ -212,11 +328,24 @@ class PlanOutcome:
     stats: dict[str, Any] = field(default_factory=dict)
     record: Any = None
     cpu_time_s: float = math.nan
+    variant: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.variant:
+            self.variant = self.planner
+
+    @property
+    def failed(self) -> bool:
+        """True when the planner raised (status ``"error"``), as opposed to finding no motion."""
+        from celltool.evaluate import STATUS_ERROR
+
+        return self.status == STATUS_ERROR
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-able form (without the record)."""
         return {
             "sample": self.sample,
+            "variant": self.variant,
             "planner": self.planner,
             "repeat": self.repeat,
             "status": self.status,
@@ -231,11 +360,29 @@ class PlanOutcome:
 
 
 def run_plan_job(job: PlanJob) -> PlanOutcome:
-    """Run one plan of a study (in a worker or in-process) through the evaluation service."""
-    from celltool.evaluate import evaluate
+    """Run one plan of a study (in a worker or in-process) through the evaluation service.
+
+    With ``keep_record`` a plan that raised gets a record too (status ``"error"``, its message, no
+    trajectory): every plan of a study is stored, which is what a resumed study reads back.
+    """
+    from celltool.evaluate import evaluate, options_dict
+    from celltool.results import PlanRecord
 
     outcome = evaluate(job.eval_job())
     record = outcome.record
+    if record is None and job.keep_record:
+        record = PlanRecord(
+            planner=outcome.planner or job.planner,
+            planner_version=outcome.planner_version,
+            options=options_dict(job.options),
+            seed=outcome.seed,
+            status=outcome.status,
+            cost=float(outcome.cost),
+            wall_time_s=float(outcome.wall_s),
+            stats=dict(outcome.stats),
+            message=outcome.message,
+            segments=np.asarray(outcome.segments, dtype=float),
+        )
     if record is not None:
         record.stats = {
             **record.stats,
@@ -244,13 +391,16 @@ def run_plan_job(job: PlanJob) -> PlanOutcome:
                 "sample_key": job.sample_key,
                 "scene_key": job.scene_key,
                 "composition": job.composition,
+                "variant": job.variant,
                 "repeat": job.repeat,
                 "lower_bound": outcome.lower_bound,
+                "cpu_time_s": outcome.cpu_s,
             },
         }
     return PlanOutcome(
         sample=job.sample,
         planner=job.planner,
+        variant=job.variant,
         repeat=job.repeat,
         status=outcome.status,
         cost=float(outcome.cost),
@@ -265,19 +415,60 @@ def run_plan_job(job: PlanJob) -> PlanOutcome:
     )
 
 
+def _number(value: Any) -> float:
+    """A float of a stored JSON number (canonical JSON writes inf and nan as strings); nan for None."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def outcome_from_record(record: Any) -> PlanOutcome:
+    """The outcome of a study plan read back from a result file (the inverse of :func:`run_plan_job`).
+
+    Costs, segments and times come back bit for bit (HDF5 floats and shortest-repr JSON numbers).
+
+    Raises:
+        ResultFileError: the record does not say which sample, variant and repeat it belongs to.
+    """
+    study = record.stats.get("study") if isinstance(record.stats, dict) else None
+    if not isinstance(study, dict) or "sample" not in study:
+        raise ResultFileError(f"plan {record.name} does not say which sample of a study it belongs to")
+    try:
+        sample, repeat = int(study["sample"]), int(study.get("repeat", 0))
+    except (TypeError, ValueError):
+        raise ResultFileError(f"plan {record.name} has a malformed study entry") from None
+    return PlanOutcome(
+        sample=sample,
+        planner=record.planner,
+        variant=str(study.get("variant") or record.planner),
+        repeat=repeat,
+        status=record.status,
+        cost=float(record.cost),
+        segments=[float(x) for x in np.asarray(record.segments, dtype=float)],
+        wall_time_s=float(record.wall_time_s),
+        plan_seed=-1 if record.seed is None else int(record.seed),
+        lower_bound=_number(study.get("lower_bound")),
+        message=record.message,
+        stats={k: v for k, v in record.stats.items() if k != "study"},
+        cpu_time_s=_number(study.get("cpu_time_s")),
+    )
+
+
 @dataclass
 class StudyResult:
     """The outcome of :func:`run_study`.
 
     Attributes:
-        reference: the reference planner's name.
-        variants: the variant planners' names, in the order asked.
+        reference: the reference's name.
+        variants: the variants' names, in the order asked.
         samples: the samples.
         seed: the user's seed.
         repeats: runs per sample and variant for consistency (0: none).
         outcomes: every plan, in job order.
         reference_summary: the reference's plain figures.
         reports: one :class:`MetricsReport` per variant.
+        planners: the planner of every variant (and of the reference), by name.
     """
 
     reference: str
@@ -288,16 +479,27 @@ class StudyResult:
     outcomes: list[PlanOutcome]
     reference_summary: PlannerSummary
     reports: dict[str, MetricsReport]
+    planners: dict[str, str] = field(default_factory=dict)
 
     def costs(self, planner: str, repeat: int = 0) -> np.ndarray:
-        """(n_samples,) costs [s] of one planner's runs of one repeat index (inf without a motion)."""
+        """(n_samples,) costs [s] of one variant's runs of one repeat index (inf without a motion)."""
         return _column(self.outcomes, len(self.samples), planner, repeat, "cost")
 
+    @property
+    def errors(self) -> list[PlanOutcome]:
+        """The plans that raised, in job order."""
+        return [o for o in self.outcomes if o.failed]
+
+    def errors_first(self) -> list[str]:
+        """The first distinct error messages of the study (at most :data:`FIRST_ERRORS`)."""
+        return _first_messages(self.errors)
+
     def as_dict(self) -> dict[str, Any]:
-        """JSON-able form: settings, samples, the reference summary, the reports and every plan."""
+        """JSON-able form: settings, samples, the reference summary, the reports, errors and every plan."""
         return {
             "reference": self.reference,
             "variants": list(self.variants),
+            "planners": dict(self.planners),
             "seed": self.seed,
             "repeats": self.repeats,
             "samples": [
@@ -312,104 +514,113 @@ class StudyResult:
             ],
             "reference_summary": self.reference_summary.as_dict(),
             "reports": {name: r.as_dict() for name, r in self.reports.items()},
+            "errors": len(self.errors),
+            "errors_first": self.errors_first(),
             "plans": [o.as_dict() for o in self.outcomes],
         }
 
 
-def _column(outcomes: Sequence[PlanOutcome], n: int, planner: str, repeat: int, attr: str) -> np.ndarray:
+def _first_messages(outcomes: Sequence[PlanOutcome]) -> list[str]:
+    return list(dict.fromkeys(o.message for o in outcomes))[:FIRST_ERRORS]
+
+
+def _column(outcomes: Sequence[PlanOutcome], n: int, name: str, repeat: int, attr: str) -> np.ndarray:
     out = np.full(n, math.nan)
     for o in outcomes:
-        if o.planner == planner and o.repeat == repeat:
-            out[o.sample] = getattr(o, attr)
-    if np.isnan(out).any() and attr != "lower_bound":
-        raise UsageError(f"the study has no run {repeat} of planner {planner!r} for some samples")
+        if o.variant == name and o.repeat == repeat:
+            out[o.sample] = float(getattr(o, attr))
+    if np.isnan(out).any() and attr not in ("lower_bound", "failed"):
+        raise UsageError(f"the study has no run {repeat} of {name!r} for some samples")
     return out
 
 
-def _summary(outcomes: Sequence[PlanOutcome], n: int, planner: str) -> PlannerSummary:
-    g = _column(outcomes, n, planner, 0, "cost")
-    t = _column(outcomes, n, planner, 0, "wall_time_s")
-    lb = _column(outcomes, n, planner, 0, "lower_bound")
+def _summary(outcomes: Sequence[PlanOutcome], n: int, name: str) -> PlannerSummary:
+    g = _column(outcomes, n, name, 0, "cost")
+    t = _column(outcomes, n, name, 0, "wall_time_s")
+    lb = _column(outcomes, n, name, 0, "lower_bound")
     finite = np.isfinite(g)
+    runs = [o for o in outcomes if o.variant == name]
+    errors = [o for o in runs if o.failed]
     return PlannerSummary(
-        planner=planner,
+        planner=name,
         n_plans=n,
         n_solved=int(finite.sum()),
         mean_cost=float(np.mean(g[finite])) if finite.any() else math.nan,
         mean_wall_time_s=float(np.mean(t)) if n else math.nan,
         physical_gap=physical_gap(g, lb),
+        n_errors=len(errors),
+        n_runs=len(runs),
+        errors_first=tuple(_first_messages(errors)),
     )
 
 
+def bootstrap_rng(seed: int, variant: str) -> np.random.Generator:
+    """The generator of a variant's bootstrap intervals: ``derive_rng(seed, "study", "bootstrap", variant)``."""
+    from celltool.hashing import derive_rng
+
+    return derive_rng(int(seed), "study", "bootstrap", variant)
+
+
 def summarize(
-    outcomes: Sequence[PlanOutcome], n_samples: int, reference: str, variants: Sequence[str], repeats: int
+    outcomes: Sequence[PlanOutcome],
+    n_samples: int,
+    reference: str,
+    variants: Sequence[str],
+    repeats: int,
+    *,
+    seed: int,
+    planners: Mapping[str, str] | None = None,
 ) -> tuple[PlannerSummary, dict[str, MetricsReport]]:
     """The reference summary and one :class:`MetricsReport` per variant from a study's plans.
+
+    A sample whose reference or variant run 0 raised is left out of that variant's O, T and R (their
+    counts show it); runs that raised are left out of C. The intervals are percentile bootstrap
+    intervals over the samples, from :func:`bootstrap_rng` ``(seed, variant)``.
 
     Args:
         outcomes: the plans (any order).
         n_samples: number of samples.
-        reference: the reference planner's name.
-        variants: the variant names.
+        reference: the reference's name.
+        variants: the variants' names.
         repeats: runs per sample and variant (0 or >= 2; repeats 0..repeats-1 feed the consistency).
+        seed: the user's seed (the intervals' generators derive from it).
+        planners: the planner of each variant name (default: the name).
     """
     g_ref = _column(outcomes, n_samples, reference, 0, "cost")
     t_ref = _column(outcomes, n_samples, reference, 0, "wall_time_s")
+    err_ref = _column(outcomes, n_samples, reference, 0, "failed") == 1.0
     reports: dict[str, MetricsReport] = {}
     for name in variants:
         g_var = _column(outcomes, n_samples, name, 0, "cost")
         t_var = _column(outcomes, n_samples, name, 0, "wall_time_s")
+        err_var = _column(outcomes, n_samples, name, 0, "failed") == 1.0
+        use = ~(err_ref | err_var)
+        # only hand-edited files hold non-positive times: such samples are left out of T
+        timed = use & np.isfinite(t_ref) & (t_ref > 0) & np.isfinite(t_var) & (t_var > 0)
         cons = None
+        runs = None
         if repeats >= 2:
-            runs = np.stack([_column(outcomes, n_samples, name, r, "cost") for r in range(repeats)], axis=1)
-            cons = consistency(list(runs))
+            costs = np.stack([_column(outcomes, n_samples, name, r, "cost") for r in range(repeats)], axis=1)
+            failed = np.stack(
+                [_column(outcomes, n_samples, name, r, "failed") == 1.0 for r in range(repeats)], axis=1
+            )
+            runs = [row[~bad] for row, bad in zip(costs, failed, strict=True)]
+            cons = consistency(runs)
+        intervals = bootstrap_intervals(
+            g_ref, g_var, t_ref, t_var, runs, use=use, timed=timed, rng=bootstrap_rng(seed, name)
+        )
         reports[name] = MetricsReport(
             variant=name,
             reference=reference,
-            optimality=optimality(g_ref, g_var),
-            time_gain=time_gain(t_ref, t_var),
-            robustness=robustness(g_ref, g_var),
+            optimality=optimality(g_ref[use], g_var[use]),
+            time_gain=time_gain(t_ref[timed], t_var[timed]),
+            robustness=robustness(g_ref[use], g_var[use]),
             consistency=cons,
             summary=_summary(outcomes, n_samples, name),
+            intervals=intervals,
+            planner=(planners or {}).get(name, name),
         )
     return _summary(outcomes, n_samples, reference), reports
-
-
-def study_jobs(
-    samples: Sequence[Sample],
-    reference: str,
-    variants: Sequence[str],
-    options: Mapping[str, Any],
-    *,
-    seed: int,
-    repeats: int,
-    modules: str | None = None,
-    keep_records: bool = False,
-) -> list[PlanJob]:
-    """The plans of a study: per sample the reference once, then each variant ``max(1, repeats)`` times."""
-    jobs: list[PlanJob] = []
-    for i, s in enumerate(samples):
-        scene = s.scene.to_dict()
-        scene_key = s.scene.key
-        key = s.key
-        plan = [(reference, 0)] + [(v, r) for v in variants for r in range(max(1, repeats))]
-        for planner, r in plan:
-            jobs.append(
-                PlanJob(
-                    sample=i,
-                    sample_key=key,
-                    scene=scene,
-                    composition=s.composition,
-                    modules=modules,
-                    planner=planner,
-                    options=options[planner],
-                    seed=int(seed),
-                    repeat=r,
-                    keep_record=keep_records,
-                    scene_key=scene_key,
-                )
-            )
-    return jobs
 
 
 def _as_sample(s: Any) -> Sample:
@@ -423,58 +634,310 @@ def _as_sample(s: Any) -> Sample:
 
 
 def resolve_options(
-    planners: Sequence[str], planner_options: Mapping[str, Any] | None, pm: Any
+    variants: Sequence[str | Variant], planner_options: Mapping[str, Any] | None, pm: Any
 ) -> dict[str, Any]:
-    """Validated options per planner: given models are kept, dicts validated, missing ones the defaults.
+    """Validated options per variant name: the planner's defaults, the options given for the planner,
+    then the variant's own ``@KEY=VALUE`` overrides (which win).
+
+    Args:
+        variants: variant names or :class:`Variant` objects (the reference among them).
+        planner_options: options per *planner* name (models or dicts), applied to every variant of that
+            planner; missing planners use their defaults.
+        pm: the plugin manager.
 
     Raises:
         UnknownComponentError: an unknown planner name.
         UsageError: options for a planner that is not in the study.
-        OptionsError: invalid option values.
+        OptionsError: invalid option names or values (of the planner or of a variant).
     """
     from celltool.api import parse_options
+    from celltool.overrides import merge, parse_overrides
 
+    parsed = [parse_variant(v) for v in variants]
     given = dict(planner_options or {})
-    stray = sorted(set(given) - set(planners))
+    stray = sorted(set(given) - {v.planner for v in parsed})
     if stray:
         raise UsageError(f"options given for planner(s) not in the study: {', '.join(stray)}")
-    out: dict[str, Any] = {}
-    for name in planners:
-        cls = pm.get_planner(name)
-        value = given.get(name)
+    base: dict[str, Any] = {}
+    for planner in dict.fromkeys(v.planner for v in parsed):
+        cls = pm.get_planner(planner)
+        value = given.get(planner)
         if value is None:
-            out[name] = cls.Options()
+            base[planner] = cls.Options()
         elif isinstance(value, cls.Options):
-            out[name] = value
+            base[planner] = value
         elif isinstance(value, Mapping):
-            out[name] = parse_options(cls.Options, value, component=f"planner {name!r}")
+            base[planner] = parse_options(cls.Options, value, component=f"planner {planner!r}")
         else:
-            raise UsageError(f"options of planner {name!r} must be a {cls.Options.__name__} or a dict")
+            raise UsageError(f"options of planner {planner!r} must be a {cls.Options.__name__} or a dict")
+    out: dict[str, Any] = {}
+    for v in parsed:
+        options = base[v.planner]
+        if v.overrides:
+            cls = pm.get_planner(v.planner)
+            component = f"variant {v.name!r}"
+            over = parse_overrides(v.overrides, cls.Options, component)
+            options = parse_options(cls.Options, merge(options.model_dump(mode="python"), over), component=component)
+        out[v.name] = options
     return out
 
 
-def check_study(reference: str, variants: Sequence[str], repeats: int) -> None:
-    """Check the planner names and repeat count of a study.
+def check_study(reference: str | Variant, variants: Sequence[str | Variant], repeats: int) -> None:
+    """Check the variant names and repeat count of a study.
 
     Raises:
-        UsageError: no variant, a variant equal to the reference or given twice, or ``repeats`` not 0
-            and not at least 2.
+        UsageError: no variant, a malformed variant name, a variant equal to the reference or given
+            twice, or ``repeats`` not 0 and not at least 2.
     """
-    variants = list(variants)
-    if not variants:
+    ref = parse_variant(reference).name
+    names = [parse_variant(v).name for v in variants]
+    if not names:
         raise UsageError("a study needs at least one variant planner")
-    if reference in variants:
-        raise UsageError(f"the variant {reference!r} is the reference planner")
-    if len(set(variants)) != len(variants):
-        raise UsageError(f"a variant is given twice: {', '.join(variants)}")
+    if ref in names:
+        raise UsageError(f"the variant {ref!r} is the reference planner")
+    if len(set(names)) != len(names):
+        raise UsageError(f"a variant is given twice: {', '.join(names)}")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 0 or repeats == 1:
         raise UsageError(f"repeats must be 0 (no consistency) or at least 2, not {repeats!r}")
 
 
+def _check_distinct(variants: Sequence[Variant], options: Mapping[str, Any]) -> None:
+    """Two variants with the same planner and options would be one variant measured twice."""
+    from celltool.hashing import canonical_json
+
+    seen: dict[tuple[str, str], str] = {}
+    for v in variants:
+        key = (v.planner, canonical_json(options[v.name]))
+        if key in seen:
+            raise UsageError(f"variant {v.name!r} has the same planner and options as {seen[key]!r}")
+        seen[key] = v.name
+
+
+# ---------------------------------------------------------------------------------------- phases
+
+
+@dataclass(frozen=True)
+class StudySetup:
+    """What a study runs (phase 1, :func:`prepare_study`).
+
+    Attributes:
+        samples: the samples.
+        reference: the reference variant.
+        variants: the compared variants, in the order asked.
+        options: the validated options of every variant (and the reference), by name.
+        seed: the user's seed.
+        repeats: runs per sample of each variant for C (0: none).
+        jobs: every plan: per sample the reference once, then each variant ``max(1, repeats)`` times.
+    """
+
+    samples: list[Sample]
+    reference: Variant
+    variants: list[Variant]
+    options: dict[str, Any]
+    seed: int
+    repeats: int
+    jobs: list[PlanJob]
+
+    @property
+    def planners(self) -> dict[str, str]:
+        """The planner of every variant name (the reference included)."""
+        return {v.name: v.planner for v in [self.reference, *self.variants]}
+
+
+@dataclass
+class StudyState:
+    """What a study has committed: the outcome of every finished job, by job index.
+
+    A fresh study runs from the empty state; a resumed one from :func:`resume_state`.
+    """
+
+    done: dict[int, PlanOutcome] = field(default_factory=dict)
+
+    def pending(self, setup: StudySetup) -> list[int]:
+        """The indices of the jobs still to run, in job order."""
+        return [i for i in range(len(setup.jobs)) if i not in self.done]
+
+
+def study_jobs(
+    samples: Sequence[Sample],
+    reference: str | Variant,
+    variants: Sequence[str | Variant],
+    options: Mapping[str, Any],
+    *,
+    seed: int,
+    repeats: int,
+    modules: str | None = None,
+    keep_records: bool = False,
+) -> list[PlanJob]:
+    """The plans of a study: per sample the reference once, then each variant ``max(1, repeats)`` times."""
+    ref = parse_variant(reference)
+    parsed = [parse_variant(v) for v in variants]
+    jobs: list[PlanJob] = []
+    for i, s in enumerate(samples):
+        scene = s.scene.to_dict()
+        scene_key = s.scene.key
+        key = s.key
+        plan = [(ref, 0)] + [(v, r) for v in parsed for r in range(max(1, repeats))]
+        for v, r in plan:
+            jobs.append(
+                PlanJob(
+                    sample=i,
+                    sample_key=key,
+                    scene=scene,
+                    composition=s.composition,
+                    modules=modules,
+                    planner=v.planner,
+                    variant=v.name,
+                    options=options[v.name],
+                    seed=int(seed),
+                    repeat=r,
+                    keep_record=keep_records,
+                    scene_key=scene_key,
+                )
+            )
+    return jobs
+
+
+def prepare_study(
+    samples: Sequence[Any],
+    reference: str | Variant,
+    variants: Sequence[str | Variant],
+    *,
+    planner_options: Mapping[str, Any] | None = None,
+    seed: int = 0,
+    repeats: int = 0,
+    pm: Any = None,
+    modules: str | None = None,
+    keep_records: bool = False,
+) -> StudySetup:
+    """Phase 1: check the samples, variants and options, and list the study's jobs (no plan runs).
+
+    Raises:
+        UsageError: no samples, a bad repeat count, a malformed variant, a variant equal to the reference,
+            given twice or with the same planner and options as another.
+        UnknownComponentError: an unknown planner name.
+        OptionsError: an unknown option or a bad value (of ``planner_options`` or of a variant).
+    """
+    items = [_as_sample(s) for s in samples]
+    if not items:
+        raise UsageError("a study needs at least one sample")
+    check_study(reference, variants, repeats)
+    ref = parse_variant(reference)
+    parsed = [parse_variant(v) for v in variants]
+    if pm is None:
+        from celltool.plugins import get_plugin_manager
+
+        pm = get_plugin_manager()
+    options = resolve_options([ref, *parsed], planner_options, pm)
+    _check_distinct([ref, *parsed], options)
+    jobs = study_jobs(
+        items, ref, parsed, options, seed=seed, repeats=repeats, modules=modules, keep_records=keep_records
+    )
+    return StudySetup(items, ref, parsed, options, int(seed), int(repeats), jobs)
+
+
+def resume_state(setup: StudySetup, records: Sequence[Any]) -> StudyState:
+    """The state of a study from the plan records its result file holds.
+
+    Raises:
+        UsageError: a stored plan that is not one of the study's jobs (another population, variant,
+            repeat count or seed).
+        ResultFileError: a record without its study entry, or a job stored twice.
+    """
+    index = {job.key: i for i, job in enumerate(setup.jobs)}
+    state = StudyState()
+    for record in records:
+        outcome = outcome_from_record(record)
+        key = str(record.stats["study"].get("sample_key", ""))
+        i = index.get((key, outcome.variant, outcome.repeat))
+        if i is None or setup.jobs[i].sample != outcome.sample:
+            raise UsageError(
+                f"the file holds a plan of another study (plan {record.name}: {outcome.variant} run "
+                f"{outcome.repeat} of a sample that is not this study's)"
+            )
+        if outcome.plan_seed != setup.jobs[i].plan_seed:
+            raise UsageError(f"the file holds a plan made with another seed (plan {record.name})")
+        if i in state.done:
+            raise ResultFileError(
+                f"the file holds run {outcome.repeat} of {outcome.variant} on sample {outcome.sample} twice"
+            )
+        state.done[i] = outcome
+    return state
+
+
+def _exit_after_commits() -> int | None:
+    raw = os.environ.get(ENV_EXIT_AFTER_COMMITS, "").strip()
+    return int(raw) if raw.isdigit() else None
+
+
+def run_pending(
+    setup: StudySetup,
+    state: StudyState,
+    *,
+    executor: Any = None,
+    on_result: Callable[[int, PlanOutcome], None] | None = None,
+) -> StudyState:
+    """Phase 2: run the jobs the state does not hold, adding each outcome to it as it finishes.
+
+    Args:
+        setup: the study.
+        state: what is committed already (:class:`StudyState` () for a fresh study); updated in place.
+        executor: an executor with ``imap`` (:mod:`celltool.parallel`); None runs in-process.
+        on_result: the commit: ``on_result(job index, outcome)`` as each plan finishes, in the calling
+            process (``celltool metrics --out`` appends the plan to its result file there).
+
+    Returns:
+        ``state``, now holding every job.
+    """
+    from celltool.parallel import LocalExecutor
+
+    pending = state.pending(setup)
+    runner = executor if executor is not None else LocalExecutor(1)
+    stop_after = _exit_after_commits()
+    commits = 0
+    for position, outcome in runner.imap(run_plan_job, [setup.jobs[i] for i in pending]):
+        index = pending[position]
+        state.done[index] = outcome
+        if on_result is not None:
+            on_result(index, outcome)
+        commits += 1
+        if stop_after is not None and commits >= stop_after:
+            os._exit(INJECTED_EXIT_STATUS)
+    return state
+
+
+def finish_study(setup: StudySetup, state: StudyState) -> StudyResult:
+    """Phase 3: the metrics of a study whose every job is in ``state``.
+
+    Raises:
+        UsageError: a job is missing from the state.
+    """
+    missing = state.pending(setup)
+    if missing:
+        raise UsageError(f"the study has {len(missing)} plan(s) still to run")
+    outcomes = [state.done[i] for i in range(len(setup.jobs))]
+    names = [v.name for v in setup.variants]
+    planners = setup.planners
+    ref_summary, reports = summarize(
+        outcomes, len(setup.samples), setup.reference.name, names, setup.repeats, seed=setup.seed, planners=planners
+    )
+    return StudyResult(
+        reference=setup.reference.name,
+        variants=names,
+        samples=setup.samples,
+        seed=setup.seed,
+        repeats=setup.repeats,
+        outcomes=outcomes,
+        reference_summary=ref_summary,
+        reports=reports,
+        planners=planners,
+    )
+
+
 def run_study(
     samples: Sequence[Any],
-    reference: str,
-    variants: Sequence[str],
+    reference: str | Variant,
+    variants: Sequence[str | Variant],
     *,
     planner_options: Mapping[str, Any] | None = None,
     seed: int = 0,
@@ -487,17 +950,22 @@ def run_study(
 ) -> StudyResult:
     """Plan every sample with the reference and the variants and compute the metrics.
 
+    The three phases from the empty state: :func:`prepare_study`, :func:`run_pending`,
+    :func:`finish_study`.
+
     Args:
         samples: :class:`Sample` objects or ``(scene, composition text)`` pairs.
-        reference: the reference planner (the paper's ``near-optimal``).
-        variants: the planners compared with it (distinct, not the reference).
-        planner_options: options per planner name (models or dicts); missing planners use defaults.
-        seed: the user's seed; plan j's generator is ``derive_rng(seed, sample key, planner, repeat)``.
+        reference: the reference variant (the paper's ``near-optimal``).
+        variants: the variants compared with it: names ``PLANNER[@KEY=VALUE]...`` or :class:`Variant`
+            objects (distinct, not the reference).
+        planner_options: options per planner name (models or dicts), for every variant of that planner;
+            a variant's own overrides win over them. Missing planners use defaults.
+        seed: the user's seed; plan j's generator is ``derive_rng(seed, sample key, variant, repeat)``.
         repeats: runs per sample of each variant for the consistency (0 skips it; else at least 2); run
             0 also feeds O, T and R. The reference runs once per sample.
-        executor: an object with ``map(fn, jobs, on_result=...)`` (e.g.
-            :class:`celltool.parallel.LocalExecutor`); None runs in-process. Workers build their plugin
-            manager from the environment (built-ins, entry points, ``CELLTOOL_LOAD_PLUGINS``).
+        executor: an executor (e.g. :class:`celltool.parallel.LocalExecutor`); None runs in-process.
+            Workers build their plugin manager from the environment (built-ins, entry points,
+            ``CELLTOOL_LOAD_PLUGINS``).
         pm: the plugin manager used to check planner names and options (default: the environment's).
         modules: an alternative module library path for the compositions.
         keep_records: return a :class:`celltool.results.PlanRecord` (sampled trajectory) with each plan.
@@ -510,38 +978,16 @@ def run_study(
         UsageError: no samples, a bad repeat count, a variant equal to the reference or given twice.
         UnknownComponentError: an unknown planner name.
     """
-    from celltool.parallel import LocalExecutor
-
-    items = [_as_sample(s) for s in samples]
-    if not items:
-        raise UsageError("a study needs at least one sample")
-    variants = list(variants)
-    check_study(reference, variants, repeats)
-    if pm is None:
-        from celltool.plugins import get_plugin_manager
-
-        pm = get_plugin_manager()
-    options = resolve_options([reference, *variants], planner_options, pm)
-    jobs = study_jobs(
-        items,
+    setup = prepare_study(
+        samples,
         reference,
         variants,
-        options,
+        planner_options=planner_options,
         seed=seed,
         repeats=repeats,
+        pm=pm,
         modules=modules,
         keep_records=keep_records,
     )
-    runner = executor if executor is not None else LocalExecutor(1)
-    outcomes = runner.map(run_plan_job, jobs, on_result=on_result)
-    ref_summary, reports = summarize(outcomes, len(items), reference, variants, repeats)
-    return StudyResult(
-        reference=reference,
-        variants=variants,
-        samples=items,
-        seed=int(seed),
-        repeats=int(repeats),
-        outcomes=list(outcomes),
-        reference_summary=ref_summary,
-        reports=reports,
-    )
+    state = run_pending(setup, StudyState(), executor=executor, on_result=on_result)
+    return finish_study(setup, state)

@@ -11,6 +11,7 @@ file. See docs/metrics.md.
 
 from __future__ import annotations
 
+import json
 import math
 import sys
 from pathlib import Path
@@ -19,7 +20,7 @@ from typing import Any
 import typer
 
 from celltool.cli.common import echo_json, get_pm, get_state, info, session
-from celltool.errors import RunInterrupted, UsageError
+from celltool.errors import CelltoolError, ExitCode, RunInterrupted, UsageError
 
 DEFAULT_REFERENCE = "near-optimal"
 DEFAULT_VARIANTS = "astar,spline,ompl10"
@@ -32,6 +33,33 @@ def split_list(text: str, what: str) -> list[str]:
     if not items or any(not t for t in items):
         raise UsageError(f"{what} must be names separated by commas, not {text!r}")
     return items
+
+
+def split_variants(text: str) -> list[str]:
+    """The comma-separated variants of ``--variants``; commas inside brackets or quotes (a JSON list or
+    object as an option value, ``ompl10@ait.range=[1,2]``) do not split."""
+    items: list[str] = []
+    depth = 0
+    quote = ""
+    current: list[str] = []
+    for ch in text:
+        if quote:
+            quote = "" if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            items.append("".join(current))
+            current = []
+            continue
+        current.append(ch)
+    items.append("".join(current))
+    if any(not t.strip() for t in items):
+        raise UsageError(f"--variants must be variants separated by commas, not {text!r}")
+    return [t.strip() for t in items]
 
 
 def _samples(
@@ -76,43 +104,58 @@ def _fmt(x: float, digits: int = 3) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
 
 
+def _cell(value: float, interval: Any, digits: int = 3) -> str:
+    """A metric and, on a second line, its 95 % interval ``[low, high]``."""
+    text = _fmt(value, digits)
+    if interval is None or not math.isfinite(interval.low):
+        return text
+    return f"{text}\n[{_fmt(interval.low, digits)}, {_fmt(interval.high, digits)}]"
+
+
 def _table(result: Any) -> None:
     from rich.console import Console
     from rich.table import Table
 
     tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
-    console = Console(file=sys.stdout, highlight=False, width=None if tty else 120)
+    console = Console(file=sys.stdout, highlight=False, width=None if tty else 200)
     n = len(result.samples)
-    table = Table(title=f"planner variants against {result.reference} ({n} samples, seed {result.seed})")
+    table = Table(
+        title=f"planner variants against {result.reference} ({n} samples, seed {result.seed})",
+        caption="below each metric: its 95 % bootstrap interval over the samples",
+    )
     table.add_column("variant", no_wrap=True)
-    for col in ("O", "T", "R", "C=V/E [s]", "std/E", "g/LB-1", "n(O)", "n(R)", "n(C)", "failed runs"):
+    columns = ("O", "T", "R", "C=V/E [s]", "std/E", "g/LB-1", "n(O)", "n(R)", "n(C)", "failed runs", "errors")
+    for col in columns:
         table.add_column(col, justify="right", no_wrap=True)
     for name, r in result.reports.items():
         c = r.consistency
+        ci = r.intervals
         table.add_row(
             name,
-            _fmt(r.optimality.value),
-            _fmt(r.time_gain.value),
-            _fmt(r.robustness.value),
-            "-" if c is None else _fmt(c.value, 5),
+            _cell(r.optimality.value, ci.get("O")),
+            _cell(r.time_gain.value, ci.get("T")),
+            _cell(r.robustness.value, ci.get("R")),
+            "-" if c is None else _cell(c.value, ci.get("C"), 5),
             "-" if c is None else _fmt(c.std_over_mean),
             _fmt(r.summary.physical_gap.value),
             f"{r.optimality.n}/{r.optimality.n_total}",
             f"{r.robustness.n}/{r.robustness.n_total}",
             "-" if c is None else f"{c.n_samples}/{c.n_samples + c.n_skipped}",
             "-" if c is None else f"{c.n_failed}/{c.n_runs}",
+            f"{r.summary.n_errors}/{r.summary.n_runs}",
         )
     console.print(table)
     ref = result.reference_summary
     console.print(
         f"reference   {ref.planner}: {ref.n_solved}/{ref.n_plans} solved, mean cost {_fmt(ref.mean_cost)} s, "
         f"mean time {_fmt(ref.mean_wall_time_s, 2)} s, g/LB-1 {_fmt(ref.physical_gap.value)}"
+        + (f", {ref.n_errors} raised" if ref.n_errors else "")
     )
     for name, r in result.reports.items():
         s = r.summary
         console.print(
             f"variant     {name}: {s.n_solved}/{s.n_plans} solved, mean cost {_fmt(s.mean_cost)} s, "
-            f"mean time {_fmt(s.mean_wall_time_s, 2)} s"
+            f"mean time {_fmt(s.mean_wall_time_s, 2)} s" + (f", {s.n_errors} raised" if s.n_errors else "")
         )
 
 
@@ -135,8 +178,14 @@ def metrics_command(
         help="Compositions C1,C2,... (default: the 6-axis and the 5-axis default compositions).",
     ),
     modules: Path | None = typer.Option(None, "--modules", help="An alternative module library."),
-    reference: str = typer.Option(DEFAULT_REFERENCE, "--reference", help="The reference planner."),
-    variants: str = typer.Option(DEFAULT_VARIANTS, "--variants", help="Variant planners V1,V2,..."),
+    reference: str = typer.Option(
+        DEFAULT_REFERENCE, "--reference", help="The reference: PLANNER[@KEY=VALUE]... like a variant."
+    ),
+    variants: str = typer.Option(
+        DEFAULT_VARIANTS,
+        "--variants",
+        help="Variants V1,V2,..., each PLANNER[@KEY=VALUE]..., e.g. spline,spline@sort=min-time.",
+    ),
     repeats: int = typer.Option(
         0, "--repeats", help="Runs per sample of each variant for consistency (0 skips it; else >= 2)."
     ),
@@ -156,18 +205,24 @@ def metrics_command(
     ),
     out: Path | None = typer.Option(None, "--out", help="Write every plan to this HDF5 result file."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing result file."),
+    resume: bool = typer.Option(
+        False, "--resume", help="Continue the study of --out from where it stopped (the same command)."
+    ),
     json_output: bool = typer.Option(False, "--json", help="Print one JSON object instead of the table."),
 ) -> None:
     """Compare planner variants with the near-optimal reference: optimality, time gain, robustness, consistency."""
     from celltool.evaluate import init_worker
     from celltool.overrides import planner_options, split_planner_options
     from celltool.parallel import make_executor
-    from celltool.results import ResultWriter
     from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot
-    from celltool.study import check_study, run_study
+    from celltool.study import check_study, parse_variant, prepare_study, resolve_options
 
     state = get_state(ctx)
     pm = get_pm(state)
+    if resume and out is None:
+        raise UsageError("--resume needs the result file to continue (--out FILE)")
+    if resume and force:
+        raise UsageError("give either --resume or --force, not both")
     comps = (
         [DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS]
         if compositions is None
@@ -176,57 +231,57 @@ def metrics_command(
     mod = None if modules is None else str(modules)
     for comp in dict.fromkeys(comps):
         resolve_robot(composition=comp, modules=mod)  # a bad composition fails here, with its name
-    variant_names = split_list(variants, "--variants")
-    check_study(reference, variant_names, repeats)
-    planners = [reference, *variant_names]
-    classes = {name: pm.get_planner(name) for name in dict.fromkeys(planners)}
+    ref = parse_variant(reference)
+    variant_list = [parse_variant(v) for v in split_variants(variants)]
+    check_study(ref, variant_list, repeats)
+    classes = {v.planner: pm.get_planner(v.planner) for v in [ref, *variant_list]}
     grouped = split_planner_options(option, list(classes))
-    options = {name: planner_options(cls, grouped[name]) for name, cls in classes.items()}
+    base_options = {name: planner_options(cls, grouped[name]) for name, cls in classes.items()}
+    resolve_options([ref, *variant_list], base_options, pm)  # bad variant options fail before any work
     if out is not None:
         from celltool.fileio import check_output
 
-        check_output(out, force=force, what="result file", inputs=(population, modules))
+        if resume:
+            if not out.is_file():
+                raise UsageError(f"--resume: result file {out} does not exist")
+        else:
+            if out.exists() and not force:
+                raise UsageError(f"result file {out} exists; continue it with --resume or overwrite it with --force")
+            check_output(out, force=force, what="result file", inputs=(population, modules))
     samples, source = _samples(population, environments, seed, boxes, scenario, comps, pm)
     plan_seed = 0 if seed is None else int(seed)
-    n_jobs = len(samples) * (1 + len(variant_names) * max(1, repeats))
-    request = {
-        "command": "metrics",
-        **source,
-        "seed": plan_seed,
-        "compositions": comps,
-        "modules": mod,
-        "reference": reference,
-        "variants": variant_names,
-        "repeats": repeats,
-        "options": options,
-        "n_samples": len(samples),
-    }
-    writer = None
-    if out is not None:
-        provenance = pm.provenance() if hasattr(pm, "provenance") else None
-        writer = ResultWriter(
-            out, command=["celltool", *sys.argv[1:]], request=request, plugins=provenance, overwrite=force
-        )
-        writer.create()
+    setup = prepare_study(
+        samples,
+        ref,
+        variant_list,
+        planner_options=base_options,
+        seed=plan_seed,
+        repeats=repeats,
+        pm=pm,
+        modules=mod,
+        keep_records=out is not None,
+    )
+    request = study_request(setup, source, comps, mod, classes)
+    writer, study_state = _open_results(out, resume, force, request, setup, pm)
+    pending = study_state.pending(setup)
+    n_jobs = len(setup.jobs)
+    executor = None
     try:
-        executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
+        if pending:
+            executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
     except BaseException:
         if writer is not None:
             writer.abandon()
         raise
-    engine = executor.describe()
-    where = f"{engine['workers']} worker(s)"
-    if engine["engine"] == "dask":
-        where += f" on Dask at {engine.get('address')}"
-        if engine.get("dashboard"):
-            where += f", dashboard {engine['dashboard']}"
-    info(state, f"celltool: metrics: {len(samples)} samples, {n_jobs} plans, {where}")
+    where = "nothing to run" if executor is None else _where(executor.describe())
+    done_text = f", {n_jobs - len(pending)} already in {out}" if resume else ""
+    info(state, f"celltool: metrics: {len(samples)} samples, {n_jobs} plans{done_text}, {where}")
     written = [0]
     try:
-        with session(state, "metrics", total=n_jobs) as events:
+        with session(state, "metrics", total=len(pending)) as events:
 
             def on_result(index: int, outcome: Any) -> None:
-                name = f"{outcome.planner} {samples[outcome.sample].label} #{outcome.repeat}"
+                name = f"{outcome.variant} {samples[outcome.sample].label} #{outcome.repeat}"
                 events.job_start(name, index)
                 events.job_finish(
                     name, index, status=outcome.status, cost=outcome.cost, wall_time_s=outcome.wall_time_s
@@ -235,33 +290,25 @@ def metrics_command(
                     writer.add_plan(outcome.record)
                     written[0] += 1
 
-            result = run_study(
-                samples,
-                reference,
-                variant_names,
-                planner_options=options,
-                seed=plan_seed,
-                repeats=repeats,
-                executor=executor,
-                pm=pm,
-                modules=mod,
-                keep_records=writer is not None,
-                on_result=on_result,
-            )
+            result = run_phases(setup, study_state, executor, on_result)
             events.extra["reports"] = {k: r.as_dict() for k, r in result.reports.items()}
     except KeyboardInterrupt:
+        stored = written[0] + n_jobs - len(pending)
         if writer is None:
             raise
-        if written[0] == 0:
+        if stored == 0:
             writer.abandon()
             raise
-        raise RunInterrupted(f"the {written[0]} plans finished so far are in {out}") from None
+        raise RunInterrupted(
+            f"the {stored} plans finished so far are in {out}; continue with the same command and --resume"
+        ) from None
     except BaseException:
         if writer is not None and written[0] == 0:
             writer.abandon()  # a study that failed before its first plan leaves no empty file
         raise
     finally:
-        executor.close()
+        if executor is not None:
+            executor.close()
         if writer is not None:
             writer.close()
     if json_output:
@@ -272,6 +319,102 @@ def metrics_command(
             info(state, f"celltool: metrics: plans written to {out}")
     if out is not None:
         info(state, f"celltool: report: celltool report {out} -o {out.with_suffix('.html')}")
+    if result.errors:
+        raise CelltoolError(error_summary(result), exit_code=ExitCode.PLAN_ERROR)
+
+
+def run_phases(setup: Any, study_state: Any, executor: Any, on_result: Any) -> Any:
+    """Phases 2 and 3 of a study (:mod:`celltool.study`): the pending jobs, then the metrics."""
+    from celltool.study import finish_study, run_pending
+
+    run_pending(setup, study_state, executor=executor, on_result=on_result)
+    return finish_study(setup, study_state)
+
+
+def _where(engine: dict[str, Any]) -> str:
+    where = f"{engine['workers']} worker(s)"
+    if engine["engine"] == "dask":
+        where += f" on Dask at {engine.get('address')}"
+        if engine.get("dashboard"):
+            where += f", dashboard {engine['dashboard']}"
+    return where
+
+
+def study_request(
+    setup: Any, source: dict[str, Any], comps: list[str], modules: str | None, classes: dict[str, Any]
+) -> dict[str, Any]:
+    """The ``request`` stored with a study's result file: what ``--resume`` must find unchanged.
+
+    Besides the command line's settings it holds the variants' planners, the planner versions (a
+    planner whose results changed must not continue an old study) and the content key of the samples.
+    """
+    from celltool.hashing import content_hash
+
+    return {
+        "command": "metrics",
+        **source,
+        "seed": setup.seed,
+        "compositions": comps,
+        "modules": modules,
+        "reference": setup.reference.name,
+        "variants": [v.name for v in setup.variants],
+        "planners": setup.planners,
+        "planner_versions": {name: str(cls.version) for name, cls in classes.items()},
+        "repeats": setup.repeats,
+        "options": setup.options,
+        "n_samples": len(setup.samples),
+        "samples_key": content_hash([s.key for s in setup.samples]),
+    }
+
+
+#: Request entries that may differ on --resume: the population file's path (its scenes are compared by
+#: content, through ``samples_key``).
+RESUME_FREE = ("population",)
+
+
+def _open_results(
+    out: Path | None, resume: bool, force: bool, request: dict[str, Any], setup: Any, pm: Any
+) -> tuple[Any, Any]:
+    """The result writer (created, or with ``--resume`` reopened under its lock) and the study state."""
+    from celltool.hashing import canonical_json
+    from celltool.results import ResultWriter, read_results
+    from celltool.study import StudyState, resume_state
+
+    if out is None:
+        return None, StudyState()
+    provenance = pm.provenance() if hasattr(pm, "provenance") else None
+    writer = ResultWriter(
+        out, command=["celltool", *sys.argv[1:]], request=request, plugins=provenance, overwrite=force
+    )
+    if not resume:
+        writer.create()
+        return writer, StudyState()
+    try:
+        writer.reopen()
+        stored = read_results(out)
+        before = stored.attrs.get("request") or {}
+        if before.get("command") != "metrics":
+            raise UsageError(f"--resume: {out} is not a result file of 'celltool metrics'")
+        now = json.loads(canonical_json(request))
+        diff = [k for k in sorted(set(before) | set(now)) if k not in RESUME_FREE and before.get(k) != now.get(k)]
+        if diff:
+            raise UsageError(f"--resume: {out} holds another study (differs in {', '.join(diff)})")
+        return writer, resume_state(setup, stored.plans)
+    except BaseException:
+        writer.close()
+        raise
+
+
+def error_summary(result: Any) -> str:
+    """The one line that ends a study in which plans raised: counts per variant and the first messages."""
+    names = [result.reference, *result.variants]
+    counts = {name: sum(1 for o in result.errors if o.variant == name) for name in names}
+    per = ", ".join(f"{name} {n}" for name, n in counts.items() if n)
+    first = " | ".join(result.errors_first())
+    return (
+        f"{len(result.errors)} of {len(result.outcomes)} plans raised ({per}); they are counted as errors, "
+        f"not as 'no solution'; first: {first}"
+    )
 
 
 def register(app: typer.Typer) -> None:
