@@ -13,6 +13,7 @@ reference and variant runs are all stored (an interrupted study reports on what 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -45,16 +46,19 @@ class StudyData:
     """The plans of a study as arrays.
 
     Attributes:
-        reference: the reference planner.
-        variants: the variant planners, in the study's order.
+        reference: the reference's name.
+        variants: the variants' names, in the study's order (``PLANNER[@KEY=VALUE]...``).
         repeats: runs per sample and variant for the consistency (0: none).
         n_samples: samples of the study.
         names: a label per sample.
-        cost, time, lower_bound: (planner, repeat) -> (n_samples,) arrays (nan where not stored).
-        used: (n_samples,) samples whose reference and every variant's run 0 are stored.
-        metrics: variant -> {"O", "T", "R": Metric, "C": Consistency | None, "gap": Metric}.
+        cost, time, lower_bound: (variant, repeat) -> (n_samples,) arrays (nan where not stored).
+        used: (n_samples,) samples whose every plan is stored (the metrics use these).
+        metrics: variant -> {"O", "T", "R": Metric, "C": Consistency | None, "gap": Metric,
+            "intervals": {key: Interval}, "errors": int, "runs": int, "errors_first": [str]}.
         reference_gap: ``g / LB_seq - 1`` of the reference.
         notes: what is missing.
+        planners: the planner of every variant name (the reference included).
+        errors: (variant, repeat) -> (n_samples,) bool arrays: the plans that raised.
     """
 
     reference: str
@@ -69,6 +73,8 @@ class StudyData:
     metrics: dict[str, dict[str, Any]] = field(default_factory=dict)
     reference_gap: Any = None
     notes: list[str] = field(default_factory=list)
+    planners: dict[str, str] = field(default_factory=dict)
+    errors: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
 
     def runs(self, planner: str) -> np.ndarray:
         """(n_samples, max(1, repeats)) costs of a variant's runs (nan where not stored)."""
@@ -79,79 +85,102 @@ class StudyData:
 
 
 def study_data(source: Source) -> StudyData:
-    """The study's plans as arrays and its metrics recomputed from them."""
-    from celltool.metrics import consistency, optimality, physical_gap, robustness, time_gain
+    """The study's plans as arrays and its metrics recomputed from them with the study's own
+    :func:`celltool.study.summarize` (the same errors rule and the same seeded intervals as
+    ``celltool metrics``), over the samples whose every plan is stored."""
+    from celltool.errors import ResultFileError
+    from celltool.study import outcome_from_record, summarize
 
     rf = source.results
     request = rf.attrs.get("request") or {}
     notes: list[str] = []
-    entries = []
+    outcomes = []
+    compositions: dict[int, str] = {}
     for rec in rf.plans:
-        study = rec.stats.get("study")
-        if not isinstance(study, dict) or "sample" not in study:
-            notes.append(f"plan {rec.name} does not say which sample it belongs to: left out")
+        try:
+            outcome = outcome_from_record(rec)
+        except ResultFileError as exc:
+            notes.append(f"{exc}: left out")
             continue
-        entries.append((int(study["sample"]), int(study.get("repeat", 0)), rec, study))
+        outcomes.append(outcome)
+        comp = rec.stats["study"].get("composition")
+        if comp:
+            compositions[outcome.sample] = str(comp)
     reference = str(request.get("reference") or PAPER_REFERENCE)
     variants = [str(v) for v in request.get("variants") or []]
     if not variants:
-        variants = sorted({rec.planner for _, _, rec, _ in entries} - {reference})
+        variants = sorted({o.variant for o in outcomes} - {reference})
+    planners = {o.variant: o.planner for o in outcomes}
+    planners.update({str(k): str(v) for k, v in (request.get("planners") or {}).items()})
     repeats = int(request.get("repeats") or 0)
     n = int(request.get("n_samples") or 0)
-    n = max(n, 1 + max((s for s, _, _, _ in entries), default=-1))
-    names = [f"sample {i}" for i in range(n)]
+    n = max(n, 1 + max((o.sample for o in outcomes), default=-1))
+    names = [f"{i}: {compositions[i]}" if i in compositions else f"sample {i}" for i in range(n)]
     cost: dict[tuple[str, int], np.ndarray] = {}
     time: dict[tuple[str, int], np.ndarray] = {}
     lb: dict[tuple[str, int], np.ndarray] = {}
-    for s, r, rec, study in entries:
-        key = (rec.planner, r)
+    errors: dict[tuple[str, int], np.ndarray] = {}
+    for o in outcomes:
+        key = (o.variant, o.repeat)
         for store in (cost, time, lb):
             store.setdefault(key, np.full(n, math.nan))
-        cost[key][s] = float(rec.cost)
-        time[key][s] = float(rec.wall_time_s)
-        lb[key][s] = as_float(study.get("lower_bound"))
-        if study.get("composition"):
-            names[s] = f"{s}: {study['composition']}"
+        errors.setdefault(key, np.zeros(n, dtype=bool))
+        cost[key][o.sample] = o.cost
+        time[key][o.sample] = o.wall_time_s
+        lb[key][o.sample] = o.lower_bound
+        errors[key][o.sample] = o.failed
     if rf.incomplete:
         notes.append(f"{len(rf.incomplete)} plan(s) were interrupted while written and are left out")
-    present = [cost.get((p, 0), np.full(n, math.nan)) for p in [reference, *variants]]
+    expected = [(reference, 0)] + [(v, r) for v in variants for r in range(max(1, repeats))]
+    present = [cost.get(k, np.full(n, math.nan)) for k in expected]
     used = np.all([~np.isnan(c) for c in present], axis=0) if n else np.zeros(0, dtype=bool)
-    data = StudyData(reference, variants, repeats, n, names, cost, time, lb, used, notes=notes)
+    data = StudyData(
+        reference, variants, repeats, n, names, cost, time, lb, used, notes=notes, planners=planners, errors=errors
+    )
     if n and not used.all():
         notes.append(
-            f"{int((~used).sum())} of {n} samples lack a stored reference or variant run: the metrics use "
-            f"the {int(used.sum())} complete ones"
+            f"{int((~used).sum())} of {n} samples lack a stored plan: the metrics use the "
+            f"{int(used.sum())} complete ones (continue the study with --resume)"
         )
     if not used.any():
         notes.append("no sample has every planner's run stored: no metrics")
         return data
+    position = np.cumsum(used) - 1
+    kept = [
+        dataclasses.replace(o, sample=int(position[o.sample]))
+        for o in outcomes
+        if used[o.sample] and (o.variant, o.repeat) in set(expected)
+    ]
+    ref_summary, reports = summarize(
+        kept, int(used.sum()), reference, variants, repeats, seed=int(request.get("seed") or 0), planners=planners
+    )
     g_ref = cost[(reference, 0)][used]
-    t_ref = time[(reference, 0)][used]
-    solved_ref = int(np.isfinite(g_ref).sum())
-    if solved_ref == 0:
+    if not np.isfinite(g_ref).any():
         notes.append(
             f"the reference {reference!r} solved no sample: optimality and robustness are undefined "
             "(shown as '-')"
         )
-    positive_times = bool(np.all(t_ref > 0)) and all(np.all(time[(v, 0)][used] > 0) for v in variants)
-    if not positive_times:
-        notes.append("some planning times are not positive: the time gain is left out")
-    data.reference_gap = physical_gap(g_ref, lb[(reference, 0)][used])
+    if ref_summary.n_errors:
+        notes.append(f"the reference raised on {ref_summary.n_errors} sample(s): left out of O, T and R")
+    data.reference_gap = ref_summary.physical_gap
     for v in variants:
-        g_var = cost[(v, 0)][used]
-        entry: dict[str, Any] = {
-            "O": optimality(g_ref, g_var),
-            "R": robustness(g_ref, g_var),
-            "T": time_gain(t_ref, time[(v, 0)][used]) if positive_times else None,
-            "gap": physical_gap(g_var, lb[(v, 0)][used]),
-            "C": None,
+        r = reports[v]
+        data.metrics[v] = {
+            "O": r.optimality,
+            "R": r.robustness,
+            "T": r.time_gain,
+            "gap": r.summary.physical_gap,
+            "C": r.consistency,
+            "intervals": r.intervals,
+            "errors": r.summary.n_errors,
+            "runs": r.summary.n_runs,
+            "errors_first": list(r.summary.errors_first),
         }
-        if repeats >= 2:
-            runs = data.runs(v)[used]
-            complete = ~np.isnan(runs).any(axis=1)
-            if complete.any():
-                entry["C"] = consistency(list(runs[complete]))
-        data.metrics[v] = entry
+        if r.summary.n_errors:
+            notes.append(
+                f"{v}: {r.summary.n_errors} of {r.summary.n_runs} runs raised (counted apart from 'no "
+                f"solution', left out of the metrics); first: {' | '.join(r.summary.errors_first)}"
+            )
     return data
 
 
@@ -162,9 +191,9 @@ def paper_comparison(data: StudyData, request: dict[str, Any]) -> tuple[bool, li
     ``near-optimal``, variants among ``astar``, ``spline``, ``ompl10``); the differences in protocol (sample
     and repeat counts, environments, boxes) are listed so the comparison is read for what it is.
     """
-    if data.reference != PAPER_REFERENCE or not data.variants:
+    if data.planners.get(data.reference, data.reference) != PAPER_REFERENCE or not data.variants:
         return False, []
-    if not all(v in PAPER_TABLE1 for v in data.variants):
+    if not all(_paper_name(data, v) in PAPER_TABLE1 for v in data.variants):
         return False, []
     diffs = []
     if int(data.used.sum()) != PAPER_PROTOCOL["samples"]:
@@ -178,6 +207,19 @@ def paper_comparison(data: StudyData, request: dict[str, Any]) -> tuple[bool, li
     if boxes is not None and int(boxes) > PAPER_PROTOCOL["max_boxes"]:
         diffs.append(f"{boxes} boxes per scene (the paper: at most 4)")
     return True, diffs
+
+
+def _paper_name(data: StudyData, variant: str) -> str:
+    """The paper planner a variant is compared with: its planner (``spline@sort=min-time`` -> ``spline``)."""
+    return data.planners.get(variant, variant)
+
+
+def _interval(entry: dict[str, Any], key: str) -> tuple[float, float]:
+    """The 95 % interval of a metric, (nan, nan) when there is none."""
+    ci = (entry.get("intervals") or {}).get(key)
+    if ci is None or entry.get(key) is None:
+        return math.nan, math.nan
+    return float(ci.low), float(ci.high)
 
 
 def _metric_value(entry: dict[str, Any], key: str) -> tuple[float, str]:
@@ -194,6 +236,7 @@ def metrics_figure(data: StudyData, show_paper: bool) -> FigureItem:
     fig = new_figure(10.0, 3.4)
     axes = fig.subplots(1, 4)
     values: dict[str, dict[str, float]] = {k: {} for k in METRICS}
+    intervals: dict[str, dict[str, tuple[float, float]]] = {k: {} for k in METRICS}
     paper: dict[str, dict[str, float]] = {k: {} for k in METRICS}
     x = np.arange(len(data.variants))
     for ax, key in zip(axes, METRICS, strict=True):
@@ -204,6 +247,11 @@ def metrics_figure(data: StudyData, show_paper: bool) -> FigureItem:
             heights.append(val)
             h = 0.0 if math.isnan(val) else val
             ax.bar([i], [h], 0.6, color=colour(i), gid="metric")
+            low, high = _interval(data.metrics.get(v, {}), key)
+            intervals[key][v] = (low, high)
+            if math.isfinite(low) and not math.isnan(val):
+                ax.errorbar([i], [val], yerr=[[val - low], [high - val]], color="#222222", capsize=3, lw=0.9, gid="interval")
+                heights += [low, high]
             ax.annotate(
                 count if not math.isnan(val) else "n/a",
                 (i, h),
@@ -212,7 +260,7 @@ def metrics_figure(data: StudyData, show_paper: bool) -> FigureItem:
                 ha="center",
                 fontsize=7,
             )
-            pv = PAPER_TABLE1.get(v, {}).get(key) if show_paper else None
+            pv = PAPER_TABLE1.get(_paper_name(data, v), {}).get(key) if show_paper else None
             if pv is not None:
                 paper[key][v] = float(pv)
                 ax.plot([i + 0.34], [pv], marker="D", ms=5, color="black", ls="none", gid="paper")
@@ -241,11 +289,12 @@ def metrics_figure(data: StudyData, show_paper: bool) -> FigureItem:
             "The paper's four metrics per variant: O = mean (ĝ − g*)/g* over samples both solved (best 0), "
             "T = mean (t* − t̂)/t* (best 1), R = share of the reference's solved samples the variant "
             "solves (best 1), C = mean over samples of var/mean of the repeated runs [s] (best 0). "
-            "Counts above the bars: samples in the estimate / samples considered."
+            "Counts above the bars: samples in the estimate / samples considered. Whiskers: 95 % percentile "
+            "bootstrap intervals over the samples (seeded from the study's seed)."
             + (" Black diamonds: the paper's Table 1." if show_paper else "")
         ),
         figure=fig,
-        data={"values": values, "paper": paper, "variants": list(data.variants)},
+        data={"values": values, "intervals": intervals, "paper": paper, "variants": list(data.variants)},
     )
 
 
@@ -255,16 +304,20 @@ def table1(data: StudyData, show_paper: bool) -> Table:
     for v in data.variants:
         header.append(v)
         if show_paper:
-            header.append(f"{PAPER_NAMES.get(v, v)} (paper)")
+            paper = _paper_name(data, v)
+            header.append(f"{PAPER_NAMES.get(paper, paper)} (paper)")
     rows = []
     for key in ("T", "O", "R", "C"):
         row = [METRIC_NAMES[key]]
         for v in data.variants:
-            val, count = _metric_value(data.metrics.get(v, {}), key)
+            entry = data.metrics.get(v, {})
+            val, count = _metric_value(entry, key)
             digits = 5 if key == "C" else 3
-            row.append("n/a" if math.isnan(val) and count == "-" else f"{fmt(val, digits)} ({count})")
+            low, high = _interval(entry, key)
+            ci = f" [{fmt(low, digits)}, {fmt(high, digits)}]" if math.isfinite(low) else ""
+            row.append("n/a" if math.isnan(val) and count == "-" else f"{fmt(val, digits)}{ci} ({count})")
             if show_paper:
-                pv = PAPER_TABLE1.get(v, {}).get(key)
+                pv = PAPER_TABLE1.get(_paper_name(data, v), {}).get(key)
                 row.append("n/a" if pv is None else f"{pv:.3f}")
         rows.append(row)
     extra = [("std/E (dimensionless)", "C", "std_over_mean"), ("g/LB_seq − 1", "gap", "value")]
@@ -283,10 +336,18 @@ def table1(data: StudyData, show_paper: bool) -> Table:
         if show_paper:
             row.append("-")
     rows.append(row)
+    row = ["errors (the planner raised)"]
+    for v in data.variants:
+        entry = data.metrics.get(v, {})
+        row.append(f"{entry.get('errors', 0)}/{entry.get('runs', 0)}")
+        if show_paper:
+            row.append("-")
+    rows.append(row)
     return Table(
         id="study-table1",
         caption=(
-            f"Table 1: metrics against {data.reference}; in brackets the samples used / considered"
+            f"Table 1: metrics against {data.reference} with their 95 % bootstrap intervals [low, high]; in "
+            "brackets the samples used / considered; errors are plans that raised, not 'no solution'"
             + ("; the paper's values beside ours" if show_paper else "")
         ),
         header=header,
