@@ -392,7 +392,9 @@ class ResultWriter:
         try:
             with h5py.File(self.path, "r", locking=False) as f:
                 plans = f.get("plans", {})
-                broken = [name for name in sorted(plans) if not bool(plans[name].attrs.get("complete", False))]
+                broken = [
+                    name for name in sorted(plans) if not bool(plans[name].attrs.get("complete", False))
+                ]
             if broken:
                 with h5py.File(self.path, "a", locking=False) as f:
                     for name in broken:

@@ -105,6 +105,7 @@ def parse_variant(text: str | Variant) -> Variant:
             )
     return Variant(VARIANT_SEP.join([planner, *items]), planner, tuple(items))
 
+
 # ---------------------------------------------------------------------------------------- reports
 
 
@@ -196,7 +197,9 @@ class MetricsReport:
             "optimality": with_interval(self.optimality.as_dict(), "O"),
             "time_gain": with_interval(self.time_gain.as_dict(), "T"),
             "robustness": with_interval(self.robustness.as_dict(), "R"),
-            "consistency": with_interval(None if self.consistency is None else self.consistency.as_dict(), "C"),
+            "consistency": with_interval(
+                None if self.consistency is None else self.consistency.as_dict(), "C"
+            ),
             "errors": self.summary.n_errors,
             "errors_first": list(self.summary.errors_first),
             "summary": self.summary.as_dict(),
@@ -677,7 +680,9 @@ def resolve_options(
             cls = pm.get_planner(v.planner)
             component = f"variant {v.name!r}"
             over = parse_overrides(v.overrides, cls.Options, component)
-            options = parse_options(cls.Options, merge(options.model_dump(mode="python"), over), component=component)
+            options = parse_options(
+                cls.Options, merge(options.model_dump(mode="python"), over), component=component
+            )
         out[v.name] = options
     return out
 
@@ -919,7 +924,13 @@ def finish_study(setup: StudySetup, state: StudyState) -> StudyResult:
     names = [v.name for v in setup.variants]
     planners = setup.planners
     ref_summary, reports = summarize(
-        outcomes, len(setup.samples), setup.reference.name, names, setup.repeats, seed=setup.seed, planners=planners
+        outcomes,
+        len(setup.samples),
+        setup.reference.name,
+        names,
+        setup.repeats,
+        seed=setup.seed,
+        planners=planners,
     )
     return StudyResult(
         reference=setup.reference.name,

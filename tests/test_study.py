@@ -96,7 +96,15 @@ def _stored(path: Path) -> dict[tuple[int, str, int], tuple]:
         study.pop("cpu_time_s")
         key = (study["sample"], study["variant"], study["repeat"])
         assert key not in out, f"{key} stored twice"
-        out[key] = (rec.planner, rec.status, rec.cost, tuple(rec.segments), rec.seed, rec.message, json.dumps(study))
+        out[key] = (
+            rec.planner,
+            rec.status,
+            rec.cost,
+            tuple(rec.segments),
+            rec.seed,
+            rec.message,
+            json.dumps(study),
+        )
     return out
 
 
@@ -225,7 +233,9 @@ def test_named_variants_round_trip_through_metrics_and_report(run_cli, toy, tmp_
     assert fig["variants"] == names
     for name in names:
         for key, metric in (("O", "optimality"), ("R", "robustness"), ("C", "consistency")):
-            assert fig["values"][key][name] == pytest.approx(data["reports"][name][metric]["value"], abs=1e-12)
+            assert fig["values"][key][name] == pytest.approx(
+                data["reports"][name][metric]["value"], abs=1e-12
+            )
             ci = data["reports"][name][metric]["interval"]
             assert fig["intervals"][key][name] == pytest.approx((ci["low"], ci["high"]), abs=1e-12)
     table = next(t for t in report.tables if t.id == "study-table1")
@@ -299,7 +309,9 @@ def test_a_study_stopped_after_commit_k_and_resumed_equals_an_uninterrupted_one(
     assert _stored(out) == _stored(whole)
 
 
-def test_a_study_killed_with_sigkill_resumes_to_the_same_numbers(run_cli, toy, tmp_path, uninterrupted) -> None:
+def test_a_study_killed_with_sigkill_resumes_to_the_same_numbers(
+    run_cli, toy, tmp_path, uninterrupted
+) -> None:
     from celltool.results import read_results
 
     whole, numbers = uninterrupted
@@ -363,7 +375,9 @@ def test_resume_of_a_finished_study_changes_nothing_and_another_study_is_refused
                 args += change[i : i + 2]
         res = run_cli([*args, "--out", str(out), "--resume"])
         lines = [line for line in res.err_lines if line.strip()]
-        assert res.code == 2 and len(lines) == 1 and "holds another study" in lines[0] and what in lines[0], res.err
+        assert res.code == 2 and len(lines) == 1 and "holds another study" in lines[0] and what in lines[0], (
+            res.err
+        )
     assert hashlib.sha256(out.read_bytes()).hexdigest() == digest
     res = run_cli([*STUDY, "--out", str(tmp_path / "none.h5"), "--resume"])
     assert res.code == 2 and "does not exist" in res.err

@@ -246,7 +246,9 @@ def metrics_command(
                 raise UsageError(f"--resume: result file {out} does not exist")
         else:
             if out.exists() and not force:
-                raise UsageError(f"result file {out} exists; continue it with --resume or overwrite it with --force")
+                raise UsageError(
+                    f"result file {out} exists; continue it with --resume or overwrite it with --force"
+                )
             check_output(out, force=force, what="result file", inputs=(population, modules))
     samples, source = _samples(population, environments, seed, boxes, scenario, comps, pm)
     plan_seed = 0 if seed is None else int(seed)
@@ -396,7 +398,9 @@ def _open_results(
         if before.get("command") != "metrics":
             raise UsageError(f"--resume: {out} is not a result file of 'celltool metrics'")
         now = json.loads(canonical_json(request))
-        diff = [k for k in sorted(set(before) | set(now)) if k not in RESUME_FREE and before.get(k) != now.get(k)]
+        diff = [
+            k for k in sorted(set(before) | set(now)) if k not in RESUME_FREE and before.get(k) != now.get(k)
+        ]
         if diff:
             raise UsageError(f"--resume: {out} holds another study (differs in {', '.join(diff)})")
         return writer, resume_state(setup, stored.plans)

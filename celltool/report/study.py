@@ -22,7 +22,7 @@ import numpy as np
 
 from celltool.report.model import FigureItem, Section, Table
 from celltool.report.plotting import LIMIT_COLOUR, colour, finite, fmt, new_figure
-from celltool.report.source import Source, as_float
+from celltool.report.source import Source
 
 #: The paper's Table 1 (de Mathelin, Hartl-Nesic, Kugi, IFAC 2025): metrics against the near-optimal
 #: reference, by celltool planner name. C of A* was not measured (None).
@@ -135,7 +135,18 @@ def study_data(source: Source) -> StudyData:
     present = [cost.get(k, np.full(n, math.nan)) for k in expected]
     used = np.all([~np.isnan(c) for c in present], axis=0) if n else np.zeros(0, dtype=bool)
     data = StudyData(
-        reference, variants, repeats, n, names, cost, time, lb, used, notes=notes, planners=planners, errors=errors
+        reference,
+        variants,
+        repeats,
+        n,
+        names,
+        cost,
+        time,
+        lb,
+        used,
+        notes=notes,
+        planners=planners,
+        errors=errors,
     )
     if n and not used.all():
         notes.append(
@@ -152,7 +163,13 @@ def study_data(source: Source) -> StudyData:
         if used[o.sample] and (o.variant, o.repeat) in set(expected)
     ]
     ref_summary, reports = summarize(
-        kept, int(used.sum()), reference, variants, repeats, seed=int(request.get("seed") or 0), planners=planners
+        kept,
+        int(used.sum()),
+        reference,
+        variants,
+        repeats,
+        seed=int(request.get("seed") or 0),
+        planners=planners,
     )
     g_ref = cost[(reference, 0)][used]
     if not np.isfinite(g_ref).any():
@@ -250,7 +267,15 @@ def metrics_figure(data: StudyData, show_paper: bool) -> FigureItem:
             low, high = _interval(data.metrics.get(v, {}), key)
             intervals[key][v] = (low, high)
             if math.isfinite(low) and not math.isnan(val):
-                ax.errorbar([i], [val], yerr=[[val - low], [high - val]], color="#222222", capsize=3, lw=0.9, gid="interval")
+                ax.errorbar(
+                    [i],
+                    [val],
+                    yerr=[[val - low], [high - val]],
+                    color="#222222",
+                    capsize=3,
+                    lw=0.9,
+                    gid="interval",
+                )
                 heights += [low, high]
             ax.annotate(
                 count if not math.isnan(val) else "n/a",
