@@ -272,7 +272,9 @@ def test_a_planner_that_raises_is_counted_apart_and_exits_9(run_cli, toy, tmp_pa
     assert flaky["robustness"]["n_total"] == sum(p["status"] != "error" for p in run0)
     assert data["errors"] == 4 + len(raised)
     assert sum(1 for k in _stored(out) if k[1] == "broken") == 4  # errors are stored as plans too
-    table = next(t for t in build_report(out).tables if t.id == "study-table1")
+    report = build_report(out)
+    assert report.figure("study-scatter").data["failed"]["broken"].size == 0  # raised, not "no motion"
+    table = next(t for t in report.tables if t.id == "study-table1")
     row = next(r for r in table.rows if r[0].startswith("errors"))
     assert row[1:] == ["0/4", "4/4", f"{len(raised)}/4"]
     text = run_cli(args).out  # the table
@@ -402,3 +404,23 @@ def test_a_concurrent_resume_is_refused_with_the_lock_message(run_cli, toy, tmp_
     lines = [line for line in res.err_lines if line.strip()]
     assert res.code == 7 and len(lines) == 1 and "being written by another celltool run" in lines[0], res.err
     assert run_cli([*STUDY, "--out", str(out), "--resume"]).code == 0  # once it has finished
+
+
+def test_reopen_drops_a_plan_cut_off_while_written_and_keeps_the_rest(tmp_path) -> None:
+    import h5py
+
+    from celltool.results import PlanRecord, ResultWriter, read_results
+
+    path = tmp_path / "r.h5"
+    with ResultWriter(path, command="a", request={}) as w:
+        for cost in (1.0, 2.0):
+            w.add_plan(PlanRecord(planner="p", planner_version="1", cost=cost, segments=np.array([cost])))
+    with h5py.File(path, "a") as f:  # what a kill inside add_plan leaves: a group without "complete"
+        f["plans"].create_group("0002").attrs["cost"] = 9.0
+    assert read_results(path).incomplete == ["0002"]
+    again = ResultWriter(path, command="a", request={})
+    assert again.reopen() == ["0002"]
+    again.add_plan(PlanRecord(planner="p", planner_version="1", cost=3.0, segments=np.array([3.0])))
+    again.close()
+    rf = read_results(path)
+    assert [r.cost for r in rf.plans] == [1.0, 2.0, 3.0] and rf.incomplete == []

@@ -396,7 +396,8 @@ def scatter_figure(data: StudyData) -> FigureItem:
     for i, v in enumerate(data.variants):
         var = data.cost.get((v, 0), np.full(data.n_samples, math.nan))
         ok = data.used & np.isfinite(ref) & np.isfinite(var)
-        fail = data.used & np.isfinite(ref) & np.isinf(var)
+        raised = data.errors.get((v, 0), np.zeros(data.n_samples, dtype=bool))
+        fail = data.used & np.isfinite(ref) & np.isinf(var) & ~raised  # an error is not "no motion"
         points[v] = (ref[ok], var[ok])
         failed[v] = ref[fail]
         ax.plot(ref[ok], var[ok], marker="o", ls="none", ms=5, color=colour(i), label=v, gid=f"cost-{v}")
@@ -424,7 +425,8 @@ def scatter_figure(data: StudyData) -> FigureItem:
         title="variant cost against reference cost per sample",
         caption=(
             "Every sample's motion duration of each variant (run 0) against the reference's; above the "
-            "dashed diagonal the variant is slower. Crosses on the top edge: the variant found no motion."
+            "dashed diagonal the variant is slower. Crosses on the top edge: the variant found no motion "
+            "(plans that raised are not drawn)."
             + (
                 f" {n_ref_failed} sample(s) the reference did not solve are not drawn."
                 if n_ref_failed
