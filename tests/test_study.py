@@ -424,3 +424,20 @@ def test_reopen_drops_a_plan_cut_off_while_written_and_keeps_the_rest(tmp_path) 
     again.close()
     rf = read_results(path)
     assert [r.cost for r in rf.plans] == [1.0, 2.0, 3.0] and rf.incomplete == []
+
+
+def test_a_planner_raising_on_every_dask_worker_is_counted_as_errors_not_as_no_motion(
+    run_cli, toy, tmp_path, monkeypatch
+) -> None:
+    """Issue 21: ompl10 raised on every Dask worker and the study said R = 0.000 with exit 0."""
+    pytest.importorskip("distributed")
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]))
+    args = [*STUDY[:-4], "--variants", "toy,broken", "--repeats", "0", "--json"]
+    local = run_cli(args)
+    dask = run_cli([*args, "--dask-local", "2"])
+    assert local.code == dask.code == 9, dask.err
+    a, b = json.loads(local.out), json.loads(dask.out)
+    assert b["reports"]["broken"]["errors"] == 2 and b["reports"]["broken"]["robustness"]["value"] is None
+    assert "daemonic" in dask.err_lines[-1]
+    assert _numbers(a)["plans"] == _numbers(b)["plans"]
+    assert a["reports"]["toy"]["optimality"] == b["reports"]["toy"]["optimality"]
