@@ -3,10 +3,12 @@
 Builds a population of samples (x = composition, θ = scene): the scenes of a population file
 (``celltool scenario population``) or ``--environments N`` generated ones, crossed with the
 compositions. Every sample is planned once by the reference and ``max(1, M)`` times by every variant
-(``--repeats M``) on a local process pool (``--workers``), without a shared result cache. Prints per
-variant optimality O, time gain T, robustness R and consistency C with their sample counts (the
+(``--repeats M``; a variant is ``PLANNER[@KEY=VALUE]...``) on a local process pool (``--workers``) or
+Dask, without a shared result cache. Prints per variant optimality O, time gain T, robustness R and
+consistency C with their sample counts and 95 % bootstrap intervals and the plans that raised (the
 paper's Table 1), or one JSON object with ``--json``; ``--out`` writes every plan to an HDF5 result
-file. See docs/metrics.md.
+file as it finishes, and ``--resume`` continues a stopped study from it. A study in which a planner
+raised ends with exit code 9 after writing every result. See docs/metrics.md.
 """
 
 from __future__ import annotations
