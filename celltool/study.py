@@ -338,7 +338,7 @@ class PlanOutcome:
             self.variant = self.planner
 
     @property
-    def failed(self) -> bool:
+    def raised(self) -> bool:
         """True when the planner raised (status ``"error"``), as opposed to finding no motion."""
         from celltool.evaluate import STATUS_ERROR
 
@@ -491,7 +491,7 @@ class StudyResult:
     @property
     def errors(self) -> list[PlanOutcome]:
         """The plans that raised, in job order."""
-        return [o for o in self.outcomes if o.failed]
+        return [o for o in self.outcomes if o.raised]
 
     def errors_first(self) -> list[str]:
         """The first distinct error messages of the study (at most :data:`FIRST_ERRORS`)."""
@@ -532,8 +532,17 @@ def _column(outcomes: Sequence[PlanOutcome], n: int, name: str, repeat: int, att
     for o in outcomes:
         if o.variant == name and o.repeat == repeat:
             out[o.sample] = float(getattr(o, attr))
-    if np.isnan(out).any() and attr not in ("lower_bound", "failed"):
+    if np.isnan(out).any() and attr != "lower_bound":
         raise UsageError(f"the study has no run {repeat} of {name!r} for some samples")
+    return out
+
+
+def _raised(outcomes: Sequence[PlanOutcome], n: int, name: str, repeat: int) -> np.ndarray:
+    """(n,) bool: which samples' run ``repeat`` of ``name`` raised."""
+    out = np.zeros(n, dtype=bool)
+    for o in outcomes:
+        if o.variant == name and o.repeat == repeat:
+            out[o.sample] = o.raised
     return out
 
 
@@ -543,7 +552,7 @@ def _summary(outcomes: Sequence[PlanOutcome], n: int, name: str) -> PlannerSumma
     lb = _column(outcomes, n, name, 0, "lower_bound")
     finite = np.isfinite(g)
     runs = [o for o in outcomes if o.variant == name]
-    errors = [o for o in runs if o.failed]
+    errors = [o for o in runs if o.raised]
     return PlannerSummary(
         planner=name,
         n_plans=n,
@@ -591,12 +600,12 @@ def summarize(
     """
     g_ref = _column(outcomes, n_samples, reference, 0, "cost")
     t_ref = _column(outcomes, n_samples, reference, 0, "wall_time_s")
-    err_ref = _column(outcomes, n_samples, reference, 0, "failed") == 1.0
+    err_ref = _raised(outcomes, n_samples, reference, 0)
     reports: dict[str, MetricsReport] = {}
     for name in variants:
         g_var = _column(outcomes, n_samples, name, 0, "cost")
         t_var = _column(outcomes, n_samples, name, 0, "wall_time_s")
-        err_var = _column(outcomes, n_samples, name, 0, "failed") == 1.0
+        err_var = _raised(outcomes, n_samples, name, 0)
         use = ~(err_ref | err_var)
         # only hand-edited files hold non-positive times: such samples are left out of T
         timed = use & np.isfinite(t_ref) & (t_ref > 0) & np.isfinite(t_var) & (t_var > 0)
@@ -604,10 +613,8 @@ def summarize(
         runs = None
         if repeats >= 2:
             costs = np.stack([_column(outcomes, n_samples, name, r, "cost") for r in range(repeats)], axis=1)
-            failed = np.stack(
-                [_column(outcomes, n_samples, name, r, "failed") == 1.0 for r in range(repeats)], axis=1
-            )
-            runs = [row[~bad] for row, bad in zip(costs, failed, strict=True)]
+            raised = np.stack([_raised(outcomes, n_samples, name, r) for r in range(repeats)], axis=1)
+            runs = [row[~bad] for row, bad in zip(costs, raised, strict=True)]
             cons = consistency(runs)
         intervals = bootstrap_intervals(
             g_ref, g_var, t_ref, t_var, runs, use=use, timed=timed, rng=bootstrap_rng(seed, name)

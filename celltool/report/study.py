@@ -128,7 +128,7 @@ def study_data(source: Source) -> StudyData:
         cost[key][o.sample] = o.cost
         time[key][o.sample] = o.wall_time_s
         lb[key][o.sample] = o.lower_bound
-        errors[key][o.sample] = o.failed
+        errors[key][o.sample] = o.raised
     if rf.incomplete:
         notes.append(f"{len(rf.incomplete)} plan(s) were interrupted while written and are left out")
     expected = [(reference, 0)] + [(v, r) for v in variants for r in range(max(1, repeats))]
