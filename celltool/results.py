@@ -321,8 +321,11 @@ class ResultWriter:
             ) from None
 
     @classmethod
-    def reopen(cls, path: str | os.PathLike[str]) -> ResultWriter:
-        """Take an existing result file over for a resumed run (``--resume``), without changing it.
+    def open_existing(cls, path: str | os.PathLike[str]) -> ResultWriter:
+        """A writer for an existing result file, for a resumed run (``--resume``), without changing it.
+
+        Unlike :meth:`reopen` (a writer built for a request, continuing the file it names), this reads the
+        file's own command, request and plugins.
 
         The returned writer holds the same lock as one that created the file: a run writing the file
         (new or resumed) makes this fail at once, and while the returned writer is open, any other

@@ -6,7 +6,7 @@ time. Every append opens, writes, flushes and closes the file, then records a co
 (even SIGKILL) truncates the columns to the last commit and carries on from there, so a half-written
 block is recomputed and nothing committed is. :meth:`EliminationStore.resume` reads what was committed
 into a :class:`ResumeState` (a fresh run starts from ``ResumeState()``, the empty state); it takes the
-same writer lock as a new run (:meth:`celltool.results.ResultWriter.reopen`), so a second writer of the
+same writer lock as a new run (:meth:`celltool.results.ResultWriter.open_existing`), so a second writer of the
 file is refused at once, and it leaves a complete file untouched, byte for byte.
 
 Fault injection (tests only): with ``CELLTOOL_FAULT_EXIT_AFTER_COMMIT=k`` in the environment, the process
@@ -276,7 +276,7 @@ class EliminationStore:
         from celltool.results import ResultWriter
 
         if self._writer is None:
-            self._writer = ResultWriter.reopen(self.path)
+            self._writer = ResultWriter.open_existing(self.path)
 
     def resume(self) -> ResumeState:
         """Return what was committed (after :meth:`take_over`, which it calls if needed).
