@@ -32,10 +32,19 @@ of :mod:`celltool.motion.ways` then choose that representative). Duplicates
 (``max_k |wrap(q_i,k - q_j,k)| < dedup_tol``) are merged, keeping the lower residual, and the result is
 sorted lexicographically, so the output is deterministic for a given generator state. Dropping
 colliding or statically torque-infeasible solutions is the caller's job (it knows the scene).
+
+Backends. The iteration and the verification run in compiled code by default
+(:mod:`celltool.motion.ik_compiled`: every row on its own from its seed to its exit, the same formulas and
+exit rules); ``backend="numpy"`` runs the vectorized numpy iteration described above, the reference the
+compiled kernel is tested against. The environment variable ``CELLTOOL_IK`` (``compiled`` or ``numpy``)
+selects the backend of solvers created without one. Both give the same solutions to rounding (see
+:mod:`celltool.motion.ik_compiled` for the rare exception), and the backend is part of
+:meth:`InverseKinematics.cache_description` so that cached sets of the two never mix.
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -47,6 +56,10 @@ from celltool.api import Options
 from celltool.motion.ways import wrap
 
 IK_VERSION = "1"  #: bumped whenever the solver's output for given inputs changes (part of cache keys)
+#: The IK implementations: the compiled kernel (one row at a time, scalar code) and the numpy reference.
+BACKENDS = ("compiled", "numpy")
+#: The backend of a solver created without one (``CELLTOOL_IK``, ``compiled`` or ``numpy``, overrides it).
+DEFAULT_BACKEND = "compiled"
 TWO_PI = 2.0 * np.pi
 POLISH_FACTOR = 1e-4  #: rows keep iterating until their error is below tol * POLISH_FACTOR
 
@@ -122,6 +135,21 @@ class IKResult:
     iterations: int
     alternative: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
     batch_row_iterations: int = 0
+
+
+def default_backend() -> str:
+    """The IK backend of this process: ``CELLTOOL_IK`` when set, else :data:`DEFAULT_BACKEND`.
+
+    Raises:
+        celltool.errors.UsageError: ``CELLTOOL_IK`` names no backend (an input boundary: the user's
+            environment).
+    """
+    backend = os.environ.get("CELLTOOL_IK", "").strip() or DEFAULT_BACKEND
+    if backend not in BACKENDS:
+        from celltool.errors import UsageError
+
+        raise UsageError(f"unknown IK backend {backend!r} in CELLTOOL_IK; choose one of {', '.join(BACKENDS)}")
+    return backend
 
 
 def _skew(v: np.ndarray) -> np.ndarray:
@@ -204,14 +232,21 @@ class InverseKinematics:
             serial revolute chain), ``tcp_frame_id``, ``q_lower``/``q_upper`` (optional: endless when
             missing) and ``key`` (optional), e.g. :class:`IKRobot`.
         options: :class:`IKOptions` (defaults when None).
+        backend: ``"compiled"`` (:mod:`celltool.motion.ik_compiled`) or ``"numpy"`` (the reference);
+            None: :func:`default_backend` (``CELLTOOL_IK``, else :data:`DEFAULT_BACKEND`).
     """
 
-    def __init__(self, robot: Any, options: IKOptions | None = None) -> None:
+    def __init__(self, robot: Any, options: IKOptions | None = None, backend: str | None = None) -> None:
         from celltool.motion.kinematics import SerialChain
 
+        backend = default_backend() if backend is None else str(backend)
+        if backend not in BACKENDS:
+            raise ValueError(f"unknown IK backend {backend!r}; choose one of {', '.join(BACKENDS)}")
+        self.backend = backend
         self.robot = robot
         self.options = options if options is not None else IKOptions()
         self.chain = SerialChain(robot.model, int(robot.tcp_frame_id))
+        self._tables: tuple[Any, ...] | None = None
         self.nq = int(self.chain.nq)
         lo = getattr(robot, "q_lower", None)
         hi = getattr(robot, "q_upper", None)
@@ -245,6 +280,7 @@ class InverseKinematics:
             "robot": key,
             "frames": _as_frames(frames).tolist(),
             "options": self.options.model_dump(mode="json"),
+            "backend": self.backend,
             "seed": int(seed),
         }
 
@@ -267,13 +303,53 @@ class InverseKinematics:
         Je[:, 3:] = _jr_inv(phi) @ J[:, 3:]
         return e, Je
 
+    def _kernel_tables(self) -> tuple[Any, ...]:
+        if self._tables is None:
+            from celltool.motion.ik_compiled import chain_tables
+
+            self._tables = chain_tables(self.chain)
+        return self._tables
+
+    def _verify(self, Q: np.ndarray, Rd: np.ndarray, pd: np.ndarray) -> np.ndarray:
+        """The 6D errors (B, 6) of the rows Q by forward kinematics (the backend's)."""
+        if self.backend == "numpy":
+            return self._error(Q, Rd, pd, jacobian=False)[0]
+        from celltool.motion.ik_compiled import error_kernel
+
+        e = np.empty((Q.shape[0], 6))
+        if Q.shape[0]:
+            error_kernel(np.ascontiguousarray(Q, dtype=float), Rd, pd, e, self._kernel_tables())
+        return e
+
     def _iterate(self, Q0: np.ndarray, Rd: np.ndarray, pd: np.ndarray) -> tuple[np.ndarray, int, int]:
-        """Run DLS on all rows at once; converged rows leave the batch.
+        """Run DLS on all rows (the backend's); every row stops by the exit rules of the module docstring.
 
         Returns:
-            (Q, iterations, row_iterations): the final rows, the iterations run and the sum over
-            iterations of the rows still in the batch (the problem-iterations).
+            (Q, iterations, row_iterations): the final rows, the iterations run (the most steps of any
+            row) and the steps of all rows (the problem-iterations).
         """
+        if self.backend == "numpy":
+            return self._iterate_numpy(Q0, Rd, pd)
+        from celltool.motion.ik_compiled import dls_kernel
+
+        opts = self.options
+        Q = np.array(Q0, dtype=float, order="C")
+        steps = np.zeros(Q.shape[0], dtype=np.int64)
+        if Q.shape[0]:
+            patience = opts.patience if opts.patience > 0 else opts.max_iter + 1
+            settings = (
+                int(opts.max_iter),
+                int(patience),
+                float(opts.tol),
+                float(opts.tol * POLISH_FACTOR),
+                float(opts.damping),
+                float(opts.max_step),
+            )
+            dls_kernel(Q, Rd, pd, steps, self._kernel_tables(), settings)
+        return Q, int(steps.max(initial=0)), int(steps.sum())
+
+    def _iterate_numpy(self, Q0: np.ndarray, Rd: np.ndarray, pd: np.ndarray) -> tuple[np.ndarray, int, int]:
+        """The numpy reference of :meth:`_iterate`: all rows at once; converged rows leave the batch."""
         opts = self.options
         Q = wrap(Q0)
         # Working copies of the rows still iterating; compacted only when some rows finish.
@@ -408,12 +484,12 @@ class InverseKinematics:
         if not frames:
             return []
         Q0 = np.vstack(Q0s)
-        Rd = np.concatenate(Rds)
-        pd = np.concatenate(pds)
+        Rd = np.ascontiguousarray(np.concatenate(Rds))
+        pd = np.ascontiguousarray(np.concatenate(pds))
         own = np.concatenate(owner)
         alt = np.concatenate(alts)
         Q, iterations, row_iterations = self._iterate(Q0, Rd, pd)
-        e, _ = self._error(Q, Rd, pd, jacobian=False)  # verification by forward kinematics
+        e = self._verify(Q, Rd, pd)  # verification by forward kinematics
         out = []
         for i in range(len(frames)):
             rows = own == i
