@@ -27,7 +27,7 @@ def run(space, scene, n, seed, label, planner="spline"):
 
     pm = get_plugin_manager()
     opts = parse_options(pm.get_planner(planner).Options, {})
-    setup = Setup(scene, space.library, planner, opts, None, seed_function(seed, scene.key, planner), pm)
+    setup = Setup(scene, space.library, planner, opts, None, seed_function(seed, scene.key), pm)
     names = ["motors", "reach", "wrist-centre", "rank", "ik", "payload"]
     crit = [BUILTIN_CRITERIA[k](BUILTIN_CRITERIA[k].Options(), setup) for k in names]
     rng = np.random.default_rng(seed)

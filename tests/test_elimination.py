@@ -187,7 +187,7 @@ def test_chain_never_discards_a_feasible_composition(exhaustive, tmp_path):
             ef.scene,
             "spline",
             opts,
-            plan_seed(0, scene.key, text, "spline"),
+            plan_seed(0, scene.key, text),
             lower_bound=False,
         )
         out_ = evaluate(job)

@@ -137,7 +137,10 @@ def test_passes_and_hands_ik_on_to_the_planner(pm, space, tmp_path):
     crit2 = _criteria(setup2)
     c2 = Candidate(c.rank, c.composition, setup2)
     assert crit2["ik"].check([c2])[0].passed
-    assert "robot" in c2.data and c2.data["ik_raw"][0][0].shape == c.data["ik_raw"][0][0].shape
+    assert "robot" not in c2.data  # nothing is built: the stage's result is one cache entry
+    for (q2, f2), (q1, f1) in zip(c2.data["ik_raw"], c.data["ik_raw"], strict=True):
+        np.testing.assert_array_equal(q2, q1)
+        np.testing.assert_array_equal(f2, f1)
     cache.close()
 
 

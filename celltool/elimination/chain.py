@@ -123,7 +123,7 @@ def _state(job: ScreenJob) -> dict[str, Any]:
         planner=job.planner,
         planner_options=planner_options,
         cache=cache,
-        plan_seed=seed_function(job.seed, scene.key, job.planner),
+        plan_seed=seed_function(job.seed, scene.key),
         pm=pm,
     )
     criteria = []
@@ -135,11 +135,15 @@ def _state(job: ScreenJob) -> dict[str, Any]:
     return _STATE
 
 
-def seed_function(user_seed: int, scene_key: str, planner: str) -> Callable[[str], int]:
-    """composition text -> its plan seed, ``plan_seed(user seed, scene key, composition, planner)``."""
+def seed_function(user_seed: int, scene_key: str) -> Callable[[str], int]:
+    """composition text -> its plan seed, ``plan_seed(user seed, scene key, composition)``.
+
+    The planner is not part of it: the seed also seeds the IK sets of the screening, which every planner
+    with the same IK settings shares (a second planner's run reads the screening from the cache).
+    """
     from celltool.evaluate import plan_seed
 
-    return lambda text: int(plan_seed(int(user_seed), scene_key, text, planner))
+    return lambda text: int(plan_seed(int(user_seed), scene_key, text))
 
 
 def _compositions(space: Any, job: ScreenJob) -> list[tuple[int, Any]]:

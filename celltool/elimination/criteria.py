@@ -16,8 +16,8 @@ and store what later ones can reuse. The built-in ones use these keys:
 - ``"robot"`` (:class:`celltool.robot.model.RobotModel`) and ``"context"``: the plan context of the
   composition's plan (``PlanContext(seed=<the plan seed>)``, with the run's cache), built lazily by
   :meth:`Candidate.context`;
-- ``"ik_raw"``: per task pose, the IK solutions (deduplicated, wrapped) and which of them are free of
-  collision; ``"ik"``: per task pose, the nodes that also hold the adjacent payloads within the torque
+- ``"ik_raw"``: per task pose tested for collisions (every pose, for a composition that passed), the IK
+  solutions (deduplicated, wrapped) and which of them are free of collision; ``"ik"``: per task pose, the nodes that also hold the adjacent payloads within the torque
   limits. The payload criterion stores these final node sets in the plan context under the context's
   own IK key (memo and disk cache), so the bound and the planner reuse them and never solve IK again.
 
@@ -405,72 +405,156 @@ def _adjacent_checkers(ctx: Any, i: int) -> list[Any]:
     return [ctx.checker(k) for k in ctx.adjacent_segments(i)]
 
 
+def kinematic_robot(c: Candidate) -> Any:
+    """The IK robot of a composition from module data alone (no robot model, no collision geometry).
+
+    A pinocchio model with only the motor joints (about z, at the placements of
+    :class:`celltool.elimination.geometry.Kinematics`) and the TCP frame, built the way
+    :class:`celltool.robot.model.RobotModel` builds its model, with the same position limits: its IK is
+    exactly that of the composition's robot model (the same kinematic tables, the same seed boxes), for
+    a fraction of the cost of the full model (its covering spheres and self-collision pairs).
+    """
+    import pinocchio as pin
+
+    from celltool.motion.ik import IKRobot
+
+    kin = _kinematics(c)
+    model = pin.Model()
+    for k in range(kin.n):
+        model.addJoint(k, pin.JointModelRZ(), pin.SE3(kin.placements[k]), f"joint{k + 1}")
+    tcp = model.addFrame(pin.Frame("tcp", kin.n, 0, pin.SE3(kin.tcp), pin.FrameType.OP_FRAME))
+    motors = [j for m in c.composition.modules for j in m.joints if j.type != "fixed"]
+    lower = np.array([-np.inf if j.endless else float(j.lower) for j in motors], dtype=float)
+    upper = np.array([np.inf if j.endless else float(j.upper) for j in motors], dtype=float)
+    return IKRobot(model, int(tcp), lower, upper)
+
+
 class InverseKinematicsCriterion(_Builtin):
     """At every task pose, at least one IK solution free of collision.
 
-    Pose by pose, in task order, with early exit: the first pose without a solution rejects the
-    composition and the later poses are never solved. The solutions are those the planner would
-    compute (its IK settings, the plan context's generator for the pose, the same deduplication);
+    In two passes with early exit. First the IK of every pose, in task order, on the composition's
+    kinematic chain from module data (:func:`kinematic_robot`, no robot model): the first pose without a
+    solution rejects the composition and the later poses are never solved. Only when every pose has
+    solutions is the robot model built, for the collision tests, again pose by pose until a pose whose
+    solutions all collide. The solutions are those the planner would compute (its IK settings, the plan
+    context's generator for the pose, the same deduplication: :func:`celltool.planning.context.raw_ik_solutions`);
     collision means the static obstacles, the boxes placed and waiting during the adjacent segments,
-    self-collision, and the carried box on a segment that carries one, plus the position limits. The
-    solutions and their collision verdicts are handed on (``data["ik_raw"]``) and cached by content.
+    self-collision, and the carried box on a segment that carries one, plus the position limits. (A
+    composition rejected by both tests is reported for the first pose without a solution.) The solutions and their collision verdicts are
+    handed on (``data["ik_raw"]``) and cached by content, one entry per composition (key: composition,
+    module library, robot model version, scene, IK settings and backend, IK seed): a later run of the
+    same scene and space, with any planner whose IK settings are the same, reads them without building
+    anything.
     """
 
     name: ClassVar[str] = "ik"
-    version: ClassVar[str] = "1"
+    version: ClassVar[str] = "2"
     Options: ClassVar[type[Options]] = NoOptions
     cost: ClassVar[str] = (
-        "builds the robot model (about 6 ms) and solves IK pose by pose (about 10-30 ms per pose solved); "
-        "most compositions stop at the first pose"
+        "compiled IK from module data pose by pose (about 1-3 ms per pose solved); the robot model "
+        "(about 6 ms) only for the collision tests of a pose with solutions; most compositions stop at "
+        "the first pose"
     )
     needs_model: ClassVar[bool] = True
 
     def check(self, candidates: Sequence[Candidate]) -> list[Verdict]:
         return [self._one(c) for c in candidates]
 
+    def stage_key(self, c: Candidate, opts: Any) -> dict[str, Any]:
+        """The cache key of a composition's IK stage result (computable without a robot model)."""
+        from celltool.motion.ik import default_backend
+        from celltool.planning.context import IK_VERSION
+        from celltool.robot.model import MODEL_VERSION
+
+        return {
+            "stage": self.name,
+            "version": self.version,
+            "ik_version": IK_VERSION,
+            "composition": c.text,
+            "library": _library_key(c.setup.library),
+            "model_version": MODEL_VERSION,
+            "scene": _scene_key(c.setup.scene),
+            "ik": opts,
+            "backend": default_backend(),
+            "seed": c.seed,
+        }
+
     def _one(self, c: Candidate) -> Verdict:
-        from celltool.motion.ik import InverseKinematics
-        from celltool.motion.ways import wrap
-        from celltool.planning.context import dedupe_wrapped
+        from celltool.motion.ik import IKOptions, InverseKinematics
 
-        ctx = c.context()
-        opts = ctx._ik_options(c.ik_options())
-        raw: list[tuple[np.ndarray, np.ndarray]] = []
-        solver = None
-        for i, pose in enumerate(self.setup.scene.poses):
-            key = ctx.ik_key(i, opts)
-            stage_key = {"stage": self.name, "version": self.version, "ik": key}
-            value = None
-            if self.setup.cache is not None:
-                from celltool.cache import MISSING
+        opts = c.ik_options() if c.ik_options() is not None else IKOptions()
+        cache = self.setup.cache
+        key = self.stage_key(c, opts)
+        value = None
+        if cache is not None:
+            from celltool.cache import MISSING
 
-                got = self.setup.cache.get(IK_STAGE_NAMESPACE, stage_key)
-                value = None if got is MISSING else got
-            if value is None:
-                if solver is None:
-                    solver = InverseKinematics(c.robot(), opts)
-                rng = ctx.rng_for("ik", key)
-                frames = [np.asarray(f, dtype=float) for f in pose.frames]
-                Q = dedupe_wrapped(
-                    wrap(np.asarray(solver.solve(frames, rng), dtype=float).reshape(-1, ctx.robot.nq))
-                )
-                free = np.ones(Q.shape[0], dtype=bool)
-                if Q.shape[0]:
+            got = cache.get(IK_STAGE_NAMESPACE, key)
+            value = None if got is MISSING else got
+        if value is None:
+            # 1. the solutions of every pose, on the kinematic chain, until a pose has none
+            solver = InverseKinematics(kinematic_robot(c), opts)
+            sols: list[np.ndarray] = []
+            for i in range(self.setup.scene.n_poses):
+                sols.append(_raw_solutions(solver, c, i))
+                if sols[-1].shape[0] == 0:
+                    break
+            # 2. only then the robot model, for the collision tests, until a pose has no free solution
+            frees: list[np.ndarray] = []
+            if sols[-1].shape[0]:
+                ctx = c.context()
+                for i, Q in enumerate(sols):
+                    free = np.ones(Q.shape[0], dtype=bool)
                     for chk in _adjacent_checkers(ctx, i):
                         free &= ~(chk.position_violations(Q) | chk.collisions(Q))
-                value = {"Q": Q, "free": free}
-                if self.setup.cache is not None:
-                    self.setup.cache.set(IK_STAGE_NAMESPACE, stage_key, value)
-            Q = np.asarray(value["Q"], dtype=float).reshape(-1, ctx.robot.nq)
-            free = np.asarray(value["free"], dtype=bool).reshape(-1)
-            raw.append((Q, free))
-            if not free.any():
-                c.data["ik_raw"] = raw
-                if Q.shape[0] == 0:
-                    return Verdict(False, f"{pose.name}: no IK solution")
-                return Verdict(False, f"{pose.name}: all {Q.shape[0]} IK solutions collide")
-        c.data["ik_raw"] = raw
+                    frees.append(free)
+                    if not free.any():
+                        break
+            value = {"Q": sols, "free": frees}  # frees: the poses tested for collisions (maybe none)
+            if cache is not None:
+                cache.set(IK_STAGE_NAMESPACE, key, value)
+        nq = _kinematics(c).n
+        sols = [np.asarray(q, dtype=float).reshape(-1, nq) for q in value["Q"]]
+        frees = [np.asarray(f, dtype=bool).reshape(-1) for f in value["free"]]
+        c.data["ik_raw"] = list(zip(sols, frees, strict=False))
+        poses = self.setup.scene.poses
+        if sols[-1].shape[0] == 0:
+            return Verdict(False, f"{poses[len(sols) - 1].name}: no IK solution")
+        if not frees[-1].any():
+            i = len(frees) - 1
+            return Verdict(False, f"{poses[i].name}: all {sols[i].shape[0]} IK solutions collide")
         return PASS
+
+
+def _raw_solutions(solver: Any, c: Candidate, i: int) -> np.ndarray:
+    """The deduplicated, wrapped IK solutions of task pose ``i`` exactly as the plan context solves them."""
+    from celltool.planning.context import raw_ik_solutions
+
+    return raw_ik_solutions(solver, c.setup.scene, i, c.seed)
+
+
+_KEYS: dict[int, tuple[Any, str]] = {}
+
+
+def _memo_key(obj: Any, compute: Callable[[], str]) -> str:
+    """``compute()`` once per object (the scene and library of a run), memoized by identity."""
+    hit = _KEYS.get(id(obj))
+    if hit is None or hit[0] is not obj:
+        hit = (obj, compute())
+        _KEYS[id(obj)] = hit
+    return hit[1]
+
+
+def _scene_key(scene: Any) -> str:
+    return _memo_key(scene, lambda: str(scene.key))
+
+
+def _library_key(library: Any) -> str:
+    from celltool.hashing import content_hash
+
+    return _memo_key(
+        library, lambda: content_hash({"modules": [m.data for m in library], "endless": bool(library.endless)})
+    )
 
 
 class Payload(_Builtin):

@@ -18,7 +18,8 @@ therefore served from the cache.
 
 Determinism (the one randomness rule of planners). The context's ``seed`` is the plan seed
 (``celltool plan --seed``, or the seed a study or elimination records for the plan). Every IK set and
-edge evaluation draws its random numbers from its own generator, ``derive_rng(seed, namespace, key)``:
+edge evaluation draws its random numbers from its own generator, ``derive_rng(seed, namespace, key)``
+(an IK set from the hash of its pose's frames, :func:`ik_rng`):
 a result never depends on evaluation order, pruning or worker count, only on its content. This is
 what makes the way pruning of the graph planners result-neutral. A planner's own stochastic parts use
 :meth:`PlanContext.rng` (``derive_rng(seed, "plan", *labels)``); a planner has no other generator.
@@ -52,8 +53,10 @@ if TYPE_CHECKING:  # pragma: no cover
     from celltool.robot.model import RobotModel
     from celltool.scene import Scene
 
-#: Version of the IK set computation (IK solve + filtering); part of every "ik" key.
-IK_VERSION = "1"
+#: Version of the IK set computation (IK solve + filtering); part of every "ik" key. 2: the generator of a
+#: pose's seeds derives from the plan seed and the pose's frames alone (:func:`raw_ik_solutions`), and the
+#: IK backend is part of the key.
+IK_VERSION = "2"
 #: Version of the edge evaluation (VP-STO run + dense validation); part of every "edge" key.
 EDGE_VERSION = "2"
 #: Joint values in cache keys are rounded to this many decimals [rad].
@@ -153,6 +156,36 @@ def dedupe_wrapped(Q: np.ndarray, tol: float = 1e-3) -> np.ndarray:
     for i in range(1, Q.shape[0]):
         keep[i] = not np.any(diff[i, :i][keep[:i]] < tol)
     return Q[keep]
+
+
+def ik_rng(seed: int, frames: Any) -> np.random.Generator:
+    """The generator of the IK seeds of one task pose: ``derive_rng(seed, "ik", hash of its frames)``.
+
+    It depends on the plan seed and the pose's frames (rounded as in every key) only, not on the robot
+    or the segment environments, so the elimination's IK stage, which solves before it builds a robot
+    model, draws exactly the seeds the plan context draws.
+    """
+    return derive_rng(int(seed), "ik", content_hash([key_array(f) for f in frames]))
+
+
+def raw_ik_solutions(solver: Any, scene: Scene, i: int, seed: int) -> np.ndarray:
+    """The IK solutions of task pose ``i`` before any collision or torque filter.
+
+    Args:
+        solver: a :class:`celltool.motion.ik.InverseKinematics` of the robot.
+        scene: the scene.
+        i: task pose index.
+        seed: the plan seed.
+
+    Returns:
+        (k, nq) solutions wrapped to [-pi, pi) and deduplicated (:func:`dedupe_wrapped`), in the solver's
+        deterministic order [rad].
+    """
+    from celltool.motion.ways import wrap
+
+    frames = [np.asarray(f, dtype=float) for f in scene.poses[int(i)].frames]
+    Q = np.asarray(solver.solve(frames, ik_rng(seed, frames)), dtype=float).reshape(-1, solver.nq)
+    return dedupe_wrapped(wrap(Q))
 
 
 def static_violations(checker: BatchChecker, Q: np.ndarray) -> np.ndarray:
@@ -298,12 +331,15 @@ class PlanContext:
 
     def ik_key(self, i: int, options: IKOptions | None = None) -> dict[str, Any]:
         """The content key of the IK set of task pose ``i``."""
+        from celltool.motion.ik import default_backend
+
         pose = self.scene.poses[int(i)]
         return {
             "robot": self.robot.key,
             "frames": [key_array(f) for f in pose.frames],
             "ik": self._ik_options(options),
             "filter": [self.checker(k).describe() for k in self.adjacent_segments(i)],
+            "backend": default_backend(),
             "seed": self.seed,
             "version": IK_VERSION,
         }
@@ -325,13 +361,8 @@ class PlanContext:
 
         def compute() -> dict[str, Any]:
             from celltool.motion.ik import InverseKinematics
-            from celltool.motion.ways import wrap
 
-            solver = InverseKinematics(self.robot, opts)
-            rng = self.rng_for("ik", key)
-            frames = [np.asarray(f, dtype=float) for f in self.scene.poses[i].frames]
-            Q = np.asarray(solver.solve(frames, rng), dtype=float).reshape(-1, self.robot.nq)
-            Q = dedupe_wrapped(wrap(Q))
+            Q = raw_ik_solutions(InverseKinematics(self.robot, opts), self.scene, i, self.seed)
             raw = Q.shape[0]
             if Q.shape[0]:
                 bad = np.zeros(Q.shape[0], dtype=bool)
