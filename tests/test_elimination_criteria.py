@@ -9,6 +9,7 @@ from celltool.api import parse_options
 from celltool.elimination.criteria import BUILTIN_CRITERIA, Candidate, Setup
 from celltool.elimination.geometry import ChainGeometry, forward, jacobian_rank
 from celltool.evaluate import plan_seed
+from celltool.motion.ways import wrap
 from celltool.robot import DEFAULT_COMPOSITION, DesignSpace, build_robot
 
 SHORT = "base-e90-e90-e90-ml-r30-ms-ms-ms-vac"  # 0.80 m of chain for a pose 0.83 m away
@@ -181,3 +182,59 @@ def test_geometric_bounds_never_reject_a_composition_ik_can_serve(pm, space):
         if min(s.shape[0] for s in solver.solve_many(frames, np.random.default_rng(c.rank))) > 0:
             served += 1
     assert served >= 1
+
+
+def test_the_kinematic_chain_is_the_robot_models(pm, space):
+    """The IK stage solves on the chain from module data: the same tables and limits as the model's."""
+    from celltool.elimination.criteria import kinematic_robot
+    from celltool.motion.ik import InverseKinematics
+
+    setup = _setup(pm, _scene(pm), space)
+    for text in (DEFAULT_COMPOSITION, SHORT, "base-mm-mma-l45-mla-ml-r45-msa-ms-vac"):
+        c = Candidate(space.rank(text), space.unrank(space.rank(text)), setup)
+        light = InverseKinematics(kinematic_robot(c))
+        full = InverseKinematics(build_robot(text))
+        for name in ("_Rp", "_pp", "_M1", "_M2", "axes", "_tip_R", "_tip_p"):
+            np.testing.assert_array_equal(getattr(light.chain, name), getattr(full.chain, name))
+        assert light.chain.tip_joint == full.chain.tip_joint
+        np.testing.assert_array_equal(light.q_lower, full.q_lower)
+        np.testing.assert_array_equal(light.q_upper, full.q_upper)
+        assert "robot" not in c.data
+
+
+@pytest.mark.parametrize("boxes", [1, 4])
+def test_compiled_ik_stage_passes_what_the_numpy_stage_passes(pm, space, boxes, monkeypatch):
+    """On a subspace around the default arm, the compiled IK stage keeps every composition the numpy
+    reference keeps, with the same solutions."""
+    from celltool.elimination.chain import run_chain, seed_function
+    from celltool.elimination.criteria import DEFAULT_CHAIN
+
+    scene = _scene(pm, boxes=boxes)
+    opts = parse_options(pm.get_planner("spline").Options, {})
+    centre = space.rank(DEFAULT_COMPOSITION)
+    ranks = range(centre - 28, centre + 12) if boxes == 1 else range(centre - 4, centre + 12)
+    out = {}
+    for backend in ("numpy", "compiled"):
+        monkeypatch.setenv("CELLTOOL_IK", backend)
+        setup = Setup(scene, space.library, "spline", opts, None, seed_function(0, scene.key), pm)
+        crit = [BUILTIN_CRITERIA[n](BUILTIN_CRITERIA[n].Options(), setup) for n in DEFAULT_CHAIN[:5]]
+        cands = [Candidate(r, space.unrank(r), setup) for r in ranks]
+        stage, reasons, *_ = run_chain(cands, crit, lower_bound=False)
+        out[backend] = (stage, reasons, [c.data.get("ik_raw") for c in cands])
+    (s_n, r_n, raw_n), (s_c, r_c, raw_c) = out["numpy"], out["compiled"]
+    assert np.count_nonzero(s_n >= 4) >= 10  # compositions that reach the IK stage
+    assert np.count_nonzero(s_n == 5) >= (3 if boxes == 1 else 1)  # and some that pass it
+    passed_n, passed_c = set(np.flatnonzero(s_n == 5)), set(np.flatnonzero(s_c == 5))
+    assert passed_n <= passed_c
+    assert list(s_n) == list(s_c) and r_n == r_c
+    for a, b in zip(raw_n, raw_c, strict=True):
+        if a is None:
+            continue
+        for (qa, fa), (qb, fb) in zip(a, b, strict=True):
+            # the same solutions (the lexicographic order may differ where a joint ties to rounding)
+            assert qa.shape == qb.shape
+            if qa.shape[0]:
+                d = np.abs(wrap(qa[:, None, :] - qb[None, :, :])).max(axis=2)
+                match = d.argmin(axis=1)
+                assert d.min(axis=1).max() < 1e-6 and len(set(match.tolist())) == qa.shape[0]
+                np.testing.assert_array_equal(fa, fb[match])
