@@ -412,8 +412,10 @@ class InverseKinematics:
         """Verify, filter, deduplicate and sort the rows of one pose."""
         opts = self.options
         res = np.linalg.norm(e, axis=1)
-        good = (res < opts.tol) & self._within_limits(Q)
         converged = int(np.count_nonzero(res < opts.tol))
+        good = res < opts.tol
+        if converged:
+            good &= self._within_limits(Q)
         Q, e, res, alt = Q[good], e[good], res[good], alt[good]
         order = np.argsort(res, kind="stable")
         Q, e, res, alt = Q[order], e[order], res[order], alt[order]

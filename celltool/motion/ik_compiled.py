@@ -235,55 +235,380 @@ def _step(nq, J, e, damping, max_step, A, x, dq):  # type: ignore[no-untyped-def
     return True
 
 
+#: Rows iterated side by side (the lanes of a block).
+NB = 8
+#: Unsigned workspace indices (as in :mod:`celltool.motion.check_compiled`: they keep the lane loops SIMD).
+U = np.uint64
+
+
 @_jit
 def dls_kernel(Q, Rd, pd, steps, chain, settings):  # type: ignore[no-untyped-def]
     """Run the DLS iteration of every row of Q (B, nq) in place, towards Rd (B, 3, 3), pd (B, 3).
 
     chain: (Rp, pp, M1, M2, axes, tip_joint, tip_R, tip_p); settings: (max_iter, patience, tol, polish,
     damping, max_step), patience already max_iter + 1 when disabled. steps (B,) <- the steps each row took
-    (its problem-iterations).
+    (its problem-iterations). The rows run in the NB lanes of a block, every quantity a row of NB numbers;
+    a lane whose row exits takes the next row (see the module docstring).
     """
     Rp, pp, M1, M2, axes, tip_joint, tip_R, tip_p = chain
     max_iter, patience, tol, polish, damping, max_step = settings
     B, nq = Q.shape
-    Rw = np.empty((nq + 1, 3, 3))
-    pw = np.empty((nq + 1, 3))
-    Rt = np.empty((3, 3))
-    pt = np.empty(3)
-    Rerr = np.empty((3, 3))
-    e = np.empty(6)
-    J = np.empty((6, nq))
-    A = np.empty((6, 6))
-    x = np.empty(6)
-    dq = np.empty(nq)
-    q = np.empty(nq)
     tol2 = tol * tol
     polish2 = polish * polish
-    for r in range(B):
+    q = np.zeros(nq * NB)
+    lay, rows = _layout(nq)
+    W = np.zeros(rows * NB)
+    D = np.zeros(12 * NB)  # the lane's desired rotation (row-major) and position
+    err2 = np.empty(NB)
+    row = np.full(NB, -1, np.int64)
+    best = np.full(NB, np.inf)
+    since = np.zeros(NB, np.int64)
+    done = np.zeros(NB, np.int64)
+    hold = np.zeros(NB, np.bool_)  # the lane's q must not move this round (a new row, an idle lane)
+    stop = np.zeros(NB, np.bool_)  # the lane's system was singular: its row leaves
+    ok = np.empty(NB, np.bool_)
+    nxt = 0
+    active = 0
+    for n in range(NB):
+        if nxt < B:
+            _load_lane(n, nxt, Q, Rd, pd, q, D, nq)
+            row[n] = nxt
+            nxt += 1
+            active += 1
+    while active > 0:
+        _lanes_error(q, nq, Rp, pp, M1, M2, tip_joint, tip_R, tip_p, D, W, lay, err2)
+        for n in range(NB):  # exits and refills, lane by lane
+            hold[n] = False
+            r = row[n]
+            if r < 0:
+                hold[n] = True
+                continue
+            leave = stop[n] or done[n] >= max_iter
+            if not leave:
+                e2 = err2[n]
+                if e2 < 0.81 * best[n]:  # the error norm fell by 10 %
+                    best[n] = e2
+                    since[n] = 0
+                else:
+                    since[n] += 1
+                leave = not (e2 >= polish2 and (since[n] < patience or e2 < tol2))
+            if leave:
+                for i in range(nq):
+                    Q[r, i] = q[U(i * NB + n)]
+                steps[r] = done[n]
+                hold[n] = True
+                stop[n] = False
+                done[n] = 0
+                since[n] = 0
+                best[n] = np.inf
+                if nxt < B:
+                    _load_lane(n, nxt, Q, Rd, pd, q, D, nq)
+                    row[n] = nxt
+                    nxt += 1
+                else:
+                    row[n] = -1
+                    active -= 1
+        if active == 0:
+            break
+        _lanes_step(nq, axes, tip_joint, damping, max_step, W, lay, ok)
+        dq = lay[10] * NB
+        for n in range(NB):
+            if not hold[n]:
+                if ok[n]:
+                    done[n] += 1
+                else:
+                    stop[n] = True
+                    hold[n] = True
         for i in range(nq):
-            q[i] = _wrap(Q[r, i])
-        best = np.inf
-        since = 0
-        done = 0
-        while done < max_iter:
-            _tip(q, nq, Rp, pp, M1, M2, tip_joint, tip_R, tip_p, Rw, pw, Rt, pt)
-            err2 = _error(Rd[r], pd[r], Rt, pt, Rerr, e)
-            if err2 < 0.81 * best:  # the error norm fell by 10 %
-                best = err2
-                since = 0
-            else:
-                since += 1
-            if not (err2 >= polish2 and (since < patience or err2 < tol2)):
-                break  # polished, or stalled above the tolerance (an unreachable family)
-            _jacobian(nq, axes, tip_joint, Rw, pw, pt, e, J)
-            if not _step(nq, J, e, damping, max_step, A, x, dq):
-                break
+            for n in range(NB):
+                k = U(i * NB + n)
+                w = _wrap(q[k] + W[U(dq + i * NB + n)])
+                q[k] = q[k] if hold[n] else w
+
+
+@_jit
+def _layout(nq):  # type: ignore[no-untyped-def]
+    """The first row (in rows of NB) of each quantity in the workspace, and the workspace's rows.
+
+    S, C: sin q and 1 - cos q (nq rows each); R, P: world rotations (row-major) and positions of the
+    frames 0..nq; T: the tip rotation and position (12); E: the 6D error; JR: Jr^-1 of the rotation error
+    (9); J: the error Jacobian (row a * nq + i); A: J J^T + damping I, then its Cholesky factor (36); X:
+    the solution (6); DQ: the step (nq); AUX: 4 scratch rows.
+    """
+    S = 0
+    C = S + nq
+    R = C + nq
+    P = R + 9 * (nq + 1)
+    T = P + 3 * (nq + 1)
+    E = T + 12
+    JR = E + 6
+    J = JR + 9
+    A = J + 6 * nq
+    X = A + 36
+    DQ = X + 6
+    AUX = DQ + nq
+    return (S, C, R, P, T, E, JR, J, A, X, DQ, AUX), AUX + 4
+
+
+@_inline
+def _load_lane(n, r, Q, Rd, pd, q, D, nq):  # type: ignore[no-untyped-def]
+    for i in range(nq):
+        q[U(i * NB + n)] = _wrap(Q[r, i])
+    for a in range(3):
+        for b in range(3):
+            D[U((3 * a + b) * NB + n)] = Rd[r, a, b]
+        D[U((9 + a) * NB + n)] = pd[r, a]
+
+
+@_jit
+def _lanes_error(q, nq, Rp, pp, M1, M2, tip_joint, tip_R, tip_p, D, W, lay, err2):  # type: ignore[no-untyped-def]
+    """Frames (rows R, P of W), the tip pose (T) and the 6D error (E, err2 <- e . e) of every lane: the
+    arithmetic of :func:`_tip` and :func:`_error`."""
+    S0, C0, R0, P0, T0, E0, _, _, _, _, _, X0 = lay
+    for i in range(nq):
+        for n in range(NB):
+            s, c1 = _sincos1m_scalar(q[U(i * NB + n)])
+            W[U((S0 + i) * NB + n)] = s
+            W[U((C0 + i) * NB + n)] = c1
+    for a in range(9):
+        one = 1.0 if a % 4 == 0 else 0.0
+        for n in range(NB):
+            W[U((R0 + a) * NB + n)] = one
+    for a in range(3):
+        for n in range(NB):
+            W[U((P0 + a) * NB + n)] = 0.0
+    for i in range(nq):
+        r00, r01, r02 = Rp[i, 0, 0], Rp[i, 0, 1], Rp[i, 0, 2]
+        r10, r11, r12 = Rp[i, 1, 0], Rp[i, 1, 1], Rp[i, 1, 2]
+        r20, r21, r22 = Rp[i, 2, 0], Rp[i, 2, 1], Rp[i, 2, 2]
+        m00, m01, m02 = M1[i, 0, 0], M1[i, 0, 1], M1[i, 0, 2]
+        m10, m11, m12 = M1[i, 1, 0], M1[i, 1, 1], M1[i, 1, 2]
+        m20, m21, m22 = M1[i, 2, 0], M1[i, 2, 1], M1[i, 2, 2]
+        k00, k01, k02 = M2[i, 0, 0], M2[i, 0, 1], M2[i, 0, 2]
+        k10, k11, k12 = M2[i, 1, 0], M2[i, 1, 1], M2[i, 1, 2]
+        k20, k21, k22 = M2[i, 2, 0], M2[i, 2, 1], M2[i, 2, 2]
+        px, py, pz = pp[i, 0], pp[i, 1], pp[i, 2]
+        ri = R0 + 9 * i
+        rk = R0 + 9 * (i + 1)
+        pi_ = P0 + 3 * i
+        pk = P0 + 3 * (i + 1)
+        for n in range(NB):
+            s = W[U((S0 + i) * NB + n)]
+            c = W[U((C0 + i) * NB + n)]
+            a00 = r00 + m00 * s + k00 * c
+            a01 = r01 + m01 * s + k01 * c
+            a02 = r02 + m02 * s + k02 * c
+            a10 = r10 + m10 * s + k10 * c
+            a11 = r11 + m11 * s + k11 * c
+            a12 = r12 + m12 * s + k12 * c
+            a20 = r20 + m20 * s + k20 * c
+            a21 = r21 + m21 * s + k21 * c
+            a22 = r22 + m22 * s + k22 * c
+            for a in range(3):
+                u0 = W[U((ri + 3 * a) * NB + n)]
+                u1 = W[U((ri + 3 * a + 1) * NB + n)]
+                u2 = W[U((ri + 3 * a + 2) * NB + n)]
+                W[U((pk + a) * NB + n)] = W[U((pi_ + a) * NB + n)] + ((u0 * px + u1 * py) + u2 * pz)
+                W[U((rk + 3 * a) * NB + n)] = (u0 * a00 + u1 * a10) + u2 * a20
+                W[U((rk + 3 * a + 1) * NB + n)] = (u0 * a01 + u1 * a11) + u2 * a21
+                W[U((rk + 3 * a + 2) * NB + n)] = (u0 * a02 + u1 * a12) + u2 * a22
+    rj = R0 + 9 * tip_joint
+    pj = P0 + 3 * tip_joint
+    t00, t01, t02 = tip_R[0, 0], tip_R[0, 1], tip_R[0, 2]
+    t10, t11, t12 = tip_R[1, 0], tip_R[1, 1], tip_R[1, 2]
+    t20, t21, t22 = tip_R[2, 0], tip_R[2, 1], tip_R[2, 2]
+    tx, ty, tz = tip_p[0], tip_p[1], tip_p[2]
+    for a in range(3):
+        for n in range(NB):
+            u0 = W[U((rj + 3 * a) * NB + n)]
+            u1 = W[U((rj + 3 * a + 1) * NB + n)]
+            u2 = W[U((rj + 3 * a + 2) * NB + n)]
+            W[U((T0 + 3 * a) * NB + n)] = (u0 * t00 + u1 * t10) + u2 * t20
+            W[U((T0 + 3 * a + 1) * NB + n)] = (u0 * t01 + u1 * t11) + u2 * t21
+            W[U((T0 + 3 * a + 2) * NB + n)] = (u0 * t02 + u1 * t12) + u2 * t22
+            W[U((T0 + 9 + a) * NB + n)] = W[U((pj + a) * NB + n)] + ((u0 * tx + u1 * ty) + u2 * tz)
+    # the rotation error Rd T^T: its skew part (AUX rows 0-2) and half its trace minus one (row 3)
+    for n in range(NB):
+        d0, d1, d2 = D[U(n)], D[U(NB + n)], D[U(2 * NB + n)]
+        d3, d4, d5 = D[U(3 * NB + n)], D[U(4 * NB + n)], D[U(5 * NB + n)]
+        d6, d7, d8 = D[U(6 * NB + n)], D[U(7 * NB + n)], D[U(8 * NB + n)]
+        t0, t1, t2 = W[U(T0 * NB + n)], W[U((T0 + 1) * NB + n)], W[U((T0 + 2) * NB + n)]
+        t3, t4, t5 = W[U((T0 + 3) * NB + n)], W[U((T0 + 4) * NB + n)], W[U((T0 + 5) * NB + n)]
+        t6, t7, t8 = W[U((T0 + 6) * NB + n)], W[U((T0 + 7) * NB + n)], W[U((T0 + 8) * NB + n)]
+        e00 = (d0 * t0 + d1 * t1) + d2 * t2
+        e11 = (d3 * t3 + d4 * t4) + d5 * t5
+        e22 = (d6 * t6 + d7 * t7) + d8 * t8
+        e01 = (d0 * t3 + d1 * t4) + d2 * t5
+        e10 = (d3 * t0 + d4 * t1) + d5 * t2
+        e02 = (d0 * t6 + d1 * t7) + d2 * t8
+        e20 = (d6 * t0 + d7 * t1) + d8 * t2
+        e12 = (d3 * t6 + d4 * t7) + d5 * t8
+        e21 = (d6 * t3 + d7 * t4) + d8 * t5
+        W[U(X0 * NB + n)] = 0.5 * (e21 - e12)
+        W[U((X0 + 1) * NB + n)] = 0.5 * (e02 - e20)
+        W[U((X0 + 2) * NB + n)] = 0.5 * (e10 - e01)
+        W[U((X0 + 3) * NB + n)] = 0.5 * (((e00 + e11) + e22) - 1.0)
+    for a in range(3):
+        for n in range(NB):
+            W[U((E0 + a) * NB + n)] = D[U((9 + a) * NB + n)] - W[U((T0 + 9 + a) * NB + n)]
+    Rerr = np.empty((3, 3))
+    phi = np.empty(3)
+    for n in range(NB):  # the logarithm itself (arctan2, the branch near pi) lane by lane
+        s0 = W[U(X0 * NB + n)]
+        s1 = W[U((X0 + 1) * NB + n)]
+        s2 = W[U((X0 + 2) * NB + n)]
+        c = W[U((X0 + 3) * NB + n)]
+        if c < -0.99:
+            for a in range(3):
+                for b in range(3):
+                    Rerr[a, b] = (
+                        D[U(3 * a * NB + n)] * W[U((T0 + 3 * b) * NB + n)]
+                        + D[U((3 * a + 1) * NB + n)] * W[U((T0 + 3 * b + 1) * NB + n)]
+                    ) + D[U((3 * a + 2) * NB + n)] * W[U((T0 + 3 * b + 2) * NB + n)]
+            _log3(Rerr, phi)
+            for a in range(3):
+                W[U((E0 + 3 + a) * NB + n)] = phi[a]
+        else:
+            sn = np.sqrt((s0 * s0 + s1 * s1) + s2 * s2)
+            theta = np.arctan2(sn, c)
+            factor = theta / sn if sn > 1e-12 else 1.0
+            W[U((E0 + 3) * NB + n)] = s0 * factor
+            W[U((E0 + 4) * NB + n)] = s1 * factor
+            W[U((E0 + 5) * NB + n)] = s2 * factor
+    for n in range(NB):
+        err2[n] = 0.0
+    for a in range(6):
+        for n in range(NB):
+            v = W[U((E0 + a) * NB + n)]
+            err2[n] += v * v
+
+
+@_jit
+def _lanes_step(nq, axes, tip_joint, damping, max_step, W, lay, ok):  # type: ignore[no-untyped-def]
+    """The error Jacobian (J, as :func:`_jacobian`) and the scaled damped step (DQ, as :func:`_step`) of
+    every lane; ok <- False where the system is singular."""
+    _, _, R0, P0, T0, E0, JR, J0, A0, X0, DQ, AUX = lay
+    for n in range(NB):  # Jr^-1 = I + S / 2 + coef S^2 of phi = e[3:]
+        p0 = W[U((E0 + 3) * NB + n)]
+        p1 = W[U((E0 + 4) * NB + n)]
+        p2 = W[U((E0 + 5) * NB + n)]
+        theta = np.sqrt((p0 * p0 + p1 * p1) + p2 * p2)
+        sh, c1h = _sincos1m_scalar(0.5 * theta)
+        big = 1.0 / (theta * theta) - (1.0 - c1h) / (2.0 * theta * sh)
+        coef = 1.0 / 12.0 + theta * theta / 720.0 if theta < 1e-4 else big
+        q01, q02, q12 = p0 * p1, p0 * p2, p1 * p2
+        W[U(JR * NB + n)] = 1.0 - coef * (p1 * p1 + p2 * p2)
+        W[U((JR + 4) * NB + n)] = 1.0 - coef * (p0 * p0 + p2 * p2)
+        W[U((JR + 8) * NB + n)] = 1.0 - coef * (p0 * p0 + p1 * p1)
+        W[U((JR + 1) * NB + n)] = -0.5 * p2 + coef * q01
+        W[U((JR + 3) * NB + n)] = 0.5 * p2 + coef * q01
+        W[U((JR + 2) * NB + n)] = 0.5 * p1 + coef * q02
+        W[U((JR + 6) * NB + n)] = -0.5 * p1 + coef * q02
+        W[U((JR + 5) * NB + n)] = -0.5 * p0 + coef * q12
+        W[U((JR + 7) * NB + n)] = 0.5 * p0 + coef * q12
+    for i in range(nq):
+        if i >= tip_joint:
+            for a in range(6):
+                for n in range(NB):
+                    W[U((J0 + a * nq + i) * NB + n)] = 0.0
+            continue
+        f = R0 + 9 * (i + 1)
+        g = P0 + 3 * (i + 1)
+        x0, x1, x2 = axes[i, 0], axes[i, 1], axes[i, 2]
+        for n in range(NB):
+            w0 = (W[U(f * NB + n)] * x0 + W[U((f + 1) * NB + n)] * x1) + W[U((f + 2) * NB + n)] * x2
+            w1 = (W[U((f + 3) * NB + n)] * x0 + W[U((f + 4) * NB + n)] * x1) + W[U((f + 5) * NB + n)] * x2
+            w2 = (W[U((f + 6) * NB + n)] * x0 + W[U((f + 7) * NB + n)] * x1) + W[U((f + 8) * NB + n)] * x2
+            r0 = W[U((T0 + 9) * NB + n)] - W[U(g * NB + n)]
+            r1 = W[U((T0 + 10) * NB + n)] - W[U((g + 1) * NB + n)]
+            r2 = W[U((T0 + 11) * NB + n)] - W[U((g + 2) * NB + n)]
+            W[U((J0 + i) * NB + n)] = w1 * r2 - w2 * r1
+            W[U((J0 + nq + i) * NB + n)] = w2 * r0 - w0 * r2
+            W[U((J0 + 2 * nq + i) * NB + n)] = w0 * r1 - w1 * r0
+            for a in range(3):
+                W[U((J0 + (3 + a) * nq + i) * NB + n)] = (
+                    W[U((JR + 3 * a) * NB + n)] * w0 + W[U((JR + 3 * a + 1) * NB + n)] * w1
+                ) + W[U((JR + 3 * a + 2) * NB + n)] * w2
+    # A = J J^T + damping I (lower triangle)
+    for a in range(6):
+        for b in range(a + 1):
+            o = (A0 + 6 * a + b) * NB
+            for n in range(NB):
+                W[U(o + n)] = 0.0
             for i in range(nq):
-                q[i] = _wrap(q[i] + dq[i])
-            done += 1
-        for i in range(nq):
-            Q[r, i] = q[i]
-        steps[r] = done
+                ja = (J0 + a * nq + i) * NB
+                jb = (J0 + b * nq + i) * NB
+                for n in range(NB):
+                    W[U(o + n)] += W[U(ja + n)] * W[U(jb + n)]
+            if a == b:
+                for n in range(NB):
+                    W[U(o + n)] += damping
+    # Cholesky A = L L^T in place, then L y = e, L^T x = y
+    for n in range(NB):
+        ok[n] = True
+    for a in range(6):
+        da = (A0 + 7 * a) * NB
+        for k in range(a):
+            ak = (A0 + 6 * a + k) * NB
+            for n in range(NB):
+                W[U(da + n)] -= W[U(ak + n)] * W[U(ak + n)]
+        for n in range(NB):
+            d = W[U(da + n)]
+            good = d > 0.0
+            ok[n] = ok[n] & good
+            W[U(da + n)] = np.sqrt(d if good else 1.0)
+        for b in range(a + 1, 6):
+            ba = (A0 + 6 * b + a) * NB
+            for k in range(a):
+                bk = (A0 + 6 * b + k) * NB
+                ak = (A0 + 6 * a + k) * NB
+                for n in range(NB):
+                    W[U(ba + n)] -= W[U(bk + n)] * W[U(ak + n)]
+            for n in range(NB):
+                W[U(ba + n)] = W[U(ba + n)] / W[U(da + n)]
+    for a in range(6):
+        xa = (X0 + a) * NB
+        for n in range(NB):
+            W[U(xa + n)] = W[U((E0 + a) * NB + n)]
+        for k in range(a):
+            ak = (A0 + 6 * a + k) * NB
+            xk = (X0 + k) * NB
+            for n in range(NB):
+                W[U(xa + n)] -= W[U(ak + n)] * W[U(xk + n)]
+        da = (A0 + 7 * a) * NB
+        for n in range(NB):
+            W[U(xa + n)] = W[U(xa + n)] / W[U(da + n)]
+    for a in range(5, -1, -1):
+        xa = (X0 + a) * NB
+        for k in range(a + 1, 6):
+            ka = (A0 + 6 * k + a) * NB
+            xk = (X0 + k) * NB
+            for n in range(NB):
+                W[U(xa + n)] -= W[U(ka + n)] * W[U(xk + n)]
+        da = (A0 + 7 * a) * NB
+        for n in range(NB):
+            W[U(xa + n)] = W[U(xa + n)] / W[U(da + n)]
+    # dq = J^T x, scaled so that no joint moves more than max_step
+    big = AUX * NB
+    for n in range(NB):
+        W[U(big + n)] = 0.0
+    for i in range(nq):
+        o = (DQ + i) * NB
+        for n in range(NB):
+            W[U(o + n)] = 0.0
+        for a in range(6):
+            ja = (J0 + a * nq + i) * NB
+            xa = (X0 + a) * NB
+            for n in range(NB):
+                W[U(o + n)] += W[U(ja + n)] * W[U(xa + n)]
+        for n in range(NB):
+            W[U(big + n)] = max(W[U(big + n)], abs(W[U(o + n)]))
+    for n in range(NB):
+        W[U(big + n)] = min(1.0, max_step / max(W[U(big + n)], 1e-300))
+    for i in range(nq):
+        o = (DQ + i) * NB
+        for n in range(NB):
+            W[U(o + n)] *= W[U(big + n)]
 
 
 @_jit

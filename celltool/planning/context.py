@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -165,7 +166,16 @@ def ik_rng(seed: int, frames: Any) -> np.random.Generator:
     or the segment environments, so the elimination's IK stage, which solves before it builds a robot
     model, draws exactly the seeds the plan context draws.
     """
-    return derive_rng(int(seed), "ik", content_hash([key_array(f) for f in frames]))
+    arr = np.ascontiguousarray(np.asarray(frames, dtype=float))
+    return derive_rng(int(seed), "ik", _frames_digest(arr.tobytes(), arr.shape))
+
+
+@lru_cache(maxsize=4096)
+def _frames_digest(data: bytes, shape: tuple[int, ...]) -> str:
+    """The content hash of a pose's frames (rounded as in every key), memoized: a run solves the same
+    few task poses for thousands of robots."""
+    frames = np.frombuffer(data, dtype=float).reshape(shape)
+    return content_hash([key_array(f) for f in frames])
 
 
 def raw_ik_solutions(solver: Any, scene: Scene, i: int, seed: int) -> np.ndarray:
