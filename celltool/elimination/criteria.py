@@ -484,7 +484,7 @@ class InverseKinematicsCriterion(_Builtin):
 
         opts = c.ik_options() if c.ik_options() is not None else IKOptions()
         cache = self.setup.cache
-        key = self.stage_key(c, opts)
+        key = self.stage_key(c, opts) if cache is not None else None
         value = None
         if cache is not None:
             from celltool.cache import MISSING
