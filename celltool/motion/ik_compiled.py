@@ -15,11 +15,13 @@ reference path computes, with the same formulas:
    has not improved by 10 % within ``patience`` iterations while still above ``tol``, or after
    ``max_iter`` iterations.
 
-**One row at a time.** Every row (one seed of one frame) iterates on its own from its seed to its exit,
-in scalar code with its kinematics in a few small work arrays: a row that converges in 5 iterations costs
-5 iterations, whatever the other rows do (the early exit per row of the numpy path, without its
-compaction of the batch). The rows are independent, so the results do not depend on how the rows are
-batched.
+**Lanes.** The rows run in the :data:`NB` lanes of a block: every quantity of a lane (a sine, an entry
+of a frame's rotation, of the Jacobian, of the Cholesky factor) is a row of NB numbers in one workspace,
+indexed by unsigned integers as in :mod:`celltool.motion.check_compiled`. Each row iterates on its own
+from its seed to its exit; when a row exits, its lane takes the next row of the batch at once (and
+skips the step of that round), so a row that converges in 5 iterations costs 5 iterations whatever the
+other rows do (the early exit per row of the numpy path, without its compaction of the batch). The rows
+are independent, so the results do not depend on how the rows are batched.
 
 Arithmetic. The 6x6 system is solved by Cholesky (it is symmetric positive definite for ``lambda > 0``;
 the numpy path uses LU, ``np.linalg.solve``); sines and cosines come from the fdlibm port of the checker
@@ -27,13 +29,15 @@ the numpy path uses LU, ``np.linalg.solve``); sines and cosines come from the fd
 iterates therefore agree with the numpy path to rounding (about 1e-15 rad per step). A converging row
 contracts such differences, so both paths return the same solutions to well within the deduplication
 tolerance; a row that wanders for many steps before it converges can in rare cases amplify them and end
-in another solution family (the tests measure how often: the solution sets of the two paths agree for
-almost every pose). With ``lambda = 0`` a singular system stops its row (the numpy path would take a
+in another solution family (on the tests' random chains every converged row ends within 4e-13 rad of
+the numpy path's and every solution set agrees). With ``lambda = 0`` a singular system stops its row (the numpy path would take a
 huge step and scale it down).
 
 The kernels are compiled once per machine and cached next to this module (``cache=True``; numba's cache
 directory rules apply, e.g. ``NUMBA_CACHE_DIR``); they release the GIL (``nogil=True``). The first call
-in a fresh environment compiles them (a few seconds, once).
+in a fresh environment compiles them (about 20 s of CPU on this machine, once). The lane loops compile
+mostly to scalar code (LLVM unrolls them rather than vectorizing); the gain over the numpy path is the
+removal of its per-iteration array overhead.
 """
 
 from __future__ import annotations
@@ -143,96 +147,6 @@ def _error(Rd, pd, Rt, pt, Rerr, e):  # type: ignore[no-untyped-def]
     for a in range(6):
         total += e[a] * e[a]
     return total
-
-
-@_inline
-def _jacobian(nq, axes, tip_joint, Rw, pw, pt, e, J):  # type: ignore[no-untyped-def]
-    """J (6, nq) <- the error Jacobian [J_v; Jr^-1(phi) J_w] (de/dq = -J), phi = e[3:]."""
-    p0, p1, p2 = e[3], e[4], e[5]
-    theta = np.sqrt((p0 * p0 + p1 * p1) + p2 * p2)
-    if theta < 1e-4:
-        coef = 1.0 / 12.0 + theta * theta / 720.0
-    else:
-        half = 0.5 * theta
-        coef = 1.0 / (theta * theta) - np.cos(half) / (2.0 * theta * np.sin(half))
-    # Jr^-1 = I + S / 2 + coef S^2, S = skew(phi)
-    s01, s02, s12 = -p2, p1, -p0
-    q00 = -(p1 * p1 + p2 * p2)
-    q11 = -(p0 * p0 + p2 * p2)
-    q22 = -(p0 * p0 + p1 * p1)
-    q01, q02, q12 = p0 * p1, p0 * p2, p1 * p2
-    j00 = 1.0 + coef * q00
-    j11 = 1.0 + coef * q11
-    j22 = 1.0 + coef * q22
-    j01 = 0.5 * s01 + coef * q01
-    j10 = -0.5 * s01 + coef * q01
-    j02 = 0.5 * s02 + coef * q02
-    j20 = -0.5 * s02 + coef * q02
-    j12 = 0.5 * s12 + coef * q12
-    j21 = -0.5 * s12 + coef * q12
-    for i in range(nq):
-        if i >= tip_joint:
-            for a in range(6):
-                J[a, i] = 0.0
-            continue
-        w0 = (Rw[i + 1, 0, 0] * axes[i, 0] + Rw[i + 1, 0, 1] * axes[i, 1]) + Rw[i + 1, 0, 2] * axes[i, 2]
-        w1 = (Rw[i + 1, 1, 0] * axes[i, 0] + Rw[i + 1, 1, 1] * axes[i, 1]) + Rw[i + 1, 1, 2] * axes[i, 2]
-        w2 = (Rw[i + 1, 2, 0] * axes[i, 0] + Rw[i + 1, 2, 1] * axes[i, 1]) + Rw[i + 1, 2, 2] * axes[i, 2]
-        r0 = pt[0] - pw[i + 1, 0]
-        r1 = pt[1] - pw[i + 1, 1]
-        r2 = pt[2] - pw[i + 1, 2]
-        J[0, i] = w1 * r2 - w2 * r1
-        J[1, i] = w2 * r0 - w0 * r2
-        J[2, i] = w0 * r1 - w1 * r0
-        J[3, i] = (j00 * w0 + j01 * w1) + j02 * w2
-        J[4, i] = (j10 * w0 + j11 * w1) + j12 * w2
-        J[5, i] = (j20 * w0 + j21 * w1) + j22 * w2
-
-
-@_inline
-def _step(nq, J, e, damping, max_step, A, x, dq):  # type: ignore[no-untyped-def]
-    """dq <- J^T (J J^T + damping I)^-1 e scaled to max_step (Cholesky); False when the system is singular."""
-    for a in range(6):
-        for b in range(a + 1):
-            t = 0.0
-            for i in range(nq):
-                t += J[a, i] * J[b, i]
-            A[a, b] = t + (damping if a == b else 0.0)
-    # Cholesky A = L L^T in the lower triangle, then L y = e, L^T x = y
-    for a in range(6):
-        d = A[a, a]
-        for k in range(a):
-            d -= A[a, k] * A[a, k]
-        if not d > 0.0:
-            return False
-        d = np.sqrt(d)
-        A[a, a] = d
-        for b in range(a + 1, 6):
-            t = A[b, a]
-            for k in range(a):
-                t -= A[b, k] * A[a, k]
-            A[b, a] = t / d
-    for a in range(6):
-        t = e[a]
-        for k in range(a):
-            t -= A[a, k] * x[k]
-        x[a] = t / A[a, a]
-    for a in range(5, -1, -1):
-        t = x[a]
-        for k in range(a + 1, 6):
-            t -= A[k, a] * x[k]
-        x[a] = t / A[a, a]
-    biggest = 0.0
-    for i in range(nq):
-        t = 0.0
-        for a in range(6):
-            t += J[a, i] * x[a]
-        dq[i] = t
-        biggest = max(biggest, abs(t))
-    scale = min(1.0, max_step / max(biggest, 1e-300))
-    for i in range(nq):
-        dq[i] *= scale
-    return True
 
 
 #: Rows iterated side by side (the lanes of a block).
@@ -485,8 +399,9 @@ def _lanes_error(q, nq, Rp, pp, M1, M2, tip_joint, tip_R, tip_p, D, W, lay, err2
 
 @_jit
 def _lanes_step(nq, axes, tip_joint, damping, max_step, W, lay, ok):  # type: ignore[no-untyped-def]
-    """The error Jacobian (J, as :func:`_jacobian`) and the scaled damped step (DQ, as :func:`_step`) of
-    every lane; ok <- False where the system is singular."""
+    """The error Jacobian J = [J_v; Jr^-1(phi) J_w] (de/dq = -J) and the damped step
+    DQ = J^T (J J^T + damping I)^-1 e, scaled to max_step, of every lane (Cholesky); ok <- False where the
+    system is singular."""
     _, _, R0, P0, T0, E0, JR, J0, A0, X0, DQ, AUX = lay
     for n in range(NB):  # Jr^-1 = I + S / 2 + coef S^2 of phi = e[3:]
         p0 = W[U((E0 + 3) * NB + n)]
