@@ -91,7 +91,9 @@ def test_same_solutions_as_the_numpy_path_on_random_chains() -> None:
     cases = _cases()
     for t, (robot, T) in enumerate(cases):
         frames = [T, T @ np.diag([-1.0, -1.0, 1.0, 1.0])]  # two alternative frames, as the box poses have
-        a = InverseKinematics(robot, opts, backend="compiled").solve_detailed(frames, np.random.default_rng(t))
+        a = InverseKinematics(robot, opts, backend="compiled").solve_detailed(
+            frames, np.random.default_rng(t)
+        )
         b = InverseKinematics(robot, opts, backend="numpy").solve_detailed(frames, np.random.default_rng(t))
         assert a.solutions.shape[0] >= 1 and b.solutions.shape[0] >= 1  # the pose is reachable
         assert np.all(a.residuals < 1e-4) and np.all((a.solutions >= -np.pi) & (a.solutions < np.pi))

@@ -553,7 +553,8 @@ def _library_key(library: Any) -> str:
     from celltool.hashing import content_hash
 
     return _memo_key(
-        library, lambda: content_hash({"modules": [m.data for m in library], "endless": bool(library.endless)})
+        library,
+        lambda: content_hash({"modules": [m.data for m in library], "endless": bool(library.endless)}),
     )
 
 

@@ -148,7 +148,9 @@ def default_backend() -> str:
     if backend not in BACKENDS:
         from celltool.errors import UsageError
 
-        raise UsageError(f"unknown IK backend {backend!r} in CELLTOOL_IK; choose one of {', '.join(BACKENDS)}")
+        raise UsageError(
+            f"unknown IK backend {backend!r} in CELLTOOL_IK; choose one of {', '.join(BACKENDS)}"
+        )
     return backend
 
 

@@ -111,7 +111,9 @@ def _tip(q, nq, Rp, pp, M1, M2, tip_joint, tip_R, tip_p, Rw, pw, Rt, pt):  # typ
     for i in range(nq):
         s, c1 = _sincos1m_scalar(q[i])
         for a in range(3):
-            pw[i + 1, a] = pw[i, a] + ((Rw[i, a, 0] * pp[i, 0] + Rw[i, a, 1] * pp[i, 1]) + Rw[i, a, 2] * pp[i, 2])
+            pw[i + 1, a] = pw[i, a] + (
+                (Rw[i, a, 0] * pp[i, 0] + Rw[i, a, 1] * pp[i, 1]) + Rw[i, a, 2] * pp[i, 2]
+            )
         a00 = Rp[i, 0, 0] + M1[i, 0, 0] * s + M2[i, 0, 0] * c1
         a01 = Rp[i, 0, 1] + M1[i, 0, 1] * s + M2[i, 0, 1] * c1
         a02 = Rp[i, 0, 2] + M1[i, 0, 2] * s + M2[i, 0, 2] * c1
