@@ -2,7 +2,8 @@
 also when a worker process is killed during the run; an unreachable scheduler is one line and exit code 8.
 
 The study is tiny: one one-box scene, the 5-axis default composition, the near-optimal reference and the
-spline variant with 2 repeats (3 plans) at reduced planner settings.
+spline and ompl10 variants with 2 repeats (5 plans) at reduced planner settings; ompl10 connects every
+segment with AIT*, whose queries run in processes of their own (the Dask workers are daemonic).
 """
 
 from __future__ import annotations
@@ -34,7 +35,12 @@ OPTIONS = {
         "stage1": {"n_via": 4, "n_eval": 30, "pop_size": 12, "max_iter": 10},
         "stage2": {"n_via": 4, "n_eval": 30, "pop_size": 12, "max_iter": 20},
     },
+    # every connection through AIT* (no direct path), which runs each query in a process of its own:
+    # inside a Dask worker, a daemonic process
+    "ompl10": {"direct": False, "ik": {"n_seeds": 16}, "max_nodes": 2, "ait": {"iterations": 300}},
 }
+VARIANTS = ("spline", "ompl10")
+N_PLANS = 1 + 2 * len(VARIANTS)
 # the metrics that depend on costs only (the time gain T compares wall times, which vary run to run)
 COST_METRICS = ("optimality", "robustness", "consistency")
 
@@ -55,7 +61,7 @@ def _args(population: str, *engine: str, out: str | None = None) -> list[str]:
         "--compositions",
         DEFAULT_COMPOSITION_5AXIS,
         "--variants",
-        "spline",
+        ",".join(VARIANTS),
         "--repeats",
         "2",
         *study_flags(OPTIONS),
@@ -96,18 +102,17 @@ def baseline(population, tmp_path_factory) -> dict:
         code = main(_args(population, "--workers", "1"))
     assert code == 0
     data = json.loads(buf.getvalue())
-    assert len(data["plans"]) == 3
-    assert any(p["status"] == "ok" for p in data["plans"])
+    assert len(data["plans"]) == N_PLANS
+    assert {p["planner"] for p in data["plans"] if p["status"] == "ok"} >= set(VARIANTS)
     return data
 
 
 def _same_numbers(a: dict, b: dict) -> None:
     assert _plans(a) == _plans(b)
-    for name in COST_METRICS:
-        assert a["reports"]["spline"][name] == b["reports"]["spline"][name]
-    assert (
-        a["reports"]["spline"]["summary"]["physical_gap"] == b["reports"]["spline"]["summary"]["physical_gap"]
-    )
+    for variant in VARIANTS:
+        for name in COST_METRICS:
+            assert a["reports"][variant][name] == b["reports"][variant][name]
+        assert a["reports"][variant]["summary"]["physical_gap"] == b["reports"][variant]["summary"]["physical_gap"]
 
 
 def test_metrics_on_a_local_dask_cluster_gives_the_local_pool_numbers(
@@ -151,7 +156,7 @@ def test_a_worker_killed_during_the_run_changes_nothing(run_cli, population, bas
     assert "Traceback" not in res.err
     _same_numbers(baseline, json.loads(res.out))
     stored = read_results(out)
-    assert len(stored.plans) == 3
+    assert len(stored.plans) == N_PLANS
     assert sorted(p.cost for p in stored.plans) == pytest.approx(
         sorted(p["cost"] for p in baseline["plans"]), rel=1e-12
     )
@@ -246,7 +251,7 @@ def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(popula
     )
     assert proc.stderr is not None
     first = proc.stderr.readline()  # printed once the cluster is up, before the first plan
-    assert first.startswith("celltool: metrics: 1 samples, 3 plans, 2 worker(s) on Dask at tcp://"), first
+    assert first.startswith(f"celltool: metrics: 1 samples, {N_PLANS} plans, 2 worker(s) on Dask at tcp://"), first
     # the client, its 2 worker processes and multiprocessing's resource tracker
     assert len(_group(proc.pid)) >= 4, _group(proc.pid)
     time.sleep(1.0)

@@ -31,8 +31,10 @@ Set-up (see also the reference notes in the project's motion documentation):
   With a seed and the iteration budget (or a first-solution stop reached before the time limit), the
   path is identical run after run. Workers are forked from a fork server that has the heavy modules
   imported (about 0.2 s per query; ``start_method="spawn"``: a fresh interpreter, about 0.5 s; the
-  checker is pickled to the worker, a RobotModel rebuilds itself there). ``in_process=True`` avoids
-  the worker, but then only the first query of the process is seeded.
+  checker is pickled to the worker, a RobotModel rebuilds itself there). A daemonic caller (a Dask
+  worker, a ``multiprocessing.Pool`` worker) starts the query's worker the same way, so the path is the
+  same on the local pool and on a cluster. ``in_process=True`` avoids the worker, but then only the
+  first query of the process is seeded.
 
 ``ompl`` is imported lazily, with ``ompl.dll_loader`` disabled first: the 1.7.0 wheel otherwise loads a
 second copy of libompl and crashes at interpreter exit.
@@ -40,10 +42,12 @@ second copy of libompl and crashes at interpreter exit.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import pickle
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -433,6 +437,31 @@ def _worker_context(method: str) -> Any:
     return mp.get_context("spawn")
 
 
+@contextlib.contextmanager
+def _children_allowed() -> Iterator[None]:
+    """Let a daemonic process start the query's worker.
+
+    multiprocessing refuses children to a daemonic process ("daemonic processes are not allowed to have
+    children"), and the worker processes of a Dask cluster (the nanny starts them as daemons), of a
+    ``multiprocessing.Pool`` and the like are daemonic. The flag only guards against children that
+    outlive their parent: the query's pool is closed before this block ends (its worker is terminated
+    on any error), so the flag is lifted while the pool runs and set again afterwards. The query runs
+    in the same fresh, seeded worker process as elsewhere, so its path does not depend on where
+    ``plan_path`` is called.
+    """
+    import multiprocessing as mp
+
+    process = mp.current_process()
+    if not process.daemon:
+        yield
+        return
+    process.daemon = False
+    try:
+        yield
+    finally:
+        process.daemon = True
+
+
 def _solve_job(job: bytes) -> PathResult:
     """Worker entry point: unpickle the query and solve it (see :func:`_solve`)."""
     return _solve(*pickle.loads(job))
@@ -478,7 +507,7 @@ def plan_path(
                 f"AIT* runs in a worker process and needs a picklable checker and robot ({exc}); "
                 "use in_process=True for this robot"
             ) from None
-        with _worker_context(options.start_method).Pool(1) as pool:
+        with _children_allowed(), _worker_context(options.start_method).Pool(1) as pool:
             result = pool.apply(_solve_job, (job,))
     path, cost, simplified = result.path, result.cost, False
     if options.simplify and result.exact and path is not None and len(path) > 2:
