@@ -5,6 +5,7 @@ The job functions live at module level so that the worker processes import them 
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import signal
 import socket
@@ -13,7 +14,7 @@ import time
 import pytest
 
 from celltool.errors import ClusterError, ExitCode, UsageError
-from celltool.parallel.dask import DaskExecutor
+from celltool.parallel.dask import DaskExecutor, check_address
 
 ENV_INIT = "CELLTOOL_TEST_DASK_INIT"
 
@@ -157,7 +158,10 @@ def test_describe_names_the_engine_workers_and_scheduler(executor) -> None:
     d = executor.describe()
     assert d["engine"] == "dask" and d["workers"] == 2 and d["local_cluster"] is True
     assert d["address"].startswith("tcp://127.0.0.1:")
-    assert d["dashboard"].startswith("http://127.0.0.1:") and d["dashboard"].endswith("/status")
+    if importlib.util.find_spec("bokeh") is None:  # the dashboard needs bokeh (the extra 'cluster')
+        assert d["dashboard"] is None
+    else:
+        assert d["dashboard"].startswith("http://127.0.0.1:") and d["dashboard"].endswith("/status")
 
 
 def test_a_second_client_connects_to_the_running_scheduler(executor) -> None:
@@ -212,6 +216,60 @@ def test_an_unreachable_scheduler_is_a_cluster_error() -> None:
 def test_bad_arguments_are_usage_errors(kwargs, match) -> None:
     with pytest.raises(UsageError, match=match):
         DaskExecutor(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("address", "expected"),
+    [
+        ("127.0.0.1:8786", "tcp://127.0.0.1:8786"),
+        (" TCP://host:1 ", "tcp://host:1"),
+        ("tcp://[::1]:8786", "tcp://[::1]:8786"),
+        ("ws://host:8786", "ws://host:8786"),
+    ],
+)
+def test_scheduler_addresses_are_normalized(address, expected) -> None:
+    assert check_address(address) == expected
+
+
+@pytest.mark.parametrize(
+    ("address", "match"),
+    [
+        ("garbage", "port is missing"),
+        ("tcp://127.0.0.1", "port is missing"),
+        ("tcp://127.0.0.1:notaport", "from 1 to 65535"),
+        ("tcp://h:99999", "from 1 to 65535"),
+        ("tcp://h:0", "from 1 to 65535"),
+        ("inproc://x", "not inproc://"),
+        ("tcp://:8786", "a host and a port"),
+        ("tcp://h:8786/path", "a host and a port"),
+        ("tls://127.0.0.1:1", "no TLS settings"),
+    ],
+)
+def test_malformed_scheduler_addresses_are_usage_errors_at_once(address, match) -> None:
+    with pytest.raises(UsageError, match=match):
+        check_address(address)
+    with pytest.raises(UsageError, match=match):
+        DaskExecutor(address)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def test_closing_stops_the_cluster_whatever_the_connect_timeout() -> None:
+    """Stopping a LocalCluster takes seconds (workers first, then the scheduler); bounded by a short
+    connect timeout, the stop was cut short and the workers outlived the scheduler (each printing a
+    heartbeat traceback when the process ended)."""
+    ex = DaskExecutor(local_workers=1, connect_timeout=0.01, dashboard=False)
+    cluster = ex._cluster
+    pids = list(ex.worker_pids().values())
+    ex.close()
+    assert cluster.status.name == "closed"
+    assert _wait_until(lambda: not any(_alive(pid) for pid in pids), 10.0)
 
 
 def test_a_bad_window_is_a_usage_error(executor) -> None:

@@ -8,6 +8,7 @@ segment with AIT*, whose queries run in processes of their own (the Dask workers
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -112,7 +113,10 @@ def _same_numbers(a: dict, b: dict) -> None:
     for variant in VARIANTS:
         for name in COST_METRICS:
             assert a["reports"][variant][name] == b["reports"][variant][name]
-        assert a["reports"][variant]["summary"]["physical_gap"] == b["reports"][variant]["summary"]["physical_gap"]
+        assert (
+            a["reports"][variant]["summary"]["physical_gap"]
+            == b["reports"][variant]["summary"]["physical_gap"]
+        )
 
 
 def test_metrics_on_a_local_dask_cluster_gives_the_local_pool_numbers(
@@ -251,7 +255,9 @@ def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(popula
     )
     assert proc.stderr is not None
     first = proc.stderr.readline()  # printed once the cluster is up, before the first plan
-    assert first.startswith(f"celltool: metrics: 1 samples, {N_PLANS} plans, 2 worker(s) on Dask at tcp://"), first
+    assert first.startswith(
+        f"celltool: metrics: 1 samples, {N_PLANS} plans, 2 worker(s) on Dask at tcp://"
+    ), first
     # the client, its 2 worker processes and multiprocessing's resource tracker
     assert len(_group(proc.pid)) >= 4, _group(proc.pid)
     time.sleep(1.0)
@@ -274,3 +280,87 @@ def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(popula
             assert last == "celltool: interrupted"
     else:
         assert proc.returncode == -signal.SIGKILL
+
+
+def test_short_dask_sessions_end_without_a_traceback_or_a_dead_dashboard_link(tmp_path):
+    """Two short eliminations on a LocalCluster, with a connect timeout far below the seconds a cluster
+    takes to stop: the stop was bounded by it, so on a loaded machine (about 1 run in 8) the workers
+    outlived the scheduler and printed a heartbeat traceback. The dashboard link is printed only when
+    bokeh, which serves it, is installed."""
+    has_bokeh = importlib.util.find_spec("bokeh") is not None
+    env = {**os.environ, "CELLTOOL_CACHE_DIR": str(tmp_path / "cache"), "CELLTOOL_CONNECT_TIMEOUT": "0.05"}
+    args = [
+        "eliminate",
+        "--scenario",
+        "palletization:simple",
+        "--seed",
+        "0",
+        "--boxes",
+        "1",
+        "--range",
+        "0:1",
+    ]
+    for _ in range(2):
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                "import sys; from celltool.cli.main import main; sys.exit(main())",
+                *args,
+                "--criteria",
+                "motors",
+                "--dask-local",
+                "1",
+            ],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=300,
+        )
+        assert proc.returncode == 3, proc.stderr  # the one composition has no motion: exit 3, a clean end
+        assert "Traceback" not in proc.stderr and "heartbeat" not in proc.stderr, proc.stderr
+        lines = proc.stderr.splitlines()
+        assert all(line.startswith("celltool: ") for line in lines), proc.stderr
+        assert any(line.startswith("celltool: eliminate: dashboard http") for line in lines) == has_bokeh
+
+
+def test_tls_with_settings_to_an_unreachable_scheduler_is_exit_code_8(
+    run_cli, population, tmp_path, monkeypatch
+):
+    """With Dask's TLS settings a tls:// address is tried (exit 8 when nothing answers); without them it
+    is a usage error at once (tests/test_bad_input.py)."""
+    import dask
+
+    subprocess.run(
+        [
+            "openssl",
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "1",
+            "-subj",
+            "/CN=localhost",
+            "-keyout",
+            str(tmp_path / "key.pem"),
+            "-out",
+            str(tmp_path / "cert.pem"),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    tls = {
+        "distributed.comm.tls.ca-file": str(tmp_path / "cert.pem"),
+        "distributed.comm.tls.client.cert": str(tmp_path / "cert.pem"),
+        "distributed.comm.tls.client.key": str(tmp_path / "key.pem"),
+    }
+    monkeypatch.setenv("CELLTOOL_CONNECT_TIMEOUT", "1")
+    with dask.config.set(tls):
+        res = run_cli(_args(population, "--scheduler", "tls://127.0.0.1:1"))
+    assert res.code == 8, res.err
+    assert len(res.err_lines) == 1
+    assert res.err_lines[0].startswith(
+        "celltool: error: cannot reach the Dask scheduler at tls://127.0.0.1:1"
+    )

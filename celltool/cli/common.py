@@ -97,6 +97,23 @@ def get_pm(state: AppState | None = None) -> PluginManager:
     return state.pm
 
 
+def check_scheduler(scheduler: str | None, dask_local: int | None) -> None:
+    """Check the scheduler address a command will connect to (``--scheduler``, else
+    ``CELLTOOL_SCHEDULER`` unless ``--dask-local`` is given) before any work: a malformed address is a
+    usage error at once, not a connection attempt that times out after the scene and space are built.
+
+    Raises:
+        UsageError: see :func:`celltool.parallel.dask.check_address`.
+    """
+    from celltool.parallel import scheduler_from_env
+
+    address = scheduler if scheduler is not None or dask_local is not None else scheduler_from_env()
+    if address is not None:
+        from celltool.parallel.dask import check_address
+
+        check_address(address)
+
+
 def _json_default(obj: Any) -> Any:
     import numpy as np
 

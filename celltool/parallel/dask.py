@@ -64,6 +64,10 @@ DEFAULT_CONNECT_TIMEOUT = 5.0
 ENV_CONNECT_TIMEOUT = "CELLTOOL_CONNECT_TIMEOUT"
 #: Bound on starting a LocalCluster and its worker processes (they import the motion core) [s].
 LOCAL_START_TIMEOUT = 120.0
+#: Bound on stopping a LocalCluster: its nannies stop their worker processes one by one, then the
+#: scheduler stops [s]. About 2 s on an idle machine, several times that on a loaded one; a stop cut
+#: short leaves the workers running after the scheduler, and each prints a heartbeat traceback.
+LOCAL_STOP_TIMEOUT = 60.0
 
 #: Largest accepted number of LocalCluster workers.
 MAX_LOCAL_WORKERS = 256
@@ -85,6 +89,13 @@ def _run_chunk(fn: Callable[[Any], Any], chunk: list[Any]) -> list[Any]:
     """Run a chunk of jobs inside a worker process (serialized per process)."""
     with _JOB_LOCK:
         return [fn(job) for job in chunk]
+
+
+def _has_bokeh() -> bool:
+    """Whether bokeh, which Dask's dashboard needs, is installed in this process's environment."""
+    import importlib.util
+
+    return importlib.util.find_spec("bokeh") is not None
 
 
 def _worker_pid() -> int:
@@ -120,16 +131,64 @@ class CelltoolInitializer(WorkerPlugin):  # type: ignore[misc]
             self.initializer(*self.initargs)
 
 
-def _check_address(address: str) -> str:
+#: Transports celltool connects over (Dask's built-in ones that reach another machine by HOST:PORT).
+SCHEMES = ("tcp", "tls", "ws", "wss")
+#: Transports that need Dask's TLS settings (``distributed.comm.tls.*``).
+_TLS_SCHEMES = ("tls", "wss")
+
+
+def check_address(address: str) -> str:
+    """The scheduler address ``address`` in Dask's form ``SCHEME://HOST:PORT``, checked at once.
+
+    ``HOST:PORT`` means ``tcp://HOST:PORT``; IPv6 hosts go in brackets (``tcp://[::1]:8786``). A TLS
+    address (``tls://``, ``wss://``) needs Dask's TLS settings (``distributed.comm.tls.ca-file``, the
+    client certificate and key, e.g. through ``DASK_DISTRIBUTED__COMM__TLS__CA_FILE``).
+
+    Raises:
+        UsageError: an empty or malformed address, another transport (``inproc://`` reaches only this
+            process), a port outside 1-65535, or TLS without its settings.
+    """
+    from urllib.parse import urlsplit
+
     text = address.strip()
     if not text:
         raise UsageError("the scheduler address is empty (expected tcp://HOST:PORT)")
     if "://" not in text:
         text = "tcp://" + text
-    scheme, _, rest = text.partition("://")
-    if scheme not in ("tcp", "tls", "inproc", "ucx", "ws", "wss") or not rest:
-        raise UsageError(f"scheduler address {address!r} is not of the form tcp://HOST:PORT")
-    return text
+    scheme = text.partition("://")[0].lower()
+
+    def malformed(reason: str) -> UsageError:
+        form = f"{scheme}://HOST:PORT" if scheme in SCHEMES else "tcp://HOST:PORT"
+        return UsageError(f"scheduler address {address!r} is not of the form {form}: {reason}")
+
+    if scheme not in SCHEMES:
+        raise malformed(f"celltool connects over {', '.join(SCHEMES)}, not {scheme}://")
+    parts = urlsplit(text)
+    try:
+        port = parts.port
+    except ValueError:
+        port = -1
+    if not parts.hostname or parts.path or parts.query or parts.fragment or parts.username:
+        raise malformed("give a host and a port, nothing else")
+    if port is None:
+        raise malformed("the port is missing")
+    if not 1 <= port <= 65535:
+        raise malformed("the port must be a number from 1 to 65535")
+    if scheme in _TLS_SCHEMES and not _tls_configured():
+        raise UsageError(
+            f"scheduler address {address!r} uses TLS, but Dask has no TLS settings for the client "
+            "(distributed.comm.tls.ca-file, client.cert and client.key; see docs/cluster.md)"
+        )
+    return f"{scheme}://{parts.netloc}"
+
+
+def _tls_configured() -> bool:
+    """Whether Dask's configuration gives the client a TLS context (``distributed.Security``)."""
+    try:
+        args = distributed.Security().get_connection_args("client")
+    except Exception:  # unreadable certificate files: the connection would fail the same way
+        return False
+    return args.get("ssl_context") is not None
 
 
 class DaskExecutor:
@@ -195,11 +254,14 @@ class DaskExecutor:
             raise UsageError(
                 f"the connect timeout{source} must be a positive number of seconds, not {given!r}"
             )
-        self.address = None if address is None else _check_address(address)
+        self.address = None if address is None else check_address(address)
         self.local_workers = local_workers
         self.chunksize = chunksize
         self.connect_timeout = timeout
-        self._dashboard = dashboard or address is not None
+        # the dashboard needs bokeh where the scheduler runs: here for a LocalCluster, asked of a
+        # remote scheduler once connected (it serves a "please install bokeh" page without it)
+        dashboard = dashboard and _has_bokeh()
+        self._dashboard = dashboard
         self._cluster: Any = None
         self._client: Any = None
         self._run_ids = itertools.count()
@@ -209,6 +271,7 @@ class DaskExecutor:
             self._start_local(int(local_workers or 1), dashboard)
         else:
             self._connect(self.address)
+            self._dashboard = self._scheduler_has_bokeh()
         if initializer is not None or self.local_workers is not None:
             plugin = CelltoolInitializer(
                 initializer, tuple(initargs), ignore_interrupt=self.local_workers is not None
@@ -293,7 +356,8 @@ class DaskExecutor:
 
     @property
     def dashboard_link(self) -> str | None:
-        """The scheduler's dashboard URL, or None without one."""
+        """The scheduler's dashboard URL, or None when the scheduler serves none (bokeh is missing where
+        it runs, or it was started without a dashboard)."""
         if self._client is None or not self._dashboard:
             return None
         try:
@@ -301,6 +365,14 @@ class DaskExecutor:
         except Exception:
             return None
         return str(link) if link else None
+
+    def _scheduler_has_bokeh(self) -> bool:
+        """Whether the connected scheduler can serve the dashboard (bokeh is importable there); True
+        when the scheduler does not say (it may refuse to run functions)."""
+        try:
+            return bool(self.client.run_on_scheduler(_has_bokeh))
+        except Exception:
+            return True
 
     def _count_workers(self) -> int:
         """Worker processes known to the scheduler now (0 on an empty cluster)."""
@@ -314,17 +386,22 @@ class DaskExecutor:
         return {str(k): int(v) for k, v in self.client.run(_worker_pid).items()}
 
     def close(self) -> None:
-        """Cancel what is left, disconnect, and stop the LocalCluster if this executor started one."""
+        """Cancel what is left, disconnect, and stop the LocalCluster if this executor started one.
+
+        The client goes first (the scheduler forgets its jobs), then the cluster, which stops every
+        worker before its scheduler (:data:`LOCAL_STOP_TIMEOUT`): a worker that outlives the scheduler
+        fails its next heartbeat and prints the traceback.
+        """
         client, cluster = self._client, self._cluster
         self._client = self._cluster = None
         if client is not None:
             try:
-                client.close(timeout=self.connect_timeout)
+                client.close(timeout=self.connect_timeout if cluster is None else LOCAL_STOP_TIMEOUT)
             except Exception:  # closing a client whose scheduler is gone
                 pass
         if cluster is not None:
             try:
-                cluster.close(timeout=self.connect_timeout)
+                cluster.close(timeout=LOCAL_STOP_TIMEOUT)
             except Exception:
                 pass
 
