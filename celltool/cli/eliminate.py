@@ -23,7 +23,7 @@ from typing import Any
 
 import typer
 
-from celltool.cli.common import echo_json, get_pm, get_state, info
+from celltool.cli.common import check_scheduler, echo_json, get_pm, get_state, info
 from celltool.errors import CelltoolError, ExitCode, RunInterrupted, UsageError
 
 OPTIMIZER = "hierarchical-elimination"
@@ -210,6 +210,11 @@ def print_elimination(summary: dict[str, Any]) -> None:
         f"evaluated   {summary['evaluated']}, planned {summary['planned']}, pruned by the bound "
         f"{summary['pruned_by_bound']}, passed {summary['passed']}"
     )
+    if summary.get("plan_errors"):
+        console.print(
+            f"errors      {summary['plan_errors']} plan(s) raised (counted apart from 'no solution'): "
+            + "; ".join(summary["plan_errors_first"])
+        )
     if summary["funnel"]:
         t = Table(title="funnel")
         for col in ("stage", "in", "out", "CPU [s]"):
@@ -241,7 +246,10 @@ def eliminate_command(
         None, "--scenario", help="Generated scene SCENARIO:KIND, e.g. palletization:complex (needs --seed)."
     ),
     seed: int | None = typer.Option(
-        None, "--seed", help="Seed of the scenario and of every plan (default 0)."
+        None,
+        "--seed",
+        help="Seed of a generated scene and of every plan (needed with --scenario; default 0 with --scene "
+        "and for the default run).",
     ),
     boxes: int | None = typer.Option(None, "--boxes", help="Number of boxes of a generated scene."),
     modules: Path | None = typer.Option(None, "--modules", help="An alternative module library."),
@@ -295,6 +303,13 @@ def eliminate_command(
         raise UsageError("give either --scenario or --scene, not both")
     if sample is not None and range_ is not None:
         raise UsageError("give either --sample or --range, not both")
+    check_scheduler(scheduler, dask_local)
+    if consistency_top and not repeats:
+        raise UsageError(
+            f"--consistency-top {consistency_top} needs --repeats M (M >= 2 re-plans per composition)"
+        )
+    if repeats and not consistency_top:
+        raise UsageError(f"--repeats {repeats} needs --consistency-top N (the N best are re-planned)")
     if resume and out is None:
         raise UsageError("--resume needs the result file to continue (--out FILE)")
     if resume and force:
@@ -346,7 +361,9 @@ def eliminate_command(
             f"{scene_spec} scene (seed {user_seed}); see docs/elimination.md",
         )
     if sample is not None and not 1 <= sample <= total:
-        raise UsageError(f"--sample {sample}: the design space holds {total} compositions")
+        raise UsageError(
+            f"--sample {sample} is out of range: give 1 to {total} (the design space holds {total} compositions)"
+        )
     planner_cls: Any = pm.get_planner(planner)
     overrides = parse_overrides(option, planner_cls.Options, f"planner {planner!r}")
     p_opts = planner_options(planner_cls, option)
@@ -357,6 +374,11 @@ def eliminate_command(
     )
     if any(not c for c in chain):
         raise UsageError(f"--criteria must be names separated by commas, not {criteria!r}")
+    twice = sorted({c for c in chain if chain.count(c) > 1})
+    if twice:
+        raise UsageError(
+            f"--criteria names {', '.join(repr(c) for c in twice)} more than once: give each criterion once"
+        )
     for name in chain:
         criterion_class(name, pm)
     crit_opts: dict[str, dict[str, Any]] = {}
@@ -439,8 +461,14 @@ def eliminate_command(
             ]
             if diff:
                 raise UsageError(f"--resume: {out} holds another run (differs in {', '.join(diff)})")
-            done = store.committed()
-        else:
+    n_items = sample if sample is not None else (rng_range[1] - rng_range[0] if rng_range else total)
+    # the executor first: a cluster that cannot be reached leaves an existing --out untouched (--force)
+    # and no new file behind
+    executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
+    try:
+        if store is not None and resume:
+            done = store.committed()  # cuts what came after the last commit: only once connected
+        elif store is not None:
             provenance = pm.provenance() if hasattr(pm, "provenance") else []
             store.create(
                 command=argv,
@@ -469,8 +497,9 @@ def eliminate_command(
                 n_criteria=len(chain) + 1,
                 overwrite=force,
             )
-    n_items = sample if sample is not None else (rng_range[1] - rng_range[0] if rng_range else total)
-    executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
+    except BaseException:
+        executor.close()
+        raise
     # on a cluster every worker uses its own machine's cache (never one shared SQLite file)
     cache = dataclasses.replace(cache, directory=worker_cache_directory(executor, cache.directory))
     describe = executor.describe()

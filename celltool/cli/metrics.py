@@ -18,7 +18,7 @@ from typing import Any
 
 import typer
 
-from celltool.cli.common import echo_json, get_pm, get_state, info, session
+from celltool.cli.common import check_scheduler, echo_json, get_pm, get_state, info, session
 from celltool.errors import RunInterrupted, UsageError
 
 DEFAULT_REFERENCE = "near-optimal"
@@ -168,6 +168,7 @@ def metrics_command(
 
     state = get_state(ctx)
     pm = get_pm(state)
+    check_scheduler(scheduler, dask_local)
     comps = (
         [DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS]
         if compositions is None
@@ -201,19 +202,20 @@ def metrics_command(
         "options": options,
         "n_samples": len(samples),
     }
+    # the executor first: a cluster that cannot be reached leaves an existing --out untouched (--force)
+    # and no new file behind
+    executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
     writer = None
     if out is not None:
         provenance = pm.provenance() if hasattr(pm, "provenance") else None
         writer = ResultWriter(
             out, command=["celltool", *sys.argv[1:]], request=request, plugins=provenance, overwrite=force
         )
-        writer.create()
-    try:
-        executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
-    except BaseException:
-        if writer is not None:
-            writer.abandon()
-        raise
+        try:
+            writer.create()
+        except BaseException:
+            executor.close()
+            raise
     engine = executor.describe()
     where = f"{engine['workers']} worker(s)"
     if engine["engine"] == "dask":

@@ -75,7 +75,8 @@ def plan_command(
     seed: int | None = typer.Option(
         None,
         "--seed",
-        help="Seed of the scenario and of the planner (default: 5 for the embedded scene, else 0).",
+        help="Seed of a generated scene and of the planner (needed with --scenario; default 5 for the "
+        "embedded scene, 0 with --scene).",
     ),
     boxes: int | None = typer.Option(None, "--boxes", help="Number of boxes of a generated scene."),
     composition: str | None = typer.Option(

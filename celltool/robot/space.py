@@ -16,7 +16,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from celltool.errors import CompositionError, UsageError
+from celltool.errors import CompositionError, ModuleLibraryError, UsageError
 from celltool.robot.composition import DEFAULT_MAX_MODULES, DEFAULT_MAX_MOTORS, Composition
 from celltool.robot.modules import Connector, Module, ModuleLibrary
 
@@ -63,6 +63,12 @@ class DesignSpace:
         self.min_motors = int(min_motors)
         self._bases = self.library.bases()
         self._tools = self.library.tools()
+        for kind, found in (("base", self._bases), ("tool", self._tools)):
+            if not found:
+                raise ModuleLibraryError(
+                    f"module library {self.library.source or self.library.name} has no {kind} module "
+                    f"(kind '{kind}'): every composition starts with a base and ends with a tool"
+                )
         self._interior = self.library.interior()
         # successors of an open connector: interior modules and tools that fit on it
         self._next_interior: dict[tuple, list[Module]] = {}
