@@ -89,7 +89,7 @@ def render_command(
     ctx: typer.Context,
     path: Path = typer.Argument(..., help="A result file written by 'celltool plan --out'."),
     out: Path = typer.Option(..., "--out", "-o", help="The GIF file to write."),
-    plan: int = typer.Option(0, "--plan", help="Index of the plan in the file."),
+    plan: int | None = typer.Option(None, "--plan", help="Index of the plan in the file (default 0)."),
     rank: int | None = typer.Option(
         None, "--rank", help="Elimination files: the motion of the K-th best composition (1 = the best)."
     ),
@@ -120,9 +120,15 @@ def render_command(
     if rank is not None:
         if not elimination:
             raise UsageError(f"--rank applies to elimination result files; {path} is not one (use --plan)")
+        if plan is not None:
+            raise UsageError(
+                f"--rank {rank} and --plan {plan} both choose the plan: give one of them "
+                f"(--rank K is the plan of the K-th best composition, --plan K-1)"
+            )
         if not 1 <= rank <= len(rf.plans):
             raise UsageError(f"--rank {rank} is out of range: {path} holds {len(rf.plans)} top plan(s)")
         plan = rank - 1
+    plan = 0 if plan is None else plan
     if not rf.plans:
         raise ResultFileError(f"{path} holds no complete plan")
     if not 0 <= plan < len(rf.plans):

@@ -42,6 +42,8 @@ def report_command(
     state = get_state(ctx)
     html = out if out is not None else default_output(path)
     check_outputs(html, png, None, force, inputs=[path])  # fail before the work when the page exists
+    if png is not None:
+        _check_png_directory(png)
     report = build_report(path, plan=plan)
     written = write_report(report, html, png_dir=png, force=force)
     n_fig = len(report.figures)
@@ -50,6 +52,28 @@ def report_command(
         info(state, f"celltool: report: {len(written) - 1} PNG figures in {png}")
     for note in report.notes:
         info(state, f"celltool: report: note: {note}")
+
+
+def _check_png_directory(png: Path) -> None:
+    """Refuse, before the work, a ``--png`` directory that cannot be created or written (the figures are
+    written after every figure is drawn).
+
+    Raises:
+        UsageError: the directory, or the nearest existing folder above it, is not writable.
+    """
+    from celltool.errors import UsageError
+    from celltool.fileio import check_output, display
+
+    existing = png
+    while not existing.exists() and existing.parent != existing:
+        existing = existing.parent
+    try:
+        check_output(existing / ".celltool-figure.png", force=True, what="figure")
+    except UsageError:
+        raise UsageError(
+            f"--png {display(png)}: cannot write the figures there (directory {display(existing)} is not "
+            "writable)"
+        ) from None
 
 
 def register(app: typer.Typer) -> None:

@@ -322,6 +322,8 @@ def read_elimination(path: str | Path) -> EliminationFile:
         raise ResultFileError(f"cannot read result file {path}: {exc}") from None
     except KeyError as exc:
         raise ResultFileError(f"{path}: missing {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise ResultFileError(f"{path} is damaged: a stored JSON value is not valid JSON ({exc})") from None
     return EliminationFile(
         path=Path(path),
         attrs=base.attrs,

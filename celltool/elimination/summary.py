@@ -7,6 +7,9 @@ from typing import Any
 
 import numpy as np
 
+#: How an evaluated row whose plan raised starts its ``reason`` (an error, not "no solution").
+ERROR_PREFIX = "error: "
+
 
 def is_elimination_file(path: str | Path) -> bool:
     """Whether ``path`` is an HDF5 result file with root attribute ``kind = "elimination"``."""
@@ -26,11 +29,14 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
         ResultFileError: the file is not a readable elimination result file.
     """
     from celltool.elimination.store import read_elimination
+    from celltool.errors import ResultFileError
 
     ef = read_elimination(path)
     ev = ef.evaluated
     el = ef.elimination
     chain = el.get("chain") or []
+    if not isinstance(chain, list) or not all(isinstance(c, dict) for c in chain):
+        raise ResultFileError(f"{path} is damaged: its elimination chain is not a list of stages")
     names = [c.get("name", "?") for c in chain]
     per_stage = []
     stage = ev["stage"]
@@ -42,6 +48,7 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
                 "cpu_s": float(ev["cpu_s"][stage == s].sum()),
             }
         )
+    errors = [str(r)[len(ERROR_PREFIX) :] for r in ev["reason"] if str(r).startswith(ERROR_PREFIX)]
     top = []
     for rec in ef.plans:
         meta = (rec.stats or {}).get("elimination", {})
@@ -76,6 +83,8 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
         },
         "evaluated": int(len(ev["rank"])),
         "planned": int(np.count_nonzero(stage == len(names) - 1)) if names else 0,
+        "plan_errors": len(errors),
+        "plan_errors_first": list(dict.fromkeys(errors))[:5],
         "pruned_by_bound": int(np.count_nonzero(ev["pruned"])),
         "passed": int(np.count_nonzero(ev["passed"])),
         "funnel": ef.funnel,
