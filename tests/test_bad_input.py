@@ -10,6 +10,7 @@ traceback.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -21,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -81,7 +83,46 @@ def assets(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     with ResultWriter(folder / "study.h5", command="celltool metrics", request=study) as w:
         w.write_inputs(scene=scene.to_dict())
         w.add_plan(record)
+    top = dataclasses.replace(record, stats={"elimination": {"composition": SMALL, "top_rank": 1, "rank": 0}})
+    elimination_file(folder / "elim.h5", scene, top, ["no solution", "error: RuntimeError: boom", ""])
+    elimination_file(folder / "badchain.h5", scene, top, [""])
+    with h5py.File(folder / "badchain.h5", "a") as f:
+        f["elimination"].attrs["chain"] = '[{"name": "motors"'  # cut short: not JSON
     return {"folder": folder, "scene": scene}
+
+
+def elimination_file(path: Path, scene: Any, record: Any, reasons: list[str]) -> None:
+    """A finished elimination result file of one plan stage with one evaluated row per reason (an empty
+    reason: the row passed) and ``record`` as its top plan."""
+    from celltool.elimination.store import EliminationStore
+
+    n = len(reasons)
+    store = EliminationStore(path)
+    store.create(
+        command="celltool eliminate",
+        request={"command": "eliminate"},
+        plugins=[],
+        scene=scene.to_dict(),
+        space={"library": None, "max_modules": 10, "max_motors": 6, "min_motors": 4, "count": n},
+        attrs={"planner": "spline", "planner_version": "1", "chain": [{"name": "plan:spline"}], "seed": 0},
+        n_criteria=1,
+    )
+    passed = np.array([not r for r in reasons])
+    rows = {
+        "rank": np.arange(n),
+        "composition": [SMALL] * n,
+        "n_motors": np.full(n, 5),
+        "stage": np.zeros(n, dtype=int),
+        "passed": passed,
+        "pruned": np.zeros(n, dtype=bool),
+        "reason": reasons,
+        "lower_bound": np.ones(n),
+        "cost": np.where(passed, 1.0, np.inf),
+        "cpu_s": np.zeros(n),
+        "seed": np.zeros(n, dtype=int),
+    }
+    store.commit(0, 0, rows=rows)
+    store.finish(funnel=[], consistency=[], records=[record], status="ok")
 
 
 @pytest.fixture
@@ -89,7 +130,7 @@ def work(tmp_path: Path, assets: dict[str, Any]) -> Path:
     """A work folder with valid inputs and one existing output (``taken.*``)."""
     w = tmp_path / "work"
     w.mkdir()
-    for name in ("scene.json", "run.h5", "study.h5"):
+    for name in ("scene.json", "run.h5", "study.h5", "elim.h5", "badchain.h5"):
         shutil.copy(assets["folder"] / name, w / name)
     shutil.copytree(MODULES, w / "lib")
     shutil.copy(TIMOR, w / "timor.json")
@@ -151,6 +192,11 @@ def _population(entry: dict, top: dict | None = None) -> Callable[[Path], None]:
     return apply
 
 
+def _no_base(w: Path) -> None:
+    shutil.copytree(w / "lib", w / "nobase")
+    (w / "nobase" / "base.json").unlink()
+
+
 def _read_only(w: Path) -> None:
     (w / "ro").mkdir()
     (w / "ro").chmod(0o555)
@@ -174,6 +220,17 @@ class Case:
 
 
 NAN, INF = math.nan, math.inf
+#: a cheap elimination and a cheap study (every case fails before their work)
+E = ["eliminate", "--scenario", "palletization:simple", "--seed", "0", "--boxes", "1", "--range", "0:2"]
+M = ["metrics", "--environments", "1", "--seed", "1", "--boxes", "1", "--variants", "spline"]
+#: malformed scheduler addresses and what the error line says about each
+BAD_ADDRESSES = [
+    ("garbage", "the port is missing"),
+    ("tcp://127.0.0.1", "the port is missing"),
+    ("tcp://127.0.0.1:notaport", "from 1 to 65535"),
+    ("inproc://x", "not inproc://"),
+    ("tcp://h:99999", "from 1 to 65535"),
+]
 Q = ["-o", "ik.n_seeds=4"]  # never reached: every case fails before planning
 
 CASES = [
@@ -537,6 +594,87 @@ CASES = [
     # result files
     Case("show-not-hdf5", ["show", "{w}/taken.h5"], 7, ["taken.h5"]),
     Case("render-not-hdf5", ["render", "{w}/taken.h5", "-o", "{w}/m.gif"], 7, ["taken.h5"]),
+    Case("show-chain-not-json", ["show", "{w}/badchain.h5"], 7, ["badchain.h5", "JSON"]),
+    Case("show-json-chain-not-json", ["show", "--json", "{w}/badchain.h5"], 7, ["badchain.h5", "JSON"]),
+    Case(
+        "render-rank-chain-not-json",
+        ["render", "{w}/badchain.h5", "--rank", "1", "-o", "{w}/m.gif"],
+        7,
+        ["badchain.h5", "JSON"],
+    ),
+    Case(
+        "render-rank-and-plan",
+        ["render", "{w}/elim.h5", "--rank", "1", "--plan", "2", "-o", "{w}/m.gif"],
+        2,
+        ["--rank 1", "--plan 2", "give one"],
+    ),
+    Case(
+        "report-png-read-only",
+        ["report", "{w}/run.h5", "-o", "{w}/r.html", "--png", "{ro}/figures"],
+        2,
+        ["--png", "not writable"],
+        _read_only,
+    ),
+    # Dask engine options: checked at once, before the scene and the space are built
+    *[
+        Case(f"eliminate-scheduler-{n}", [*E, "--scheduler", address], 2, [repr(address), reason])
+        for n, (address, reason) in enumerate(BAD_ADDRESSES)
+    ],
+    Case("metrics-scheduler-garbage", [*M, "--scheduler", "garbage"], 2, ["'garbage'", "port is missing"]),
+    Case("metrics-scheduler-inproc", [*M, "--scheduler", "inproc://x"], 2, ["inproc://"]),
+    Case("eliminate-scheduler-env", E, 2, ["'tcp://h:99999'"], env={"CELLTOOL_SCHEDULER": "tcp://h:99999"}),
+    Case(
+        "eliminate-tls-unconfigured",
+        [*E, "--scheduler", "tls://127.0.0.1:1"],
+        2,
+        ["tls://127.0.0.1:1", "TLS"],
+    ),
+    # an unreachable scheduler (exit 8) leaves an existing result (--force) untouched and no new file
+    *[
+        Case(
+            f"{cmd[0]}-unreachable-{'force' if force else 'new'}",
+            [
+                *cmd,
+                "--scheduler",
+                "tcp://127.0.0.1:1",
+                "--out",
+                f"{{w}}/{name}",
+                *(["--force"] if force else []),
+            ],
+            8,
+            ["cannot reach the Dask scheduler at tcp://127.0.0.1:1"],
+            env={"CELLTOOL_CONNECT_TIMEOUT": "2"},
+        )
+        for cmd in (E, M)
+        for force, name in ((True, "taken.h5"), (False, "new.h5"))
+    ],
+    # elimination options
+    Case(
+        "eliminate-criteria-twice", [*E, "--criteria", "motors,reach,reach"], 2, ["'reach'", "more than once"]
+    ),
+    Case(
+        "eliminate-consistency-no-repeats",
+        [*E, "--consistency-top", "3"],
+        2,
+        ["--consistency-top 3", "--repeats"],
+    ),
+    Case("eliminate-repeats-no-top", [*E, "--repeats", "3"], 2, ["--repeats 3", "--consistency-top"]),
+    Case("eliminate-sample-zero", [*E[:-2], "--sample", "0"], 2, ["--sample 0", "1 to 3834048"]),
+    Case("eliminate-scenario-no-seed", ["eliminate", "--scenario", "palletization:simple"], 2, ["--seed"]),
+    Case(
+        "eliminate-library-no-base",
+        [*E, "--modules", "{w}/nobase"],
+        4,
+        ["nobase", "no base module"],
+        _no_base,
+    ),
+    Case(
+        "count-library-no-base",
+        ["compositions", "count", "--modules", "{w}/nobase"],
+        4,
+        ["no base"],
+        _no_base,
+    ),
 ]
 
 
