@@ -1057,3 +1057,24 @@ def test_mutated_option_sets(planner: str, key: str, value: str) -> None:
         return
     dumped = json.dumps(options.model_dump(mode="json"), allow_nan=False)  # every float finite
     assert dumped
+
+
+def test_show_counts_plan_errors_apart_from_no_solution(work: Path, run_cli: Any) -> None:
+    """The file's rows: one 'no solution', one plan that raised ('error: ...'), one that passed."""
+    res = run_cli(["show", "--json", f"{work}/elim.h5"])
+    assert res.code == 0, res.err
+    summary = json.loads(res.out)
+    assert summary["plan_errors"] == 1
+    assert summary["plan_errors_first"] == ["RuntimeError: boom"]
+    text = run_cli(["show", f"{work}/elim.h5"])
+    assert text.code == 0, text.err
+    assert "errors      1 plan(s) raised (counted apart from 'no solution'): RuntimeError: boom" in text.out
+
+
+@pytest.mark.parametrize("command", ["eliminate", "plan"])
+def test_help_and_behaviour_agree_on_the_seed(command: str, run_cli: Any) -> None:
+    """The help once said '--seed' defaults to 0 while '--scenario' without a seed is refused."""
+    help_text = " ".join(run_cli([command, "--help"]).out.split())
+    assert "needed with --scenario" in help_text
+    refused = run_cli([command, "--scenario", "palletization:simple"])
+    assert refused.code == 2 and "needs a seed (--seed)" in refused.err
