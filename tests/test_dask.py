@@ -6,6 +6,7 @@ The job functions live at module level so that the worker processes import them 
 from __future__ import annotations
 
 import importlib.util
+import logging
 import os
 import signal
 import socket
@@ -14,7 +15,7 @@ import time
 import pytest
 
 from celltool.errors import ClusterError, ExitCode, UsageError
-from celltool.parallel.dask import DaskExecutor, check_address
+from celltool.parallel.dask import DaskExecutor, _ClosingHeartbeatFilter, check_address
 
 ENV_INIT = "CELLTOOL_TEST_DASK_INIT"
 
@@ -270,6 +271,35 @@ def test_closing_stops_the_cluster_whatever_the_connect_timeout() -> None:
     ex.close()
     assert cluster.status.name == "closed"
     assert _wait_until(lambda: not any(_alive(pid) for pid in pids), 10.0)
+
+
+def _heartbeat_filters() -> int:  # runs in a worker
+    return sum(
+        isinstance(f, _ClosingHeartbeatFilter) for f in logging.getLogger("distributed.worker").filters
+    )
+
+
+def test_a_heartbeat_that_fails_while_a_worker_stops_is_not_printed(executor) -> None:
+    """A worker marks itself closing, stops its heartbeat timer and closes its connections: a heartbeat
+    still on its way then fails with about 30 lines of traceback (the worker's own stop, not a fault)."""
+    from distributed.core import Status
+
+    assert set(executor.client.run(_heartbeat_filters).values()) == {1}
+
+    class Worker:
+        status = Status.closing
+
+    worker = Worker()
+    keep = _ClosingHeartbeatFilter(worker).filter
+
+    def record(message: str) -> logging.LogRecord:
+        return logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, message, None, None)
+
+    heartbeat = record("Failed to communicate with scheduler during heartbeat.")
+    assert not keep(heartbeat)
+    assert keep(record("Compute Failed"))  # other errors of a stopping worker stay
+    worker.status = Status.running
+    assert keep(heartbeat)  # a running worker that loses its scheduler says so
 
 
 def test_a_bad_window_is_a_usage_error(executor) -> None:

@@ -45,6 +45,7 @@ import signal
 import threading
 import time
 import uuid
+import weakref
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any, TypeVar
 
@@ -102,6 +103,25 @@ def _worker_pid() -> int:
     return os.getpid()
 
 
+class _ClosingHeartbeatFilter(logging.Filter):
+    """Drops the "Failed to communicate with scheduler during heartbeat" error (about 30 lines with its
+    traceback) of a worker that is stopping: a heartbeat still on its way when the worker closes its
+    connections fails, which is part of stopping, not a fault. While the worker runs, the error stays."""
+
+    STOPPING = ("stopping", "stopped", "closing", "closing_gracefully", "closed", "failed")
+
+    def __init__(self, worker: Any) -> None:
+        super().__init__()
+        self._worker = weakref.ref(worker)
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if "during heartbeat" not in str(record.msg):
+            return True
+        worker = self._worker()
+        status = getattr(getattr(worker, "status", None), "name", "")
+        return worker is not None and status not in self.STOPPING
+
+
 class CelltoolInitializer(WorkerPlugin):  # type: ignore[misc]
     """Run ``initializer(*initargs)`` once in every worker process, also in workers that join later or
     are restarted after a crash (the scheduler keeps the plugin and hands it to every new worker).
@@ -127,6 +147,8 @@ class CelltoolInitializer(WorkerPlugin):  # type: ignore[misc]
     def setup(self, worker: Any) -> None:
         if self.ignore_interrupt and threading.current_thread() is threading.main_thread():
             signal.signal(signal.SIGINT, signal.SIG_IGN)
+        if self.ignore_interrupt:
+            logging.getLogger("distributed.worker").addFilter(_ClosingHeartbeatFilter(worker))
         if self.initializer is not None:
             self.initializer(*self.initargs)
 
@@ -205,7 +227,8 @@ class DaskExecutor:
             else 5 s). A LocalCluster gets :data:`LOCAL_START_TIMEOUT` to start.
         chunksize: jobs sent in one Dask task (default 1). Cheap work is batched by the caller (a job is
             a block of compositions); a larger chunk only pays off for jobs of a few milliseconds.
-        dashboard: serve the LocalCluster's dashboard on a free port (its link is :attr:`dashboard_link`).
+        dashboard: serve the LocalCluster's dashboard on a free port when bokeh is installed (its link is
+            :attr:`dashboard_link`).
 
     Raises:
         UsageError: both or neither of address and local_workers, or values out of range.
@@ -388,9 +411,11 @@ class DaskExecutor:
     def close(self) -> None:
         """Cancel what is left, disconnect, and stop the LocalCluster if this executor started one.
 
-        The client goes first (the scheduler forgets its jobs), then the cluster, which stops every
-        worker before its scheduler (:data:`LOCAL_STOP_TIMEOUT`): a worker that outlives the scheduler
-        fails its next heartbeat and prints the traceback.
+        The client goes first (the scheduler forgets its jobs), then the LocalCluster, which stops its
+        workers before its scheduler, within :data:`LOCAL_STOP_TIMEOUT` (bounded by the connect timeout,
+        the stop was cut short and workers outlived the scheduler). A worker stopped while a heartbeat
+        is on its way closes that connection itself; :class:`CelltoolInitializer` keeps the failure of
+        such a heartbeat out of the output.
         """
         client, cluster = self._client, self._cluster
         self._client = self._cluster = None
