@@ -1078,3 +1078,22 @@ def test_help_and_behaviour_agree_on_the_seed(command: str, run_cli: Any) -> Non
     assert "needed with --scenario" in help_text
     refused = run_cli([command, "--scenario", "palletization:simple"])
     assert refused.code == 2 and "needs a seed (--seed)" in refused.err
+
+
+def test_resume_on_an_unreachable_scheduler_leaves_the_file_as_it_was(
+    tmp_path: Path, run_cli: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--resume cuts what came after the last commit; it does so only once the executor is up."""
+    out = tmp_path / "e.h5"
+    args = [*E[:-2], "--range", "0:1", "--criteria", "motors", "--out", str(out)]
+    first = run_cli(args)
+    assert first.code == 3, first.err  # the one composition has no motion: the file is still written
+    before = out.read_bytes()
+    monkeypatch.setenv("CELLTOOL_CONNECT_TIMEOUT", "2")
+    res = run_cli([*args, "--resume", "--scheduler", "tcp://127.0.0.1:1"])
+    assert res.code == 8, res.err
+    assert len(res.err_lines) == 1
+    assert res.err_lines[0].startswith(
+        "celltool: error: cannot reach the Dask scheduler at tcp://127.0.0.1:1"
+    )
+    assert out.read_bytes() == before
