@@ -2,11 +2,13 @@
 also when a worker process is killed during the run; an unreachable scheduler is one line and exit code 8.
 
 The study is tiny: one one-box scene, the 5-axis default composition, the near-optimal reference and the
-spline variant with 2 repeats (3 plans) at reduced planner settings.
+spline and ompl10 variants with 2 repeats (5 plans) at reduced planner settings; ompl10 connects every
+segment with AIT*, whose queries run in processes of their own (the Dask workers are daemonic).
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import signal
@@ -34,7 +36,12 @@ OPTIONS = {
         "stage1": {"n_via": 4, "n_eval": 30, "pop_size": 12, "max_iter": 10},
         "stage2": {"n_via": 4, "n_eval": 30, "pop_size": 12, "max_iter": 20},
     },
+    # every connection through AIT* (no direct path), which runs each query in a process of its own:
+    # inside a Dask worker, a daemonic process
+    "ompl10": {"direct": False, "ik": {"n_seeds": 16}, "max_nodes": 2, "ait": {"iterations": 300}},
 }
+VARIANTS = ("spline", "ompl10")
+N_PLANS = 1 + 2 * len(VARIANTS)
 # the metrics that depend on costs only (the time gain T compares wall times, which vary run to run)
 COST_METRICS = ("optimality", "robustness", "consistency")
 
@@ -55,7 +62,7 @@ def _args(population: str, *engine: str, out: str | None = None) -> list[str]:
         "--compositions",
         DEFAULT_COMPOSITION_5AXIS,
         "--variants",
-        "spline",
+        ",".join(VARIANTS),
         "--repeats",
         "2",
         *study_flags(OPTIONS),
@@ -96,18 +103,20 @@ def baseline(population, tmp_path_factory) -> dict:
         code = main(_args(population, "--workers", "1"))
     assert code == 0
     data = json.loads(buf.getvalue())
-    assert len(data["plans"]) == 3
-    assert any(p["status"] == "ok" for p in data["plans"])
+    assert len(data["plans"]) == N_PLANS
+    assert {p["planner"] for p in data["plans"] if p["status"] == "ok"} >= set(VARIANTS)
     return data
 
 
 def _same_numbers(a: dict, b: dict) -> None:
     assert _plans(a) == _plans(b)
-    for name in COST_METRICS:
-        assert a["reports"]["spline"][name] == b["reports"]["spline"][name]
-    assert (
-        a["reports"]["spline"]["summary"]["physical_gap"] == b["reports"]["spline"]["summary"]["physical_gap"]
-    )
+    for variant in VARIANTS:
+        for name in COST_METRICS:
+            assert a["reports"][variant][name] == b["reports"][variant][name]
+        assert (
+            a["reports"][variant]["summary"]["physical_gap"]
+            == b["reports"][variant]["summary"]["physical_gap"]
+        )
 
 
 def test_metrics_on_a_local_dask_cluster_gives_the_local_pool_numbers(
@@ -151,7 +160,7 @@ def test_a_worker_killed_during_the_run_changes_nothing(run_cli, population, bas
     assert "Traceback" not in res.err
     _same_numbers(baseline, json.loads(res.out))
     stored = read_results(out)
-    assert len(stored.plans) == 3
+    assert len(stored.plans) == N_PLANS
     assert sorted(p.cost for p in stored.plans) == pytest.approx(
         sorted(p["cost"] for p in baseline["plans"]), rel=1e-12
     )
@@ -246,7 +255,9 @@ def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(popula
     )
     assert proc.stderr is not None
     first = proc.stderr.readline()  # printed once the cluster is up, before the first plan
-    assert first.startswith("celltool: metrics: 1 samples, 3 plans, 2 worker(s) on Dask at tcp://"), first
+    assert first.startswith(
+        f"celltool: metrics: 1 samples, {N_PLANS} plans, 2 worker(s) on Dask at tcp://"
+    ), first
     # the client, its 2 worker processes and multiprocessing's resource tracker
     assert len(_group(proc.pid)) >= 4, _group(proc.pid)
     time.sleep(1.0)
@@ -269,3 +280,87 @@ def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(popula
             assert last == "celltool: interrupted"
     else:
         assert proc.returncode == -signal.SIGKILL
+
+
+def test_short_dask_sessions_end_without_a_traceback_or_a_dead_dashboard_link(tmp_path):
+    """Two short eliminations on a LocalCluster, with a connect timeout far below the seconds a cluster
+    takes to stop: the stop was bounded by it, so on a loaded machine (about 1 run in 8) the workers
+    outlived the scheduler and printed a heartbeat traceback. The dashboard link is printed only when
+    bokeh, which serves it, is installed."""
+    has_bokeh = importlib.util.find_spec("bokeh") is not None
+    env = {**os.environ, "CELLTOOL_CACHE_DIR": str(tmp_path / "cache"), "CELLTOOL_CONNECT_TIMEOUT": "0.05"}
+    args = [
+        "eliminate",
+        "--scenario",
+        "palletization:simple",
+        "--seed",
+        "0",
+        "--boxes",
+        "1",
+        "--range",
+        "0:1",
+    ]
+    for _ in range(2):
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                "import sys; from celltool.cli.main import main; sys.exit(main())",
+                *args,
+                "--criteria",
+                "motors",
+                "--dask-local",
+                "1",
+            ],
+            capture_output=True,
+            text=True,
+            env=env,
+            timeout=300,
+        )
+        assert proc.returncode == 3, proc.stderr  # the one composition has no motion: exit 3, a clean end
+        assert "Traceback" not in proc.stderr and "heartbeat" not in proc.stderr, proc.stderr
+        lines = proc.stderr.splitlines()
+        assert all(line.startswith("celltool: ") for line in lines), proc.stderr
+        assert any(line.startswith("celltool: eliminate: dashboard http") for line in lines) == has_bokeh
+
+
+def test_tls_with_settings_to_an_unreachable_scheduler_is_exit_code_8(
+    run_cli, population, tmp_path, monkeypatch
+):
+    """With Dask's TLS settings a tls:// address is tried (exit 8 when nothing answers); without them it
+    is a usage error at once (tests/test_bad_input.py)."""
+    import dask
+
+    subprocess.run(
+        [
+            "openssl",
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-days",
+            "1",
+            "-subj",
+            "/CN=localhost",
+            "-keyout",
+            str(tmp_path / "key.pem"),
+            "-out",
+            str(tmp_path / "cert.pem"),
+        ],
+        check=True,
+        capture_output=True,
+    )
+    tls = {
+        "distributed.comm.tls.ca-file": str(tmp_path / "cert.pem"),
+        "distributed.comm.tls.client.cert": str(tmp_path / "cert.pem"),
+        "distributed.comm.tls.client.key": str(tmp_path / "key.pem"),
+    }
+    monkeypatch.setenv("CELLTOOL_CONNECT_TIMEOUT", "1")
+    with dask.config.set(tls):
+        res = run_cli(_args(population, "--scheduler", "tls://127.0.0.1:1"))
+    assert res.code == 8, res.err
+    assert len(res.err_lines) == 1
+    assert res.err_lines[0].startswith(
+        "celltool: error: cannot reach the Dask scheduler at tls://127.0.0.1:1"
+    )

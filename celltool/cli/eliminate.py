@@ -26,7 +26,7 @@ from typing import Any
 
 import typer
 
-from celltool.cli.common import echo_json, get_pm, get_state, info
+from celltool.cli.common import check_scheduler, echo_json, get_pm, get_state, info
 from celltool.errors import CelltoolError, ExitCode, RunInterrupted, UsageError
 
 OPTIMIZER = "hierarchical-elimination"
@@ -221,6 +221,11 @@ def print_elimination(summary: dict[str, Any]) -> None:
         f"{summary['pruned_by_bound']}, passed {summary['passed']}, plans that raised "
         f"{summary.get('errors', 0)}, rejected by a criterion that raised {summary.get('criteria_errors', 0)}"
     )
+    if summary.get("plan_errors"):
+        console.print(
+            f"errors      {summary['plan_errors']} plan(s) raised (counted apart from 'no solution'): "
+            + "; ".join(summary["plan_errors_first"])
+        )
     if summary["funnel"]:
         t = Table(title="funnel")
         for col in ("stage", "in", "out", "errors", "CPU [s]"):
@@ -254,7 +259,10 @@ def eliminate_command(
         None, "--scenario", help="Generated scene SCENARIO:KIND, e.g. palletization:complex (needs --seed)."
     ),
     seed: int | None = typer.Option(
-        None, "--seed", help="Seed of the scenario and of every plan (default 0)."
+        None,
+        "--seed",
+        help="Seed of a generated scene and of every plan (needed with --scenario; default 0 with --scene "
+        "and for the default run).",
     ),
     boxes: int | None = typer.Option(None, "--boxes", help="Number of boxes of a generated scene."),
     modules: Path | None = typer.Option(None, "--modules", help="An alternative module library."),
@@ -309,6 +317,13 @@ def eliminate_command(
         raise UsageError("give either --scenario or --scene, not both")
     if sample is not None and range_ is not None:
         raise UsageError("give either --sample or --range, not both")
+    check_scheduler(scheduler, dask_local)
+    if consistency_top and not repeats:
+        raise UsageError(
+            f"--consistency-top {consistency_top} needs --repeats M (M >= 2 re-plans per composition)"
+        )
+    if repeats and not consistency_top:
+        raise UsageError(f"--repeats {repeats} needs --consistency-top N (the N best are re-planned)")
     if resume and out is None:
         raise UsageError("--resume needs the result file to continue (--out FILE)")
     if resume and force:
@@ -361,7 +376,9 @@ def eliminate_command(
             f"{scene_spec} scene (seed {user_seed}); see docs/elimination.md",
         )
     if sample is not None and not 1 <= sample <= total:
-        raise UsageError(f"--sample {sample}: the design space holds {total} compositions")
+        raise UsageError(
+            f"--sample {sample} is out of range: give 1 to {total} (the design space holds {total} compositions)"
+        )
     planner_cls: Any = pm.get_planner(planner)
     overrides = parse_overrides(option, planner_cls.Options, f"planner {planner!r}")
     p_opts = planner_options(planner_cls, option)
@@ -372,6 +389,11 @@ def eliminate_command(
     )
     if any(not c for c in chain):
         raise UsageError(f"--criteria must be names separated by commas, not {criteria!r}")
+    twice = sorted({c for c in chain if chain.count(c) > 1})
+    if twice:
+        raise UsageError(
+            f"--criteria names {', '.join(repr(c) for c in twice)} more than once: give each criterion once"
+        )
     for name in chain:
         criterion_class(name, pm)
     crit_opts: dict[str, dict[str, Any]] = {}
@@ -446,7 +468,7 @@ def eliminate_command(
     if out is not None:
         store = EliminationStore(out)
         if resume:
-            store.take_over()  # another run writing the file: refused at once
+            store.take_over()  # another run writing the file: refused at once (nothing in it changes)
             try:
                 stored = store.request()
                 diff = [
@@ -456,13 +478,24 @@ def eliminate_command(
                 ]
                 if diff:
                     raise UsageError(f"--resume: {out} holds another run (differs in {', '.join(diff)})")
-                done = store.resume()
             except BaseException:
                 store.close()
                 raise
+    n_items = sample if sample is not None else (rng_range[1] - rng_range[0] if rng_range else total)
+    # the executor first: a cluster that cannot be reached leaves an existing --out untouched (--force
+    # or --resume) and no new file behind
+    try:
+        executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
+    except BaseException:
+        if store is not None:
+            store.close()
+        raise
+    try:
+        if store is not None and resume:
+            done = store.resume()  # cuts what came after the last commit: only once connected
             if done.complete:
                 info(state, f"celltool: eliminate: {out} is complete; nothing to resume (it is not changed)")
-        else:
+        elif store is not None:
             provenance = pm.provenance() if hasattr(pm, "provenance") else []
             store.create(
                 command=argv,
@@ -491,8 +524,11 @@ def eliminate_command(
                 n_criteria=len(chain) + 1,
                 overwrite=force,
             )
-    n_items = sample if sample is not None else (rng_range[1] - rng_range[0] if rng_range else total)
-    executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
+    except BaseException:
+        executor.close()
+        if store is not None:
+            store.close()
+        raise
     # on a cluster every worker uses its own machine's cache (never one shared SQLite file)
     cache = dataclasses.replace(cache, directory=worker_cache_directory(executor, cache.directory))
     describe = executor.describe()

@@ -21,7 +21,7 @@ from typing import Any
 
 import typer
 
-from celltool.cli.common import echo_json, get_pm, get_state, info, session
+from celltool.cli.common import check_scheduler, echo_json, get_pm, get_state, info, session
 from celltool.errors import CelltoolError, ExitCode, RunInterrupted, UsageError
 
 DEFAULT_REFERENCE = "near-optimal"
@@ -221,6 +221,7 @@ def metrics_command(
 
     state = get_state(ctx)
     pm = get_pm(state)
+    check_scheduler(scheduler, dask_local)
     if resume and out is None:
         raise UsageError("--resume needs the result file to continue (--out FILE)")
     if resume and force:
@@ -266,14 +267,21 @@ def metrics_command(
         keep_records=out is not None,
     )
     request = study_request(setup, source, comps, mod, classes)
-    writer, study_state = _open_results(out, resume, force, request, setup, pm)
+    # a resumed study is read (under the writer lock) first, to know what is left to run; a new result
+    # file is created only once the executor runs: a cluster that cannot be reached leaves an existing
+    # --out untouched (--force) and no new file behind
+    writer, study_state = _open_results(out if resume else None, resume, force, request, setup, pm)
     pending = study_state.pending(setup)
     n_jobs = len(setup.jobs)
     executor = None
     try:
         if pending:
             executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
+        if not resume and out is not None:
+            writer, study_state = _open_results(out, resume, force, request, setup, pm)
     except BaseException:
+        if executor is not None:
+            executor.close()
         if writer is not None:
             writer.abandon()
         raise
