@@ -1064,8 +1064,8 @@ def test_show_counts_plan_errors_apart_from_no_solution(work: Path, run_cli: Any
     res = run_cli(["show", "--json", f"{work}/elim.h5"])
     assert res.code == 0, res.err
     summary = json.loads(res.out)
-    assert summary["plan_errors"] == 1
-    assert summary["plan_errors_first"] == ["RuntimeError: boom"]
+    assert summary["errors"] == 1
+    assert summary["errors_first"] == ["RuntimeError: boom"]
     text = run_cli(["show", f"{work}/elim.h5"])
     assert text.code == 0, text.err
     assert "errors      1 plan(s) raised (counted apart from 'no solution'): RuntimeError: boom" in text.out

@@ -221,10 +221,10 @@ def print_elimination(summary: dict[str, Any]) -> None:
         f"{summary['pruned_by_bound']}, passed {summary['passed']}, plans that raised "
         f"{summary.get('errors', 0)}, rejected by a criterion that raised {summary.get('criteria_errors', 0)}"
     )
-    if summary.get("plan_errors"):
+    if summary.get("errors_first"):
         console.print(
-            f"errors      {summary['plan_errors']} plan(s) raised (counted apart from 'no solution'): "
-            + "; ".join(summary["plan_errors_first"])
+            f"errors      {summary['errors']} plan(s) raised (counted apart from 'no solution'): "
+            + "; ".join(summary["errors_first"])
         )
     if summary["funnel"]:
         t = Table(title="funnel")
