@@ -462,6 +462,8 @@ def eliminate_command(
         "block": block,
         "consistency_top": consistency_top,
         "repeats": repeats,
+        # a criterion, the bound or the planner whose results changed must not continue an old run
+        "versions": {d["name"]: d["version"] for d in chain_desc} | {OPTIMIZER: opt_cls.version},
     }
     store = None
     done = None
