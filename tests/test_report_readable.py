@@ -3,7 +3,9 @@
 Every check draws the figure (``draw_without_rendering``: the layout of the saved PNG) and compares
 window extents in pixels at the figure's dpi: titles inside the figure, legends off the curves, joint
 names beside their axes, task-pose labels apart, fonts of at least :data:`MIN_PX` pixels, and the
-designs' TCP paths in distinct opaque colours. A plan that raised is counted apart from "no solution".
+designs' TCP paths in distinct opaque colours; in the study figures, the paper's diamonds and the
+interval whiskers inside their panels and clear of the counts, tick labels apart, legends beside the axes.
+A plan that raised is counted apart from "no solution".
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from report_fixtures import (
     small_scene,
     write_elimination_file,
     write_plan_file,
+    write_study_file,
 )
 from test_report import parse_page
 
@@ -81,12 +84,21 @@ def elimination_figures(tmp_path_factory):
     return build_report(d / "elim.h5", render=False)  # the rendered figures are checked on their own
 
 
+@pytest.fixture(scope="module")
+def study_figures(tmp_path_factory):
+    d = tmp_path_factory.mktemp("readable-study")
+    write_study_file(d / "study.h5")
+    return build_report(d / "study.h5", render=False)
+
+
 # ------------------------------------------------------------------------------------ fonts and titles
 
 
-def test_every_text_is_readable_and_inside_its_figure(plan_figures, elimination_figures) -> None:
-    figures = [*plan_figures[3].figures, *elimination_figures.figures]
-    assert len(figures) == 7 + 2 + 6
+def test_every_text_is_readable_and_inside_its_figure(
+    plan_figures, elimination_figures, study_figures
+) -> None:
+    figures = [*plan_figures[3].figures, *elimination_figures.figures, *study_figures.figures]
+    assert len(figures) == 7 + 2 + 6 + 4
     for item in figures:
         fig = item.figure
         renderer = drawn(fig)
@@ -217,6 +229,163 @@ def test_projection_puts_the_camera_target_at_the_picture_centre() -> None:
         stage.close()
     np.testing.assert_allclose(uv[0], [159.5, 119.5], atol=1e-3)
     assert np.isnan(uv[1]).all()
+
+
+# ------------------------------------------------------------------------------------ study figures
+
+#: Study variants, named ones included: the longest tick labels a study gives its figures.
+STUDY_VARIANTS = [
+    "astar",
+    "spline",
+    "ompl10",
+    "spline@stage2.max_iter=80@sort=min-time",
+    "ompl10@ait.time_limit=10",
+]
+
+
+def synthetic_study(variants: list[str], n_samples: int = 3, repeats: int = 2):
+    """The StudyData of ``variants`` against near-optimal, read by the report from plan records held in
+    memory (seeded costs 0 to 30 % above the reference's; no file, no planner)."""
+    from types import SimpleNamespace
+
+    from celltool.report.study import study_data
+    from celltool.results import PlanRecord
+
+    rng = np.random.default_rng(0)
+    planners = {v: v.split("@")[0] for v in variants}
+    request = {
+        "command": "metrics",
+        "reference": "near-optimal",
+        "variants": variants,
+        "planners": planners,
+        "repeats": repeats,
+        "n_samples": n_samples,
+        "seed": 1,
+    }
+    plans = []
+    for s in range(n_samples):
+        g = 2.0 + s % 3
+        study = {"sample": s, "composition": SMALL, "lower_bound": 0.8 * g}
+        plans.append(PlanRecord("near-optimal", "1", cost=g, wall_time_s=10.0, stats={"study": {**study}}))
+        for i, v in enumerate(variants):
+            for r in range(repeats):
+                cost = g * (1.0 + 0.05 * i + 0.1 * rng.random())
+                stats = {"study": {**study, "repeat": r, "variant": v}}
+                plans.append(PlanRecord(planners[v], "1", cost=cost, wall_time_s=1.0 + i, stats=stats))
+    source = SimpleNamespace(results=SimpleNamespace(attrs={"request": request}, plans=plans, incomplete=[]))
+    return study_data(source)
+
+
+def marker_boxes(line) -> list:
+    """Pixel boxes of a line's drawn markers (the marker's own path at its size, with its edge)."""
+    from matplotlib.markers import MarkerStyle
+    from matplotlib.transforms import Affine2D, Bbox
+
+    dpi = line.figure.dpi
+    style = MarkerStyle(line.get_marker())
+    size = Affine2D().scale(line.get_markersize() * dpi / 72.0)
+    ext = style.get_path().transformed(style.get_transform() + size).get_extents()
+    pad = line.get_markeredgewidth() * dpi / 72.0 / 2
+    xy = line.axes.transData.transform(np.asarray(line.get_xydata(), dtype=float).reshape(-1, 2))
+    return [Bbox([[x + ext.x0 - pad, y + ext.y0 - pad], [x + ext.x1 + pad, y + ext.y1 + pad]]) for x, y in xy]
+
+
+def has_markers(line) -> bool:
+    return line.get_marker() not in (None, "None", "none", "", " ") and len(line.get_xydata())
+
+
+def whisker_boxes(ax) -> list:
+    """Pixel boxes of the interval whiskers (vertical segments, widened by their line width)."""
+    from matplotlib.transforms import Bbox
+
+    out = []
+    for coll in ax.collections:
+        if coll.get_gid() != "interval":
+            continue
+        half = max(coll.get_linewidths()) * ax.figure.dpi / 72.0 / 2
+        for seg in coll.get_segments():
+            (x0, y0), (x1, y1) = ax.transData.transform(seg)
+            out.append(Bbox([[min(x0, x1) - half, min(y0, y1)], [max(x0, x1) + half, max(y0, y1)]]))
+    return out
+
+
+@pytest.mark.parametrize("n", [1, 3, 5])
+def test_study_diamonds_whiskers_and_counts_lie_inside_their_panels(n: int) -> None:
+    """The paper's diamonds and every marker sit inside their panel, clear of its frame; the whiskers are
+    inside, drawn over the bars and covered by no count; the counts are inside their panel."""
+    from celltool.report.study import metrics_figure
+
+    data = synthetic_study(STUDY_VARIANTS[:n])
+    item = metrics_figure(data, show_paper=True)
+    fig = item.figure
+    renderer = drawn(fig)
+    n_paper = n_whiskers = 0
+    for ax in fig.axes:
+        frame = ax.get_window_extent(renderer)
+        counts = [t.get_window_extent(renderer) for t in ax.texts if t.get_text().strip()]
+        assert len(counts) == n
+        for box in counts:
+            assert inside(box, frame, tol=0.0), f"{ax.get_title()}: a count crosses the frame"
+        diamonds = [b for ln in ax.get_lines() if ln.get_gid() == "paper" for b in marker_boxes(ln)]
+        n_paper += len(diamonds)
+        for ln in ax.get_lines():
+            if has_markers(ln):
+                for box in marker_boxes(ln):
+                    assert inside(box.padded(2.0), frame, tol=0.0), f"{ax.get_title()}: a marker on the frame"
+        whiskers = whisker_boxes(ax)
+        n_whiskers += len(whiskers)
+        bars = [p for p in ax.patches if p.get_gid() == "metric"]
+        for coll in ax.collections:
+            if coll.get_gid() == "interval":
+                assert coll.get_zorder() > max(p.get_zorder() for p in bars)
+        for box in whiskers:
+            assert inside(box, frame, tol=0.0)
+            assert not any(box.overlaps(c) for c in counts), f"{ax.get_title()}: a count covers a whisker"
+        for d in diamonds:
+            assert not any(d.overlaps(c) for c in counts), f"{ax.get_title()}: a count covers a diamond"
+    # the paper's C of A* was not measured: one diamond less in C when astar is a variant
+    assert n_paper == 4 * n - 1
+    assert n_whiskers == 4 * n
+
+
+def test_study_tick_labels_are_apart_for_long_names_and_many_samples() -> None:
+    from celltool.report.study import consistency_figure, metrics_figure, times_figure
+
+    data = synthetic_study(STUDY_VARIANTS, n_samples=40)
+    items = [metrics_figure(data, show_paper=True), times_figure(data), consistency_figure(data)]
+    for item in items:
+        fig = item.figure
+        renderer = drawn(fig)
+        outer = figure_box(fig)
+        shown = {id(t) for t in texts(fig)}
+        for ax in fig.axes:
+            labels = [t for t in ax.get_xticklabels() if id(t) in shown]
+            assert len(labels) >= min(5, len(data.variants))
+            boxes = [t.get_window_extent(renderer) for t in labels]
+            for box in boxes:
+                assert inside(box, outer)
+            for a, b in itertools.combinations(boxes, 2):
+                assert not a.overlaps(b), f"{item.id}: tick labels overlap"
+    names = [t.get_text().replace("\n", "") for t in items[0].figure.axes[0].get_xticklabels()]
+    assert names == STUDY_VARIANTS  # every variant named in full (wrapped, not cut)
+
+
+def test_study_legends_lie_beside_the_axes(study_figures) -> None:
+    for item in study_figures.figures:
+        fig = item.figure
+        renderer = drawn(fig)
+        legends = fig.legends + [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+        for legend in legends:
+            box = legend.get_window_extent(renderer)
+            assert inside(box, figure_box(fig))
+            for ax in fig.axes:
+                assert not box.overlaps(ax.get_window_extent(renderer)), f"{item.id}: a legend over an axes"
+    has_legend = {
+        i.id
+        for i in study_figures.figures
+        if i.figure.legends or any(ax.get_legend() for ax in i.figure.axes)
+    }
+    assert has_legend == {"study-metrics", "study-scatter", "study-consistency"}
 
 
 # ------------------------------------------------------------------------------------ errors

@@ -20,8 +20,19 @@ from typing import Any
 
 import numpy as np
 
-from celltool.report.model import FigureItem, Section, Table
-from celltool.report.plotting import LIMIT_COLOUR, colour, finite, fmt, new_figure
+from celltool.report.model import DPI, FigureItem, Section, Table
+from celltool.report.plotting import (
+    BOUNDARY_COLOUR,
+    LIMIT_COLOUR,
+    MIN_FONT_PT,
+    colour,
+    finite,
+    fitted_suptitle,
+    fmt,
+    new_figure,
+    text_width_px,
+    wrap_to_width,
+)
 from celltool.report.source import Source
 
 #: The paper's Table 1 (de Mathelin, Hartl-Nesic, Kugi, IFAC 2025): metrics against the near-optimal
@@ -248,64 +259,117 @@ def _metric_value(entry: dict[str, Any], key: str) -> tuple[float, str]:
     return float(m.value), f"{m.n}/{m.n_total}"
 
 
+#: Font sizes of the study figures [pt]: panel titles, and everything small (counts, category ticks,
+#: legends), which is never below :data:`MIN_FONT_PT`.
+TITLE_PT = 9.0
+SMALL_PT = MIN_FONT_PT
+#: Narrowest slot of one category (variant, planner) on a bar or box axis [in].
+MIN_SLOT_IN = 0.6
+
+
+def _slot_in(fig: Any, names: list[str]) -> float:
+    """The width [in] one category needs so that its name, broken after its ``@``, is never wider than
+    its slot: the widest option (``PLANNER@`` or ``KEY=VALUE``) plus a margin, at least
+    :data:`MIN_SLOT_IN`."""
+    pieces = [p + "@" for n in names for p in n.split("@")] or [""]
+    widest = max(text_width_px(fig, p, SMALL_PT) for p in pieces)
+    return max(MIN_SLOT_IN, (widest + 12.0) / DPI)
+
+
+def _category_ticks(ax: Any, names: list[str], slot_px: float) -> None:
+    """Horizontal category tick labels at 0, 1, ..., each name broken after its ``@`` to fit ``slot_px``."""
+    fig = ax.figure
+    labels = [wrap_to_width(fig, n, SMALL_PT, slot_px - 8.0, sep="@") for n in names]
+    ax.set_xticks(np.arange(len(names)), labels, fontsize=SMALL_PT)
+
+
+def _legend_below(fig: Any, handles: list[Any], labels: list[str]) -> Any:
+    """The figure's legend below its axes (never over the data), in as many columns as fit its width."""
+    width_px = fig.get_figwidth() * DPI
+    entry = [text_width_px(fig, t, SMALL_PT) + 45.0 for t in labels]  # handle, gap and padding
+    ncols = max(1, len(labels))
+    while ncols > 1 and sum(sorted(entry)[-ncols:]) > 0.94 * width_px:
+        ncols -= 1
+    return fig.legend(handles, labels, fontsize=SMALL_PT, loc="outside lower center", ncols=ncols)
+
+
 def metrics_figure(data: StudyData, show_paper: bool) -> FigureItem:
-    """O, T, R, C per variant (bars, sample counts above) with the paper's values as diamonds."""
+    """O, T, R, C per variant (bars with their 95 % whiskers, sample counts beyond the whisker) with the
+    paper's values as diamonds beside the bars.
+
+    Each variant has the slot ``[i - 0.5, i + 0.5]`` of its panel: the bar (and, with the paper shown,
+    the diamond to its right) lies inside it, so the last diamond stays clear of the panel's frame. The
+    panels sit in a row, or in a 2 x 2 grid for more than 3 variants; the figure widens so that every
+    variant's name fits its slot (broken after its ``@``).
+    """
+    n = len(data.variants)
     fig = new_figure(10.0, 3.4)
-    axes = fig.subplots(1, 4)
+    rows, cols = (2, 2) if n > 3 else (1, 4)
+    slot = _slot_in(fig, list(data.variants))
+    fig.set_size_inches(max(10.0, cols * (0.8 + n * slot)), 3.4 * rows)
+    axes = fig.subplots(rows, cols).reshape(-1)
     values: dict[str, dict[str, float]] = {k: {} for k in METRICS}
     intervals: dict[str, dict[str, tuple[float, float]]] = {k: {} for k in METRICS}
     paper: dict[str, dict[str, float]] = {k: {} for k in METRICS}
-    x = np.arange(len(data.variants))
+    bar_x, bar_w = (-0.14, 0.44) if show_paper else (0.0, 0.6)  # offsets within the slot
     for ax, key in zip(axes, METRICS, strict=True):
-        heights = []
+        shown = [0.0]
         for i, v in enumerate(data.variants):
             val, count = _metric_value(data.metrics.get(v, {}), key)
             values[key][v] = val
-            heights.append(val)
             h = 0.0 if math.isnan(val) else val
-            ax.bar([i], [h], 0.6, color=colour(i), gid="metric")
+            ax.bar([i + bar_x], [h], bar_w, color=colour(i), gid="metric")
             low, high = _interval(data.metrics.get(v, {}), key)
             intervals[key][v] = (low, high)
+            ends = [h]
             if math.isfinite(low) and not math.isnan(val):
                 ax.errorbar(
-                    [i],
+                    [i + bar_x],
                     [val],
                     yerr=[[val - low], [high - val]],
                     color="#222222",
-                    capsize=3,
-                    lw=0.9,
+                    capsize=4,
+                    lw=1.2,
+                    zorder=3,
                     gid="interval",
                 )
-                heights += [low, high]
-            ax.annotate(
+                ends += [low, high]
+            shown += ends
+            below = h < 0
+            ax.annotate(  # beyond the whisker's end, so that it never covers the whisker
                 count if not math.isnan(val) else "n/a",
-                (i, h),
+                (i + bar_x, min(ends) if below else max(ends)),
                 textcoords="offset points",
-                xytext=(0, 2 if h >= 0 else -9),
+                xytext=(0, -3 if below else 3),
                 ha="center",
-                fontsize=7,
+                va="top" if below else "bottom",
+                fontsize=SMALL_PT,
+                gid="count",
             )
             pv = PAPER_TABLE1.get(_paper_name(data, v), {}).get(key) if show_paper else None
             if pv is not None:
                 paper[key][v] = float(pv)
-                ax.plot([i + 0.34], [pv], marker="D", ms=5, color="black", ls="none", gid="paper")
+                shown.append(float(pv))
+                ax.plot([i + 0.24], [pv], marker="D", ms=6, color="black", ls="none", zorder=3, gid="paper")
         ax.axhline(0.0, color="#333333", lw=0.6)
-        shown = [h for h in heights if not math.isnan(h)] + list(paper[key].values()) + [0.0]
         top, bottom = max(shown), min(shown)
         span = max(top - bottom, 1e-3)
-        ax.set_ylim(min(0.0, bottom - 0.12 * span), top + 0.15 * span)  # room for the counts
+        ax.set_ylim(min(0.0, bottom) - 0.16 * span, top + 0.2 * span)  # room for the counts
+        ax.set_xlim(-0.5, n - 0.5)
         if key == "R":
             ax.axhline(1.0, color=LIMIT_COLOUR, lw=0.8, ls="--")
-        ax.set_xticks(x, data.variants, fontsize=8, rotation=15)
-        ax.set_title(f"{key}: {METRIC_NAMES[key]}", fontsize=9)
+        ax.set_title(f"{key}: {METRIC_NAMES[key]}", fontsize=TITLE_PT)
         ax.grid(True, axis="y", lw=0.3, alpha=0.6)
+    fig.draw_without_rendering()  # the panels' widths, for the names' slots
+    for ax in axes:
+        _category_ticks(ax, list(data.variants), ax.get_window_extent().width / max(n, 1))
     if show_paper:
-        (marker,) = axes[-1].plot([], [], marker="D", ms=5, color="black", ls="none")
-        fig.legend([marker], ["the paper (Table 1)"], fontsize=8, loc="outside lower center")
-    fig.suptitle(
+        (marker,) = axes[-1].plot([], [], marker="D", ms=6, color="black", ls="none")
+        _legend_below(fig, [marker], ["the paper (Table 1)"])
+    fitted_suptitle(
+        fig,
         f"metrics against the reference {data.reference} ({int(data.used.sum())} samples); "
-        "numbers above the bars: samples used / considered",
-        fontsize=10,
+        "numbers beyond the bars: samples used / considered",
     )
     return FigureItem(
         id="study-metrics",
@@ -314,9 +378,9 @@ def metrics_figure(data: StudyData, show_paper: bool) -> FigureItem:
             "The paper's four metrics per variant: O = mean (ĝ − g*)/g* over samples both solved (best 0), "
             "T = mean (t* − t̂)/t* (best 1), R = share of the reference's solved samples the variant "
             "solves (best 1), C = mean over samples of var/mean of the repeated runs [s] (best 0). "
-            "Counts above the bars: samples in the estimate / samples considered. Whiskers: 95 % percentile "
-            "bootstrap intervals over the samples (seeded from the study's seed)."
-            + (" Black diamonds: the paper's Table 1." if show_paper else "")
+            "Counts beyond the bars and whiskers: samples in the estimate / samples considered. Whiskers: 95 % "
+            "percentile bootstrap intervals over the samples (seeded from the study's seed)."
+            + (" Black diamonds, right of each bar: the paper's Table 1." if show_paper else "")
         ),
         figure=fig,
         data={"values": values, "intervals": intervals, "paper": paper, "variants": list(data.variants)},
@@ -391,8 +455,9 @@ def scatter_figure(data: StudyData) -> FigureItem:
     for v in data.variants:
         all_vals.append(finite(data.cost.get((v, 0), np.zeros(0))))
     vals = np.concatenate(all_vals) if all_vals else np.zeros(0)
-    lo = float(vals.min()) * 0.9 if vals.size else 0.0
-    hi = float(vals.max()) * 1.1 if vals.size else 1.0
+    a, b = (float(vals.min()), float(vals.max())) if vals.size else (0.0, 1.0)
+    span = max(b - a, 0.05 * abs(b), 1e-3)
+    lo, hi = a - 0.06 * span, b + 0.06 * span  # margins of the span: no marker on the frame
     for i, v in enumerate(data.variants):
         var = data.cost.get((v, 0), np.full(data.n_samples, math.nan))
         ok = data.used & np.isfinite(ref) & np.isfinite(var)
@@ -413,12 +478,12 @@ def scatter_figure(data: StudyData) -> FigureItem:
             )
     ax.plot([lo, hi], [lo, hi], color="#333333", lw=0.8, ls="--", label="ĝ = g*")
     ax.set_xlim(lo, hi)
-    ax.set_ylim(lo, hi * 1.03)
+    ax.set_ylim(lo, hi + 0.04 * span)
     ax.set_xlabel(f"reference cost g* [s] ({data.reference})")
     ax.set_ylabel("variant cost ĝ [s]")
     ax.grid(True, lw=0.3, alpha=0.6)
-    ax.legend(fontsize=8, loc="upper left")
-    ax.set_title("per sample: variant against reference (run 0); × on top: no motion", fontsize=9)
+    _legend_below(fig, *ax.get_legend_handles_labels())  # above the diagonal is where slow variants lie
+    ax.set_title("per sample: variant against reference (run 0); × on top: no motion", fontsize=TITLE_PT)
     n_ref_failed = int((data.used & np.isinf(ref)).sum())
     return FigureItem(
         id="study-scatter",
@@ -446,24 +511,30 @@ def times_figure(data: StudyData) -> FigureItem:
         arrs = [a for (name, _r), a in data.time.items() if name == p]
         t = np.concatenate(arrs) if arrs else np.zeros(0)
         samples[p] = t[np.isfinite(t) & (t > 0)]
+    present = [p for p in planners if samples[p].size]
     fig = new_figure(6.5, 3.8)
+    slot = _slot_in(fig, present)
+    fig.set_size_inches(max(6.5, 1.0 + len(present) * slot), 3.8)
     ax = fig.subplots()
     rng = np.random.default_rng(0)  # jitter of the points only (drawing, not data)
-    present = [p for p in planners if samples[p].size]
     if present:
         ax.boxplot(
             [samples[p] for p in present], positions=np.arange(len(present)), widths=0.5, showfliers=False
         )
+    # the variants in their colours of the other figures, the reference in grey
+    colours = {data.reference: BOUNDARY_COLOUR} | {v: colour(i) for i, v in enumerate(data.variants)}
     for i, p in enumerate(present):
         jitter = rng.uniform(-0.15, 0.15, samples[p].size)
         ax.plot(
-            i + jitter, samples[p], marker="o", ms=3, ls="none", alpha=0.6, color=colour(i), gid=f"times-{p}"
+            i + jitter, samples[p], marker="o", ms=3, ls="none", alpha=0.6, color=colours[p], gid=f"times-{p}"
         )
     ax.set_yscale("log")
-    ax.set_xticks(np.arange(len(present)), present, fontsize=8)
+    ax.set_xlim(-0.5, len(present) - 0.5)
     ax.set_ylabel("planning wall time [s]")
     ax.grid(True, axis="y", which="both", lw=0.3, alpha=0.5)
-    ax.set_title("planning time per plan (all runs), log scale", fontsize=9)
+    ax.set_title("planning time per plan (all runs), log scale", fontsize=TITLE_PT)
+    fig.draw_without_rendering()  # the axes' width, for the names' slots
+    _category_ticks(ax, present, ax.get_window_extent().width / max(len(present), 1))
     return FigureItem(
         id="study-times",
         title="planning-time distributions on a log axis",
@@ -510,20 +581,26 @@ def consistency_figure(data: StudyData) -> FigureItem:
             label=v,
             gid=f"consistency-{v}",
         )
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    def sample_number(x: float, _pos: Any) -> str:
+        k = int(round(x))
+        return str(int(idx[k])) if abs(x - k) < 1e-6 and 0 <= k < len(idx) else ""
+
     for ax in (left, right):
-        ax.set_xticks(np.arange(len(idx)), [str(int(s)) for s in idx], fontsize=7)
+        ax.set_xlim(-0.5, len(idx) - 0.5)
+        # integer positions, as many as fit the axis at the tick font (a few of 100 samples are named)
+        ax.xaxis.set_major_locator(MaxNLocator(nbins="auto", integer=True))
+        ax.xaxis.set_major_formatter(FuncFormatter(sample_number))
+        ax.tick_params(axis="x", labelsize=SMALL_PT)
         ax.set_xlabel("sample")
         ax.grid(True, axis="y", lw=0.3, alpha=0.6)
     left.set_ylabel("var / mean [s]")
-    left.set_title("consistency per sample (0 = identical runs)", fontsize=9)
-    left.legend(fontsize=7)
+    left.set_title("consistency per sample (0 = identical runs)", fontsize=TITLE_PT)
     right.axhline(1.0, color="#333333", lw=0.6)
     right.set_ylabel("run cost / sample mean")
-    right.set_title(f"the {data.repeats} runs of every sample", fontsize=9)
-    handles = [
-        right.plot([], [], marker="o", ms=3, ls="none", color=colour(i))[0] for i in range(len(data.variants))
-    ]
-    right.legend(handles, data.variants, fontsize=7)
+    right.set_title(f"the {data.repeats} runs of every sample", fontsize=TITLE_PT)
+    _legend_below(fig, *left.get_legend_handles_labels())  # bars and points share the variants' colours
     return FigureItem(
         id="study-consistency",
         title="consistency per sample",
