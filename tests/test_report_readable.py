@@ -370,6 +370,18 @@ def test_study_tick_labels_are_apart_for_long_names_and_many_samples() -> None:
     assert names == STUDY_VARIANTS  # every variant named in full (wrapped, not cut)
 
 
+def test_study_consistency_ticks_name_samples_only() -> None:
+    from celltool.report.study import consistency_figure
+
+    fig = consistency_figure(synthetic_study(["spline"], n_samples=1)).figure
+    drawn(fig)
+    for ax in fig.axes:
+        lo, hi = ax.get_xlim()
+        locs = [x for x in ax.get_xticks() if lo <= x <= hi]
+        assert locs == [0.0]  # one sample: one tick, no marks between samples
+        assert [t.get_text() for t in ax.get_xticklabels() if lo <= t.get_position()[0] <= hi] == ["0"]
+
+
 def test_study_legends_lie_beside_the_axes(study_figures) -> None:
     for item in study_figures.figures:
         fig = item.figure

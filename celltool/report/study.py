@@ -590,7 +590,7 @@ def consistency_figure(data: StudyData) -> FigureItem:
     for ax in (left, right):
         ax.set_xlim(-0.5, len(idx) - 0.5)
         # integer positions, as many as fit the axis at the tick font (a few of 100 samples are named)
-        ax.xaxis.set_major_locator(MaxNLocator(nbins="auto", integer=True))
+        ax.xaxis.set_major_locator(MaxNLocator(nbins="auto", integer=True, min_n_ticks=1))
         ax.xaxis.set_major_formatter(FuncFormatter(sample_number))
         ax.tick_params(axis="x", labelsize=SMALL_PT)
         ax.set_xlabel("sample")
