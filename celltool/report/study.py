@@ -519,7 +519,11 @@ def times_figure(data: StudyData) -> FigureItem:
     rng = np.random.default_rng(0)  # jitter of the points only (drawing, not data)
     if present:
         ax.boxplot(
-            [samples[p] for p in present], positions=np.arange(len(present)), widths=0.5, showfliers=False
+            [samples[p] for p in present],
+            positions=np.arange(len(present)),
+            widths=0.5,
+            showfliers=False,
+            medianprops={"color": "#222222", "lw": 1.5},  # not a variant's colour
         )
     # the variants in their colours of the other figures, the reference in grey
     colours = {data.reference: BOUNDARY_COLOUR} | {v: colour(i) for i, v in enumerate(data.variants)}
