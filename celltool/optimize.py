@@ -12,13 +12,22 @@ key, composition text, planner name), so every plan is reproducible on its own w
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
 
+import numpy as np
+
+from celltool.elimination.store import CHUNK, COLUMNS, EliminationStore, _dtype, read_columns
+from celltool.errors import ResultFileError
+from celltool.hashing import canonical_json
+
 if TYPE_CHECKING:  # pragma: no cover
     from celltool.api import Options
-    from celltool.evaluate import CacheSpec
+    from celltool.evaluate import CacheSpec, EvalJob, Outcome
+    from celltool.parallel.base import Executor
+    from celltool.robot.space import DesignSpace
+    from celltool.scene import Scene
 
 
 class ResultSink(Protocol):
@@ -150,3 +159,819 @@ def _num(x: float) -> float | str | None:
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
     return x
+
+
+# ---------------------------------------------------------------------------- sampling optimizers
+#
+# The shared machinery of optimizers that *sample* the design space instead of walking it (the built-in
+# ``evolution`` and ``tpe``, and any third-party one): the composition grammar their proposals respect,
+# the ask/tell contract of a proposer, and :func:`run_search`, the batch driver that screens proposals
+# with the elimination's criteria and lower bound, plans the promising ones within a budget of plans,
+# records every proposal in the result file and resumes by replaying the committed batches.
+
+#: The score of a proposal that did not yield a finite cost grows with how early it failed (see
+#: :meth:`Trial.score`): planned without a motion, then rejected by the last criterion, ... the first.
+PENALTY = 1000.0
+#: [s] a survivor is planned only when its LB_seq is below the best cost so far by more than this
+SEARCH_BOUND_SLACK = 1e-6
+
+
+@dataclass(frozen=True)
+class Trial:
+    """What the driver learned about one proposal (one row of ``/optimization/evaluated``).
+
+    Attributes:
+        rank: the composition's index in the design space; composition: its text; n_motors.
+        batch: the batch that proposed it.
+        stage: index of the last stage reached in ``[*criteria, "bound", "plan:<planner>"]``: a criterion
+            that rejected it, ``len(criteria)`` for a survivor left unplanned, ``len(criteria) + 1`` planned.
+        planned: a plan was made (one unit of the budget).
+        passed: planned with a finite cost.
+        pruned: a survivor left unplanned (its bound cannot beat the best so far, or the budget is spent).
+        reason: why it failed or was left unplanned ("" when it passed).
+        lower_bound: LB_seq [s] (nan unless it survived the criteria).
+        cost: the plan's cost [s] (nan: not planned; inf: planned, no motion).
+        seed: the plan seed (-1 unless it survived the criteria).
+        cpu_s: CPU time of its screening and plan [s].
+    """
+
+    rank: int
+    composition: str
+    n_motors: int
+    batch: int
+    stage: int
+    planned: bool
+    passed: bool
+    pruned: bool
+    reason: str
+    lower_bound: float
+    cost: float
+    seed: int
+    cpu_s: float
+
+    def score(self, n_criteria: int) -> float:
+        """A number to minimise: the cost when planned with a motion; LB_seq for a survivor left unplanned
+        (its cost is at least that); otherwise ``PENALTY`` plus 100 per stage short of a motion, so a
+        proposal that got further scores better."""
+        if self.passed:
+            return float(self.cost)
+        if not self.planned and self.stage >= n_criteria and math.isfinite(self.lower_bound):
+            return float(self.lower_bound)
+        return PENALTY + 100.0 * (n_criteria + 1 - min(self.stage, n_criteria + 1))
+
+
+class Proposer(Protocol):
+    """The ask/tell core of a sampling optimizer, driven by :func:`run_search`.
+
+    ``ask(n, seen)`` returns up to ``n`` distinct ranks of the grammar's subspace that are not in ``seen``
+    (every proposal so far, rank -> :class:`Trial`); an empty list ends the search. ``tell(trials)`` gets
+    the batch's trials in proposal order. A proposer's only randomness is the generator it was built with,
+    and it must be a function of what it was told: the driver resumes a run by replaying the committed
+    batches through a fresh proposer and checks that it asks for the same compositions.
+    """
+
+    def ask(self, n: int, seen: Mapping[int, Trial]) -> list[int]: ...
+
+    def tell(self, trials: Sequence[Trial]) -> None: ...
+
+
+class CompositionGrammar:
+    """The compositions a sampling optimizer may propose: those of a design space, within a rank range.
+
+    Every composition is ``base - interior... - tool`` with fitting connectors, at most ``max_modules``
+    modules and ``min_motors`` to ``max_motors`` motors (:func:`celltool.robot.composition.check_modules`
+    and the space's bounds); with a range ``[lo, hi)`` its rank must lie in it too. Since the space's order
+    is depth-first, a rank range shares a module prefix (:attr:`prefix`), which proposals keep.
+
+    Args:
+        space: the design space.
+        lo, hi: the rank range (default: the whole space).
+    """
+
+    def __init__(self, space: DesignSpace, lo: int = 0, hi: int | None = None) -> None:
+        self.space = space
+        self.lo = int(lo)
+        self.hi = space.count() if hi is None else int(hi)
+        if not 0 <= self.lo < self.hi <= space.count():
+            raise ValueError(f"rank range {self.lo}:{self.hi} outside [0, {space.count()})")
+        lib = space.library
+        self.library = lib
+        self.interior = [m.id for m in lib.interior()]
+        self.tools = [m.id for m in lib.tools()]
+        first, last = self.ids(self.lo), self.ids(self.hi - 1)
+        n = 0
+        while n < min(len(first), len(last)) - 1 and first[n] == last[n]:
+            n += 1
+        #: the module ids every composition of the range starts with (at least the base when one base)
+        self.prefix: tuple[str, ...] = tuple(first[:n])
+        self._memo: dict[tuple[str, int, int], bool] = {}
+
+    @property
+    def size(self) -> int:
+        """The number of compositions in the range."""
+        return self.hi - self.lo
+
+    def ids(self, rank: int) -> tuple[str, ...]:
+        """The module ids of the composition at ``rank``."""
+        return self.space.unrank(int(rank)).ids
+
+    def random_rank(self, rng: np.random.Generator) -> int:
+        """A uniform rank of the range."""
+        return int(rng.integers(self.lo, self.hi))
+
+    def fits(self, a: str, b: str) -> bool:
+        """Whether module ``b`` fits on module ``a`` (output connector on input connector)."""
+        return bool(self.library[a].out.fits(self.library[b].inp))
+
+    def choices(self, ids: Sequence[str]) -> list[str]:
+        """The modules (interior ones, then tools, in library order) that may follow the chain ``ids``
+        (base first, no tool yet) so that some completion is a composition of the space: it fits, and the
+        motor and length bounds can still be met (the range is not considered)."""
+        used = sum(self.library[m].n_motors for m in ids)
+        slots = self.space.max_modules - len(ids)  # modules still allowed, the tool included
+        out = []
+        for m in [*self.interior, *self.tools] if slots > 1 else self.tools:
+            if not self.fits(ids[-1], m):
+                continue
+            k = used + self.library[m].n_motors
+            if m in self.tools:
+                if self.space.min_motors <= k <= self.space.max_motors:
+                    out.append(m)
+            elif k <= self.space.max_motors and self._completes(m, slots - 1, k):
+                out.append(m)
+        return out
+
+    def _completes(self, module: str, slots: int, used: int) -> bool:
+        """Whether a chain ending in interior ``module`` with ``used`` motors can end with a tool within
+        ``slots`` more modules and the motor bounds."""
+        key = (module, slots, used)
+        got = self._memo.get(key)
+        if got is None:
+            got = False
+            for m in self.tools:
+                k = used + self.library[m].n_motors
+                if self.fits(module, m) and self.space.min_motors <= k <= self.space.max_motors:
+                    got = True
+                    break
+            if not got and slots > 1:
+                got = any(
+                    self.fits(module, m)
+                    and used + self.library[m].n_motors <= self.space.max_motors
+                    and self._completes(m, slots - 1, used + self.library[m].n_motors)
+                    for m in self.interior
+                )
+            self._memo[key] = got
+        return got
+
+    def rank_of(self, ids: Sequence[str]) -> int | None:
+        """The rank of the composition ``ids`` when it is one of the range, else None."""
+        from celltool.errors import CompositionError
+        from celltool.robot.composition import Composition
+
+        if tuple(ids[: len(self.prefix)]) != self.prefix:
+            return None
+        try:
+            comp = Composition.from_ids(
+                list(ids), self.library, max_modules=self.space.max_modules, max_motors=self.space.max_motors
+            )
+            r = self.space.rank(comp)
+        except CompositionError:
+            return None
+        return r if self.lo <= r < self.hi else None
+
+
+def search_fields() -> dict[str, Any]:
+    """The shared option fields of sampling optimizers, as pydantic field definitions:
+
+    - ``budget``: plans at most (the ``--budget``); ``batch``: proposals per batch (screened and planned
+      in parallel; the results do not depend on the worker count);
+    - ``max_proposals``: stop after this many proposals (0: 200 per plan of the budget);
+    - ``criteria`` / ``criterion_options``: the screening chain (the elimination's criteria);
+    - ``range``: ``[a, b)`` ranks of the space to search (None: all of it);
+    - ``top``: the K best kept with their plans; ``keep_plans``: re-plan them with trajectories;
+    - ``chunk``: proposals per screening job.
+    """
+    from pydantic import Field
+
+    return {
+        "budget": (int, Field(default=20, ge=1, le=1_000_000)),
+        "batch": (int, Field(default=8, ge=1, le=10_000)),
+        "max_proposals": (int, Field(default=0, ge=0)),
+        "criteria": (tuple[str, ...], ("motors", "reach", "wrist-centre", "rank", "ik", "payload")),
+        "criterion_options": (dict[str, dict[str, Any]], Field(default_factory=dict)),
+        "range": (tuple[int, int] | None, None),
+        "top": (int, Field(default=5, ge=1, le=10_000)),
+        "keep_plans": (bool, True),
+        "chunk": (int, Field(default=2, ge=1, le=10_000)),
+    }
+
+
+@dataclass
+class SearchCommitted:
+    """What a previous run of a search result file committed (for ``--resume``): its rows (every column)
+    and the per-batch stage CPU times."""
+
+    rows: dict[str, Any] = field(default_factory=dict)
+    batches: int = 0
+    stage_cpu: Any = None
+
+
+def _trial_rows(trials: Sequence[Trial], best0: float) -> dict[str, Any]:
+    """The ``/optimization/evaluated`` columns of a batch (``best``: the best cost after each row)."""
+
+    best = []
+    b = best0
+    for t in trials:
+        if t.passed:
+            b = min(b, t.cost)
+        best.append(b)
+    return {
+        "rank": np.array([t.rank for t in trials], dtype=np.int64),
+        "composition": [t.composition for t in trials],
+        "n_motors": np.array([t.n_motors for t in trials], dtype=np.int8),
+        "stage": np.array([t.stage for t in trials], dtype=np.int16),
+        "passed": np.array([t.passed for t in trials], dtype=bool),
+        "pruned": np.array([t.pruned for t in trials], dtype=bool),
+        "reason": [t.reason for t in trials],
+        "lower_bound": np.array([t.lower_bound for t in trials], dtype=float),
+        "cost": np.array([t.cost for t in trials], dtype=float),
+        "cpu_s": np.array([t.cpu_s for t in trials], dtype=float),
+        "seed": np.array([t.seed for t in trials], dtype=np.int64),
+        "batch": np.array([t.batch for t in trials], dtype=np.int32),
+        "best": np.array(best, dtype=float),
+    }
+
+
+def _rows_trials(rows: Mapping[str, Any], plan_stage: int) -> list[Trial]:
+    """The committed rows back as trials."""
+    return [
+        Trial(
+            rank=int(rows["rank"][i]),
+            composition=str(rows["composition"][i]),
+            n_motors=int(rows["n_motors"][i]),
+            batch=int(rows["batch"][i]),
+            stage=int(rows["stage"][i]),
+            planned=int(rows["stage"][i]) == plan_stage,
+            passed=bool(rows["passed"][i]),
+            pruned=bool(rows["pruned"][i]),
+            reason=str(rows["reason"][i]),
+            lower_bound=float(rows["lower_bound"][i]),
+            cost=float(rows["cost"][i]),
+            seed=int(rows["seed"][i]),
+            cpu_s=float(rows["cpu_s"][i]),
+        )
+        for i in range(len(rows.get("rank", [])))
+    ]
+
+
+def run_search(
+    space: DesignSpace,
+    scene: Scene,
+    evaluate: Callable[[EvalJob], Outcome],
+    options: Any,
+    *,
+    executor: Executor,
+    context: OptimizerContext,
+    proposer: Proposer,
+    grammar: CompositionGrammar,
+    name: str,
+) -> OptimizationResult:
+    """Drive ``proposer`` batch by batch until ``options.budget`` plans are made (see docs/optimize.md).
+
+    Each batch: ``ask(batch)``; the proposals are screened in parallel by the elimination's chain
+    (:func:`celltool.elimination.chain.screen_block` on explicit ranks, ``chunk`` per job: the criteria
+    and LB_seq); every survivor whose LB_seq is below the best cost so far is planned, in ascending
+    (LB_seq, rank) order while the budget lasts, in parallel; the rest are left unplanned (their cost
+    cannot beat the best: a rejected or pruned proposal costs its screening only, never a plan). The
+    batch's rows are committed to ``context.sink`` and its trials told to the proposer. Nothing depends
+    on the order in which jobs finish, so the result is the same for any worker count.
+
+    With ``context.resume`` (a :class:`SearchCommitted`), the committed batches are replayed through the
+    fresh proposer without any work (it must ask for the same compositions) and the run carries on.
+    """
+    import time
+
+    from celltool.elimination.chain import ScreenJob
+    from celltool.elimination.registry import criterion_class
+    from celltool.evaluate import EvalJob, RobotSpec
+
+    chain_names = list(options.criteria)
+    for c in chain_names:
+        criterion_class(c, context.pm)  # unknown names fail before any work
+    chain = tuple((c, dict(options.criterion_options.get(c, {}))) for c in chain_names)
+    n_crit = len(chain)
+    plan_stage = n_crit + 1
+    names = [*chain_names, "bound", f"plan:{context.planner}"]
+    budget = int(options.budget)
+    max_proposals = int(options.max_proposals) or 200 * budget
+    scene_dict = scene.to_dict()
+    planner_opts = context.planner_options.model_dump(mode="python")
+    cache = context.cache
+    cache_dict = (
+        None
+        if cache is None
+        else {"directory": cache.directory, "enabled": cache.enabled, "refresh": cache.refresh}
+    )
+    space_dict = {
+        "library": context.library,
+        "max_modules": space.max_modules,
+        "max_motors": space.max_motors,
+        "min_motors": space.min_motors,
+    }
+    done: SearchCommitted = context.resume if context.resume is not None else SearchCommitted()
+    committed = _rows_trials(done.rows, plan_stage)
+    sink = context.sink
+    seen: dict[int, Trial] = {}
+    stage_cpu = np.zeros(n_crit + 2)  # criteria, bound, plan
+    if done.stage_cpu is not None and np.size(done.stage_cpu):
+        stage_cpu += np.asarray(done.stage_cpu).reshape(-1, n_crit + 2).sum(axis=0)
+    best = math.inf
+    n_planned = 0
+    batch = 0
+    t_start = time.perf_counter()
+
+    def job(rank: int, seed: int, keep: bool, composition: str) -> EvalJob:
+        return EvalJob(
+            robot=RobotSpec(composition=composition, modules=context.library),
+            scene=scene_dict,
+            planner=context.planner,
+            options=context.planner_options,
+            seed=int(seed),
+            cache=cache,
+            keep_trajectory=keep,
+            lower_bound=False,
+            tag=int(rank),
+        )
+
+    def emit(final: bool = False) -> None:
+        context.emit(
+            {
+                "phase": "search",
+                "optimizer": name,
+                "batch": batch,
+                "proposals": len(seen),
+                "planned": n_planned,
+                "budget": budget,
+                "best": best,
+                "elapsed": time.perf_counter() - t_start,
+                **({"final": True} if final else {}),
+            }
+        )
+
+    emit()
+    while n_planned < budget and len(seen) < min(max_proposals, grammar.size):
+        want = min(int(options.batch), max_proposals - len(seen))
+        ranks = [int(r) for r in proposer.ask(want, seen)]
+        if not ranks:
+            break
+        if len(set(ranks)) != len(ranks) or any(r in seen for r in ranks) or len(ranks) > want:
+            raise ValueError(f"optimizer {name!r} proposed a repeated composition or too many")
+        replay = [t for t in committed if t.batch == batch]
+        if batch < done.batches:
+            if [t.rank for t in replay] != ranks:
+                raise ResultFileError(
+                    f"--resume: the optimizer's batch {batch} differs from the one stored "
+                    "(another optimizer version or options?)"
+                )
+            trials = replay
+        else:
+            trials, cpu_row = _run_batch(
+                ranks,
+                batch,
+                best,
+                budget - n_planned,
+                n_crit,
+                int(options.chunk),
+                executor,
+                evaluate,
+                job,
+                lambda i, part: ScreenJob(
+                    i,
+                    part,
+                    True,
+                    space_dict,
+                    scene_dict,
+                    chain,
+                    context.planner,
+                    planner_opts,
+                    context.seed,
+                    cache_dict,
+                ),
+            )
+            if sink is not None:
+                sink.commit(batch, batch, rows=_trial_rows(trials, best), stage_cpu=cpu_row)
+            stage_cpu += np.asarray(cpu_row)
+        for t in trials:
+            seen[t.rank] = t
+            n_planned += int(t.planned)
+            if t.passed:
+                best = min(best, t.cost)
+        proposer.tell(trials)
+        batch += 1
+        emit()
+    emit(final=True)
+    return _search_result(
+        list(seen.values()), names, stage_cpu, options, executor, evaluate, job, batch, done.batches
+    )
+
+
+def _run_batch(
+    ranks: list[int],
+    batch: int,
+    best: float,
+    budget_left: int,
+    n_crit: int,
+    chunk: int,
+    executor: Executor,
+    evaluate: Callable[[EvalJob], Outcome],
+    job: Callable[..., EvalJob],
+    screen_job: Callable[[int, tuple[int, ...]], Any],
+) -> tuple[list[Trial], list[float]]:
+    """Screen one batch, plan its promising survivors; its trials (proposal order) and stage CPU row."""
+    from celltool.elimination.chain import screen_block
+
+    parts = [tuple(ranks[i : i + chunk]) for i in range(0, len(ranks), chunk)]
+    screened: dict[int, Any] = {}
+    for _, res in executor.imap(screen_block, [screen_job(i, p) for i, p in enumerate(parts)]):
+        screened[int(res.block)] = res
+    cpu_row = [0.0] * (n_crit + 2)
+    info: dict[int, dict[str, Any]] = {}
+    for i in range(len(parts)):
+        res = screened[i]
+        for k, c in enumerate(res.stage_cpu):
+            cpu_row[k] += float(c)
+        cpu_row[n_crit] += float(res.bound_cpu)
+        for j in range(len(res.rank)):
+            info[int(res.rank[j])] = {
+                "composition": res.composition[j],
+                "n_motors": int(res.n_motors[j]),
+                "stage": int(res.stage[j]),
+                "reason": res.reason[j],
+                "lower_bound": float(res.lower_bound[j]),
+                "seed": int(res.seed[j]),
+                "cpu_s": float(res.cpu_s[j]),
+            }
+    survivors = sorted(
+        (r for r in ranks if info[r]["stage"] == n_crit),
+        key=lambda r: (-math.inf if math.isnan(info[r]["lower_bound"]) else info[r]["lower_bound"], r),
+    )
+    to_plan: list[int] = []
+    for r in survivors:
+        lb = info[r]["lower_bound"]
+        if not math.isnan(lb) and lb + SEARCH_BOUND_SLACK >= best:
+            info[r]["reason"] = f"lower bound {lb:.4f} s does not beat the best cost {best:.4f} s"
+            info[r]["pruned"] = True
+        elif len(to_plan) >= budget_left:
+            info[r]["reason"] = "budget of plans spent"
+            info[r]["pruned"] = True
+        else:
+            to_plan.append(r)
+    outcomes: dict[int, Outcome] = {}
+    if to_plan:
+        jobs = [job(r, info[r]["seed"], False, info[r]["composition"]) for r in to_plan]
+        for _, out in executor.imap(evaluate, jobs):
+            outcomes[int(out.tag)] = out
+    trials = []
+    for r in ranks:
+        d = info[r]
+        out = outcomes.get(r)
+        stage, planned, passed, cost, reason, cpu = (
+            d["stage"],
+            False,
+            False,
+            math.nan,
+            d["reason"],
+            d["cpu_s"],
+        )
+        if out is not None:
+            planned, stage = True, n_crit + 1
+            passed = out.status == "ok" and math.isfinite(out.cost)
+            cost = float(out.cost) if passed else math.inf
+            reason = (
+                ""
+                if passed
+                else (f"error: {out.message}" if out.status == "error" else out.message or out.status)
+            )
+            cpu += float(out.cpu_s)
+            cpu_row[n_crit + 1] += float(out.cpu_s)
+        trials.append(
+            Trial(
+                rank=r,
+                composition=d["composition"],
+                n_motors=d["n_motors"],
+                batch=batch,
+                stage=stage,
+                planned=planned,
+                passed=passed,
+                pruned=bool(d.get("pruned", False)),
+                reason=reason,
+                lower_bound=d["lower_bound"],
+                cost=cost,
+                seed=d["seed"],
+                cpu_s=cpu,
+            )
+        )
+    return trials, cpu_row
+
+
+def _search_result(
+    trials: list[Trial],
+    names: list[str],
+    stage_cpu: Any,
+    options: Any,
+    executor: Executor,
+    evaluate: Callable[[EvalJob], Outcome],
+    job: Callable[..., EvalJob],
+    batches: int,
+    batches_resumed: int,
+) -> OptimizationResult:
+    """The funnel over every proposal, the top K (re-planned with trajectories) and the counts."""
+    n_crit = len(names) - 2
+    stages = [t.stage for t in trials]
+    funnel = []
+    for s in range(n_crit):
+        n_in = sum(1 for x in stages if x >= s)
+        funnel.append(FunnelStage(names[s], n_in, sum(1 for x in stages if x > s), float(stage_cpu[s])))
+    planned = [t for t in trials if t.planned]
+    passed = [t for t in planned if t.passed]
+    survivors = sum(1 for x in stages if x >= n_crit)
+    funnel.append(FunnelStage(names[n_crit], survivors, len(planned), float(stage_cpu[n_crit])))
+    funnel.append(FunnelStage(names[n_crit + 1], len(planned), len(passed), float(stage_cpu[n_crit + 1])))
+    ordered = sorted(passed, key=lambda t: (t.cost, t.rank))[: int(options.top)]
+    top = [Entry(t.rank, t.composition, t.cost, t.lower_bound, t.seed, t.n_motors) for t in ordered]
+    if top and options.keep_plans:
+        recs = {}
+        for _, out in executor.imap(evaluate, [job(e.rank, e.seed, True, e.composition) for e in top]):
+            recs[int(out.tag)] = out.record
+        for i, e in enumerate(top):
+            rec = recs.get(e.rank)
+            if rec is not None:
+                rec.stats = {
+                    **dict(rec.stats or {}),
+                    "optimization": {
+                        "top_rank": i + 1,
+                        "composition": e.composition,
+                        "rank": e.rank,
+                        "lower_bound": e.lower_bound,
+                    },
+                }
+            e.record = rec
+    errors = [t.reason for t in planned if t.reason.startswith("error: ")]
+    if top:
+        status, message = "ok", f"best: {top[0].composition} in {top[0].cost:.3f} s"
+    else:
+        status = "empty"
+        empty = next((i for i, fs in enumerate(funnel) if fs.n_out == 0), len(funnel) - 1)
+        message = f"no proposal passed stage {empty + 1} ({funnel[empty].stage})"
+    return OptimizationResult(
+        status=status,
+        best=top[0] if top else None,
+        top=top,
+        funnel=funnel,
+        counts={
+            "evaluated": len(trials),
+            "planned": len(planned),
+            "pruned_by_bound": sum(1 for t in trials if t.pruned and t.reason.startswith("lower bound")),
+            "survivors": survivors,
+            "passed": len(passed),
+            "batches": batches,
+            "batches_resumed": batches_resumed,
+            "errors": len(errors),
+        },
+        message=message,
+    )
+
+
+def best_so_far(trials: Sequence[Trial]) -> list[tuple[int, float]]:
+    """(plans made, best cost so far) after every plan, in proposal order."""
+    out = []
+    best, n = math.inf, 0
+    for t in trials:
+        if t.planned:
+            n += 1
+            if t.passed:
+                best = min(best, t.cost)
+            out.append((n, best))
+    return out
+
+
+# ---------------------------------------------------------------------------- the search result file
+
+#: root attribute ``kind`` and group of a sampling optimizer's result file
+SEARCH_KIND = "optimization"
+
+
+def search_columns() -> dict[str, Any]:
+    """The columns of ``/optimization/evaluated``: the elimination's, plus ``batch`` (the batch that
+    proposed the row) and ``best`` (the best cost after the row, in proposal order)."""
+    return {**COLUMNS, "batch": np.int32, "best": np.float64}
+
+
+class SearchStore(EliminationStore):
+    """Writes (and, on resume, reopens) a sampling optimizer's result file (docs/optimize.md): the
+    elimination store's file handling and columnar appends under ``/optimization``, one commit per
+    batch (``/optimization/commits``: batch, rows written so far)."""
+
+    def create(  # type: ignore[override]
+        self,
+        *,
+        command: Any,
+        request: Mapping[str, Any],
+        plugins: Sequence[Mapping[str, Any]],
+        scene: Mapping[str, Any],
+        space: Mapping[str, Any],
+        attrs: Mapping[str, Any],
+        n_stages: int,
+        overwrite: bool = False,
+    ) -> None:
+        from celltool.results import ResultWriter
+
+        writer = ResultWriter(
+            self.path, command=command, request=request, plugins=plugins, overwrite=overwrite
+        )
+        writer.create()
+        writer.write_inputs(scene=scene)
+        self._writer = writer
+        with self._open() as f:
+            f.attrs["kind"] = SEARCH_KIND
+            f["inputs"].create_dataset("space", data=canonical_json(dict(space)))
+            g = f.create_group(SEARCH_KIND)
+            for k, v in attrs.items():
+                g.attrs[k] = canonical_json(v) if isinstance(v, (dict, list)) else v
+            g.attrs["status"] = "interrupted"
+            g.attrs["complete"] = False
+            ev = g.create_group("evaluated")
+            for name, kind in search_columns().items():
+                ev.create_dataset(name, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,))
+            g.create_dataset("commits", shape=(0, 2), maxshape=(None, 2), dtype=np.int64, chunks=(1024, 2))
+            g.create_dataset(
+                "stage_cpu",
+                shape=(0, n_stages),
+                maxshape=(None, n_stages),
+                dtype=np.float64,
+                chunks=(1024, n_stages),
+            )
+
+    def commit(  # type: ignore[override]
+        self,
+        phase: int,
+        index: int,
+        rows: Mapping[str, Any] | None = None,
+        survivors: Mapping[str, Any] | None = None,
+        stage_cpu: Any = None,
+    ) -> None:
+        """Append batch ``index``'s rows and stage CPU times, then its commit record."""
+        with self._open() as f:
+            g = f[SEARCH_KIND]
+            n_rows = (
+                self._append(g["evaluated"], rows or {}, search_columns())
+                if rows
+                else g["evaluated/rank"].shape[0]
+            )
+            if stage_cpu is not None:
+                ds = g["stage_cpu"]
+                ds.resize((ds.shape[0] + 1, ds.shape[1]))
+                ds[-1] = np.asarray(stage_cpu, dtype=float)
+            c = g["commits"]
+            c.resize((c.shape[0] + 1, 2))
+            c[-1] = (index, n_rows)
+            f.flush()
+
+    def committed(self) -> SearchCommitted:  # type: ignore[override]
+        """Truncate what was written after the last commit; what was committed."""
+        with self._open() as f:
+            if f.attrs.get("kind") != SEARCH_KIND or SEARCH_KIND not in f:
+                raise ResultFileError(f"{self.path} is not an optimization result file")
+            g = f[SEARCH_KIND]
+            commits = np.asarray(g["commits"][...]).reshape(-1, 2)
+            n_rows = int(commits[-1, 1]) if len(commits) else 0
+            for name in search_columns():
+                g["evaluated"][name].resize((n_rows,))
+            g["stage_cpu"].resize((len(commits), g["stage_cpu"].shape[1]))
+            for name in ("funnel", "best"):
+                if name in g:
+                    del g[name]
+            if "plans" in f:
+                for name in list(f["plans"]):
+                    del f["plans"][name]
+            g.attrs["complete"] = False
+            g.attrs["status"] = "interrupted"
+            out = SearchCommitted(
+                rows=read_columns(g["evaluated"], search_columns()),
+                batches=len(commits),
+                stage_cpu=np.asarray(g["stage_cpu"][...]),
+            )
+            f.flush()
+        return out
+
+    def finish(  # type: ignore[override]
+        self,
+        *,
+        funnel: list[dict[str, Any]],
+        best: Mapping[str, Any] | None,
+        records: Sequence[Any],
+        status: str,
+    ) -> None:
+        """Write the funnel, the best entry, the top plans (best first), the status, then ``complete``."""
+        from celltool.results import _write_record
+
+        with self._open() as f:
+            g = f[SEARCH_KIND]
+            for name, value in (("funnel", funnel), ("best", best)):
+                if name in g:
+                    del g[name]
+                g.create_dataset(name, data=canonical_json(value))
+            plans = f.require_group("plans")
+            for i, rec in enumerate(records):
+                pg = plans.create_group(f"{i:04d}")
+                _write_record(pg, rec)
+                pg.attrs["complete"] = True
+            g.attrs["status"] = status
+            f.flush()
+            g.attrs["complete"] = True
+            f.flush()
+        self.close()
+
+
+@dataclass
+class SearchFile:
+    """A sampling optimizer's result file as read back (:func:`read_search`)."""
+
+    path: Any
+    attrs: dict[str, Any]
+    optimization: dict[str, Any]
+    scene: dict[str, Any]
+    space: dict[str, Any]
+    evaluated: dict[str, Any]
+    funnel: list[dict[str, Any]]
+    best: dict[str, Any] | None
+    plans: list[Any]
+
+
+def is_search_file(path: Any) -> bool:
+    """Whether ``path`` is an HDF5 result file with root attribute ``kind = "optimization"``."""
+    try:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("kind") == SEARCH_KIND
+    except OSError:
+        return False
+
+
+def read_search(path: Any) -> SearchFile:
+    """Read a sampling optimizer's result file.
+
+    Raises:
+        ResultFileError: not a readable celltool optimization result file.
+    """
+    import json
+
+    import h5py
+
+    from celltool.results import read_results
+
+    base = read_results(path)
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("kind") != SEARCH_KIND or SEARCH_KIND not in f:
+                raise ResultFileError(f"{path} is not an optimization result file")
+            g = f[SEARCH_KIND]
+            attrs = {}
+            for k, v in g.attrs.items():
+                if k in ("chain", "planner_overrides", "options") and isinstance(v, str):
+                    v = json.loads(v)
+                attrs[k] = v.item() if hasattr(v, "item") else v
+            funnel = json.loads(g["funnel"][()]) if "funnel" in g else []
+            best = json.loads(g["best"][()]) if "best" in g else None
+            space = json.loads(f["inputs/space"][()])
+            evaluated = read_columns(g["evaluated"], search_columns())
+    except OSError as exc:
+        raise ResultFileError(f"cannot read result file {path}: {exc}") from None
+    except KeyError as exc:
+        raise ResultFileError(f"{path}: missing {exc}") from None
+    return SearchFile(
+        path=path,
+        attrs=base.attrs,
+        optimization=attrs,
+        scene=base.inputs.get("scene", {}),
+        space=space,
+        evaluated=evaluated,
+        funnel=funnel,
+        best=best,
+        plans=base.plans,
+    )
+
+
+def search_plan_robot(path: Any, record: Any) -> Any:
+    """The robot of a plan stored in an optimization file (its composition, the file's module library).
+
+    Raises:
+        ResultFileError: the plan does not name its composition.
+    """
+    from celltool.robot import resolve_robot
+
+    comp = (record.stats or {}).get("optimization", {}).get("composition")
+    if not comp:
+        raise ResultFileError(f"plan {record.name} of {path} does not name its composition")
+    return resolve_robot(composition=str(comp), modules=read_search(path).space.get("library"))

@@ -67,6 +67,8 @@ DEFAULT_PLUGINS: tuple[str, ...] = (
     "celltool_plugins.planner_ompl10",
     "celltool_plugins.scenario_palletization",
     "celltool_plugins.optimizer_elimination",
+    "celltool_plugins.optimizer_evolution",
+    "celltool_plugins.optimizer_tpe",
     "celltool_plugins.criteria_builtin",
     "celltool_plugins.reporter_rich",
 )
@@ -83,6 +85,8 @@ LAZY_BUILTINS: dict[str, tuple[str, ...]] = {
     "celltool_plugins.planner_ompl10": ("celltool_register_planners",),
     "celltool_plugins.scenario_palletization": ("celltool_register_scenarios",),
     "celltool_plugins.optimizer_elimination": ("celltool_register_optimizers",),
+    "celltool_plugins.optimizer_evolution": ("celltool_register_optimizers",),
+    "celltool_plugins.optimizer_tpe": ("celltool_register_optimizers",),
     "celltool_plugins.criteria_builtin": ("celltool_register_criteria",),
 }
 

@@ -105,6 +105,8 @@ def test_default_plugins_are_the_agreed_modules():
         "celltool_plugins.planner_ompl10",
         "celltool_plugins.scenario_palletization",
         "celltool_plugins.optimizer_elimination",
+        "celltool_plugins.optimizer_evolution",
+        "celltool_plugins.optimizer_tpe",
         "celltool_plugins.criteria_builtin",
         "celltool_plugins.reporter_rich",
     )

@@ -234,67 +234,61 @@ def print_elimination(summary: dict[str, Any]) -> None:
         console.print(t)
 
 
-def eliminate_command(
-    ctx: typer.Context,
-    scene_file: Path | None = typer.Option(None, "--scene", help="A scene JSON file."),
-    scenario: str | None = typer.Option(
+#: The options ``eliminate`` shares with ``optimize`` (celltool/cli/optimize.py), declared once.
+SHARED_OPTIONS: dict[str, Any] = {
+    "scene_file": typer.Option(None, "--scene", help="A scene JSON file."),
+    "scenario": typer.Option(
         None, "--scenario", help="Generated scene SCENARIO:KIND, e.g. palletization:complex (needs --seed)."
     ),
-    seed: int | None = typer.Option(
-        None, "--seed", help="Seed of the scenario and of every plan (default 0)."
-    ),
-    boxes: int | None = typer.Option(None, "--boxes", help="Number of boxes of a generated scene."),
-    modules: Path | None = typer.Option(None, "--modules", help="An alternative module library."),
-    max_modules: int = typer.Option(
+    "seed": typer.Option(None, "--seed", help="Seed of the scenario and of every plan (default 0)."),
+    "boxes": typer.Option(None, "--boxes", help="Number of boxes of a generated scene."),
+    "modules": typer.Option(None, "--modules", help="An alternative module library."),
+    "max_modules": typer.Option(
         10, "--max-modules", help="At most this many modules, base and tool included."
     ),
-    max_motors: int = typer.Option(6, "--max-motors", help="At most this many motors."),
-    min_motors: int = typer.Option(
-        4, "--min-motors", help="At least this many motors (applied by the space)."
-    ),
-    sample: int | None = typer.Option(None, "--sample", help="A uniform sample of N compositions."),
-    range_: str | None = typer.Option(None, "--range", help="Ranks A:B of the design space (sharding)."),
-    planner: str = typer.Option(DEFAULT_PLANNER, "--planner", help="The motion-level planner."),
-    option: list[str] | None = typer.Option(None, "--option", "-o", help="Planner option KEY=VALUE."),
-    criteria: str | None = typer.Option(
+    "max_motors": typer.Option(6, "--max-motors", help="At most this many motors."),
+    "min_motors": typer.Option(4, "--min-motors", help="At least this many motors (applied by the space)."),
+    "range_": typer.Option(None, "--range", help="Ranks A:B of the design space (sharding)."),
+    "planner": typer.Option(DEFAULT_PLANNER, "--planner", help="The motion-level planner."),
+    "option": typer.Option(None, "--option", "-o", help="Planner option KEY=VALUE."),
+    "criteria": typer.Option(
         None, "--criteria", help="The chain C1,C2,... (default motors,reach,wrist-centre,rank,ik,payload)."
     ),
-    top: int = typer.Option(10, "--top", help="K: keep the K best compositions with their plans."),
-    exhaustive: bool = typer.Option(False, "--exhaustive", help="Plan every survivor (no bound pruning)."),
-    consistency_top: int = typer.Option(0, "--consistency-top", help="Re-plan the N best (with --repeats)."),
-    repeats: int = typer.Option(0, "--repeats", help="M: re-plans per composition for the consistency."),
-    block: int = typer.Option(500, "--block", help="Compositions per screening job (and per resume step)."),
-    workers: int = typer.Option(1, "--workers", help="Worker processes (the results do not depend on it)."),
-    scheduler: str | None = typer.Option(
+    "workers": typer.Option(1, "--workers", help="Worker processes (the results do not depend on it)."),
+    "scheduler": typer.Option(
         None, "--scheduler", help="A Dask scheduler address tcp://HOST:PORT (or CELLTOOL_SCHEDULER)."
     ),
-    dask_local: int | None = typer.Option(
-        None, "--dask-local", help="Run on a local Dask cluster of N workers."
-    ),
-    out: Path | None = typer.Option(None, "--out", help="The HDF5 result file."),
-    resume: bool = typer.Option(False, "--resume", help="Continue the run of --out from where it stopped."),
-    force: bool = typer.Option(False, "--force", help="Overwrite an existing result file."),
-    json_output: bool = typer.Option(False, "--json", help="Print one JSON object instead of the tables."),
-) -> None:
-    """Find the time-optimal composition for a cell by hierarchical elimination."""
-    from celltool.api import parse_options
-    from celltool.elimination.registry import criterion_class
-    from celltool.elimination.store import EliminationStore
-    from celltool.evaluate import CacheSpec, evaluate, init_worker
-    from celltool.hashing import derive_rng
-    from celltool.optimize import OptimizerContext
-    from celltool.overrides import parse_overrides, planner_options
-    from celltool.parallel import make_executor, worker_cache_directory
-    from celltool.robot import DesignSpace, ModuleLibrary
-    from celltool.scenarios import resolve_scene
+    "dask_local": typer.Option(None, "--dask-local", help="Run on a local Dask cluster of N workers."),
+    "out": typer.Option(None, "--out", help="The HDF5 result file."),
+    "resume": typer.Option(False, "--resume", help="Continue the run of --out from where it stopped."),
+    "force": typer.Option(False, "--force", help="Overwrite an existing result file."),
+    "json_output": typer.Option(False, "--json", help="Print one JSON object instead of the tables."),
+}
+OPT = SHARED_OPTIONS
 
-    state = get_state(ctx)
-    pm = get_pm(state)
-    argv = ["celltool", *sys.argv[1:]]
-    if scenario is not None and scene_file is not None:
-        raise UsageError("give either --scenario or --scene, not both")
-    if sample is not None and range_ is not None:
-        raise UsageError("give either --sample or --range, not both")
+
+@dataclasses.dataclass
+class RunInputs:
+    """What ``eliminate`` and ``optimize`` resolve from their shared options (:func:`resolve_run`)."""
+
+    scene: Any
+    scene_spec: str
+    seed: int
+    boxes: int | None
+    lib_path: str | None
+    library: Any
+    space: Any
+    total: int
+    range: tuple[int, int] | None
+    planner_cls: Any
+    overrides: dict[str, Any]
+    planner_options: Any
+    chain: list[str]
+    cache: Any
+
+
+def check_out(out: Path | None, resume: bool, force: bool, inputs: tuple[Path | None, ...]) -> None:
+    """The ``--out`` / ``--resume`` / ``--force`` rules (an existing file needs one of them)."""
     if resume and out is None:
         raise UsageError("--resume needs the result file to continue (--out FILE)")
     if resume and force:
@@ -308,7 +302,42 @@ def eliminate_command(
             raise UsageError(
                 f"result file {out} exists; continue it with --resume or overwrite it with --force"
             )
-        check_output(out, force=force, what="result file", inputs=(scene_file, modules))
+        check_output(out, force=force, what="result file", inputs=inputs)
+
+
+def resolve_run(
+    state: Any,
+    pm: Any,
+    *,
+    command: str,
+    scene_file: Path | None,
+    scenario: str | None,
+    seed: int | None,
+    boxes: int | None,
+    modules: Path | None,
+    max_modules: int,
+    max_motors: int,
+    min_motors: int,
+    range_: str | None,
+    sample: int | None,
+    planner: str,
+    option: list[str] | None,
+    criteria: str | None,
+    default_range: bool,
+) -> RunInputs:
+    """Resolve the shared options: the scene, the design space and range, the planner and its ``-o``
+    options, the criteria chain (checked), the cache. ``default_range``: without scene, sample and range
+    arguments, the compositions around the default arm (``eliminate``'s default run)."""
+    from celltool.elimination.registry import criterion_class
+    from celltool.evaluate import CacheSpec
+    from celltool.overrides import parse_overrides, planner_options
+    from celltool.robot import DesignSpace, ModuleLibrary
+    from celltool.scenarios import resolve_scene
+
+    if scenario is not None and scene_file is not None:
+        raise UsageError("give either --scenario or --scene, not both")
+    if sample is not None and range_ is not None:
+        raise UsageError("give either --sample or --range, not both")
     no_args = scene_file is None and scenario is None and sample is None and range_ is None
     user_seed = DEFAULT_SEED if seed is None else int(seed)
     if scene_file is not None:
@@ -330,7 +359,7 @@ def eliminate_command(
         rng_range = parse_range(range_)
         if rng_range[1] > total:
             raise UsageError(f"--range {range_} is outside the design space [0, {total})")
-    elif no_args:
+    elif no_args and default_range:
         try:
             centre = space.rank(DEFAULT_RANGE_CENTRE)
         except CelltoolError:
@@ -341,8 +370,8 @@ def eliminate_command(
         rng_range = (max(0, centre - DEFAULT_RANGE_HALF_WIDTH), min(total, centre + DEFAULT_RANGE_HALF_WIDTH))
         info(
             state,
-            f"celltool: eliminate: default run: the {rng_range[1] - rng_range[0]} compositions around the default "
-            f"arm (ranks {rng_range[0]}:{rng_range[1]}), which hold feasible designs, on a {boxes}-box "
+            f"celltool: {command}: default run: the {rng_range[1] - rng_range[0]} compositions around the "
+            f"default arm (ranks {rng_range[0]}:{rng_range[1]}), which hold feasible designs, on a {boxes}-box "
             f"{scene_spec} scene (seed {user_seed}); see docs/elimination.md",
         )
     if sample is not None and not 1 <= sample <= total:
@@ -359,6 +388,181 @@ def eliminate_command(
         raise UsageError(f"--criteria must be names separated by commas, not {criteria!r}")
     for name in chain:
         criterion_class(name, pm)
+    cache = CacheSpec(
+        directory=None if state.cache_dir is None else str(state.cache_dir),
+        enabled=not state.no_cache,
+        refresh=state.refresh,
+    )
+    return RunInputs(
+        scene=scene,
+        scene_spec=scene_spec,
+        seed=user_seed,
+        boxes=boxes,
+        lib_path=lib_path,
+        library=library,
+        space=space,
+        total=total,
+        range=rng_range,
+        planner_cls=planner_cls,
+        overrides=overrides,
+        planner_options=p_opts,
+        chain=chain,
+        cache=cache,
+    )
+
+
+def describe_chain(
+    pm: Any, run: RunInputs, crit_opts: dict[str, dict[str, Any]], bound: dict[str, Any]
+) -> list:
+    """The result file's ``chain``: the criteria, ``bound`` (with its options) and ``plan:<planner>``."""
+    from celltool.api import parse_options
+    from celltool.elimination.criteria import describe_criterion
+    from celltool.elimination.registry import criterion_class
+
+    out = []
+    for name in run.chain:
+        cls: Any = criterion_class(name, pm)
+        out.append(describe_criterion(cls, parse_options(cls.Options, crit_opts.get(name, {}))))
+    out.append(
+        {
+            "name": "bound",
+            "version": "1",
+            "options": bound,
+            "cost": "LB_seq from the handed-on IK nodes: a dynamic program, about 1 ms",
+        }
+    )
+    out.append(
+        {
+            "name": f"plan:{run.planner_cls.name}",
+            "version": run.planner_cls.version,
+            "options": run.planner_options.model_dump(mode="json"),
+            "cost": "one motion plan",
+        }
+    )
+    return out
+
+
+def check_resume(store: Any, out: Path, request: dict[str, Any]) -> None:
+    """``--resume`` continues only the run ``out`` holds: the stored request must equal ``request``."""
+    stored = store.request()
+    diff = [
+        k
+        for k in sorted(set(stored) | set(request))
+        if stored.get(k) != json.loads(json.dumps(request)).get(k)
+    ]
+    if diff:
+        raise UsageError(f"--resume: {out} holds another run (differs in {', '.join(diff)})")
+
+
+def space_record(run: RunInputs, sample: int | None = None) -> dict[str, Any]:
+    """The result file's ``/inputs/space``."""
+    return {
+        "library": run.lib_path,
+        "library_key": _library_key(run.library),
+        "max_modules": run.space.max_modules,
+        "max_motors": run.space.max_motors,
+        "min_motors": run.space.min_motors,
+        "count": run.total,
+        "range": list(run.range) if run.range else [0, run.total],
+        "sample": sample,
+    }
+
+
+def start_executor(
+    state: Any,
+    command: str,
+    run: RunInputs,
+    workers: int,
+    scheduler: str | None,
+    dask_local: int | None,
+    what: str,
+) -> tuple[Any, Any]:
+    """The executor of ``--workers`` / ``--scheduler`` / ``--dask-local`` and the workers' cache; prints
+    what runs where (and the dashboard link)."""
+    from celltool.evaluate import init_worker
+    from celltool.parallel import make_executor, worker_cache_directory
+
+    executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
+    # on a cluster every worker uses its own machine's cache (never one shared SQLite file)
+    cache = dataclasses.replace(run.cache, directory=worker_cache_directory(executor, run.cache.directory))
+    describe = executor.describe()
+    info(
+        state,
+        f"celltool: {command}: {what}, planner {run.planner_cls.name}, "
+        f"{describe.get('workers', workers)} worker(s) ({describe.get('engine', 'local')})",
+    )
+    link = describe.get("dashboard") or describe.get("dashboard_link")
+    if link:
+        info(state, f"celltool: {command}: dashboard {link}")
+    return executor, cache
+
+
+def eliminate_command(
+    ctx: typer.Context,
+    scene_file: Path | None = OPT["scene_file"],
+    scenario: str | None = OPT["scenario"],
+    seed: int | None = OPT["seed"],
+    boxes: int | None = OPT["boxes"],
+    modules: Path | None = OPT["modules"],
+    max_modules: int = OPT["max_modules"],
+    max_motors: int = OPT["max_motors"],
+    min_motors: int = OPT["min_motors"],
+    sample: int | None = typer.Option(None, "--sample", help="A uniform sample of N compositions."),
+    range_: str | None = OPT["range_"],
+    planner: str = OPT["planner"],
+    option: list[str] | None = OPT["option"],
+    criteria: str | None = OPT["criteria"],
+    top: int = typer.Option(10, "--top", help="K: keep the K best compositions with their plans."),
+    exhaustive: bool = typer.Option(False, "--exhaustive", help="Plan every survivor (no bound pruning)."),
+    consistency_top: int = typer.Option(0, "--consistency-top", help="Re-plan the N best (with --repeats)."),
+    repeats: int = typer.Option(0, "--repeats", help="M: re-plans per composition for the consistency."),
+    block: int = typer.Option(500, "--block", help="Compositions per screening job (and per resume step)."),
+    workers: int = OPT["workers"],
+    scheduler: str | None = OPT["scheduler"],
+    dask_local: int | None = OPT["dask_local"],
+    out: Path | None = OPT["out"],
+    resume: bool = OPT["resume"],
+    force: bool = OPT["force"],
+    json_output: bool = OPT["json_output"],
+) -> None:
+    """Find the time-optimal composition for a cell by hierarchical elimination."""
+    from celltool.api import parse_options
+    from celltool.elimination.store import EliminationStore
+    from celltool.evaluate import evaluate
+    from celltool.hashing import derive_rng
+    from celltool.optimize import OptimizerContext
+
+    state = get_state(ctx)
+    pm = get_pm(state)
+    argv = ["celltool", *sys.argv[1:]]
+    check_out(out, resume, force, (scene_file, modules))
+    run = resolve_run(
+        state,
+        pm,
+        command="eliminate",
+        scene_file=scene_file,
+        scenario=scenario,
+        seed=seed,
+        boxes=boxes,
+        modules=modules,
+        max_modules=max_modules,
+        max_motors=max_motors,
+        min_motors=min_motors,
+        range_=range_,
+        sample=sample,
+        planner=planner,
+        option=option,
+        criteria=criteria,
+        default_range=True,
+    )
+    scene, user_seed, total, rng_range, chain = run.scene, run.seed, run.total, run.range, run.chain
+    boxes, lib_path, planner_cls, overrides, p_opts = (
+        run.boxes,
+        run.lib_path,
+        run.planner_cls,
+        run.overrides,
+        run.planner_options,
+    )
     crit_opts: dict[str, dict[str, Any]] = {}
     if "motors" in chain:
         crit_opts["motors"] = {"min_motors": min_motors}
@@ -378,36 +582,10 @@ def eliminate_command(
         },
         component=OPTIMIZER,
     )
-    chain_desc = []
-    for name in chain:
-        cls: Any = criterion_class(name, pm)
-        from celltool.elimination.criteria import describe_criterion
-
-        chain_desc.append(describe_criterion(cls, parse_options(cls.Options, crit_opts.get(name, {}))))
-    chain_desc.append(
-        {
-            "name": "bound",
-            "version": "1",
-            "options": {"exhaustive": exhaustive, "top_k": top},
-            "cost": "LB_seq from the handed-on IK nodes: a dynamic program, about 1 ms",
-        }
-    )
-    chain_desc.append(
-        {
-            "name": f"plan:{planner}",
-            "version": planner_cls.version,
-            "options": p_opts.model_dump(mode="json"),
-            "cost": "one motion plan",
-        }
-    )
-    cache = CacheSpec(
-        directory=None if state.cache_dir is None else str(state.cache_dir),
-        enabled=not state.no_cache,
-        refresh=state.refresh,
-    )
+    chain_desc = describe_chain(pm, run, crit_opts, {"exhaustive": exhaustive, "top_k": top})
     request = {
         "command": "eliminate",
-        "scene": scene_spec,
+        "scene": run.scene_spec,
         "scene_key": scene.key,
         "seed": user_seed,
         "boxes": boxes,
@@ -431,14 +609,7 @@ def eliminate_command(
     if out is not None:
         store = EliminationStore(out)
         if resume:
-            stored = store.request()
-            diff = [
-                k
-                for k in sorted(set(stored) | set(request))
-                if stored.get(k) != json.loads(json.dumps(request)).get(k)
-            ]
-            if diff:
-                raise UsageError(f"--resume: {out} holds another run (differs in {', '.join(diff)})")
+            check_resume(store, out, request)
             done = store.committed()
         else:
             provenance = pm.provenance() if hasattr(pm, "provenance") else []
@@ -447,16 +618,7 @@ def eliminate_command(
                 request=request,
                 plugins=provenance,
                 scene=scene.to_dict(),
-                space={
-                    "library": lib_path,
-                    "library_key": _library_key(library),
-                    "max_modules": max_modules,
-                    "max_motors": max_motors,
-                    "min_motors": min_motors,
-                    "count": total,
-                    "range": list(rng_range) if rng_range else [0, total],
-                    "sample": sample,
-                },
+                space=space_record(run, sample),
                 attrs={
                     "planner": planner,
                     "planner_version": planner_cls.version,
@@ -470,18 +632,9 @@ def eliminate_command(
                 overwrite=force,
             )
     n_items = sample if sample is not None else (rng_range[1] - rng_range[0] if rng_range else total)
-    executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
-    # on a cluster every worker uses its own machine's cache (never one shared SQLite file)
-    cache = dataclasses.replace(cache, directory=worker_cache_directory(executor, cache.directory))
-    describe = executor.describe()
-    info(
-        state,
-        f"celltool: eliminate: {n_items} of {total} compositions, planner {planner}, "
-        f"{describe.get('workers', workers)} worker(s) ({describe.get('engine', 'local')})",
+    executor, cache = start_executor(
+        state, "eliminate", run, workers, scheduler, dask_local, f"{n_items} of {total} compositions"
     )
-    link = describe.get("dashboard") or describe.get("dashboard_link")
-    if link:
-        info(state, f"celltool: eliminate: dashboard {link}")
     context = OptimizerContext(
         seed=user_seed,
         planner=planner,
@@ -499,7 +652,7 @@ def eliminate_command(
         with LiveFunnel(state.show_progress and not json_output) as live:
             context.progress = live
             result = opt_cls().optimize(
-                space,
+                run.space,
                 scene,
                 evaluate,
                 opt,
