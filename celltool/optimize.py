@@ -127,6 +127,7 @@ class OptimizationResult:
         counts: ``evaluated``, ``planned``, ``pruned_by_bound`` and optimizer-specific counts.
         consistency: re-planning results of the best ones (``{"composition", "costs", "seeds", "value"}``).
         message: a one-line summary (why it is empty, when it is).
+        history: sampling optimizers (:func:`run_search`): every proposal's :class:`Trial`, in order.
     """
 
     status: str
@@ -137,6 +138,7 @@ class OptimizationResult:
     consistency: list[dict[str, Any]] = field(default_factory=list)
     consistency_value: float = math.nan
     message: str = ""
+    history: list[Any] = field(default_factory=list)  # sampling optimizers: every Trial, in proposal order
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -402,8 +404,9 @@ def _trial_rows(trials: Sequence[Trial], best0: float) -> dict[str, Any]:
     }
 
 
-def _rows_trials(rows: Mapping[str, Any], plan_stage: int) -> list[Trial]:
-    """The committed rows back as trials."""
+def trials_from_rows(rows: Mapping[str, Any], plan_stage: int) -> list[Trial]:
+    """Rows of ``/optimization/evaluated`` (:func:`read_search`) back as trials (``plan_stage``: the
+    number of criteria plus one)."""
     return [
         Trial(
             rank=int(rows["rank"][i]),
@@ -479,7 +482,7 @@ def run_search(
         "min_motors": space.min_motors,
     }
     done: SearchCommitted = context.resume if context.resume is not None else SearchCommitted()
-    committed = _rows_trials(done.rows, plan_stage)
+    committed = trials_from_rows(done.rows, plan_stage)
     sink = context.sink
     seen: dict[int, Trial] = {}
     stage_cpu = np.zeros(n_crit + 2)  # criteria, bound, plan
@@ -739,6 +742,7 @@ def _search_result(
             "errors": len(errors),
         },
         message=message,
+        history=trials,
     )
 
 

@@ -135,7 +135,11 @@ class EvolutionProposer:
         out: list[int] = []
         parents = [r for _, r in sorted(self.scored)[: int(self.options.population)]]
         for _ in range(n):
-            r = self._uniform(taken) if len(seen) < int(self.options.initial) or not parents else self._child(parents, taken)
+            r = (
+                self._uniform(taken)
+                if len(seen) < int(self.options.initial) or not parents
+                else self._child(parents, taken)
+            )
             if r is None:
                 break
             taken.add(r)
@@ -176,7 +180,14 @@ class Evolution:
         grammar = CompositionGrammar(space, lo, hi)
         proposer = EvolutionProposer(grammar, o, rng, len(o.criteria))
         return run_search(
-            space, scene, evaluate, o, executor=executor, context=context, proposer=proposer, grammar=grammar,
+            space,
+            scene,
+            evaluate,
+            o,
+            executor=executor,
+            context=context,
+            proposer=proposer,
+            grammar=grammar,
             name=self.name,
         )
 

@@ -67,6 +67,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "render",
     "metrics",
     "eliminate",
+    "optimize",
     "report",
 )
 

@@ -91,7 +91,9 @@ def render_command(
     out: Path = typer.Option(..., "--out", "-o", help="The GIF file to write."),
     plan: int = typer.Option(0, "--plan", help="Index of the plan in the file."),
     rank: int | None = typer.Option(
-        None, "--rank", help="Elimination files: the motion of the K-th best composition (1 = the best)."
+        None,
+        "--rank",
+        help="Elimination and optimization files: the motion of the K-th best composition (1 = the best).",
     ),
     fps: float = typer.Option(20.0, "--fps", help="Frames per second."),
     width: int = typer.Option(480, "--width", help="Picture width [pixels]."),
@@ -114,12 +116,16 @@ def render_command(
     if not (math.isfinite(fps) and 0 < fps <= 100) or not (16 <= width <= 4096 and 16 <= height <= 4096):
         raise UsageError("--fps must be in (0, 100] and --width/--height 16 to 4096 pixels")
     from celltool.elimination.summary import is_elimination_file, plan_robot
+    from celltool.optimize import is_search_file, search_plan_robot
 
     rf = read_results(path)
-    elimination = is_elimination_file(path)
+    search = is_search_file(path)
+    elimination = is_elimination_file(path) or search
     if rank is not None:
         if not elimination:
-            raise UsageError(f"--rank applies to elimination result files; {path} is not one (use --plan)")
+            raise UsageError(
+                f"--rank applies to elimination and optimization result files; {path} is not one (use --plan)"
+            )
         if not 1 <= rank <= len(rf.plans):
             raise UsageError(f"--rank {rank} is out of range: {path} holds {len(rf.plans)} top plan(s)")
         plan = rank - 1
@@ -137,7 +143,10 @@ def render_command(
         scene = Scene.from_dict(rf.inputs["scene"], source=str(path))
     except Exception as exc:  # a SceneError or a malformed dict
         raise ResultFileError(f"the stored scene of {path} is invalid: {exc}") from None
-    robot = plan_robot(path, record) if elimination else robot_from_description(rf.inputs["robot"])
+    if search:
+        robot = search_plan_robot(path, record)
+    else:
+        robot = plan_robot(path, record) if elimination else robot_from_description(rf.inputs["robot"])
     if robot.nq != q.shape[1]:
         raise ResultFileError(f"the stored robot has {robot.nq} joints, the trajectory {q.shape[1]}")
     carried = carried_per_sample(scene, len(t), segment_start)

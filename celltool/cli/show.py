@@ -135,6 +135,14 @@ def show_command(
         summary = summarize_elimination(path)
         echo_json(summary) if json_output else print_elimination(summary)
         return
+    from celltool.optimize import is_search_file
+
+    if is_search_file(path):
+        from celltool.cli.optimize import print_search, summarize_search
+
+        summary = summarize_search(path)
+        echo_json(summary) if json_output else print_search(summary)
+        return
     summary = summarize(path)
     if json_output:
         echo_json(summary)

@@ -99,6 +99,12 @@ def build_report(
         sections += elimination_sections(source, resolver, render=render)
         chosen = [plan] if plan is not None else ([0] if n else [])
         title = f"celltool elimination report: {source.path.name}"
+    elif source.kind == "optimization":
+        from celltool.report.optimize import optimization_sections
+
+        sections += optimization_sections(source, resolver, render=render)
+        chosen = [plan] if plan is not None else ([0] if n else [])
+        title = f"celltool optimization report: {source.path.name}"
     else:
         chosen = [plan] if plan is not None else list(range(n))
         title = f"celltool plan report: {source.path.name}"

@@ -135,11 +135,13 @@ class InputResolver:
             else:
                 robot, why = None, "the plan does not name its composition"
             scene, why_scene = self.study_scene(study.get("scene_key"))
-        elif kind == "elimination":
-            meta = as_dict(record.stats.get("elimination"))
+        elif kind in ("elimination", "optimization"):
+            meta = as_dict(record.stats.get(kind))
             comp = meta.get("composition")
             label = f"top {meta.get('top_rank', index + 1)}: {comp or record.name}"
             space = self.source.elimination.space if self.source.elimination else None
+            if kind == "optimization":
+                space = as_dict(self.source.results.inputs.get("space"))
             library = space.get("library") if isinstance(space, dict) else None
             if isinstance(comp, str):
                 robot, why = self.composition_robot(comp, library)

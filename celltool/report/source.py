@@ -5,7 +5,9 @@ Kinds (the root attribute ``kind``; files written before it existed are recognis
 - ``"plan"``: ``celltool plan --out`` (one plan, the scene and the robot under ``/inputs``);
 - ``"metrics"``: ``celltool metrics --out`` (every plan of a study; each plan's stats hold ``study``);
 - ``"elimination"``: ``celltool eliminate`` (``/elimination`` with the evaluated compositions, the funnel
-  and the consistency; the top K as plans), see docs/report.md and docs/elimination.md.
+  and the consistency; the top K as plans), see docs/report.md and docs/elimination.md;
+- ``"optimization"``: ``celltool optimize`` (``/optimization`` with every proposal; the top K as plans),
+  see docs/optimize.md (read by :func:`celltool.optimize.read_search`).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from celltool.errors import ResultFileError
 from celltool.results import ResultFile, attr_text, read_results
 
 #: The kinds of result file a report knows.
-KINDS = ("plan", "metrics", "elimination")
+KINDS = ("plan", "metrics", "elimination", "optimization")
 
 #: Columns of ``/elimination/evaluated`` and their kinds (Contract of the elimination result file).
 EVALUATED_COLUMNS: dict[str, str] = {
