@@ -8,9 +8,11 @@ and length bounds (:meth:`CompositionGrammar.choices <celltool.optimize.Composit
 tool ends the chain. So every sample is a composition of the space, and TPE models, per position,
 connector and motor count, which modules led to fast designs. A sample outside ``--range`` (only
 possible when the range is not a whole prefix subtree) is told to the study as infeasible at once and
-costs nothing; one proposed before is told its known score; the rest are proposed to the driver
-(:func:`celltool.optimize.run_search`) and told their score (the plan's cost, LB_seq for a survivor left
-unplanned, a penalty by how early the screening rejected it).
+costs nothing; a repeat of an earlier proposal is dropped (told as failed). After ``tries`` samples
+without a new composition (TPE concentrates on what it found good), a uniform draw of an unseen one is
+enqueued as the next trial, so the model learns from it too. The proposals go to the driver
+(:func:`celltool.optimize.run_search`) and are told their score (the plan's cost, LB_seq for a survivor
+left unplanned, a penalty by how early the screening rejected it).
 
 Why optuna: a well-kept library (regular releases, wide use) with an ask/tell interface, define-by-run
 conditional categorical spaces (the composition grammar is a tree), a batch mode (``constant_liar``:
@@ -55,13 +57,14 @@ TPEOptions = create_model(
     Attributes:
         n_startup: trials sampled at random before the model takes over (optuna's n_startup_trials).
         n_ei_candidates: candidates scored by expected improvement per parameter.
-        multivariate: model the parameters jointly (with ``group``: per branch of the tree).
-        tries: samples per proposal before the search gives up (infeasible or repeated ones are free).
+        multivariate: model the parameters jointly (with ``group``: per branch of the tree); off by default,
+            as the independent TPE costs far less per trial.
+        tries: samples per proposal (repeated or outside the range: free) before a uniform draw instead.
     """,
     n_startup=(int, Field(default=16, ge=1, le=100_000)),
     n_ei_candidates=(int, Field(default=24, ge=1, le=10_000)),
-    multivariate=(bool, True),
-    tries=(int, Field(default=200, ge=1, le=1_000_000)),
+    multivariate=(bool, False),
+    tries=(int, Field(default=3, ge=1, le=1_000_000)),
     **_search_fields(),
 )
 
@@ -80,6 +83,7 @@ class TPEProposer:
         optuna.logging.set_verbosity(optuna.logging.WARNING)
         self.grammar = grammar
         self.options = options
+        self.rng = rng
         self.n_criteria = n_criteria
         self.infeasible = infeasible_value(n_criteria)
         with warnings.catch_warnings():
@@ -111,27 +115,52 @@ class TPEProposer:
             motors += g.library[ids[-1]].n_motors
         return ids
 
+    def _params(self, ids: Sequence[str]) -> dict[str, str]:
+        """The study's parameters of the composition ``ids`` (the names :meth:`_sample` gives them)."""
+        g = self.grammar
+        n = len(g.prefix)
+        params = {} if n else {"base": ids[0]}
+        n = max(n, 1)
+        motors = sum(g.library[m].n_motors for m in ids[:n])
+        for pos in range(n, len(ids)):
+            params[f"m{pos}:{_connector(g, ids[pos - 1])}:{motors}"] = ids[pos]
+            motors += g.library[ids[pos]].n_motors
+        return params
+
     def ask(self, n: int, seen: Mapping[int, Trial]) -> list[int]:
         out: list[int] = []
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            for _ in range(n):
+            while len(out) < n and len(seen) + len(self.pending) < self.grammar.size:
                 for _ in range(int(self.options.tries)):
                     trial = self.study.ask()
                     r = self.grammar.rank_of(self._sample(trial))
                     if r is None:
                         self.study.tell(trial, self.infeasible)
                     elif r in seen:
-                        self.study.tell(trial, seen[r].score(self.n_criteria))
-                    elif r in self.pending or r in out:
+                        self.study.tell(trial, state=_fail())
+                    elif r in self.pending:
                         self.study.tell(trial, state=_fail())
                     else:
-                        self.pending[r] = trial
-                        out.append(r)
                         break
-                else:
-                    return out
+                else:  # the model keeps proposing what it has: a uniform draw, told to the study as a trial
+                    r = self._uniform(seen)
+                    if r is None:
+                        break
+                    self.study.enqueue_trial(self._params(self.grammar.ids(r)))
+                    trial = self.study.ask()
+                    self._sample(trial)
+                self.pending[r] = trial
+                out.append(r)
         return out
+
+    def _uniform(self, seen: Mapping[int, Trial]) -> int | None:
+        g = self.grammar
+        for _ in range(1000):
+            r = g.random_rank(self.rng)
+            if r not in seen and r not in self.pending:
+                return r
+        return next((r for r in range(g.lo, g.hi) if r not in seen and r not in self.pending), None)
 
     def tell(self, trials: Sequence[Trial]) -> None:
         with warnings.catch_warnings():
