@@ -25,7 +25,8 @@ and compares), and its CPU time is the elimination's measured CPU for the same w
 Printed per optimizer: the median (and range) over the seeds of the plans and CPU time needed to reach
 the optimum and to come within 1 % of it (a seed that does not within its budget counts as "not
 reached"), beside the elimination's (all its plans, its whole CPU time, and the plans it needed in its
-own lower-bound order). The budget is ``--budget-share`` of the elimination's plans.
+own lower-bound order). The budget is ``--budget-share`` of the elimination's plans, with at most ``--max-proposals`` proposals (400: a quarter
+of the subtree).
 """
 
 from __future__ import annotations
@@ -204,7 +205,9 @@ class ReplayExecutor:
         return {"engine": "replay", "workers": 1}
 
 
-def run_one(name: str, seed: int, oracle: Oracle, budget: int, executor: Any = None) -> dict[str, Any]:
+def run_one(
+    name: str, seed: int, oracle: Oracle, budget: int, max_proposals: int, executor: Any = None
+) -> dict[str, Any]:
     """One optimizer run; the plans and CPU time to the optimum and to within 1 % of it."""
     from celltool.api import parse_options
     from celltool.evaluate import CacheSpec, evaluate
@@ -229,7 +232,13 @@ def run_one(name: str, seed: int, oracle: Oracle, budget: int, executor: Any = N
     cls = pm.get_optimizer(name)
     opts = parse_options(
         cls.Options,
-        {"budget": budget, "range": tuple(sp["range"]), "keep_plans": False, "top": 1},
+        {
+            "budget": budget,
+            "max_proposals": max_proposals,
+            "range": tuple(sp["range"]),
+            "keep_plans": False,
+            "top": 1,
+        },
         component=name,
     )
     context = OptimizerContext(
@@ -290,8 +299,9 @@ def main() -> None:
     ap.add_argument("--prefix", type=int, default=4, help="modules of the default arm fixing the subtree")
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument(
-        "--budget-share", type=float, default=0.5, help="budget: this share of the elimination's plans"
+        "--budget-share", type=float, default=0.25, help="budget: this share of the elimination's plans"
     )
+    ap.add_argument("--max-proposals", type=int, default=400, help="proposals per run at most")
     ap.add_argument("--optimizers", default="evolution,tpe")
     ap.add_argument("--check", action="store_true", help="also run seed 0 of each optimizer live and compare")
     ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON")
@@ -310,7 +320,9 @@ def main() -> None:
         f"elimination: {oracle.n_plans} plans, {oracle.cpu:.1f} s CPU; in its LB_seq order the optimum after "
         f"{oracle.lb_order_reach} plans, within 1 % after {oracle.lb_order_1pct}"
     )
-    print(f"budget {budget} plans per run; target: within 1 % with <= {target:.1f} plans (10 %), median")
+    print(
+        f"budget {budget} plans and {args.max_proposals} proposals per run; target: within 1 % with <= {target:.1f} plans (10 %), median"
+    )
     report: dict[str, Any] = {
         "optimum": oracle.optimum,
         "elimination": {
@@ -323,7 +335,8 @@ def main() -> None:
         "optimizers": {},
     }
     for name in args.optimizers.split(","):
-        runs = [run_one(name, s, oracle, budget) for s in range(args.seeds)]
+        t0 = time.perf_counter()
+        runs = [run_one(name, s, oracle, budget, args.max_proposals) for s in range(args.seeds)]
         rows = {}
         for key in ("opt", "1pct"):
             got = [r[key] for r in runs if key in r]
@@ -341,6 +354,7 @@ def main() -> None:
                 "plans": plans,
                 "cpu_s": [c for _, c in got],
             }
+        print(f"{name}: {args.seeds} runs in {time.perf_counter() - t0:.0f} s", flush=True)
         search_cpu = [r["search_cpu"] for r in runs]
         proposals = [r["proposals"] for r in runs]
         print(
@@ -356,10 +370,10 @@ def main() -> None:
 
             ex = make_executor(1, None, None, initializer=init_worker)
             try:
-                live = run_one(name, 0, oracle, min(budget, 6), executor=ex)
+                live = run_one(name, 0, oracle, min(budget, 6), 60, executor=ex)
             finally:
                 ex.close()
-            replay = run_one(name, 0, oracle, min(budget, 6))
+            replay = run_one(name, 0, oracle, min(budget, 6), 60)
             same = [(a[0], a[1]) for a in live["history"]] == [(a[0], a[1]) for a in replay["history"]]
             costs = all(
                 (math.isnan(a[2]) and math.isnan(b[2])) or a[2] == b[2]
