@@ -79,9 +79,10 @@ def mutate(ids: Sequence[str], op: str, grammar: CompositionGrammar, rng: np.ran
         cands = [m for m in grammar.interior if grammar.fits(ids[p - 1], m) and grammar.fits(m, ids[p])]
         if cands:
             ids.insert(p, cands[int(rng.integers(len(cands)))])
-    elif op == "delete" and inner:
-        p = inner[int(rng.integers(len(inner)))]
-        del ids[p]
+    elif op == "delete":
+        ok = [p for p in inner if grammar.fits(ids[p - 1], ids[p + 1])]
+        if ok:
+            del ids[ok[int(rng.integers(len(ok)))]]
     elif op == "swap" and len(inner) >= 2:
         i, j = rng.choice(len(inner), size=2, replace=False)
         ids[inner[i]], ids[inner[j]] = ids[inner[j]], ids[inner[i]]

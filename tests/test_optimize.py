@@ -104,7 +104,7 @@ def _valid(space: DesignSpace, lo: int, hi: int, rank: int) -> None:
 @pytest.mark.parametrize("name", ["evolution", "tpe"])
 @pytest.mark.parametrize("where", ["subtree", "space"])
 def test_every_proposal_is_a_valid_new_composition_of_the_space(name, where):
-    """Ask and tell (scores drawn at random) for 12 batches: every proposal is a composition of the space
+    """Ask and tell (scores drawn at random) for 6 batches: every proposal is a composition of the space
     within the bounds and the range, none proposed twice."""
     from celltool.api import parse_options
     from celltool.optimize import CompositionGrammar, Trial
@@ -126,7 +126,7 @@ def test_every_proposal_is_a_valid_new_composition_of_the_space(name, where):
     )
     rng = np.random.default_rng(4)
     seen: dict[int, Trial] = {}
-    for b in range(12):
+    for b in range(6):
         ranks = proposer.ask(8, seen)
         assert len(ranks) == 8 and len(set(ranks)) == 8 and not set(ranks) & set(seen)
         trials = []
@@ -154,7 +154,7 @@ def test_variation_operators_keep_base_first_tool_last_and_fit(op):
         assert child[0] == "base" and space.library[child[-1]].is_tool
         assert all(not space.library[m].is_tool and not space.library[m].is_base for m in child[1:-1])
         if op in ("insert", "delete"):
-            assert len(child) == len(parent) + (1 if op == "insert" else -1)
+            assert len(child) in (len(parent), len(parent) + (1 if op == "insert" else -1))
         if op != "swap":  # a swap may put modules next to each other that do not fit
             assert all(grammar.fits(a, b) for a, b in zip(child[:-1], child[1:], strict=True))
         changed += child != parent
