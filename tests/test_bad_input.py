@@ -120,6 +120,8 @@ def elimination_file(path: Path, scene: Any, record: Any, reasons: list[str]) ->
         "cost": np.where(passed, 1.0, np.inf),
         "cpu_s": np.zeros(n),
         "seed": np.zeros(n, dtype=int),
+        "t_start": np.full(n, np.nan),
+        "t_end": np.full(n, np.nan),
     }
     store.commit(0, 0, rows=rows)
     store.finish(funnel=[], consistency=[], records=[record], status="ok")

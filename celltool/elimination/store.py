@@ -413,7 +413,9 @@ def _stage_errors_dataset(g: Any, n_criteria: int, n_blocks: int = 0) -> None:
     g.create_dataset(
         "stage_errors",
         data=np.zeros((n_blocks, n_criteria), dtype=np.int64),
-        maxshape=(None, n_criteria),
+        # a chain without criteria (the plan stage alone) has no columns: leave that axis unbounded, as h5py
+        # refuses a chunk wider than a fixed axis of size 0
+        maxshape=(None, n_criteria if n_criteria else None),
         chunks=(1024, max(1, n_criteria)),
     )
 
