@@ -10,7 +10,7 @@ label, so they reuse each other's cached edge evaluations.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import celltool
 from celltool.api import MotionProblem, MotionResult
@@ -21,21 +21,29 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 class AStarOptions(IKGraphOptions):
-    """Options of the ``astar`` planner: those of every IK-graph planner (``ik``, ``vpsto``,
-    ``prune_ways``, ``max_nodes``; see :class:`celltool.planning.ik_graph.IKGraphOptions`), and:
+    """Options of the ``astar`` planner: those of every IK-graph planner (``preset``, ``ik``,
+    ``vpsto``, ``bound``, ``direct``, ``retime``, ``direct_resolution``, ``prune_ways``, ``max_nodes``;
+    see :class:`celltool.planning.ik_graph.IKGraphOptions`), and:
 
     Attributes:
-        heuristic: ``velocity`` (the paper's) or ``min-time`` (the exact minimum-time bound).
+        heuristic: ``velocity`` (the paper's) or ``min-time`` (the exact minimum-time bound: the same
+            cost, no more evaluated edges). None: the preset's (``best``: ``min-time``; ``paper``:
+            ``velocity``).
     """
 
-    heuristic: Literal["velocity", "min-time"] = "velocity"
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
+        "best": {**IKGraphOptions.PRESETS["best"], "heuristic": "min-time"},
+        "paper": {**IKGraphOptions.PRESETS["paper"], "heuristic": "velocity"},
+    }
+
+    heuristic: Literal["velocity", "min-time"] | None = None
 
 
 class AStarPlanner:
     """IK graph + A* with the paper's heuristic (or the exact minimum-time bound)."""
 
     name = "astar"
-    version = "1"
+    version = "2"
     Options = AStarOptions
 
     def plan(
@@ -53,7 +61,7 @@ class AStarPlanner:
         """
         if not isinstance(options, AStarOptions):
             options = celltool.parse_options(AStarOptions, options, component=self.name)
-        return run_ik_graph_planner(self, problem, options, context=context, heuristic=options.heuristic)
+        return run_ik_graph_planner(self, problem, options, context=context, heuristic=options.setting("heuristic"))
 
 
 @celltool.hookimpl

@@ -27,15 +27,16 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 class NearOptimalOptions(IKGraphOptions):
-    """Options of the ``near-optimal`` planner: those of every IK-graph planner (``ik``, ``vpsto``,
-    ``prune_ways``, ``max_nodes``; see :class:`celltool.planning.ik_graph.IKGraphOptions`)."""
+    """Options of the ``near-optimal`` planner: those of every IK-graph planner (``preset``, ``ik``,
+    ``vpsto``, ``bound``, ``direct``, ``retime``, ``direct_resolution``, ``prune_ways``, ``max_nodes``;
+    see :class:`celltool.planning.ik_graph.IKGraphOptions`)."""
 
 
 class NearOptimalPlanner:
     """IK graph + Dijkstra with lazily evaluated, VP-STO-costed edges (the reference g*)."""
 
     name = "near-optimal"
-    version = "1"
+    version = "2"
     Options = NearOptimalOptions
 
     def plan(

@@ -21,47 +21,53 @@ contain both end points, so the chosen way is kept.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
-from pydantic import Field
 
 import celltool
 from celltool.api import MotionProblem, MotionResult, parse_options
 from celltool.motion.aitstar import AITOptions
-from celltool.motion.retime import RetimeOptions
 from celltool.planning.greedy import GreedyOptions
 
 if TYPE_CHECKING:  # pragma: no cover
     from celltool.planning.context import PlanContext
 
 #: How a segment's motion was found (``stats["connection"]``).
-CONNECTION_KINDS = ("direct", "ait-first", "ait-improved")
+CONNECTION_KINDS = ("bound", "direct", "ait-first", "ait-improved")
+
+#: Label of the AIT* + TOPP-RA connection in "edge" cache keys (its generator derives from the key).
+#: It stays ``ompl10/2`` across planner versions while the connection computes the same thing, so the
+#: ``paper`` preset reproduces version 2 bit for bit.
+EDGE_LABEL = "ompl10/2"
 
 
 class OMPL10Options(GreedyOptions):
-    """Options of the ``ompl10`` planner: those of every greedy planner (``ik``, ``sort``,
-    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.greedy.GreedyOptions`), and:
+    """Options of the ``ompl10`` planner: those of every greedy planner (``preset``, ``ik``, ``sort``,
+    ``start``, ``best_of``, ``bound``, ``direct``, ``direct_resolution``, ``retime``,
+    ``max_candidates``, ``max_nodes``, ``failure_budget``; see
+    :class:`celltool.planning.greedy.GreedyOptions`), and:
 
     Attributes:
-        direct: try the direct joint-space path of each candidate before AIT* (the paper's behaviour).
-        direct_resolution: largest joint-space distance between the checked samples of the direct path
-            [rad].
         ait: AIT* settings (nested: ``-o ait.iterations=2000``, ``-o ait.budget=time``).
-        retime: TOPP-RA settings (nested: ``-o retime.gridpoints=300``).
+
+    ``direct`` (try each candidate's direct joint-space path before AIT*) is on in both presets: the
+    paper explains OMPL-10's consistency by it.
     """
 
-    direct: bool = True
-    direct_resolution: float = Field(default=0.005, gt=0.0, le=0.5)
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
+        "best": {**GreedyOptions.PRESETS["best"], "best_of": 1},
+        "paper": {**GreedyOptions.PRESETS["paper"], "direct": True},
+    }
+
     ait: AITOptions = AITOptions()
-    retime: RetimeOptions = RetimeOptions()
 
 
 class OMPL10Planner:
     """Greedy sequence of direct or AIT* paths timed by TOPP-RA (the paper's OMPL-10 variant)."""
 
     name = "ompl10"
-    version = "2"
+    version = "3"
     Options = OMPL10Options
 
     def plan(
@@ -76,11 +82,12 @@ class OMPL10Planner:
 
         Returns:
             The :class:`MotionResult`; stats include ``candidates`` and ``tried`` per segment,
-            ``connection`` per segment (``"direct"``, ``"ait-first"``: AIT*'s first exact solution, or
-            ``"ait-improved"``: a shorter one AIT* found within its budget), ``simplified`` per segment
-            (the shortcutting shortened the AIT* path; false for direct paths), ``direct_tried`` and
-            ``direct_used`` (candidates whose direct path was tried / taken), ``ait_iterations`` and
-            ``ait_stopped_by`` per AIT* query made, ``connections`` and ``ik_solutions``.
+            ``connection`` per segment (``"bound"``: the time-optimal trapezoid, ``"direct"``,
+            ``"ait-first"``: AIT*'s first exact solution, or ``"ait-improved"``: a shorter one AIT*
+            found within its budget), ``simplified`` per segment (the shortcutting shortened the AIT*
+            path; false otherwise), ``direct_tried`` and ``direct_used`` (candidates whose direct path
+            was tried / taken), ``ait_iterations`` and ``ait_stopped_by`` per AIT* query made,
+            ``connections`` and ``ik_solutions``.
         """
         from celltool.planning.context import require_context
         from celltool.planning.greedy import plan_greedy
@@ -88,27 +95,29 @@ class OMPL10Planner:
         if not isinstance(options, OMPL10Options):
             options = parse_options(OMPL10Options, options, component=self.name)
         ctx = require_context(context)
-        label = f"{self.name}/{self.version}"
         ait_iterations: list[int] = []
         ait_stopped_by: list[str] = []
-        chosen: dict[int, Any] = {}
         counts = {"direct_tried": 0, "direct_used": 0}
+        accepted: dict[int, Any] = {}
+        use_bound, use_direct = options.setting("bound"), options.setting("direct")
 
         def connect(k: int, qs: np.ndarray, q_end: np.ndarray) -> Any:
-            if options.direct:
+            ev = first_valid(k, qs, q_end)
+            if ev is not None:
+                accepted[id(ev.trajectory)] = ev
+            return ev
+
+        def first_valid(k: int, qs: np.ndarray, q_end: np.ndarray) -> Any:
+            # The first valid of: the time-optimal trapezoid, the direct path, AIT*.
+            if use_bound:
+                ev = ctx.bound_edge(k, qs, q_end)
+                if ev.valid and ctx.accept(k, ev):
+                    return ev
+            if use_direct:
                 counts["direct_tried"] += 1
-                key = ctx.edge_key(
-                    k,
-                    qs,
-                    q_end,
-                    {"resolution": options.direct_resolution, "retime": options.retime},
-                    stage="direct-toppra",
-                    planner=label,
-                )
-                ev = ctx.cached_edge(key, lambda _rng: _connect_direct(ctx, k, qs, q_end, options))
+                ev = ctx.direct_edge(k, qs, q_end, options.retime, options.direct_resolution)
                 if ev.valid and ctx.accept(k, ev):
                     counts["direct_used"] += 1
-                    chosen[k] = ev
                     return ev
             key = ctx.edge_key(
                 k,
@@ -116,56 +125,26 @@ class OMPL10Planner:
                 q_end,
                 {"ait": options.ait, "retime": options.retime},
                 stage="ait-toppra",
-                planner=label,
+                planner=EDGE_LABEL,
             )
             ev = ctx.cached_edge(key, lambda edge_rng: _connect_ait(ctx, k, qs, q_end, options, edge_rng))
             ait_iterations.append(int(ev.extra.get("iterations", 0)))
             ait_stopped_by.append(str(ev.extra.get("stopped_by", "")))
             if ev.valid and ctx.accept(k, ev):
-                chosen[k] = ev
                 return ev
             return None
 
         result = plan_greedy(ctx, connect, **options.search_arguments())
         result.stats["planner"] = self.name
+        result.stats["preset"] = options.preset
         result.stats["ait_iterations"] = ait_iterations
         result.stats["ait_stopped_by"] = ait_stopped_by
         result.stats.update(counts)
         if result.ok:
-            picks = [chosen[k] for k in range(problem.scene.n_segments)]
-            result.stats["connection"] = [str(ev.extra["connection"]) for ev in picks]
+            # The chosen evaluation of each segment, found by its trajectory (shifted by whole turns).
+            picks = [accepted[id(getattr(seg, "base", seg))] for seg in result.trajectory.segments]
             result.stats["simplified"] = [bool(ev.extra.get("simplified", False)) for ev in picks]
         return result
-
-
-def _connect_direct(ctx: Any, k: int, qs: np.ndarray, q_end: np.ndarray, options: OMPL10Options) -> Any:
-    """The direct joint-space path of segment ``k`` timed by TOPP-RA (an :class:`EdgeEvaluation`)."""
-    from celltool.motion import aitstar, retime
-    from celltool.planning.context import EdgeEvaluation
-
-    checker = ctx.checker(k)
-    stage = "direct-toppra"
-    if float(np.linalg.norm(q_end - qs)) == 0.0:
-        traj = retime.RetimedTrajectory.at_rest(qs)
-        return EdgeEvaluation(0.0, 0.0, 0, True, trajectory=traj, stage=stage, extra={"connection": "direct"})
-    if not aitstar.segments_free(checker, qs[None, :], q_end[None, :], options.direct_resolution)[0]:
-        return EdgeEvaluation.infeasible("the direct path collides", stage=stage, connection="direct")
-    # A straight line stays straight however it is refined: a collision of the timed motion is final.
-    timing = options.retime.model_copy(update={"max_refinements": 0})
-    traj = retime.retime_checked(np.stack([qs, q_end]), ctx.robot, checker, checker.payload, timing)
-    if traj is None:
-        return EdgeEvaluation.infeasible(
-            "TOPP-RA could not time the direct path collision-free", stage=stage, connection="direct"
-        )
-    return EdgeEvaluation(
-        T=float(traj.duration),
-        cost=float(traj.duration),
-        n_c=0,
-        valid=True,
-        trajectory=traj,
-        stage=stage,
-        extra={"connection": "direct", "waypoints": 2},
-    )
 
 
 def _connect_ait(

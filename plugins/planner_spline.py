@@ -15,7 +15,8 @@ The chosen trajectory of every segment is confirmed by the dense validator (carr
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 
@@ -37,24 +38,40 @@ STAGE1 = VPSTOOptions(
 STAGE2 = VPSTOOptions(n_via=5, n_eval=100, pop_size=50, max_iter=300, sigma_init=1.0)
 
 
+#: Label of the two-stage VP-STO connection in "edge" cache keys. It stays ``spline/1`` across planner
+#: versions while the connection computes the same thing (version 2 changed which candidates are
+#: connected, not a connection), so the ``paper`` preset reproduces version 1 bit for bit.
+EDGE_LABEL = "spline/1"
+
+
 class SplineOptions(GreedyOptions):
-    """Options of the ``spline`` planner: those of every greedy planner (``ik``, ``sort``,
-    ``max_candidates``, ``max_nodes``; see :class:`celltool.planning.greedy.GreedyOptions`), and:
+    """Options of the ``spline`` planner: those of every greedy planner (``preset``, ``ik``, ``sort``,
+    ``start``, ``best_of``, ``bound``, ``direct``, ``retime``, ``max_candidates``, ``max_nodes``,
+    ``failure_budget``; see :class:`celltool.planning.greedy.GreedyOptions`), and:
 
     Attributes:
         stage1: VP-STO settings of the feasibility run (nested: ``-o stage1.max_iter=20``).
         stage2: VP-STO settings of the optimizing run (nested: ``-o stage2.max_iter=300``).
+        warm_start: where stage 2 starts: ``stage1`` (the feasibility run's result, the paper's) or
+            ``direct`` (the TOPP-RA-timed direct path when it is valid, stage 1 skipped; else stage 1).
+            None: the preset's (``best``: ``direct``; ``paper``: ``stage1``).
     """
+
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
+        "best": {**GreedyOptions.PRESETS["best"], "warm_start": "direct"},
+        "paper": {**GreedyOptions.PRESETS["paper"], "warm_start": "stage1"},
+    }
 
     stage1: VPSTOOptions = STAGE1
     stage2: VPSTOOptions = STAGE2
+    warm_start: Literal["stage1", "direct"] | None = None
 
 
 class SplinePlanner:
     """Greedy sequence of two-stage VP-STO connections (the paper's spline variant)."""
 
     name = "spline"
-    version = "1"
+    version = "2"
     Options = SplineOptions
 
     def plan(
@@ -68,30 +85,55 @@ class SplinePlanner:
             context: the :class:`celltool.PlanContext` of this plan (seed, cache, IK sets, edges).
 
         Returns:
-            The :class:`MotionResult`; stats include ``candidates`` and ``tried`` per segment,
-            ``vpsto_runs`` and ``ik_solutions``.
+            The :class:`MotionResult`; stats include ``candidates``, ``tried``, ``connected`` and
+            ``connection`` per segment (the chosen connection: ``bound``, ``direct``, ``optimize``,
+            ``optimize-direct`` or ``feasibility``), ``vpsto_runs`` and ``ik_solutions``.
         """
+        from celltool.motion.bounds import min_time
         from celltool.planning.context import require_context
         from celltool.planning.greedy import plan_greedy
 
         if not isinstance(options, SplineOptions):
             options = parse_options(SplineOptions, options, component=self.name)
         ctx = require_context(context)
-        label = f"{self.name}/{self.version}"
+        shared = options.shared_connections(ctx)
+        from_direct = options.setting("warm_start") == "direct"
+        v, a = ctx.robot.v_max, ctx.robot.a_max
 
         def connect(k: int, qs: np.ndarray, q_end: np.ndarray) -> EdgeEvaluation | None:
-            first = ctx.vpsto_edge(k, qs, q_end, options.stage1, stage="feasibility", planner=label)
-            if not first.valid:
-                return None
-            second = ctx.vpsto_edge(
-                k, qs, q_end, options.stage2, stage="optimize", planner=label, warm_start=first.via_points
-            )
-            if second.valid and second.T <= first.T and ctx.accept(k, second):
-                return second
-            return first
+            made: list[EdgeEvaluation] = []
+
+            def shared_candidate(make: Any) -> Callable[[], EdgeEvaluation]:
+                def run() -> EdgeEvaluation:
+                    made.append(make(k, qs, q_end))
+                    return made[-1]
+
+                return run
+
+            def two_stage() -> EdgeEvaluation | None:
+                direct = next((ev for ev in made if ev.stage == "direct-toppra" and ev.valid), None)
+                if from_direct and direct is not None and direct.trajectory is not None and direct.T > 0.0:
+                    times = np.linspace(0.0, direct.T, options.stage2.n_via + 1)[1:-1]
+                    warm = np.asarray(direct.trajectory.sample(times)[0], dtype=float)
+                    return ctx.vpsto_edge(
+                        k, qs, q_end, options.stage2, stage="optimize-direct", planner=EDGE_LABEL, warm_start=warm
+                    )
+                first = ctx.vpsto_edge(k, qs, q_end, options.stage1, stage="feasibility", planner=EDGE_LABEL)
+                if not first.valid:
+                    return None
+                second = ctx.vpsto_edge(
+                    k, qs, q_end, options.stage2, stage="optimize", planner=EDGE_LABEL, warm_start=first.via_points
+                )
+                if second.valid and second.T <= first.T and ctx.accept(k, second):
+                    return second
+                return first
+
+            lower = float(min_time(q_end - qs, v, a))
+            return ctx.best_valid(k, [*(shared_candidate(m) for m in shared), two_stage], lower)
 
         result = plan_greedy(ctx, connect, **options.search_arguments())
         result.stats["planner"] = self.name
+        result.stats["preset"] = options.preset
         return result
 
 

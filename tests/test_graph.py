@@ -269,6 +269,11 @@ def test_plan_ik_graph_prunes_neutrally_and_repairs_rejected_ways() -> None:
     assert "pose 1" in none["message"]
 
 
+def _fake_ev(k, q_end, T=1.0):
+    """A valid synthetic connection of segment k (what plan_greedy reads of an EdgeEvaluation)."""
+    return SimpleNamespace(valid=True, T=T, trajectory=("way", k, float(q_end[0])), stage="fake", extra={})
+
+
 def test_plan_greedy_failure_budget_gives_a_hopeless_segment_up() -> None:
     from celltool.planning.greedy import DEFAULT_FAILURE_BUDGET, GreedyOptions, plan_greedy
 
@@ -277,7 +282,7 @@ def test_plan_greedy_failure_budget_gives_a_hopeless_segment_up() -> None:
 
     def hopeless(k, qs, q_end):
         calls.append(k)
-        return None if k == 0 else SimpleNamespace(valid=True, T=1.0, trajectory=("way", k, float(q_end[0])))
+        return None if k == 0 else _fake_ev(k, q_end)
 
     def context():
         ctx = _FakeContext(layers)
@@ -296,7 +301,7 @@ def test_plan_greedy_failure_budget_gives_a_hopeless_segment_up() -> None:
     def third(k, qs, q_end):  # the third candidate of each segment connects
         calls.append(k)
         ok = calls.count(k) == 3
-        return SimpleNamespace(valid=True, T=1.0, trajectory=("way", k, float(q_end[0]))) if ok else None
+        return _fake_ev(k, q_end) if ok else None
 
     calls.clear()
     out = plan_greedy(context(), third, failure_budget=3)

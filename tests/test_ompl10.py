@@ -57,11 +57,11 @@ def blocked(robot) -> Scene:
 
 @pytest.fixture(scope="module")
 def blocked_plan(robot, blocked):
-    return _plan(robot, blocked, OMPL10Options(ik=IK, ait=AIT))
+    return _plan(robot, blocked, OMPL10Options(preset="paper", ik=IK, ait=AIT))
 
 
 def test_free_space_takes_the_direct_path_at_the_minimum_time(robot) -> None:
-    result, ctx = _plan(robot, _cell(robot, []), OMPL10Options(ik=IK, ait=AIT))
+    result, ctx = _plan(robot, _cell(robot, []), OMPL10Options(preset="paper", ik=IK, ait=AIT))
     assert result.status is Status.OK, result.message
     assert result.stats["connection"] == ["direct"]
     assert result.stats["ait_iterations"] == []  # AIT* was never called
@@ -80,6 +80,12 @@ def test_free_space_takes_the_direct_path_at_the_minimum_time(robot) -> None:
     q = result.trajectory.sample(np.linspace(0.0, result.cost, 200))[0]
     s = (q - result.waypoints[0]) @ dq / (dq @ dq)
     np.testing.assert_allclose(q, result.waypoints[0] + s[:, None] * dq[None, :], atol=1e-9)
+    # The best preset tries the time-optimal trapezoid first: in free space it is valid, at exactly T*.
+    best, ctx = _plan(robot, _cell(robot, []), OMPL10Options(ik=IK, ait=AIT))
+    assert best.ok and best.stats["connection"] == ["bound"] and best.stats["direct_tried"] == 0
+    t_best = min_time(best.waypoints[1] - best.waypoints[0], v, a)
+    assert best.segments[0] == pytest.approx(t_best, rel=1e-12) and best.cost <= result.cost
+    assert validate_trajectory(best.trajectory, ctx.checker(0)).ok
 
 
 def test_a_blocked_direct_path_goes_to_ait_and_passes_the_validator(robot, blocked_plan) -> None:
@@ -103,20 +109,21 @@ def test_a_blocked_direct_path_goes_to_ait_and_passes_the_validator(robot, block
 
 def test_the_same_seed_gives_the_same_plan(robot, blocked, blocked_plan) -> None:
     first, _ = blocked_plan
-    again, _ = _plan(robot, blocked, OMPL10Options(ik=IK, ait=AIT))
+    again, _ = _plan(robot, blocked, OMPL10Options(preset="paper", ik=IK, ait=AIT))
     assert again.cost == first.cost
     assert again.segments == first.segments
     assert again.stats["connection"] == first.stats["connection"]
     t = np.linspace(0.0, first.cost, 300)
     for x, y in zip(first.trajectory.sample(t), again.trajectory.sample(t), strict=True):
         np.testing.assert_array_equal(x, y)
-    other, _ = _plan(robot, blocked, OMPL10Options(ik=IK, ait=AIT), seed=4)
+    other, _ = _plan(robot, blocked, OMPL10Options(preset="paper", ik=IK, ait=AIT), seed=4)
     assert other.ok and other.cost != first.cost
 
 
 def test_the_former_behaviour_is_reachable_by_options(robot, blocked, blocked_plan) -> None:
     """``direct=false``, AIT*'s first solution, no simplification: the planner's version-1 behaviour."""
     old = OMPL10Options(
+        preset="paper",
         ik=IK,
         direct=False,
         ait=AITOptions(iterations=AIT.iterations, stop_at_first_solution=True, simplify=False),

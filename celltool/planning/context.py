@@ -8,6 +8,11 @@ A planner receives a :class:`PlanContext` for one motion problem (a robot and a 
 - :meth:`PlanContext.checker`: the batched checker of a segment (its obstacles and carried box);
 - :meth:`PlanContext.vpsto_edge`: one VP-STO run between two configurations, with a dense validation of
   its result (the carried box included);
+- :meth:`PlanContext.bound_edge`: the time-optimal trapezoid of a way at its exact bound ``T*`` (valid
+  when it is free and within the torque limits);
+- :meth:`PlanContext.direct_edge`: the direct joint-space path of a way timed by TOPP-RA;
+- :meth:`PlanContext.best_valid`: the shortest of several connections of a way that passes the dense
+  validator;
 - :meth:`PlanContext.cached_edge`: any other cached connection (AIT* + TOPP-RA).
 
 Caching. IK sets live in the cache namespace ``"ik"`` and edge evaluations in ``"edge"``; both keys are
@@ -32,7 +37,7 @@ actually computed, not served from the cache), ``connections`` (other connection
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -45,6 +50,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from celltool.cache import Cache
     from celltool.motion.check import BatchChecker
     from celltool.motion.ik import IKOptions
+    from celltool.motion.retime import RetimeOptions
     from celltool.motion.trajectory import Trajectory
     from celltool.motion.validate import ValidationReport
     from celltool.motion.vpsto import VPSTOOptions
@@ -58,6 +64,13 @@ IK_VERSION = "1"
 EDGE_VERSION = "2"
 #: Joint values in cache keys are rounded to this many decimals [rad].
 KEY_DECIMALS = 9
+#: Label of the deterministic connections every planner shares (the time-optimal trapezoid and the
+#: TOPP-RA-timed direct path); part of their "edge" keys. Bump it when their results change.
+CONNECTION_LABEL = "connection/1"
+#: Default largest distance between the checked samples of a direct joint-space path [rad].
+DIRECT_RESOLUTION = 0.005
+#: Time step [s] of the batched check of the time-optimal trapezoid (:meth:`PlanContext.bound_edge`).
+CHECK_DT = 1e-3
 
 
 def key_array(q: Any) -> list[Any]:
@@ -487,6 +500,127 @@ class PlanContext:
             )
 
         return self._cached("edge", key, compute, self._edges)
+
+    def bound_edge(self, k: int, qs: np.ndarray, q_end: np.ndarray) -> EdgeEvaluation:
+        """The time-optimal motion of the way, when it is valid: the synchronized trapezoid at ``T*``.
+
+        Every joint follows its trapezoidal (or triangular) velocity profile at full acceleration and
+        all end together at the exact rest-to-rest minimum time ``T*`` of the way
+        (:class:`celltool.motion.trajectory.SynchronizedTrapezoid`). Nothing is faster, so when this
+        motion is free of collisions and within the torque limits (checked with the segment's batched
+        checker every :data:`CHECK_DT`; confirm it with :meth:`accept`) it is the best connection of the
+        way. Deterministic and cached (stage ``"bound"``, shared by every planner).
+
+        Returns:
+            The :class:`EdgeEvaluation` (``valid`` when the batched check passes).
+        """
+        qs = np.asarray(qs, dtype=float)
+        q_end = np.asarray(q_end, dtype=float)
+        key = self.edge_key(k, qs, q_end, {"check_dt": CHECK_DT}, stage="bound", planner=CONNECTION_LABEL)
+
+        def compute(_rng: np.random.Generator) -> EdgeEvaluation:
+            from celltool.motion.trajectory import SynchronizedTrapezoid
+
+            traj = SynchronizedTrapezoid(qs, q_end, self.robot.v_max, self.robot.a_max)
+            if not self.batch_valid(k, traj):
+                return EdgeEvaluation.infeasible(
+                    "the time-optimal trapezoid collides or breaks a torque limit", stage="bound"
+                )
+            T = float(traj.duration)
+            return EdgeEvaluation(T, T, 0, True, trajectory=traj, stage="bound", extra={"connection": "bound"})
+
+        return self.cached_edge(key, compute)
+
+    def direct_edge(
+        self, k: int, qs: np.ndarray, q_end: np.ndarray, retime_options: RetimeOptions, resolution: float
+    ) -> EdgeEvaluation:
+        """The direct joint-space path of the way timed by TOPP-RA, when it is collision-free (cached).
+
+        The straight line from ``qs`` to ``q_end`` is checked with the segment's batched checker (carried
+        box included) at most ``resolution`` rad apart; when it is free, TOPP-RA times it under the
+        velocity, acceleration and torque limits and the timed motion is re-checked every
+        ``retime_options.check_dt``. Deterministic (stage ``"direct-toppra"``, shared by every
+        planner); confirm a valid result with :meth:`accept`.
+
+        Args:
+            k: segment index.
+            qs: (nq,) start [rad]; q_end: (nq,) end value of the way [rad].
+            retime_options: :class:`celltool.motion.retime.RetimeOptions`.
+            resolution: largest joint-space distance between the checked samples of the line [rad].
+        """
+        qs = np.asarray(qs, dtype=float)
+        q_end = np.asarray(q_end, dtype=float)
+        key = self.edge_key(
+            k,
+            qs,
+            q_end,
+            {"resolution": resolution, "retime": retime_options},
+            stage="direct-toppra",
+            planner=CONNECTION_LABEL,
+        )
+        return self.cached_edge(key, lambda _rng: self._direct(k, qs, q_end, retime_options, resolution))
+
+    def _direct(
+        self, k: int, qs: np.ndarray, q_end: np.ndarray, retime_options: RetimeOptions, resolution: float
+    ) -> EdgeEvaluation:
+        from celltool.motion import aitstar, retime
+
+        checker = self.checker(k)
+        stage = "direct-toppra"
+        if float(np.linalg.norm(q_end - qs)) == 0.0:
+            traj = retime.RetimedTrajectory.at_rest(qs)
+            return EdgeEvaluation(0.0, 0.0, 0, True, trajectory=traj, stage=stage, extra={"connection": "direct"})
+        if not aitstar.segments_free(checker, qs[None, :], q_end[None, :], resolution)[0]:
+            return EdgeEvaluation.infeasible("the direct path collides", stage=stage, connection="direct")
+        # A straight line stays straight however it is refined: a collision of the timed motion is final.
+        timing = retime_options.model_copy(update={"max_refinements": 0})
+        traj = retime.retime_checked(np.stack([qs, q_end]), self.robot, checker, checker.payload, timing)
+        if traj is None:
+            return EdgeEvaluation.infeasible(
+                "TOPP-RA could not time the direct path collision-free", stage=stage, connection="direct"
+            )
+        T = float(traj.duration)
+        return EdgeEvaluation(
+            T, T, 0, True, trajectory=traj, stage=stage, extra={"connection": "direct", "waypoints": 2}
+        )
+
+    def batch_valid(self, k: int, trajectory: Trajectory) -> bool:
+        """Whether a trajectory of segment ``k`` passes the batched checker every :data:`CHECK_DT`
+        (collisions with the carried box, torques, position limits; at least 200 samples)."""
+        n = max(200, int(math.ceil(float(trajectory.duration) / CHECK_DT)) + 1)
+        q, qd, qdd = trajectory.sample(np.linspace(0.0, float(trajectory.duration), n))
+        return not bool(np.any(self.checker(k).violations(q, qd, qdd)))
+
+    def best_valid(
+        self, k: int, candidates: Sequence[Callable[[], EdgeEvaluation | None]], lower: float = 0.0
+    ) -> EdgeEvaluation | None:
+        """The shortest of several connections of one way that passes the dense validator.
+
+        The candidates are evaluated in order; one that is valid and reaches ``lower`` (the way's exact
+        bound ``T*``: nothing can be shorter) and passes :meth:`accept` ends the evaluation at once, so
+        put the cheapest candidates first. The others are confirmed with :meth:`accept` in ascending
+        duration (stable) until one passes.
+
+        Args:
+            k: segment index.
+            candidates: callables returning an :class:`EdgeEvaluation` (or None for "not tried").
+            lower: the way's exact lower bound [s].
+
+        Returns:
+            The shortest confirmed evaluation, or None when no candidate is valid.
+        """
+        found: list[EdgeEvaluation] = []
+        for make in candidates:
+            ev = make()
+            if ev is None or not ev.valid:
+                continue
+            if ev.T <= lower * (1.0 + 1e-9) and self.accept(k, ev):
+                return ev
+            found.append(ev)
+        for ev in sorted(found, key=lambda e: e.T):
+            if self.accept(k, ev):
+                return ev
+        return None
 
     def cached_edge(
         self, key: dict[str, Any], compute: Callable[[np.random.Generator], EdgeEvaluation]

@@ -9,16 +9,19 @@ through the context (one VP-STO run per admissible way, cached). :class:`IKGraph
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from pydantic import Field
 
 from celltool.api import MotionProblem, MotionResult, Options, Planner, parse_options
 from celltool.motion.ik import IKOptions
+from celltool.motion.retime import RetimeOptions
 from celltool.motion.vpsto import VPSTOOptions
+from celltool.planning.context import DIRECT_RESOLUTION
+from celltool.planning.presets import PresetOptions
 from celltool.planning.search import backward_heuristic, edge_ways, layer_lower_bounds, search
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -42,19 +45,39 @@ GRAPH_VPSTO_DEFAULTS: dict[str, Any] = {
 }
 
 
-class IKGraphOptions(Options):
+class IKGraphOptions(PresetOptions):
     """Options shared by the IK-graph planners (``near-optimal`` and ``astar``).
 
     Attributes:
+        preset: ``best`` (default) or ``paper`` (VP-STO-only edges, as in the source paper); it decides
+            the options left at None below.
         ik: IK settings (None: the plan context's, i.e. the defaults of :class:`IKOptions`).
         vpsto: VP-STO settings of every way (nested: ``-o vpsto.max_iter=100``).
+        bound: evaluate every way by its time-optimal trapezoid at the way's exact bound ``T*`` too
+            (when it is valid nothing is shorter and the way's other connections are skipped). None:
+            the preset's (``best``: true; ``paper``: false).
+        direct: evaluate every way by its direct joint-space path timed by TOPP-RA too. None: the
+            preset's (``best``: true; ``paper``: false). With either, a way costs the shortest of its
+            connections (trapezoid, direct path, VP-STO run) that passes the dense validator.
+        retime: TOPP-RA settings of the ``direct`` connection.
+        direct_resolution: largest joint-space distance between the checked samples of the direct path
+            [rad].
         prune_ways: evaluate ways in ascending lower bound and skip those that cannot win
             (result-neutral); false evaluates every way (paper-faithful timing).
         max_nodes: keep at most this many IK nodes per task pose (None: all).
     """
 
+    PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
+        "best": {"bound": True, "direct": True},
+        "paper": {"bound": False, "direct": False},
+    }
+
     ik: IKOptions | None = None
     vpsto: VPSTOOptions = VPSTOOptions(**GRAPH_VPSTO_DEFAULTS)
+    bound: bool | None = None
+    direct: bool | None = None
+    retime: RetimeOptions = RetimeOptions()
+    direct_resolution: float = Field(default=DIRECT_RESOLUTION, gt=0.0, le=0.5)
     prune_ways: bool = True
     max_nodes: int | None = Field(None, ge=1)
 
@@ -93,8 +116,13 @@ def run_ik_graph_planner(
         heuristic=heuristic,
         prune_ways=opts.prune_ways,
         max_nodes=opts.max_nodes,
+        bound=opts.setting("bound"),
+        direct=opts.setting("direct"),
+        retime_options=opts.retime,
+        direct_resolution=opts.direct_resolution,
     )
     result.stats["planner"] = planner.name
+    result.stats["preset"] = opts.preset
     return result
 
 
@@ -114,6 +142,10 @@ def plan_ik_graph(
     heuristic: str | None = None,
     prune_ways: bool = True,
     max_nodes: int | None = None,
+    bound: bool = False,
+    direct: bool = False,
+    retime_options: RetimeOptions | None = None,
+    direct_resolution: float = DIRECT_RESOLUTION,
 ) -> MotionResult:
     """Plan through every task pose by searching the IK graph (Dijkstra or A*).
 
@@ -122,6 +154,14 @@ def plan_ik_graph(
     shortest duration ``T`` over its admissible ways (:func:`edge_ways`) of a valid VP-STO motion from
     v to the way's end value (:meth:`PlanContext.vpsto_edge`, stage ``"graph"``); inf when no way is
     valid. Ways are evaluated in ascending exact lower bound ``T*(way)`` (ties by way index).
+
+    Connections: by default (the paper's) a way costs its VP-STO run, and the edges of the found path
+    are confirmed by the dense validator afterwards (see below). With ``bound`` and/or ``direct`` a way
+    costs the shortest of its connections that passes the dense validator
+    (:meth:`PlanContext.best_valid`): the time-optimal trapezoid at ``T*(way)``
+    (:meth:`PlanContext.bound_edge`; when valid, nothing is shorter and the rest is skipped), the
+    TOPP-RA-timed direct path (:meth:`PlanContext.direct_edge`), and the VP-STO run. Every connection
+    is at least ``T*(way)`` long, so way pruning stays result-neutral.
 
     Way pruning (``prune_ways``): stop evaluating the ways of an edge once ``T*(next way)`` is no
     better than the best valid ``T`` found, or no better than the largest cost that could still improve
@@ -137,6 +177,10 @@ def plan_ik_graph(
             with the exact minimum-time bound).
         prune_ways: see above.
         max_nodes: keep at most this many IK nodes per layer (None: all).
+        bound: also try the time-optimal trapezoid of every way (see above).
+        direct: also try the TOPP-RA-timed direct path of every way.
+        retime_options: TOPP-RA settings of ``"direct"`` (None: the defaults).
+        direct_resolution: check resolution of the direct path [rad].
 
     Returns:
         A :class:`celltool.api.MotionResult`; stats: ``visited_nodes``, ``evaluated_edges``,
@@ -186,6 +230,26 @@ def plan_ik_graph(
     seen_ways: set[tuple[int, int, int, int]] = set()
     rejected_ways: set[tuple[int, int, int, int]] = set()
 
+    retime_opts = retime_options if retime_options is not None else RetimeOptions()
+
+    def evaluate_way(layer: int, qs: np.ndarray, q_end: np.ndarray, lower: float) -> EdgeEvaluation:
+        def vpsto() -> EdgeEvaluation:
+            return context.vpsto_edge(layer, qs, q_end, vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL)
+
+        if not (bound or direct):
+            return vpsto()
+        make: list[Callable[[], EdgeEvaluation]] = []
+        if bound:
+            make.append(lambda: context.bound_edge(layer, qs, q_end))
+        if direct:
+            make.append(lambda: context.direct_edge(layer, qs, q_end, retime_opts, direct_resolution))
+        best_ev = context.best_valid(layer, [*make, vpsto], lower)
+        if best_ev is None:
+            from celltool.planning.context import EdgeEvaluation
+
+            return EdgeEvaluation.infeasible("no connection of the way is valid", stage="graph")
+        return best_ev
+
     def edge_cost(layer: int, tail: int, head: int, limit: float) -> float:
         first_time = (layer, tail, head) not in seen_edges
         seen_edges.add((layer, tail, head))
@@ -202,9 +266,7 @@ def plan_ik_graph(
                 if first_time:
                     stats["pruned_ways"] += int(order.shape[0] - pos)
                 break
-            ev = context.vpsto_edge(
-                layer, qs, ends[j], vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
-            )
+            ev = evaluate_way(layer, qs, ends[j], float(bounds[j]))
             seen_ways.add((layer, tail, head, int(index[j])))
             if (layer, tail, head, int(index[j])) in rejected_ways:
                 continue
