@@ -56,7 +56,7 @@ class OMPL10Options(GreedyOptions):
     """
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
-        "best": {**GreedyOptions.PRESETS["best"], "best_of": 1},
+        "best": GreedyOptions.PRESETS["best"],
         "paper": {**GreedyOptions.PRESETS["paper"], "direct": True},
     }
 

@@ -2,13 +2,20 @@
 
 The source paper's Algorithm 2 (de Mathelin, Hartl-Nesic, Kugi, IFAC 2025): start at the IK solution of
 the first task pose with the smallest norm; for every next pose, sort the end values of every way to
-every IK solution of that pose by distance (``SortDistance``: Euclidean by default, the exact minimum
-time as an option) and take the first one that connects. A connection is VP-STO twice:
+every IK solution of that pose by distance (``SortDistance``) and take the first one that connects. A
+connection is VP-STO twice:
 
 1. a short feasibility run (``stage1``: small population, few iterations, a large step size, stopping
    at the first valid candidate);
 2. a long optimizing run (``stage2``) warm-started from the stage-1 result; the connection's duration is
    the shorter valid result of the two stages.
+
+That is ``-o preset=paper``. The default preset (``best``) changes what the paper leaves open, each
+measured (docs/planners.md, "Presets"): candidates are ordered by their exact lower bound plus the
+bound of the rest of the motion (``sort=lookahead``, and the start node likewise), and a connection is
+the shortest valid of the way's time-optimal trapezoid at its exact bound (``bound``), its direct
+joint-space path timed by TOPP-RA (``direct``) and the two stages, stage 2 warm-started from the direct
+path when it is valid (``warm_start=direct``).
 
 The chosen trajectory of every segment is confirmed by the dense validator (carried box included).
 """

@@ -111,8 +111,8 @@ class GreedyOptions(PresetOptions):
             None: the preset's (``best``: ``lookahead``; ``paper``: ``min-norm``).
         best_of: connect up to this many candidates per segment and keep the best (the shortest, plus the
             lower bound of the rest with ``sort=lookahead``); a candidate whose lower bound cannot beat
-            the best found is skipped. 1 takes the first connection (the paper's). None: the preset's
-            (``best``: 3; ``paper``: 1).
+            the best found is skipped. 1 takes the first connection (the paper's). None: the preset's (1 in
+            both: on the embedded default plan ``best_of=3`` saved 2 % of the cost for 2.2 times the CPU).
         bound: try the way's time-optimal trapezoid (at its exact minimum time ``T*``) before the
             planner's own connection; when it is valid nothing is shorter. None: the preset's.
         direct: try the way's direct joint-space path timed by TOPP-RA. None: the preset's.
@@ -128,7 +128,7 @@ class GreedyOptions(PresetOptions):
     """
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
-        "best": {"sort": "lookahead", "start": "lookahead", "best_of": 3, "bound": True, "direct": True},
+        "best": {"sort": "lookahead", "start": "lookahead", "best_of": 1, "bound": True, "direct": True},
         "paper": {"sort": "euclidean", "start": "min-norm", "best_of": 1, "bound": False, "direct": False},
     }
 
