@@ -12,8 +12,9 @@ Run:
   (``KIND:SEED:BOXES:COMPOSITION``, e.g. ``simple:0:1:base-ml-mla-l45-mma-r30-ms-msa-ms-vac``; ``default``
   is the embedded default plan) with every variant (``PLANNER@KEY=VALUE@...``; a bare ``paper`` / ``best``
   means ``spline@preset=...``), alternating the variants, and prints cost, CPU seconds, LB_seq and
-  g/LB-1 per plan, then per variant the mean g/LB-1, the total CPU and the worst ratio to the first
-  variant.
+  g/LB-1 per plan, then per variant the mean g/LB-1, the total CPU, and the mean, least and worst
+  ratio of its cost to the first variant's (with the reference first, a least ratio below 0.995 means
+  a variant beat it by more than 0.5 %).
 
 Every plan gets a fresh plan context without a disk cache. CPU times are ``time.process_time`` of the
 planner call (the machine's load inflates them; compare the variants of one run).
@@ -100,9 +101,11 @@ def compare(args) -> None:
         ref = np.array([r[0] for r in rows[first]])
         ok = np.isfinite(c) & np.isfinite(ref)
         worst = float(np.max(c[ok] / ref[ok])) if ok.any() else math.nan
+        least = float(np.min(c[ok] / ref[ok])) if ok.any() else math.nan
         print(
             f"{name:<44} mean g/LB-1 {np.mean(c[ok] / lb[ok] - 1.0):.4f}  mean ratio to {first} "
-            f"{np.mean(c[ok] / ref[ok]):.4f} (worst {worst:.4f})  solved {int(np.isfinite(c).sum())}/{len(c)}  "
+            f"{np.mean(c[ok] / ref[ok]):.4f} (least {least:.4f}, worst {worst:.4f})  "
+            f"solved {int(np.isfinite(c).sum())}/{len(c)}  "
             f"CPU {sum(r[1] for r in rows[name]):.1f} s"
         )
 

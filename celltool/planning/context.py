@@ -592,7 +592,12 @@ class PlanContext:
         return not bool(np.any(self.checker(k).violations(q, qd, qdd)))
 
     def best_valid(
-        self, k: int, candidates: Sequence[Callable[[], EdgeEvaluation | None]], lower: float = 0.0
+        self,
+        k: int,
+        candidates: Sequence[Callable[[], EdgeEvaluation | None]],
+        lower: float = 0.0,
+        *,
+        confirm: bool = True,
     ) -> EdgeEvaluation | None:
         """The shortest of several connections of one way that passes the dense validator.
 
@@ -605,20 +610,24 @@ class PlanContext:
             k: segment index.
             candidates: callables returning an :class:`EdgeEvaluation` (or None for "not tried").
             lower: the way's exact lower bound [s].
+            confirm: False skips :meth:`accept`: the shortest candidate valid for its own (batched)
+                checks is returned, and the caller confirms it when it uses it (the graph planners
+                confirm the edges of their path; a rejected evaluation is marked invalid in place, so a
+                second call returns the next one).
 
         Returns:
-            The shortest confirmed evaluation, or None when no candidate is valid.
+            The shortest (confirmed) evaluation, or None when no candidate is valid.
         """
         found: list[EdgeEvaluation] = []
         for make in candidates:
             ev = make()
             if ev is None or not ev.valid:
                 continue
-            if ev.T <= lower * (1.0 + 1e-9) and self.accept(k, ev):
+            if ev.T <= lower * (1.0 + 1e-9) and (not confirm or self.accept(k, ev)):
                 return ev
             found.append(ev)
         for ev in sorted(found, key=lambda e: e.T):
-            if self.accept(k, ev):
+            if not confirm or self.accept(k, ev):
                 return ev
         return None
 

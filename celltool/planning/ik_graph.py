@@ -157,8 +157,8 @@ def plan_ik_graph(
 
     Connections: by default (the paper's) a way costs its VP-STO run, and the edges of the found path
     are confirmed by the dense validator afterwards (see below). With ``bound`` and/or ``direct`` a way
-    costs the shortest of its connections that passes the dense validator
-    (:meth:`PlanContext.best_valid`): the time-optimal trapezoid at ``T*(way)``
+    costs the shortest of its valid connections (:meth:`PlanContext.best_valid`; the path's edges are
+    confirmed by the dense validator afterwards, and a rejected connection leaves its way's next one): the time-optimal trapezoid at ``T*(way)``
     (:meth:`PlanContext.bound_edge`; when valid, nothing is shorter and the rest is skipped), the
     TOPP-RA-timed direct path (:meth:`PlanContext.direct_edge`), and the VP-STO run. Every connection
     is at least ``T*(way)`` long, so way pruning stays result-neutral.
@@ -243,7 +243,7 @@ def plan_ik_graph(
             make.append(lambda: context.bound_edge(layer, qs, q_end))
         if direct:
             make.append(lambda: context.direct_edge(layer, qs, q_end, retime_opts, direct_resolution))
-        best_ev = context.best_valid(layer, [*make, vpsto], lower)
+        best_ev = context.best_valid(layer, [*make, vpsto], lower, confirm=False)
         if best_ev is None:
             from celltool.planning.context import EdgeEvaluation
 
@@ -294,7 +294,8 @@ def plan_ik_graph(
         if not bad:
             break
         rejected += len(bad)
-        rejected_ways.update((i, res.path[i], res.path[i + 1], picks[i].way) for i in bad)
+        if not (bound or direct):  # else the rejected connection is invalid now, its way's next one counts
+            rejected_ways.update((i, res.path[i], res.path[i + 1], picks[i].way) for i in bad)
     stats["visited_nodes"] = visited
     stats["evaluated_edges"] = len(seen_edges)
     stats["ways_evaluated"] = len(seen_ways)
