@@ -124,8 +124,10 @@ def why(args) -> None:
     ctx = PlanContext(problem, cache=None, seed=args.seed)
     t0 = time.process_time()
     paper = SplinePlanner().plan(problem, options, context=ctx)
-    print(f"paper preset: cost {paper.cost:.4f} s, segments {np.round(paper.segments, 4).tolist()}, "
-          f"tried {paper.stats['tried']}, CPU {time.process_time() - t0:.1f} s")
+    print(
+        f"paper preset: cost {paper.cost:.4f} s, segments {np.round(paper.segments, 4).tolist()}, "
+        f"tried {paper.stats['tried']}, CPU {time.process_time() - t0:.1f} s"
+    )
     robot = problem.robot
     v, a = robot.v_max, robot.a_max
     layers = [ctx.ik(i) for i in range(problem.scene.n_poses)]
@@ -135,24 +137,38 @@ def why(args) -> None:
     print(f"LB_seq {float(np.min(H[0])):.4f} s; nodes per pose {[len(q) for q in layers]}")
     waypoints = np.asarray(paper.waypoints) if paper.ok else None
     q = layers[0][int(np.argmin(np.linalg.norm(layers[0], axis=1)))]
-    print(f"paper start: node {int(np.argmin(np.linalg.norm(layers[0], axis=1)))} with bound of the whole "
-          f"motion {H[0][int(np.argmin(np.linalg.norm(layers[0], axis=1)))]:.4f} s (best start {np.min(H[0]):.4f} s)")
+    print(
+        f"paper start: node {int(np.argmin(np.linalg.norm(layers[0], axis=1)))} with bound of the whole "
+        f"motion {H[0][int(np.argmin(np.linalg.norm(layers[0], axis=1)))]:.4f} s (best start {np.min(H[0]):.4f} s)"
+    )
     for k in range(problem.scene.n_segments):
         ends, source, _ = extend_many(q, layers[k + 1], robot.q_lower, robot.q_upper)
         tstar = np.asarray(min_time(ends - q, v, a))
         eu, _ = candidate_keys(q, ends, v, a, "euclidean")
         look, _ = candidate_keys(q, ends, v, a, "lookahead", H[k + 1][source])
-        print(f"\nsegment {k}: {len(ends)} candidates; min T* {tstar.min():.4f} s, min T*+H {look.min():.4f} s")
-        print(f"  {'order':<10} {'rank':>4} {'|d|':>6} {'T*':>7} {'H':>7} {'bound':>6} {'direct':>7} {'vpsto':>7}")
+        print(
+            f"\nsegment {k}: {len(ends)} candidates; min T* {tstar.min():.4f} s, min T*+H {look.min():.4f} s"
+        )
+        print(
+            f"  {'order':<10} {'rank':>4} {'|d|':>6} {'T*':>7} {'H':>7} {'bound':>6} {'direct':>7} {'vpsto':>7}"
+        )
         for title, keys in (("euclidean", eu), ("min-time", tstar), ("lookahead", look)):
             for rank, j in enumerate(np.argsort(keys, kind="stable")[: args.first]):
                 b = ctx.bound_edge(k, q, ends[j])
                 d = ctx.direct_edge(k, q, ends[j], options.retime, options.direct_resolution)
                 s1 = ctx.vpsto_edge(k, q, ends[j], options.stage1, stage="feasibility", planner=EDGE_LABEL)
                 s2 = (
-                    ctx.vpsto_edge(k, q, ends[j], options.stage2, stage="optimize", planner=EDGE_LABEL,
-                                   warm_start=s1.via_points)
-                    if s1.valid else s1
+                    ctx.vpsto_edge(
+                        k,
+                        q,
+                        ends[j],
+                        options.stage2,
+                        stage="optimize",
+                        planner=EDGE_LABEL,
+                        warm_start=s1.via_points,
+                    )
+                    if s1.valid
+                    else s1
                 )
                 vp = min(s1.T, s2.T) if s1.valid else math.inf
                 print(

@@ -61,7 +61,9 @@ class AStarPlanner:
         """
         if not isinstance(options, AStarOptions):
             options = celltool.parse_options(AStarOptions, options, component=self.name)
-        return run_ik_graph_planner(self, problem, options, context=context, heuristic=options.setting("heuristic"))
+        return run_ik_graph_planner(
+            self, problem, options, context=context, heuristic=options.setting("heuristic")
+        )
 
 
 @celltool.hookimpl

@@ -123,13 +123,25 @@ class SplinePlanner:
                     times = np.linspace(0.0, direct.T, options.stage2.n_via + 1)[1:-1]
                     warm = np.asarray(direct.trajectory.sample(times)[0], dtype=float)
                     return ctx.vpsto_edge(
-                        k, qs, q_end, options.stage2, stage="optimize-direct", planner=EDGE_LABEL, warm_start=warm
+                        k,
+                        qs,
+                        q_end,
+                        options.stage2,
+                        stage="optimize-direct",
+                        planner=EDGE_LABEL,
+                        warm_start=warm,
                     )
                 first = ctx.vpsto_edge(k, qs, q_end, options.stage1, stage="feasibility", planner=EDGE_LABEL)
                 if not first.valid:
                     return None
                 second = ctx.vpsto_edge(
-                    k, qs, q_end, options.stage2, stage="optimize", planner=EDGE_LABEL, warm_start=first.via_points
+                    k,
+                    qs,
+                    q_end,
+                    options.stage2,
+                    stage="optimize",
+                    planner=EDGE_LABEL,
+                    warm_start=first.via_points,
                 )
                 if second.valid and second.T <= first.T and ctx.accept(k, second):
                     return second

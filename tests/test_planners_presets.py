@@ -24,7 +24,6 @@ from celltool_plugins.planner_spline import SplineOptions, SplinePlanner
 
 from celltool.api import MotionProblem
 from celltool.errors import OptionsError
-from celltool.motion.bounds import min_time
 from celltool.motion.ik import IKOptions
 from celltool.motion.validate import validate_trajectory
 from celltool.motion.vpsto import VPSTOOptions
@@ -37,7 +36,9 @@ from celltool.scene import CarriedBox, Scene, TaskPose
 
 IK = IKOptions(n_seeds=16)
 VP = VPSTOOptions(n_via=4, n_eval=30, pop_size=8, max_iter=15, sigma_init=2.0)
-STAGE1 = VPSTOOptions(n_via=4, n_eval=30, pop_size=8, max_iter=10, sigma_init=10.0, stop_at_first_feasible=True)
+STAGE1 = VPSTOOptions(
+    n_via=4, n_eval=30, pop_size=8, max_iter=10, sigma_init=10.0, stop_at_first_feasible=True
+)
 STAGE2 = VPSTOOptions(n_via=4, n_eval=30, pop_size=8, max_iter=20, sigma_init=0.5)
 Q_A = np.array([0.2, -0.6, 1.2, 0.1, 0.8, 0.0])
 Q_B = Q_A + np.array([2.4, 0.15, -0.2, 0.1, -0.1, 0.3])
@@ -66,7 +67,6 @@ def test_the_reference_is_never_worse_than_the_direct_path_in_free_space(free) -
     options = NearOptimalOptions(ik=IK, vpsto=VP, max_nodes=2)
     result, ctx = _plan(NearOptimalPlanner, free, options)
     assert result.ok, result.message
-    v, a = free.robot.v_max, free.robot.a_max
     lo, hi = free.robot.q_lower, free.robot.q_upper
     start = ctx.ik(0, IK)[:2]
     heads = ctx.ik(1, IK)[:2]
@@ -98,7 +98,13 @@ def test_the_paper_preset_is_the_explicit_paper_options_bit_for_bit(free) -> Non
         SplinePlanner,
         free,
         SplineOptions(
-            sort="euclidean", start="min-norm", best_of=1, bound=False, direct=False, warm_start="stage1", **cheap
+            sort="euclidean",
+            start="min-norm",
+            best_of=1,
+            bound=False,
+            direct=False,
+            warm_start="stage1",
+            **cheap,
         ),
     )
     assert preset.ok and explicit.ok
@@ -139,7 +145,10 @@ class _Context:
     def __init__(self, layers):
         self.layers = [np.asarray(layer, dtype=float).reshape(-1, 1) for layer in layers]
         self.robot = SimpleNamespace(
-            q_lower=np.array([-np.inf]), q_upper=np.array([np.inf]), v_max=np.array([1.0]), a_max=np.array([np.inf])
+            q_lower=np.array([-np.inf]),
+            q_upper=np.array([np.inf]),
+            v_max=np.array([1.0]),
+            a_max=np.array([np.inf]),
         )
         self.scene = SimpleNamespace(
             n_poses=len(layers),
@@ -155,7 +164,11 @@ class _Context:
         return True
 
     def result(self, segments, start, stats):
-        return {"T": [ev.T for ev, _ in segments], "ends": [ev.trajectory for ev, _ in segments], "stats": stats}
+        return {
+            "T": [ev.T for ev, _ in segments],
+            "ends": [ev.trajectory for ev, _ in segments],
+            "stats": stats,
+        }
 
     def no_solution(self, message, stats):
         return {"message": message, "stats": stats}
@@ -190,7 +203,9 @@ def test_lookahead_weighs_the_rest_of_the_motion() -> None:
     ctx = _Context([[0.0, 3.0], [0.4, -0.6], [-0.7]])
 
     def connect(k, qs, q_end):
-        return SimpleNamespace(valid=True, T=abs(float(q_end[0] - qs[0])), trajectory=float(q_end[0]), stage="f", extra={})
+        return SimpleNamespace(
+            valid=True, T=abs(float(q_end[0] - qs[0])), trajectory=float(q_end[0]), stage="f", extra={}
+        )
 
     near = plan_greedy(ctx, connect, sort="min-time", start="min-norm")
     ahead = plan_greedy(ctx, connect, sort="lookahead", start="lookahead")

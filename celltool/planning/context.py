@@ -527,7 +527,9 @@ class PlanContext:
                     "the time-optimal trapezoid collides or breaks a torque limit", stage="bound"
                 )
             T = float(traj.duration)
-            return EdgeEvaluation(T, T, 0, True, trajectory=traj, stage="bound", extra={"connection": "bound"})
+            return EdgeEvaluation(
+                T, T, 0, True, trajectory=traj, stage="bound", extra={"connection": "bound"}
+            )
 
         return self.cached_edge(key, compute)
 
@@ -569,7 +571,9 @@ class PlanContext:
         stage = "direct-toppra"
         if float(np.linalg.norm(q_end - qs)) == 0.0:
             traj = retime.RetimedTrajectory.at_rest(qs)
-            return EdgeEvaluation(0.0, 0.0, 0, True, trajectory=traj, stage=stage, extra={"connection": "direct"})
+            return EdgeEvaluation(
+                0.0, 0.0, 0, True, trajectory=traj, stage=stage, extra={"connection": "direct"}
+            )
         if not aitstar.segments_free(checker, qs[None, :], q_end[None, :], resolution)[0]:
             return EdgeEvaluation.infeasible("the direct path collides", stage=stage, connection="direct")
         # A straight line stays straight however it is refined: a collision of the timed motion is final.

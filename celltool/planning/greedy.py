@@ -163,7 +163,9 @@ class GreedyOptions(PresetOptions):
         if self.setting("bound"):
             out.append(context.bound_edge)
         if self.setting("direct"):
-            out.append(lambda k, qs, q_end: context.direct_edge(k, qs, q_end, self.retime, self.direct_resolution))
+            out.append(
+                lambda k, qs, q_end: context.direct_edge(k, qs, q_end, self.retime, self.direct_resolution)
+            )
         return out
 
 

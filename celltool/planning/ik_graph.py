@@ -234,7 +234,9 @@ def plan_ik_graph(
 
     def evaluate_way(layer: int, qs: np.ndarray, q_end: np.ndarray, lower: float) -> EdgeEvaluation:
         def vpsto() -> EdgeEvaluation:
-            return context.vpsto_edge(layer, qs, q_end, vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL)
+            return context.vpsto_edge(
+                layer, qs, q_end, vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
+            )
 
         if not (bound or direct):
             return vpsto()
