@@ -311,3 +311,51 @@ def test_plan_greedy_failure_budget_gives_a_hopeless_segment_up() -> None:
     assert out["stats"]["tried"] == [2] and "gave up after 2 failed candidates" in out["message"]
     assert GreedyOptions().failure_budget == DEFAULT_FAILURE_BUDGET
     assert GreedyOptions().search_arguments()["failure_budget"] == DEFAULT_FAILURE_BUDGET
+
+
+class _FakeConnections(_FakeContext):
+    """The fake context with the way connections of ``bound=True, direct=True``: the trapezoid is valid
+    at the exact bound |dq| / v, the direct path never is (a collision), VP-STO as above."""
+
+    from celltool.planning.context import PlanContext as _PC
+
+    best_valid = _PC.best_valid
+
+    def bound_edge(self, k, qs, q_end):
+        from celltool.planning.context import EdgeEvaluation
+
+        T = abs(float(q_end[0] - qs[0]))
+        return EdgeEvaluation(T=T, cost=T, n_c=0, valid=True, trajectory=("bound", k, float(q_end[0])))
+
+    def direct_edge(self, k, qs, q_end, retime_options, resolution):
+        from celltool.planning.context import EdgeEvaluation
+
+        return EdgeEvaluation.infeasible("the direct path collides")
+
+    def accept(self, k, ev):
+        if ev.trajectory[0] == "bound" and (k, round(ev.trajectory[2], 6)) in self.reject:
+            ev.valid = False
+            ev.T = math.inf
+            return False
+        self.accepted.append((k, ev.trajectory[0]))
+        return True
+
+
+def test_plan_ik_graph_with_connections_takes_the_shortest_and_repairs_a_rejected_one() -> None:
+    from celltool.planning.ik_graph import plan_ik_graph
+
+    layers = [[0.0, 2.0], [1.0, -2.5, 3.0], [0.5, -1.0]]
+    vpsto_only = plan_ik_graph(_FakeContext(layers), vpsto_options=None)
+    ctx = _FakeConnections(layers)
+    best = plan_ik_graph(ctx, vpsto_options=None, bound=True, direct=True)
+    # Every way's trapezoid is valid and at the way's bound: no VP-STO run at all, and the cost is the
+    # shortest path over the bounds, below the VP-STO-only one.
+    assert ctx.runs == 0 and all(seg[1][0] == "bound" for seg in best["segments"])
+    assert sum(T for T, _ in best["segments"]) < sum(T for T, _ in vpsto_only["segments"])
+    # The validator rejects the trapezoid of the first chosen edge: that way's VP-STO run takes over.
+    first = best["segments"][0][1]
+    bad = _FakeConnections(layers, reject=[(first[1], first[2])])
+    repaired = plan_ik_graph(bad, vpsto_options=None, bound=True, direct=True)
+    assert repaired["stats"]["rejected_ways"] == 1 and repaired["stats"]["searches"] == 2
+    assert bad.runs > 0 and ("bound", first[1], first[2]) not in [seg[1] for seg in repaired["segments"]]
+    assert sum(T for T, _ in repaired["segments"]) >= sum(T for T, _ in best["segments"])
