@@ -12,7 +12,6 @@ Cheap settings (one segment, few IK nodes, small VP-STO) keep the file to a few 
 
 from __future__ import annotations
 
-import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -24,7 +23,9 @@ from celltool_plugins.planner_spline import SplineOptions, SplinePlanner
 
 from celltool.api import MotionProblem
 from celltool.errors import OptionsError
+from celltool.motion.bounds import min_time
 from celltool.motion.ik import IKOptions
+from celltool.motion.retime import RetimeOptions
 from celltool.motion.validate import validate_trajectory
 from celltool.motion.vpsto import VPSTOOptions
 from celltool.motion.ways import extend_many
@@ -40,6 +41,7 @@ STAGE1 = VPSTOOptions(
     n_via=4, n_eval=30, pop_size=8, max_iter=10, sigma_init=10.0, stop_at_first_feasible=True
 )
 STAGE2 = VPSTOOptions(n_via=4, n_eval=30, pop_size=8, max_iter=20, sigma_init=0.5)
+RETIME = RetimeOptions(gridpoints=200)
 Q_A = np.array([0.2, -0.6, 1.2, 0.1, 0.8, 0.0])
 Q_B = Q_A + np.array([2.4, 0.15, -0.2, 0.1, -0.1, 0.3])
 
@@ -64,31 +66,32 @@ def _plan(planner, problem, options, seed=2):
 
 
 def test_the_reference_is_never_worse_than_the_direct_path_in_free_space(free) -> None:
-    options = NearOptimalOptions(ik=IK, vpsto=VP, max_nodes=2)
+    options = NearOptimalOptions(ik=IK, vpsto=VP, max_nodes=2, retime=RETIME)
     result, ctx = _plan(NearOptimalPlanner, free, options)
     assert result.ok, result.message
-    lo, hi = free.robot.q_lower, free.robot.q_upper
-    start = ctx.ik(0, IK)[:2]
-    heads = ctx.ik(1, IK)[:2]
-    # The direct path of every way of every edge: the reference is at least as fast as the best of them.
-    direct = math.inf
-    for qs in start:
-        ends, _, _ = extend_many(qs, heads, lo, hi)
-        for q_end in ends:
-            ev = ctx.direct_edge(0, qs, q_end, options.retime, options.direct_resolution)
-            if ev.valid and ctx.accept(0, ev):
-                direct = min(direct, ev.T)
-    assert math.isfinite(direct)
-    assert result.cost <= direct * (1.0 + 1e-12)
+    robot = free.robot
+    # Every way of every edge: its direct path lasts at least its exact bound T*, so only the ways with
+    # T* below the reference's cost could beat it; their direct paths are no faster than the reference.
+    checked = 0
+    for qs in ctx.ik(0, IK)[:2]:
+        ends, _, _ = extend_many(qs, ctx.ik(1, IK)[:2], robot.q_lower, robot.q_upper)
+        bounds = np.asarray(min_time(ends - qs[None, :], robot.v_max, robot.a_max))
+        assert np.all(bounds >= result.cost * (1.0 - 1e-9))
+        for q_end in ends[bounds <= result.cost * (1.0 + 1e-9)]:
+            ev = ctx.direct_edge(0, qs, q_end, RETIME, options.direct_resolution)
+            assert ev.valid and ctx.accept(0, ev)  # free space: the direct path is valid
+            assert result.cost <= ev.T * (1.0 + 1e-12)
+            checked += 1
+    assert checked >= 1
     # In free space the time-optimal trapezoid of the best way is valid: the reference is the exact bound.
     assert result.cost == pytest.approx(sequence_lower_bound(ctx, options), rel=1e-9)
     assert result.stats["preset"] == "best"
     report = validate_trajectory(result.trajectory, ctx.checker(0))
     assert report.ok, report.message
-    # The paper's reference (VP-STO only) stays above the bound, and no faster than the direct path here.
+    # The paper's reference (VP-STO-only edges) stays above the bound.
     paper, _ = _plan(NearOptimalPlanner, free, options.model_copy(update={"preset": "paper"}))
     assert paper.ok and paper.cost > result.cost * (1.0 + 1e-3)
-    assert paper.stats["preset"] == "paper"
+    assert paper.stats["preset"] == "paper" and paper.stats["vpsto_runs"] > result.stats["vpsto_runs"]
 
 
 def test_the_paper_preset_is_the_explicit_paper_options_bit_for_bit(free) -> None:
