@@ -406,7 +406,15 @@ def test_help_imports_neither_numpy_nor_pydantic_nor_the_planners() -> None:
 
 
 def test_a_plan_without_a_result_file_imports_neither_h5py_nor_pycmas_optional_modules() -> None:
-    quick = ["-oik.n_seeds=16", "-omax_nodes=3", "-ostage1.n_eval=30", "-ostage1.pop_size=12"]
+    # The paper preset: VP-STO only. The default preset also times direct paths with TOPP-RA, whose
+    # toppra.algorithm module imports matplotlib.pyplot at import time (as ompl10 always did).
+    quick = [
+        "-opreset=paper",
+        "-oik.n_seeds=16",
+        "-omax_nodes=3",
+        "-ostage1.n_eval=30",
+        "-ostage1.pop_size=12",
+    ]
     quick += ["-ostage1.max_iter=15", "-ostage2.n_eval=30", "-ostage2.pop_size=12", "-ostage2.max_iter=20"]
     scene = ["--scenario", "palletization:simple", "--seed", "3", "--boxes", "1"]
     code, modules = _imported_by(["--no-cache", "plan", *scene, "--planner", "spline", *quick, "--json"])
