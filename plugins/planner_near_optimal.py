@@ -1,9 +1,16 @@
-"""The near-optimal motion-level planner: the IK graph over all task poses, explored by Dijkstra.
+"""The near-optimal motion-level planner: the shortest path through the IK graph over all task poses.
 
 This is the reference g* of the source paper (de Mathelin, Hartl-Nesic, Kugi, IFAC 2025, Algorithm 1,
 after Wachter, Hartl-Nesic, Kugi 2024): the layers of the graph are the IK solutions of the task poses,
 an edge's cost is the shortest valid VP-STO duration over its 2^nq ways (each way one VP-STO run with
-cost ``T + 100 n_c``), and edges are evaluated progressively, as Dijkstra settles their tails.
+cost ``T + 100 n_c``).
+
+Search (``lazy``, default on): LazySP. Every edge starts with the exact minimum-time lower bound of its
+ways; only the ways of the current shortest path under these estimates are evaluated, and the search
+repeats until that path is fully evaluated and validated. Every way's evaluation depends only on its
+content and the seed, so the result is the path and cost of evaluating every edge, bit for bit, with
+far fewer VP-STO runs. ``lazy=false`` is the paper's Dijkstra, which evaluates edges progressively as
+it settles their tails (the same result).
 
 Way pruning (``prune_ways``, default on) evaluates the ways of an edge in ascending exact lower bound
 and skips the ways that cannot beat the best one found or improve the head node; the result is exactly
@@ -28,14 +35,22 @@ if TYPE_CHECKING:  # pragma: no cover
 
 class NearOptimalOptions(IKGraphOptions):
     """Options of the ``near-optimal`` planner: those of every IK-graph planner (``ik``, ``vpsto``,
-    ``prune_ways``, ``max_nodes``; see :class:`celltool.planning.ik_graph.IKGraphOptions`)."""
+    ``prune_ways``, ``max_nodes``; see :class:`celltool.planning.ik_graph.IKGraphOptions`), and:
+
+    Attributes:
+        lazy: search with LazySP (evaluate only the ways of the current shortest path under exact lower
+            bounds); false: the paper's Dijkstra. Both give the same plan.
+    """
+
+    lazy: bool = True
 
 
 class NearOptimalPlanner:
-    """IK graph + Dijkstra with lazily evaluated, VP-STO-costed edges (the reference g*)."""
+    """IK graph + LazySP (or Dijkstra) with VP-STO-costed edges (the reference g*)."""
 
     name = "near-optimal"
-    version = "1"
+    #: 2: LazySP by default (the same plans as version 1's Dijkstra; other statistics and times).
+    version = "2"
     Options = NearOptimalOptions
 
     def plan(
@@ -50,9 +65,14 @@ class NearOptimalPlanner:
 
         Returns:
             The :class:`MotionResult`; stats include ``visited_nodes``, ``evaluated_edges``,
-            ``vpsto_runs``, ``ways_evaluated``, ``pruned_ways`` and ``ik_solutions``.
+            ``vpsto_runs``, ``ways_evaluated``, ``pruned_ways``, ``searches``, ``lazy`` and
+            ``ik_solutions``.
         """
-        return run_ik_graph_planner(self, problem, options, context=context, heuristic=None)
+        if not isinstance(options, NearOptimalOptions):
+            options = celltool.parse_options(NearOptimalOptions, options, component=self.name)
+        return run_ik_graph_planner(
+            self, problem, options, context=context, heuristic=None, lazy=options.lazy
+        )
 
 
 @celltool.hookimpl

@@ -1,15 +1,18 @@
-"""The IK-graph planner body: the near-optimal planner (Dijkstra) and its A* variant.
+"""The IK-graph planner body: the near-optimal planner (LazySP or Dijkstra) and its A* variant.
 
 :func:`plan_ik_graph` builds the layered IK graph of a task-pose sequence from the plan context's
-filtered IK sets and searches it with :func:`celltool.planning.search.search`, evaluating edges lazily
-through the context (one VP-STO run per admissible way, cached). :class:`IKGraphOptions` and
-:func:`run_ik_graph_planner` are the options and the ``plan`` body the two planners share.
+filtered IK sets and searches it, evaluating edges through the context (one VP-STO run per admissible
+way, cached): with :func:`celltool.planning.search.lazy_search` (LazySP, the near-optimal planner's
+default: only the ways of the current shortest path under exact lower bounds are evaluated) or with
+:func:`celltool.planning.search.search` (Dijkstra or A*, evaluating an edge when its tail is settled).
+Both return the same path and cost. :class:`IKGraphOptions` and :func:`run_ik_graph_planner` are the
+options and the ``plan`` body the two planners share.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -19,7 +22,13 @@ from pydantic import Field
 from celltool.api import MotionProblem, MotionResult, Options, Planner, parse_options
 from celltool.motion.ik import IKOptions
 from celltool.motion.vpsto import VPSTOOptions
-from celltool.planning.search import backward_heuristic, edge_ways, layer_lower_bounds, search
+from celltool.planning.search import (
+    backward_heuristic,
+    edge_ways_many,
+    layer_lower_bounds,
+    lazy_search,
+    search,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
     from celltool.planning.context import EdgeEvaluation, PlanContext
@@ -66,6 +75,7 @@ def run_ik_graph_planner(
     *,
     context: PlanContext,
     heuristic: str | None,
+    lazy: bool = False,
 ) -> MotionResult:
     """The body of an IK-graph planner's ``plan``: validate its options, then :func:`plan_ik_graph`.
 
@@ -74,7 +84,8 @@ def run_ik_graph_planner(
         problem: the :class:`celltool.api.MotionProblem` (the context's).
         options: an instance of ``planner.Options`` (an :class:`IKGraphOptions`) or a mapping of them.
         context: the :class:`celltool.planning.context.PlanContext` the host built for this plan.
-        heuristic: None (Dijkstra), ``"velocity"`` or ``"min-time"`` (A*).
+        heuristic: None (Dijkstra or LazySP), ``"velocity"`` or ``"min-time"`` (A*).
+        lazy: search with LazySP instead of Dijkstra (needs ``heuristic=None``).
     """
     from celltool.planning.context import require_context
 
@@ -93,6 +104,7 @@ def run_ik_graph_planner(
         heuristic=heuristic,
         prune_ways=opts.prune_ways,
         max_nodes=opts.max_nodes,
+        lazy=lazy,
     )
     result.stats["planner"] = planner.name
     return result
@@ -106,6 +118,68 @@ class _ChosenEdge:
     way: int
 
 
+@dataclass
+class _EdgeWays:
+    """The admissible ways of one edge in evaluation order: ascending exact lower bound, then way index.
+
+    Attributes:
+        ends: (K, nq) end values [rad].
+        index: (K,) way indices.
+        bounds: (K,) exact rest-to-rest minimum times ``T*(way)`` [s], ascending.
+    """
+
+    ends: np.ndarray
+    index: np.ndarray
+    bounds: np.ndarray
+
+
+class _GraphWays:
+    """The ways of every edge of the IK graph and their lower bounds, computed once per tail node.
+
+    Both searches read the ways, their order and their bounds from here, so the Dijkstra and the lazy
+    search see bit-identical bounds (the lazy search's initial edge estimates are their minima).
+    """
+
+    def __init__(self, layers: list[np.ndarray], robot: Any) -> None:
+        self.layers = layers
+        self.lo = np.asarray(robot.q_lower, dtype=float)
+        self.hi = np.asarray(robot.q_upper, dtype=float)
+        self.v = np.asarray(robot.v_max, dtype=float)
+        self.a = np.asarray(robot.a_max, dtype=float)
+        self._rows: dict[tuple[int, int], list[_EdgeWays]] = {}
+
+    def _row(self, layer: int, tail: int) -> list[_EdgeWays]:
+        row = self._rows.get((layer, tail))
+        if row is None:
+            from celltool.motion.bounds import min_time
+
+            qs = self.layers[layer][tail]
+            heads = self.layers[layer + 1]
+            ends, source, index = edge_ways_many(qs, heads, self.lo, self.hi)
+            bounds = np.atleast_1d(np.asarray(min_time(ends - qs[None, :], self.v, self.a), dtype=float))
+            row = []
+            for head in range(heads.shape[0]):
+                rows = np.flatnonzero(source == head)
+                order = rows[np.argsort(bounds[rows], kind="stable")]
+                row.append(_EdgeWays(ends[order], index[order], bounds[order]))
+            self._rows[(layer, tail)] = row
+        return row
+
+    def edge(self, layer: int, tail: int, head: int) -> _EdgeWays:
+        """The ways of the edge from node ``tail`` of layer ``layer`` to node ``head`` of the next."""
+        return self._row(layer, tail)[head]
+
+    def min_bounds(self, layer: int) -> np.ndarray:
+        """(n_layer, n_layer+1) the smallest way bound of every edge [s] (inf for an edge with no way)."""
+        n_a, n_b = self.layers[layer].shape[0], self.layers[layer + 1].shape[0]
+        out = np.full((n_a, n_b), np.inf)
+        for tail in range(n_a):
+            for head, ways in enumerate(self._row(layer, tail)):
+                if ways.bounds.shape[0]:
+                    out[tail, head] = ways.bounds[0]
+        return out
+
+
 def plan_ik_graph(
     context: PlanContext,
     *,
@@ -114,37 +188,55 @@ def plan_ik_graph(
     heuristic: str | None = None,
     prune_ways: bool = True,
     max_nodes: int | None = None,
+    lazy: bool = False,
 ) -> MotionResult:
-    """Plan through every task pose by searching the IK graph (Dijkstra or A*).
+    """Plan through every task pose by searching the IK graph (LazySP, Dijkstra or A*).
 
     Layers are the filtered IK sets of the task poses (:meth:`PlanContext.ik`), optionally capped at
     ``max_nodes`` per layer (the first ones in the solver's order). The cost of an edge (v, u) is the
-    shortest duration ``T`` over its admissible ways (:func:`edge_ways`) of a valid VP-STO motion from
-    v to the way's end value (:meth:`PlanContext.vpsto_edge`, stage ``"graph"``); inf when no way is
-    valid. Ways are evaluated in ascending exact lower bound ``T*(way)`` (ties by way index).
+    shortest duration ``T`` over its admissible ways (:func:`celltool.planning.search.edge_ways`) of a
+    valid VP-STO motion from v to the way's end value (:meth:`PlanContext.vpsto_edge`, stage
+    ``"graph"``) that also passes the dense validator (:meth:`PlanContext.accept`); inf when no way is
+    valid. Ways are evaluated in ascending exact lower bound ``T*(way)`` (ties by way index), and among
+    ways of equal duration the first in that order is the edge's way.
 
-    Way pruning (``prune_ways``): stop evaluating the ways of an edge once ``T*(next way)`` is no
-    better than the best valid ``T`` found, or no better than the largest cost that could still improve
-    the head node (``dist[u] - dist[v]``). VP-STO's ``T`` is never below ``T*`` and every way's result is
-    a deterministic function of its content key, so the returned path and cost are exactly those
-    without pruning; only fewer VP-STO runs are made.
+    Every way's evaluation is a deterministic function of its content key and the plan seed (never of
+    the evaluation order or the cache state), and its ``T`` is never below ``T*(way)``. Hence:
+
+    - **LazySP** (``lazy``): every edge starts with the smallest ``T*`` of its ways; the shortest path
+      under these estimates is found, the first not yet evaluated edge along it has its best remaining
+      way evaluated (the edge's estimate becomes the smallest of its evaluated durations and its
+      unevaluated bounds), and the search repeats; once every edge of the path is evaluated, its
+      edges are densely validated one at a time (a rejected way is infeasible from then on). The path
+      is returned when every edge of it is evaluated and validated. With ``prune_ways=false`` an edge
+      has all its ways evaluated at once.
+    - **Dijkstra / A*** (``lazy=false``): an edge is evaluated when its tail is settled. Way pruning
+      (``prune_ways``) stops evaluating the ways of an edge once ``T*(next way)`` is no better than the
+      best valid ``T`` found, or could neither improve nor tie the head node. The trajectories of the
+      best path are then confirmed with the dense validator; a rejected way is infeasible from then on
+      and the search runs again over the memoized evaluations.
+
+    Without a heuristic both return the canonical shortest path over the fully evaluated and validated
+    graph (:mod:`celltool.planning.search`, "Ties"): the same path, ways and cost bit for bit; the lazy
+    search only makes fewer VP-STO runs.
 
     Args:
         context: the :class:`celltool.planning.context.PlanContext`.
         vpsto_options: :class:`celltool.motion.vpsto.VPSTOOptions` of every way.
         ik_options: :class:`celltool.motion.ik.IKOptions`, or None for the context's.
-        heuristic: None (Dijkstra), ``"velocity"`` (A* with the paper's heuristic) or ``"min-time"`` (A*
-            with the exact minimum-time bound).
+        heuristic: None (Dijkstra or LazySP), ``"velocity"`` (A* with the paper's heuristic) or
+            ``"min-time"`` (A* with the exact minimum-time bound).
         prune_ways: see above.
         max_nodes: keep at most this many IK nodes per layer (None: all).
+        lazy: search with LazySP (needs ``heuristic=None``).
 
     Returns:
         A :class:`celltool.api.MotionResult`; stats: ``visited_nodes``, ``evaluated_edges``,
-        ``vpsto_runs``, ``ways_evaluated``, ``pruned_ways``, ``nodes_per_layer``, ``ik_solutions``, ...
+        ``vpsto_runs``, ``ways_evaluated``, ``pruned_ways``, ``searches``, ``rejected_ways``,
+        ``nodes_per_layer``, ``ik_solutions``, ``lazy``, ...
     """
-    from celltool.motion.bounds import min_time
-
-    robot = context.robot
+    if lazy and heuristic is not None:
+        raise ValueError("the lazy search takes no heuristic (its edge estimates are the exact bounds)")
     scene = context.scene
     n_p = scene.n_poses
     layers = []
@@ -162,6 +254,7 @@ def plan_ik_graph(
         "pruned_ways": 0,
         "heuristic": heuristic or "none",
         "prune_ways": bool(prune_ways),
+        "lazy": bool(lazy),
     }
     empty = [i for i, n in enumerate(sizes) if n == 0]
     if empty:
@@ -170,47 +263,82 @@ def plan_ik_graph(
     if n_p < 2:
         return context.no_solution("a motion needs at least two task poses", stats)
 
-    lo = np.asarray(robot.q_lower, dtype=float)
-    hi = np.asarray(robot.q_upper, dtype=float)
-    v = np.asarray(robot.v_max, dtype=float)
-    a = np.asarray(robot.a_max, dtype=float)
+    graph = _GraphWays(layers, context.robot)
+    seen_ways: set[tuple[int, int, int, int]] = set()
+    rejected_ways: set[tuple[int, int, int, int]] = set()
+
+    def evaluate_way(layer: int, tail: int, head: int, ways: _EdgeWays, pos: int) -> EdgeEvaluation:
+        """The (memoized) evaluation of the way at position ``pos`` of an edge's evaluation order."""
+        seen_ways.add((layer, tail, head, int(ways.index[pos])))
+        return context.vpsto_edge(
+            layer, layers[layer][tail], ways.ends[pos], vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
+        )
+
+    def usable(layer: int, tail: int, head: int, way: int, ev: EdgeEvaluation) -> bool:
+        return bool(ev.valid) and (layer, tail, head, way) not in rejected_ways
+
+    if lazy:
+        picks, path, search_stats = _lazy_graph_search(
+            context, graph, sizes, evaluate_way, usable, rejected_ways, prune_ways
+        )
+    else:
+        picks, path, search_stats = _dijkstra_graph_search(
+            context, graph, sizes, heuristic, evaluate_way, usable, rejected_ways, prune_ways
+        )
+    stats.update(search_stats)
+    stats["ways_evaluated"] = len(seen_ways)
+    if path is None:
+        return context.no_solution("no valid motion through all task poses in the IK graph", stats)
+    stats["path"] = [int(j) for j in path]
+    stats["ways"] = [p.way for p in picks]
+    return context.result([(p.evaluation, p.start) for p in picks], layers[0][path[0]], stats)
+
+
+_EvaluateWay = Callable[[int, int, int, _EdgeWays, int], "EdgeEvaluation"]
+_Usable = Callable[[int, int, int, int, "EdgeEvaluation"], bool]
+
+
+def _dijkstra_graph_search(
+    context: PlanContext,
+    graph: _GraphWays,
+    sizes: list[int],
+    heuristic: str | None,
+    evaluate_way: _EvaluateWay,
+    usable: _Usable,
+    rejected_ways: set[tuple[int, int, int, int]],
+    prune_ways: bool,
+) -> tuple[list[_ChosenEdge], list[int] | None, dict[str, Any]]:
+    """Dijkstra or A* with edges evaluated as tails settle, then dense validation of the best path."""
+    n_p = len(sizes)
+    layers = graph.layers
     H = None
     if heuristic is not None:
         lbs = [
-            layer_lower_bounds(layers[i], layers[i + 1], v, a, context.endless, heuristic)
+            layer_lower_bounds(layers[i], layers[i + 1], graph.v, graph.a, context.endless, heuristic)
             for i in range(n_p - 1)
         ]
         H = backward_heuristic(lbs)
     chosen: dict[tuple[int, int, int], _ChosenEdge] = {}
     seen_edges: set[tuple[int, int, int]] = set()
-    seen_ways: set[tuple[int, int, int, int]] = set()
-    rejected_ways: set[tuple[int, int, int, int]] = set()
+    pruned = 0
 
     def edge_cost(layer: int, tail: int, head: int, limit: float) -> float:
+        nonlocal pruned
         first_time = (layer, tail, head) not in seen_edges
         seen_edges.add((layer, tail, head))
-        qs = layers[layer][tail]
-        qe = layers[layer + 1][head]
-        ends, index = edge_ways(qs, qe, lo, hi)
-        if ends.shape[0] == 0:
-            return math.inf
-        bounds = np.atleast_1d(np.asarray(min_time(ends - qs[None, :], v, a), dtype=float))
-        order = np.argsort(bounds, kind="stable")
+        ways = graph.edge(layer, tail, head)
         best = math.inf
-        for pos, j in enumerate(order):
-            if prune_ways and (bounds[j] >= best or bounds[j] >= limit):
+        for pos in range(ways.bounds.shape[0]):
+            bound = float(ways.bounds[pos])
+            if prune_ways and (bound >= best or bound >= limit):
                 if first_time:
-                    stats["pruned_ways"] += int(order.shape[0] - pos)
+                    pruned += int(ways.bounds.shape[0] - pos)
                 break
-            ev = context.vpsto_edge(
-                layer, qs, ends[j], vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
-            )
-            seen_ways.add((layer, tail, head, int(index[j])))
-            if (layer, tail, head, int(index[j])) in rejected_ways:
-                continue
-            if ev.valid and ev.T < best:
+            way = int(ways.index[pos])
+            ev = evaluate_way(layer, tail, head, ways, pos)
+            if usable(layer, tail, head, way, ev) and ev.T < best:
                 best = float(ev.T)
-                chosen[(layer, tail, head)] = _ChosenEdge(ev, qs, ends[j], int(index[j]))
+                chosen[(layer, tail, head)] = _ChosenEdge(ev, layers[layer][tail], ways.ends[pos], way)
         return best
 
     # Search; confirm the chosen edges with the dense validator; a rejected way is infeasible from then on
@@ -225,7 +353,7 @@ def plan_ik_graph(
         searches += 1
         visited += res.visited_nodes
         if res.path is None:
-            picks = []
+            picks: list[_ChosenEdge] = []
             break
         picks = [chosen[(i, res.path[i], res.path[i + 1])] for i in range(n_p - 1)]
         bad = [i for i, p in enumerate(picks) if not context.accept(i, p.evaluation)]
@@ -233,13 +361,97 @@ def plan_ik_graph(
             break
         rejected += len(bad)
         rejected_ways.update((i, res.path[i], res.path[i + 1], picks[i].way) for i in bad)
-    stats["visited_nodes"] = visited
-    stats["evaluated_edges"] = len(seen_edges)
-    stats["ways_evaluated"] = len(seen_ways)
-    stats["searches"] = searches
-    stats["rejected_ways"] = rejected
+    stats = {
+        "visited_nodes": visited,
+        "evaluated_edges": len(seen_edges),
+        "pruned_ways": pruned,
+        "searches": searches,
+        "rejected_ways": rejected,
+    }
+    return picks, res.path, stats
+
+
+#: Refinement stages of an edge in the lazy search: 0 its best way is not evaluated yet, 1 evaluated but
+#: not densely validated, 2 exact.
+_LAZY_STAGES = 2
+
+
+def _lazy_graph_search(
+    context: PlanContext,
+    graph: _GraphWays,
+    sizes: list[int],
+    evaluate_way: _EvaluateWay,
+    usable: _Usable,
+    rejected_ways: set[tuple[int, int, int, int]],
+    prune_ways: bool,
+) -> tuple[list[_ChosenEdge], list[int] | None, dict[str, Any]]:
+    """LazySP over the IK graph: evaluate and validate only the ways of the current shortest path."""
+    n_p = len(sizes)
+    layers = graph.layers
+    evaluations: dict[tuple[int, int, int], list[EdgeEvaluation | None]] = {}
+    validated: set[tuple[int, int, int, int]] = set()
+    rejected = 0
+
+    def representative(layer: int, tail: int, head: int) -> tuple[int, float]:
+        """The first way (in evaluation order) of the edge's smallest estimate, and that estimate."""
+        ways = graph.edge(layer, tail, head)
+        slots = evaluations.setdefault((layer, tail, head), [None] * ways.bounds.shape[0])
+        best_pos, best = -1, math.inf
+        for pos, ev in enumerate(slots):
+            if ev is None:
+                value = float(ways.bounds[pos])
+            elif usable(layer, tail, head, int(ways.index[pos]), ev):
+                value = float(ev.T)
+            else:
+                continue
+            if value < best:
+                best_pos, best = pos, value
+        return best_pos, best
+
+    def refine(layer: int, tail: int, head: int) -> tuple[float, int]:
+        nonlocal rejected
+        ways = graph.edge(layer, tail, head)
+        pos, _ = representative(layer, tail, head)
+        slots = evaluations[(layer, tail, head)]
+        ev = slots[pos]
+        if ev is None:
+            todo = [pos] if prune_ways else [p for p, e in enumerate(slots) if e is None]
+            for p in todo:
+                slots[p] = evaluate_way(layer, tail, head, ways, p)
+        else:
+            way = (layer, tail, head, int(ways.index[pos]))
+            if context.accept(layer, ev):
+                validated.add(way)
+            else:
+                rejected += 1
+                rejected_ways.add(way)
+        pos, value = representative(layer, tail, head)
+        if not math.isfinite(value):
+            return math.inf, _LAZY_STAGES
+        ev = slots[pos]
+        if ev is None:
+            return value, 0
+        return value, 2 if (layer, tail, head, int(ways.index[pos])) in validated else 1
+
+    estimates = [graph.min_bounds(i) for i in range(n_p - 1)]
+    res = lazy_search(estimates, refine, stages=_LAZY_STAGES)
+    stats = {
+        "visited_nodes": res.visited_nodes,
+        "evaluated_edges": res.evaluated_edges,
+        # Ways of the refined edges that never needed an evaluation.
+        "pruned_ways": sum(1 for slots in evaluations.values() for ev in slots if ev is None),
+        "searches": res.searches,
+        "rejected_ways": rejected,
+    }
     if res.path is None:
-        return context.no_solution("no valid motion through all task poses in the IK graph", stats)
-    stats["path"] = [int(j) for j in res.path]
-    stats["ways"] = [p.way for p in picks]
-    return context.result([(p.evaluation, p.start) for p in picks], layers[0][res.path[0]], stats)
+        return [], None, stats
+    picks = []
+    for i in range(n_p - 1):
+        tail, head = res.path[i], res.path[i + 1]
+        pos, _ = representative(i, tail, head)
+        ways = graph.edge(i, tail, head)
+        ev = evaluations[(i, tail, head)][pos]
+        if ev is None:  # unreachable: the search ends only when every edge of its path is exact
+            raise RuntimeError(f"the lazy search returned an unevaluated edge {i}:{tail} -> {i + 1}:{head}")
+        picks.append(_ChosenEdge(ev, layers[i][tail], ways.ends[pos], int(ways.index[pos])))
+    return picks, res.path, stats

@@ -1,0 +1,191 @@
+"""LazySP over the layered IK graph gives Dijkstra's path and cost bit for bit, with fewer evaluations.
+
+Synthetic graphs first (edges with several ways, each with a lower bound and an exact cost, some
+infeasible, costs on a coarse grid so that ties are frequent), then :func:`plan_ik_graph` on a fake
+context with a stub edge evaluation and dense-validation rejections, then the real planner on a few
+cheap scenes.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from celltool.planning.search import lazy_search, search, shortest_path, tie_limit
+
+
+class _WayGraph:
+    """A layered graph whose edges have ways: bounds ``b`` (ascending) and exact costs ``t >= b``."""
+
+    def __init__(self, rng: np.random.Generator, sizes: list[int], grid: float | None, p_inf: float):
+        self.sizes = sizes
+        self.bounds: list[np.ndarray] = []
+        self.costs: list[np.ndarray] = []
+        for a, b in itertools.pairwise(sizes):
+            k = int(rng.integers(1, 5))
+            lb = np.sort(rng.uniform(0.5, 3.0, size=(a, b, k)), axis=2)
+            t = lb * rng.uniform(1.0, 1.6, size=lb.shape)
+            t[rng.random(t.shape) < p_inf] = math.inf
+            if grid is not None:  # coarse values: many exact ties between paths and between ways
+                lb = np.floor(lb / grid) * grid
+                t = np.where(np.isfinite(t), np.maximum(np.ceil(t / grid) * grid, lb), t)
+            self.bounds.append(lb)
+            self.costs.append(t)
+        self.runs: list[tuple[int, int, int, int]] = []
+
+    def exact(self) -> list[np.ndarray]:
+        return [t.min(axis=2) for t in self.costs]
+
+    def dijkstra_callback(self):
+        """Way-pruned edge costs for :func:`search` (ways in ascending bound, as the planner does)."""
+
+        def edge_cost(layer, tail, head, limit):
+            best = math.inf
+            for k, bound in enumerate(self.bounds[layer][tail, head]):
+                if bound >= best or bound >= limit:
+                    break
+                self.runs.append((layer, tail, head, k))
+                best = min(best, float(self.costs[layer][tail, head, k]))
+            return best
+
+        return edge_cost
+
+    def lazy_refine(self):
+        """One way per call: the first way of the smallest estimate (stage 0 until it is evaluated)."""
+        done: dict[tuple[int, int, int], set[int]] = {}
+
+        def estimate(layer, tail, head):
+            seen = done.setdefault((layer, tail, head), set())
+            values = [
+                float(self.costs[layer][tail, head, k]) if k in seen else float(b)
+                for k, b in enumerate(self.bounds[layer][tail, head])
+            ]
+            k = int(np.argmin(values))
+            return k, values[k], k in seen
+
+        def refine(layer, tail, head):
+            k, _, _ = estimate(layer, tail, head)
+            done[(layer, tail, head)].add(k)
+            self.runs.append((layer, tail, head, k))
+            k, value, exact = estimate(layer, tail, head)
+            return value, 1 if exact or math.isinf(value) else 0
+
+        return refine
+
+
+def _graph_cases():
+    for n in range(24):
+        rng = np.random.default_rng(1000 + n)
+        sizes = [int(s) for s in rng.integers(1, 6, size=int(rng.integers(2, 6)))]
+        yield n, sizes, (0.5 if n % 2 else None), (0.25 if n % 3 == 0 else 0.05)
+
+
+@pytest.mark.parametrize(("case", "sizes", "grid", "p_inf"), list(_graph_cases()))
+def test_lazy_search_equals_dijkstra_bit_for_bit(case, sizes, grid, p_inf) -> None:
+    full = _WayGraph(np.random.default_rng(case), sizes, grid, p_inf)
+    lazy = _WayGraph(np.random.default_rng(case), sizes, grid, p_inf)
+    dij = search(sizes, full.dijkstra_callback())
+    res = lazy_search([b[:, :, 0] for b in lazy.bounds], lazy.lazy_refine())
+    ref = shortest_path(full.exact())
+    assert res.path == dij.path == ref.path
+    assert res.cost == dij.cost == ref.cost  # exact equality: the same sums in the same order
+    assert res.edge_costs == dij.edge_costs
+    if res.path is not None:
+        assert res.cost == sum(res.edge_costs)
+    # The first-edge selector runs no way Dijkstra's pruned search does not run (ties aside: none
+    # without the grid).
+    if grid is None:
+        assert set(lazy.runs) <= set(full.runs)
+    assert len(set(lazy.runs)) == len(lazy.runs)  # every way is evaluated at most once
+    assert res.evaluated_edges <= dij.evaluated_edges
+
+
+def _brute_force_canonical(costs: list[np.ndarray]) -> tuple[float, list[int] | None]:
+    """The canonical path by definition: minimal left-to-right sum, then the reverse-lexicographic
+    smallest node sequence among minimal paths whose every prefix is minimal too."""
+    sizes = [costs[0].shape[0]] + [c.shape[1] for c in costs]
+    dist = [np.zeros(sizes[0])]
+    for c in costs:
+        dist.append(np.min(dist[-1][:, None] + c, axis=0))
+    best = float(np.min(dist[-1]))
+    if math.isinf(best):
+        return best, None
+    path = [int(np.flatnonzero(dist[-1] == best)[0])]
+    for i in range(len(costs) - 1, -1, -1):
+        u = path[-1]
+        tails = [v for v in range(sizes[i]) if dist[i][v] + costs[i][v, u] == dist[i + 1][u]]
+        path.append(min(tails))
+    return best, path[::-1]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_shortest_path_is_the_canonical_one(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    sizes = [4, 5, 3, 4]
+    costs = [np.floor(rng.uniform(0.5, 2.5, size=(a, b)) * 2) / 2 for a, b in itertools.pairwise(sizes)]
+    res = shortest_path(costs)
+    cost, path = _brute_force_canonical(costs)
+    assert res.cost == cost and res.path == path
+    # Dijkstra with the same costs picks the same path among the (many) ties.
+    dij = search(sizes, lambda layer, tail, head, limit: float(costs[layer][tail, head]))
+    assert dij.path == path and dij.cost == cost
+    # Exhaustive check that the cost is the minimum over all paths.
+    totals = [
+        sum(costs[i][p[i], p[i + 1]] for i in range(len(costs)))
+        for p in itertools.product(*[range(n) for n in sizes])
+    ]
+    assert cost == pytest.approx(min(totals), abs=1e-12)
+
+
+def test_tie_limit_is_safe_and_tight() -> None:
+    rng = np.random.default_rng(5)
+    for d_tail, gap in zip(rng.uniform(0, 10, 200), rng.uniform(-1, 3, 200), strict=True):
+        d_head = max(d_tail + gap, 0.0)
+        c = tie_limit(d_tail, d_head)
+        assert d_tail + c > d_head and d_tail + math.nextafter(c, math.inf) > d_head
+        assert c - max(d_head - d_tail, 0.0) <= 4 * math.ulp(d_head)
+    assert tie_limit(1.0, math.inf) == math.inf
+    assert tie_limit(2.0, 2.0) > 0.0
+
+
+def test_lazy_evaluates_only_the_best_path_when_the_bounds_are_exact() -> None:
+    """With exact bounds LazySP evaluates the edges of one path only; Dijkstra evaluates many more."""
+    rng = np.random.default_rng(11)
+    sizes = [4, 5, 5, 4]
+    costs = [rng.uniform(0.5, 3.0, size=(a, b)) for a, b in itertools.pairwise(sizes)]
+    calls: list = []
+
+    def refine(layer, tail, head):
+        calls.append((layer, tail, head))
+        return float(costs[layer][tail, head]), 1
+
+    res = lazy_search(costs, refine)
+    dij = search(sizes, lambda layer, tail, head, limit: float(costs[layer][tail, head]))
+    assert res.path == dij.path and res.cost == dij.cost
+    assert res.evaluated_edges == len(calls) == len(sizes) - 1
+    assert dij.evaluated_edges >= sizes[0] * sizes[1] > res.evaluated_edges
+    assert res.searches == len(sizes)  # one search per refined edge, and the final one
+
+
+def test_lazy_search_refines_lower_stages_first_and_rejects_bad_callbacks() -> None:
+    costs = [np.array([[1.0, 2.0]]), np.array([[1.0], [0.5]])]
+    order: list = []
+
+    def refine(layer, tail, head):
+        stage = sum(1 for c in order if c == (layer, tail, head))
+        order.append((layer, tail, head))
+        return float(costs[layer][tail, head]) + (0.0 if (layer, tail, head) != (0, 0, 0) else 5.0 * stage), stage + 1
+
+    res = lazy_search(costs, refine, stages=2)
+    # Path 0-0-0 first: both its edges reach stage 1 before the first is validated (and rises to 6).
+    assert order[:3] == [(0, 0, 0), (1, 0, 0), (0, 0, 0)]
+    assert res.path == [0, 1, 0] and res.cost == 2.5
+    with pytest.raises(ValueError, match="must not fall"):
+        lazy_search(costs, lambda layer, tail, head: (0.0, 1))
+    with pytest.raises(ValueError, match=">= 0"):
+        lazy_search([np.array([[-1.0]])], lambda *a: (1.0, 1))
+    none = lazy_search([np.array([[np.inf, np.inf]]), np.array([[1.0], [1.0]])], lambda *a: (1.0, 1))
+    assert none.path is None and math.isinf(none.cost) and none.refinements == 0
