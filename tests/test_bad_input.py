@@ -891,6 +891,7 @@ def test_mutated_module_libraries(
             "ait.time_limit",
             "retime.check_dt",
             "prune_ways",
+            "lazy",
             "heuristic",
             "bogus",
             "stage2",

@@ -260,6 +260,11 @@ def test_plan_ik_graph_prunes_neutrally_and_repairs_rejected_ways() -> None:
     assert all(seg[1] != first for seg in repaired["segments"])
     total = sum(T for T, _ in repaired["segments"])
     assert total >= sum(T for T, _ in ref["segments"])
+    # The lazy search repairs the rejection the same way, with fewer VP-STO runs.
+    lazy_ctx = _FakeContext(layers, reject=[(first[1], first[2])])
+    lazy = plan_ik_graph(lazy_ctx, vpsto_options=None, lazy=True)
+    assert lazy["segments"] == repaired["segments"] and lazy["stats"]["path"] == repaired["stats"]["path"]
+    assert lazy["stats"]["rejected_ways"] >= 1 and lazy_ctx.runs <= bad.runs
     # A* with either heuristic gives the same path.
     for h in ("velocity", "min-time"):
         astar = plan_ik_graph(_FakeContext(layers), vpsto_options=None, heuristic=h)

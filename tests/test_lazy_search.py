@@ -177,7 +177,9 @@ def test_lazy_search_refines_lower_stages_first_and_rejects_bad_callbacks() -> N
     def refine(layer, tail, head):
         stage = sum(1 for c in order if c == (layer, tail, head))
         order.append((layer, tail, head))
-        return float(costs[layer][tail, head]) + (0.0 if (layer, tail, head) != (0, 0, 0) else 5.0 * stage), stage + 1
+        return float(costs[layer][tail, head]) + (
+            0.0 if (layer, tail, head) != (0, 0, 0) else 5.0 * stage
+        ), stage + 1
 
     res = lazy_search(costs, refine, stages=2)
     # Path 0-0-0 first: both its edges reach stage 1 before the first is validated (and rises to 6).
@@ -189,3 +191,119 @@ def test_lazy_search_refines_lower_stages_first_and_rejects_bad_callbacks() -> N
         lazy_search([np.array([[-1.0]])], lambda *a: (1.0, 1))
     none = lazy_search([np.array([[np.inf, np.inf]]), np.array([[1.0], [1.0]])], lambda *a: (1.0, 1))
     assert none.path is None and math.isinf(none.cost) and none.refinements == 0
+
+
+class _StubContext:
+    """A plan context over a 2-joint endless robot whose edge evaluation is a stub.
+
+    A way's duration is its exact bound times a factor in [1, 1.5) drawn from a generator seeded by the
+    way's content (start and end values), some ways are infeasible, and the dense validator rejects a
+    content-drawn share of the feasible ones: a deterministic function of the content, as the real
+    evaluation is.
+    """
+
+    def __init__(self, layers, seed: int, p_invalid: float = 0.15, p_reject: float = 0.15):
+        from types import SimpleNamespace
+
+        self.layers = [np.asarray(layer, dtype=float).reshape(-1, 2) for layer in layers]
+        self.robot = SimpleNamespace(
+            q_lower=np.full(2, -np.inf),
+            q_upper=np.full(2, np.inf),
+            v_max=np.array([1.0, 1.5]),
+            a_max=np.array([4.0, np.inf]),
+        )
+        self.scene = SimpleNamespace(
+            n_poses=len(layers), poses=[SimpleNamespace(name=f"pose {i}") for i in range(len(layers))]
+        )
+        self.endless = np.array([True, True])
+        self.seed, self.p_invalid, self.p_reject = seed, p_invalid, p_reject
+        self.runs: list = []
+        self.validations = 0
+
+    def _draw(self, *values: float) -> np.random.Generator:
+        key = [self.seed] + [int(round(v * 1e6)) % 2**31 for v in values]
+        return np.random.default_rng(key)
+
+    def ik(self, i, options=None):
+        return self.layers[i]
+
+    def vpsto_edge(self, k, qs, q_end, options, *, stage, planner):
+        from celltool.motion.bounds import min_time
+        from celltool.planning.context import EdgeEvaluation
+
+        self.runs.append((k, *np.round(qs, 9), *np.round(q_end, 9)))
+        rng = self._draw(k, *qs, *q_end)
+        T = float(min_time(q_end - qs, self.robot.v_max, self.robot.a_max)) * rng.uniform(1.0, 1.5)
+        if rng.random() < self.p_invalid:
+            return EdgeEvaluation.infeasible("stub: no valid motion")
+        return EdgeEvaluation(T=T, cost=T, n_c=0, valid=True, trajectory=("way", k, tuple(q_end)))
+
+    def accept(self, k, ev):
+        self.validations += 1
+        if self._draw(-1.0, k, *ev.trajectory[2]).random() < self.p_reject:
+            ev.valid, ev.T = False, math.inf
+            return False
+        return True
+
+    def result(self, segments, start, stats):
+        return {"segments": [(ev.T, ev.trajectory) for ev, _ in segments], "start": start, "stats": stats}
+
+    def no_solution(self, message, stats):
+        return {"message": message, "stats": stats}
+
+
+@pytest.mark.parametrize("sample", range(24))
+def test_plan_ik_graph_lazy_equals_full_on_stub_evaluations(sample: int) -> None:
+    from celltool.planning.ik_graph import plan_ik_graph
+
+    rng = np.random.default_rng(500 + sample)
+    n_poses = int(rng.integers(2, 6))
+    layers = [rng.uniform(-np.pi, np.pi, size=(int(rng.integers(1, 6)), 2)) for _ in range(n_poses)]
+    p_invalid = 0.95 if sample % 8 == 7 else 0.15  # some samples have no motion at all
+    out, ctxs = {}, {}
+    for lazy in (False, True):
+        ctxs[lazy] = _StubContext(layers, seed=sample, p_invalid=p_invalid)
+        out[lazy] = plan_ik_graph(ctxs[lazy], vpsto_options=None, lazy=lazy)
+    full, lazy = out[False], out[True]
+    assert ("segments" in full) == ("segments" in lazy)
+    if "segments" in full:
+        assert lazy["segments"] == full["segments"]  # durations (exact floats) and ways
+        np.testing.assert_array_equal(lazy["start"], full["start"])
+        assert lazy["stats"]["path"] == full["stats"]["path"]
+        assert lazy["stats"]["ways"] == full["stats"]["ways"]
+    else:
+        assert lazy["message"] == full["message"]
+    # LazySP runs a subset of the ways Dijkstra runs (no evaluation is repeated).
+    assert set(ctxs[True].runs) <= set(ctxs[False].runs)
+    assert len(ctxs[True].runs) == len(set(ctxs[True].runs)) == lazy["stats"]["ways_evaluated"]
+    assert lazy["stats"]["evaluated_edges"] <= full["stats"]["evaluated_edges"]
+    # prune_ways=false: the lazy search evaluates whole edges, with the same result.
+    whole_ctx = _StubContext(layers, seed=sample, p_invalid=p_invalid)
+    whole = plan_ik_graph(whole_ctx, vpsto_options=None, lazy=True, prune_ways=False)
+    assert whole.get("segments") == lazy.get("segments")
+    assert whole["stats"]["ways_evaluated"] >= lazy["stats"]["ways_evaluated"]
+
+
+def test_plan_ik_graph_lazy_evaluates_strictly_fewer_edges_over_a_long_sequence() -> None:
+    """Six poses of five nodes, no infeasible way: Dijkstra settles most nodes, LazySP follows few paths."""
+    from celltool.planning.ik_graph import plan_ik_graph
+
+    rng = np.random.default_rng(3)
+    layers = [rng.uniform(-np.pi, np.pi, size=(5, 2)) for _ in range(6)]
+    stats = {}
+    for lazy in (False, True):
+        ctx = _StubContext(layers, seed=9, p_invalid=0.0, p_reject=0.0)
+        res = plan_ik_graph(ctx, vpsto_options=None, lazy=lazy)
+        stats[lazy] = (res["segments"], res["stats"], len(ctx.runs))
+    assert stats[True][0] == stats[False][0]
+    assert stats[True][1]["evaluated_edges"] < stats[False][1]["evaluated_edges"]
+    assert stats[True][2] < stats[False][2]
+    assert stats[True][1]["lazy"] and not stats[False][1]["lazy"]
+
+
+def test_plan_ik_graph_lazy_takes_no_heuristic() -> None:
+    from celltool.planning.ik_graph import plan_ik_graph
+
+    ctx = _StubContext([[[0.0, 0.0]], [[1.0, 1.0]]], seed=0)
+    with pytest.raises(ValueError, match="no heuristic"):
+        plan_ik_graph(ctx, vpsto_options=None, lazy=True, heuristic="min-time")

@@ -43,6 +43,10 @@ STAGE2 = VPSTOOptions(n_via=4, n_eval=30, pop_size=12, max_iter=40, sigma_init=0
 
 PLANNERS = {
     "near-optimal": (NearOptimalPlanner, NearOptimalOptions(ik=IK, vpsto=VP, max_nodes=MAX_NODES)),
+    "near-optimal-full": (
+        NearOptimalPlanner,
+        NearOptimalOptions(ik=IK, vpsto=VP, max_nodes=MAX_NODES, lazy=False),
+    ),
     "astar": (AStarPlanner, AStarOptions(ik=IK, vpsto=VP, max_nodes=MAX_NODES)),
     "astar-min-time": (
         AStarPlanner,
@@ -92,8 +96,20 @@ def test_graph_planners_find_a_motion(runs) -> None:
         assert result.stats["evaluated_edges"] > 0 and result.stats["visited_nodes"] > 0
 
 
+def test_lazy_near_optimal_gives_the_dijkstra_plan(runs) -> None:
+    lazy, _ = runs["results"]["near-optimal"]
+    full, _ = runs["results"]["near-optimal-full"]
+    assert lazy.ok and full.ok
+    assert lazy.cost == full.cost and lazy.segments == full.segments
+    assert lazy.stats["path"] == full.stats["path"] and lazy.stats["ways"] == full.stats["ways"]
+    np.testing.assert_array_equal(lazy.waypoints, full.waypoints)
+    assert lazy.stats["lazy"] and not full.stats["lazy"]
+    assert lazy.stats["evaluated_edges"] <= full.stats["evaluated_edges"]
+    assert lazy.stats["ways_evaluated"] <= full.stats["ways_evaluated"]
+
+
 def test_astar_reaches_the_near_optimal_cost_with_no_more_edges(runs) -> None:
-    ref, _ = runs["results"]["near-optimal"]
+    ref, _ = runs["results"]["near-optimal-full"]  # A* against the Dijkstra it refines
     for name in ("astar", "astar-min-time"):
         res, _ = runs["results"][name]
         # Both graph planners evaluate edges under one label: the same edge costs, hence the same optimum.

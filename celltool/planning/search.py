@@ -219,7 +219,9 @@ def shortest_path(costs: Sequence[np.ndarray]) -> SearchResult:
     parents: list[np.ndarray] = []
     for i, m in enumerate(mats):
         if m.shape[0] != dist.shape[0]:
-            raise ValueError(f"edge-cost matrix {i} has {m.shape[0]} rows, layer {i} has {dist.shape[0]} nodes")
+            raise ValueError(
+                f"edge-cost matrix {i} has {m.shape[0]} rows, layer {i} has {dist.shape[0]} nodes"
+            )
         if m.shape[1] == 0 or m.shape[0] == 0:
             return SearchResult(math.inf, None, [], 0, 0)
         total = dist[:, None] + m
@@ -274,7 +276,9 @@ def lazy_search(
         raise ValueError("lazy_search needs at least one layer pair")
     for i in range(1, len(est)):
         if est[i - 1].shape[1] != est[i].shape[0]:
-            raise ValueError(f"estimate matrices {i - 1} and {i} do not chain: {est[i - 1].shape}, {est[i].shape}")
+            raise ValueError(
+                f"estimate matrices {i - 1} and {i} do not chain: {est[i - 1].shape}, {est[i].shape}"
+            )
     if any(np.any(np.isnan(m)) or np.any(m < 0.0) for m in est):
         raise ValueError("edge-cost estimates must be >= 0 (inf allowed)")
     stage = [np.where(np.isinf(m), stages, 0).astype(np.intp) for m in est]
