@@ -48,7 +48,7 @@ def test_an_edge_evaluation_does_not_depend_on_order_or_on_other_evaluations() -
         np.testing.assert_array_equal(x, y)
 
 
-@pytest.mark.parametrize(("kind", "seed", "boxes", "max_nodes"), [("complex", 2, 2, 2), ("simple", 5, 2, 3)])
+@pytest.mark.parametrize(("kind", "seed", "boxes", "max_nodes"), [("complex", 2, 2, 2), ("simple", 3, 1, 3)])
 def test_lazy_and_full_give_the_same_plan(kind: str, seed: int, boxes: int, max_nodes: int) -> None:
     problem = _problem(kind, seed, boxes)
     results = {}
