@@ -9,7 +9,7 @@ Search (``lazy``, default on): LazySP. Every edge starts with the exact minimum-
 ways; only the ways of the current shortest path under these estimates are evaluated, and the search
 repeats until that path is fully evaluated and validated. Every way's evaluation depends only on its
 content and the seed, so the result is the path and cost of evaluating every edge, bit for bit, with
-far fewer VP-STO runs. ``lazy=false`` is the paper's Dijkstra, which evaluates edges progressively as
+fewer VP-STO runs (how many fewer depends on how far the optimum lies above the bound). ``lazy=false`` is the paper's Dijkstra, which evaluates edges progressively as
 it settles their tails (the same result).
 
 Way pruning (``prune_ways``, default on) evaluates the ways of an edge in ascending exact lower bound
