@@ -18,7 +18,14 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from celltool.elimination.store import CHUNK, COLUMNS, EliminationStore, _dtype, read_columns
+from celltool.elimination.store import (
+    CHUNK,
+    COLUMNS,
+    OPTIONAL_COLUMNS,
+    EliminationStore,
+    _dtype,
+    read_columns,
+)
 from celltool.errors import ResultFileError
 from celltool.hashing import canonical_json
 
@@ -784,8 +791,10 @@ SEARCH_KIND = "optimization"
 
 def search_columns() -> dict[str, Any]:
     """The columns of ``/optimization/evaluated``: the elimination's, plus ``batch`` (the batch that
-    proposed the row) and ``best`` (the best cost after the row, in proposal order)."""
-    return {**COLUMNS, "batch": np.int32, "best": np.float64}
+    proposed the row) and ``best`` (the best cost after the row, in proposal order). The elimination's
+    plan-time columns (``t_start``, ``t_end``: its planning occupancy) are not kept."""
+    plain = {k: v for k, v in COLUMNS.items() if k not in OPTIONAL_COLUMNS}
+    return {**plain, "batch": np.int32, "best": np.float64}
 
 
 class SearchStore(EliminationStore):
