@@ -159,16 +159,32 @@ def _block_fk(W, nq, nb, Rp, pp, M1, M2):  # type: ignore[no-untyped-def]
     """World frames (rows _R, _P of records 0..nq) and joint rotations (_ROT) of the block.
 
     The same arithmetic as :meth:`SerialChain.frames_soa`: ``A_i = Rp_i + sin q M1_i + (1 - cos q) M2_i``,
-    ``p_{i+1} = p_i + R_i pp_i``, ``R_{i+1} = R_i A_i``.
+    ``p_{i+1} = p_i + R_i pp_i``, ``R_{i+1} = R_i A_i`` (:func:`_chain_frames` on the records' rows).
     """
     _sincos_rows(W, nq, nb)
+    _chain_frames(W, NB, nq, nb, Rp, pp, M1, M2, _SN, _C1, REC, _R, REC, _P, REC, _ROT, True)
+
+
+@njit(inline="always", cache=True, nogil=True, fastmath=False)
+def _chain_frames(W, w, nq, nb, Rp, pp, M1, M2, s0, c0, sc_step, r0, r_step, p0, p_step, rot0, store_rot):  # type: ignore[no-untyped-def]
+    """World frames of the chain in configurations 0..nb-1 of the workspace W (rows of w numbers).
+
+    Frame 0 is the identity; ``A_i = Rp_i + sin q M1_i + (1 - cos q) M2_i``, ``p_{i+1} = p_i + R_i pp_i``,
+    ``R_{i+1} = R_i A_i`` (the arithmetic of :meth:`SerialChain.frames_soa`, in this summation order).
+    Joint i's sine and 1 - cos are read from rows ``s0 + i sc_step`` and ``c0 + i sc_step``; frame r's
+    rotation (9 rows, row-major) is written from row ``r0 + r r_step``, its position (3 rows) from row
+    ``p0 + r p_step``; with ``store_rot``, ``A_i`` (9 rows) from row ``rot0 + i sc_step``. The checker's
+    records (:func:`_block_fk`, w = :data:`NB`) and the IK lanes
+    (:func:`celltool.motion.ik_compiled._lanes_error`, w = its ``NB``) share this kernel. It is inlined
+    into both, so that their constant row widths and distances stay visible to the compiler.
+    """
     for a in range(9):
         one = 1.0 if a % 4 == 0 else 0.0
         for n in range(nb):
-            W[U((_R + a) * NB + n)] = one
+            W[U((r0 + a) * w + n)] = one
     for a in range(3):
         for n in range(nb):
-            W[U((_P + a) * NB + n)] = 0.0
+            W[U((p0 + a) * w + n)] = 0.0
     for i in range(nq):
         r00, r01, r02 = Rp[i, 0, 0], Rp[i, 0, 1], Rp[i, 0, 2]
         r10, r11, r12 = Rp[i, 1, 0], Rp[i, 1, 1], Rp[i, 1, 2]
@@ -180,11 +196,16 @@ def _block_fk(W, nq, nb, Rp, pp, M1, M2):  # type: ignore[no-untyped-def]
         k10, k11, k12 = M2[i, 1, 0], M2[i, 1, 1], M2[i, 1, 2]
         k20, k21, k22 = M2[i, 2, 0], M2[i, 2, 1], M2[i, 2, 2]
         px, py, pz = pp[i, 0], pp[i, 1], pp[i, 2]
-        ri = i * REC
-        rk = (i + 1) * REC
+        si = s0 + i * sc_step
+        ci = c0 + i * sc_step
+        roti = rot0 + i * sc_step
+        ri = r0 + i * r_step
+        rk = r0 + (i + 1) * r_step
+        pi_ = p0 + i * p_step
+        pk = p0 + (i + 1) * p_step
         for n in range(nb):
-            s = W[U((ri + _SN) * NB + n)]
-            c = W[U((ri + _C1) * NB + n)]
+            s = W[U(si * w + n)]
+            c = W[U(ci * w + n)]
             a0 = r00 + m00 * s + k00 * c
             a1 = r01 + m01 * s + k01 * c
             a2 = r02 + m02 * s + k02 * c
@@ -194,20 +215,24 @@ def _block_fk(W, nq, nb, Rp, pp, M1, M2):  # type: ignore[no-untyped-def]
             a6 = r20 + m20 * s + k20 * c
             a7 = r21 + m21 * s + k21 * c
             a8 = r22 + m22 * s + k22 * c
-            _set3(W, ri + _ROT, n, a0, a1, a2)
-            _set3(W, ri + _ROT + 3, n, a3, a4, a5)
-            _set3(W, ri + _ROT + 6, n, a6, a7, a8)
+            if store_rot:
+                W[U(roti * w + n)] = a0
+                W[U((roti + 1) * w + n)] = a1
+                W[U((roti + 2) * w + n)] = a2
+                W[U((roti + 3) * w + n)] = a3
+                W[U((roti + 4) * w + n)] = a4
+                W[U((roti + 5) * w + n)] = a5
+                W[U((roti + 6) * w + n)] = a6
+                W[U((roti + 7) * w + n)] = a7
+                W[U((roti + 8) * w + n)] = a8
             for a in range(3):
-                q0, q1, q2 = _get3(W, ri + _R + 3 * a, n)
-                W[U((rk + _P + a) * NB + n)] = W[U((ri + _P + a) * NB + n)] + (q0 * px + q1 * py + q2 * pz)
-                _set3(
-                    W,
-                    rk + _R + 3 * a,
-                    n,
-                    q0 * a0 + q1 * a3 + q2 * a6,
-                    q0 * a1 + q1 * a4 + q2 * a7,
-                    q0 * a2 + q1 * a5 + q2 * a8,
-                )
+                u0 = W[U((ri + 3 * a) * w + n)]
+                u1 = W[U((ri + 3 * a + 1) * w + n)]
+                u2 = W[U((ri + 3 * a + 2) * w + n)]
+                W[U((pk + a) * w + n)] = W[U((pi_ + a) * w + n)] + ((u0 * px + u1 * py) + u2 * pz)
+                W[U((rk + 3 * a) * w + n)] = (u0 * a0 + u1 * a3) + u2 * a6
+                W[U((rk + 3 * a + 1) * w + n)] = (u0 * a1 + u1 * a4) + u2 * a7
+                W[U((rk + 3 * a + 2) * w + n)] = (u0 * a2 + u1 * a5) + u2 * a8
 
 
 @_jit

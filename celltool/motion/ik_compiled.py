@@ -6,7 +6,8 @@ least-squares iteration of every row of its stacked problem (poses x alternative
 reference path computes, with the same formulas:
 
 1. forward kinematics of the chain, ``A_i = Rp_i + sin q M1_i + (1 - cos q) M2_i``, ``p_{i+1} = p_i +
-   R_i pp_i``, ``R_{i+1} = R_i A_i`` (as :class:`celltool.motion.kinematics.SerialChain`);
+   R_i pp_i``, ``R_{i+1} = R_i A_i`` (as :class:`celltool.motion.kinematics.SerialChain`; the checker's
+   kernel :func:`celltool.motion.check_compiled._chain_frames` on the lanes' rows);
 2. the 6D error ``e = (p_d - p, log3(R_d R^T))`` with the same SO(3) logarithm (the branch near pi
    included) and the error Jacobian ``J_e = [J_v; Jr^-1(phi) J_w]``;
 3. the damped step ``dq = J_e^T (J_e J_e^T + lambda I)^-1 e``, scaled down to ``max_step``, then wrapped
@@ -47,7 +48,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from celltool.motion.check_compiled import _sincos1m_scalar
+from celltool.motion.check_compiled import _chain_frames, _sincos1m_scalar
 
 #: Compiled once per machine and cached (no compile on a later start), GIL released, IEEE arithmetic.
 _jit: Any = njit(cache=True, nogil=True, fastmath=False, boundscheck=False)
@@ -286,48 +287,7 @@ def _lanes_error(q, nq, Rp, pp, M1, M2, tip_joint, tip_R, tip_p, D, W, lay, err2
             s, c1 = _sincos1m_scalar(q[U(i * NB + n)])
             W[U((S0 + i) * NB + n)] = s
             W[U((C0 + i) * NB + n)] = c1
-    for a in range(9):
-        one = 1.0 if a % 4 == 0 else 0.0
-        for n in range(NB):
-            W[U((R0 + a) * NB + n)] = one
-    for a in range(3):
-        for n in range(NB):
-            W[U((P0 + a) * NB + n)] = 0.0
-    for i in range(nq):
-        r00, r01, r02 = Rp[i, 0, 0], Rp[i, 0, 1], Rp[i, 0, 2]
-        r10, r11, r12 = Rp[i, 1, 0], Rp[i, 1, 1], Rp[i, 1, 2]
-        r20, r21, r22 = Rp[i, 2, 0], Rp[i, 2, 1], Rp[i, 2, 2]
-        m00, m01, m02 = M1[i, 0, 0], M1[i, 0, 1], M1[i, 0, 2]
-        m10, m11, m12 = M1[i, 1, 0], M1[i, 1, 1], M1[i, 1, 2]
-        m20, m21, m22 = M1[i, 2, 0], M1[i, 2, 1], M1[i, 2, 2]
-        k00, k01, k02 = M2[i, 0, 0], M2[i, 0, 1], M2[i, 0, 2]
-        k10, k11, k12 = M2[i, 1, 0], M2[i, 1, 1], M2[i, 1, 2]
-        k20, k21, k22 = M2[i, 2, 0], M2[i, 2, 1], M2[i, 2, 2]
-        px, py, pz = pp[i, 0], pp[i, 1], pp[i, 2]
-        ri = R0 + 9 * i
-        rk = R0 + 9 * (i + 1)
-        pi_ = P0 + 3 * i
-        pk = P0 + 3 * (i + 1)
-        for n in range(NB):
-            s = W[U((S0 + i) * NB + n)]
-            c = W[U((C0 + i) * NB + n)]
-            a00 = r00 + m00 * s + k00 * c
-            a01 = r01 + m01 * s + k01 * c
-            a02 = r02 + m02 * s + k02 * c
-            a10 = r10 + m10 * s + k10 * c
-            a11 = r11 + m11 * s + k11 * c
-            a12 = r12 + m12 * s + k12 * c
-            a20 = r20 + m20 * s + k20 * c
-            a21 = r21 + m21 * s + k21 * c
-            a22 = r22 + m22 * s + k22 * c
-            for a in range(3):
-                u0 = W[U((ri + 3 * a) * NB + n)]
-                u1 = W[U((ri + 3 * a + 1) * NB + n)]
-                u2 = W[U((ri + 3 * a + 2) * NB + n)]
-                W[U((pk + a) * NB + n)] = W[U((pi_ + a) * NB + n)] + ((u0 * px + u1 * py) + u2 * pz)
-                W[U((rk + 3 * a) * NB + n)] = (u0 * a00 + u1 * a10) + u2 * a20
-                W[U((rk + 3 * a + 1) * NB + n)] = (u0 * a01 + u1 * a11) + u2 * a21
-                W[U((rk + 3 * a + 2) * NB + n)] = (u0 * a02 + u1 * a12) + u2 * a22
+    _chain_frames(W, NB, nq, NB, Rp, pp, M1, M2, S0, C0, 1, R0, 9, P0, 3, 0, False)
     rj = R0 + 9 * tip_joint
     pj = P0 + 3 * tip_joint
     t00, t01, t02 = tip_R[0, 0], tip_R[0, 1], tip_R[0, 2]
