@@ -19,11 +19,9 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from celltool.elimination.store import (
-    CHUNK,
     COLUMNS,
     OPTIONAL_COLUMNS,
     EliminationStore,
-    _dtype,
     read_columns,
 )
 from celltool.errors import ResultFileError
@@ -814,33 +812,21 @@ class SearchStore(EliminationStore):
         n_stages: int,
         overwrite: bool = False,
     ) -> None:
-        from celltool.results import ResultWriter
-
-        writer = ResultWriter(
-            self.path, command=command, request=request, plugins=plugins, overwrite=overwrite
-        )
-        writer.create()
-        writer.write_inputs(scene=scene)
-        self._writer = writer
-        with self._open() as f:
-            f.attrs["kind"] = SEARCH_KIND
-            f["inputs"].create_dataset("space", data=canonical_json(dict(space)))
-            g = f.create_group(SEARCH_KIND)
-            for k, v in attrs.items():
-                g.attrs[k] = canonical_json(v) if isinstance(v, (dict, list)) else v
-            g.attrs["status"] = "interrupted"
-            g.attrs["complete"] = False
-            ev = g.create_group("evaluated")
-            for name, kind in search_columns().items():
-                ev.create_dataset(name, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,))
-            g.create_dataset("commits", shape=(0, 2), maxshape=(None, 2), dtype=np.int64, chunks=(1024, 2))
-            g.create_dataset(
-                "stage_cpu",
-                shape=(0, n_stages),
-                maxshape=(None, n_stages),
-                dtype=np.float64,
-                chunks=(1024, n_stages),
-            )
+        """Create the file: root attributes, inputs, the ``/optimization`` group and empty columns."""
+        with self._create_file(
+            kind=SEARCH_KIND,
+            columns=search_columns(),
+            commit_width=2,
+            n_stages=n_stages,
+            command=command,
+            request=request,
+            plugins=plugins,
+            scene=scene,
+            space=space,
+            attrs=attrs,
+            overwrite=overwrite,
+        ):
+            pass
 
     def commit(  # type: ignore[override]
         self,
@@ -858,14 +844,7 @@ class SearchStore(EliminationStore):
                 if rows
                 else g["evaluated/rank"].shape[0]
             )
-            if stage_cpu is not None:
-                ds = g["stage_cpu"]
-                ds.resize((ds.shape[0] + 1, ds.shape[1]))
-                ds[-1] = np.asarray(stage_cpu, dtype=float)
-            c = g["commits"]
-            c.resize((c.shape[0] + 1, 2))
-            c[-1] = (index, n_rows)
-            f.flush()
+            self._record_commit(f, g, stage_cpu, (index, n_rows))
 
     def committed(self) -> SearchCommitted:  # type: ignore[override]
         """Truncate what was written after the last commit; what was committed."""

@@ -18,7 +18,8 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -79,6 +80,19 @@ def _h5py() -> Any:
 
 def _dtype(kind: Any) -> Any:
     return _h5py().string_dtype("utf-8") if kind == "str" else np.dtype(kind)
+
+
+def _columns_group(parent: Any, name: str, spec: Mapping[str, Any]) -> None:
+    """Create group ``name`` of ``parent`` with one empty, resizable, chunked dataset per column."""
+    group = parent.create_group(name)
+    for column, kind in spec.items():
+        group.create_dataset(column, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,))
+
+
+def _append_row(ds: Any, row: Any) -> None:
+    """Append one row to the 2-D resizable dataset ``ds``."""
+    ds.resize((ds.shape[0] + 1, ds.shape[1]))
+    ds[-1] = row
 
 
 @dataclass(frozen=True)
@@ -172,6 +186,43 @@ class EliminationStore:
         overwrite: bool = False,
     ) -> None:
         """Create the file: root attributes, inputs, the ``/elimination`` group and empty columns."""
+        with self._create_file(
+            kind=GROUP,
+            columns=COLUMNS,
+            commit_width=4,
+            n_stages=n_criteria,
+            command=command,
+            request=request,
+            plugins=plugins,
+            scene=scene,
+            space=space,
+            attrs=attrs,
+            overwrite=overwrite,
+        ) as g:
+            _columns_group(g, "survivors", SURVIVOR_COLUMNS)
+            _stage_errors_dataset(g, n_criteria - 1)
+
+    @contextmanager
+    def _create_file(
+        self,
+        *,
+        kind: str,
+        columns: Mapping[str, Any],
+        commit_width: int,
+        n_stages: int,
+        command: str | Sequence[str],
+        request: Mapping[str, Any],
+        plugins: Sequence[Mapping[str, Any]],
+        scene: Mapping[str, Any],
+        space: Mapping[str, Any],
+        attrs: Mapping[str, Any],
+        overwrite: bool,
+    ) -> Iterator[Any]:
+        """Create a result file of root ``kind`` whose group (also named ``kind``) holds the ``attrs``,
+        an interrupted status, the empty ``evaluated`` columns of ``columns``, the ``commits`` records
+        (``commit_width`` integers each) and the ``stage_cpu`` rows (``n_stages`` each); yields the
+        group (the file open) for a subclass's own datasets. Shared by the elimination's and the
+        sampling optimizers' (celltool.optimize.SearchStore) files."""
         from celltool.results import ResultWriter
 
         writer = ResultWriter(
@@ -181,28 +232,29 @@ class EliminationStore:
         writer.write_inputs(scene=scene)
         self._writer = writer
         with self._open() as f:
-            f.attrs["kind"] = "elimination"
+            f.attrs["kind"] = kind
             f["inputs"].create_dataset("space", data=canonical_json(dict(space)))
-            g = f.create_group(GROUP)
+            g = f.create_group(kind)
             for k, v in attrs.items():
                 g.attrs[k] = canonical_json(v) if isinstance(v, (dict, list)) else v
             g.attrs["status"] = "interrupted"
             g.attrs["complete"] = False
-            ev = g.create_group("evaluated")
-            for name, kind in COLUMNS.items():
-                ev.create_dataset(name, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,))
-            sv = g.create_group("survivors")
-            for name, kind in SURVIVOR_COLUMNS.items():
-                sv.create_dataset(name, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,))
-            g.create_dataset("commits", shape=(0, 4), maxshape=(None, 4), dtype=np.int64, chunks=(1024, 4))
+            _columns_group(g, "evaluated", columns)
+            g.create_dataset(
+                "commits",
+                shape=(0, commit_width),
+                maxshape=(None, commit_width),
+                dtype=np.int64,
+                chunks=(1024, commit_width),
+            )
             g.create_dataset(
                 "stage_cpu",
-                shape=(0, n_criteria),
-                maxshape=(None, n_criteria),
+                shape=(0, n_stages),
+                maxshape=(None, n_stages),
                 dtype=np.float64,
-                chunks=(1024, n_criteria),
+                chunks=(1024, n_stages),
             )
-            _stage_errors_dataset(g, n_criteria - 1)
+            yield g
 
     def request(self) -> dict[str, Any]:
         """The stored request (root attribute ``request``)."""
@@ -250,21 +302,21 @@ class EliminationStore:
                 if survivors is not None
                 else g["survivors/rank"].shape[0]
             )
-            if stage_cpu is not None:
-                ds = g["stage_cpu"]
-                ds.resize((ds.shape[0] + 1, ds.shape[1]))
-                ds[-1] = np.asarray(stage_cpu, dtype=float)
             if stage_errors is not None:
-                ds = g["stage_errors"]
-                ds.resize((ds.shape[0] + 1, ds.shape[1]))
-                ds[-1] = np.asarray(stage_errors, dtype=np.int64)
-            c = g["commits"]
-            c.resize((c.shape[0] + 1, 4))
-            c[-1] = (phase, index, n_rows, n_surv)
-            f.flush()
+                _append_row(g["stage_errors"], np.asarray(stage_errors, dtype=np.int64))
+            self._record_commit(f, g, stage_cpu, (phase, index, n_rows, n_surv))
         self._commits += 1
         if self._commits == self._fault_after:
             os._exit(FAULT_EXIT_STATUS)  # the injected crash, right after the commit (tests only)
+
+    @staticmethod
+    def _record_commit(f: Any, group: Any, stage_cpu: Any, record: Sequence[int]) -> None:
+        """Append a row of stage CPU times (if any) and the commit ``record`` to ``group``, then flush
+        the file ``f``: the end of every commit (shared with celltool.optimize.SearchStore)."""
+        if stage_cpu is not None:
+            _append_row(group["stage_cpu"], np.asarray(stage_cpu, dtype=float))
+        _append_row(group["commits"], record)
+        f.flush()
 
     # ------------------------------------------------------------------ resume
     def take_over(self) -> None:
