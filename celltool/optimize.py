@@ -600,6 +600,37 @@ def run_search(
     )
 
 
+def sample_search(
+    make_proposer: Callable[[CompositionGrammar, Any, np.random.Generator, int], Proposer],
+    space: DesignSpace,
+    scene: Scene,
+    evaluate: Callable[[EvalJob], Outcome],
+    options: Any,
+    *,
+    executor: Executor,
+    rng: np.random.Generator,
+    context: OptimizerContext,
+    name: str,
+) -> OptimizationResult:
+    """The body of a sampling optimizer's ``optimize``: the grammar of ``options.range`` (the whole
+    space without one), the proposer ``make_proposer(grammar, options, rng, n_criteria)``, then
+    :func:`run_search`. The built-in ``evolution`` and ``tpe`` are this call with their proposer."""
+    lo, hi = options.range if options.range is not None else (0, space.count())
+    grammar = CompositionGrammar(space, lo, hi)
+    proposer = make_proposer(grammar, options, rng, len(options.criteria))
+    return run_search(
+        space,
+        scene,
+        evaluate,
+        options,
+        executor=executor,
+        context=context,
+        proposer=proposer,
+        grammar=grammar,
+        name=name,
+    )
+
+
 def _run_batch(
     ranks: list[int],
     batch: int,

@@ -169,7 +169,7 @@ class Evolution:
         rng: np.random.Generator,
         context: OptimizerContext,
     ) -> OptimizationResult:
-        from celltool.optimize import CompositionGrammar, run_search
+        from celltool.optimize import sample_search
 
         o: Any = options
         unknown = set(o.operators) - set(OPERATORS)
@@ -177,18 +177,15 @@ class Evolution:
             from celltool.errors import OptionsError
 
             raise OptionsError(f"evolution: operators must be some of {', '.join(OPERATORS)}")
-        lo, hi = o.range if o.range is not None else (0, space.count())
-        grammar = CompositionGrammar(space, lo, hi)
-        proposer = EvolutionProposer(grammar, o, rng, len(o.criteria))
-        return run_search(
+        return sample_search(
+            EvolutionProposer,
             space,
             scene,
             evaluate,
             o,
             executor=executor,
+            rng=rng,
             context=context,
-            proposer=proposer,
-            grammar=grammar,
             name=self.name,
         )
 

@@ -202,21 +202,17 @@ class TPE:
         rng: np.random.Generator,
         context: OptimizerContext,
     ) -> OptimizationResult:
-        from celltool.optimize import CompositionGrammar, run_search
+        from celltool.optimize import sample_search
 
-        o: Any = options
-        lo, hi = o.range if o.range is not None else (0, space.count())
-        grammar = CompositionGrammar(space, lo, hi)
-        proposer = TPEProposer(grammar, o, rng, len(o.criteria))
-        return run_search(
+        return sample_search(
+            TPEProposer,
             space,
             scene,
             evaluate,
-            o,
+            options,
             executor=executor,
+            rng=rng,
             context=context,
-            proposer=proposer,
-            grammar=grammar,
             name=self.name,
         )
 
