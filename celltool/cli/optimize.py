@@ -332,6 +332,7 @@ def summarize_search(path: Path) -> dict[str, Any]:
     Raises:
         ResultFileError: not a readable optimization result file.
     """
+    from celltool.elimination.summary import top_entry
     from celltool.optimize import best_so_far, read_search, trials_from_rows
 
     sf = read_search(path)
@@ -339,19 +340,7 @@ def summarize_search(path: Path) -> dict[str, Any]:
     chain = a.get("chain") or []
     trials = trials_from_rows(sf.evaluated, len(chain) - 1)
     curve = best_so_far(trials)
-    top = []
-    for rec in sf.plans:
-        meta = (rec.stats or {}).get("optimization", {})
-        top.append(
-            {
-                "top_rank": meta.get("top_rank"),
-                "rank": meta.get("rank"),
-                "composition": meta.get("composition"),
-                "cost": float(rec.cost),
-                "lower_bound": meta.get("lower_bound"),
-                "seed": rec.seed,
-            }
-        )
+    top = [top_entry(rec, "optimization") for rec in sf.plans]
     optimum = a.get("optimum")
     return {
         "path": str(path),

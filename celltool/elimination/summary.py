@@ -22,6 +22,21 @@ def is_elimination_file(path: str | Path) -> bool:
         return False
 
 
+def top_entry(record: Any, group: str) -> dict[str, Any]:
+    """The summary of one kept plan (``celltool show``'s top table): its place in the top, rank,
+    composition, lower bound (from the record's ``stats[group]``: ``"elimination"`` or
+    ``"optimization"``, the result file's kind), cost and seed."""
+    meta = (record.stats or {}).get(group, {})
+    return {
+        "top_rank": meta.get("top_rank"),
+        "rank": meta.get("rank"),
+        "composition": meta.get("composition"),
+        "cost": float(record.cost),
+        "lower_bound": meta.get("lower_bound"),
+        "seed": record.seed,
+    }
+
+
 def summarize_elimination(path: str | Path) -> dict[str, Any]:
     """The JSON-able summary of an elimination result file.
 
@@ -49,20 +64,10 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
             }
         )
     errors = [str(r)[len(ERROR_PREFIX) :] for r in ev["reason"] if str(r).startswith(ERROR_PREFIX)]
-    top = []
-    for rec in ef.plans:
-        meta = (rec.stats or {}).get("elimination", {})
-        top.append(
-            {
-                "top_rank": meta.get("top_rank"),
-                "rank": meta.get("rank"),
-                "composition": meta.get("composition"),
-                "cost": float(rec.cost),
-                "lower_bound": meta.get("lower_bound"),
-                "seed": rec.seed,
-                "samples": 0 if rec.t is None else int(len(rec.t)),
-            }
-        )
+    top = [
+        {**top_entry(rec, "elimination"), "samples": 0 if rec.t is None else int(len(rec.t))}
+        for rec in ef.plans
+    ]
     return {
         "path": str(path),
         "kind": "elimination",
