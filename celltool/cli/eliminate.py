@@ -191,21 +191,59 @@ def _final_table(result: Any, planner: str, total_cpu: float) -> None:
         )
 
 
-def print_elimination(summary: dict[str, Any]) -> None:
-    """Print :func:`summarize_elimination`'s summary as tables on stdout."""
+def summary_console() -> Any:
+    """The rich console ``celltool show`` prints a result file's summary on (stdout; 140 columns wide
+    unless stdout is a terminal)."""
     from rich.console import Console
-    from rich.table import Table
 
     tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
-    console = Console(file=sys.stdout, highlight=False, width=None if tty else 140)
-    sp = summary["space"]
-    sc = summary["scene"]
-    console.print(f"file        {summary['path']} (elimination, celltool {summary['celltool_version']})")
+    return Console(file=sys.stdout, highlight=False, width=None if tty else 140)
+
+
+def print_file_header(console: Any, summary: dict[str, Any]) -> None:
+    """The first lines of a result file's summary (elimination or optimization): file, kind and
+    celltool version, creation time, command, status."""
+    console.print(
+        f"file        {summary['path']} ({summary['kind']}, celltool {summary['celltool_version']})"
+    )
     console.print(f"created     {summary['created']}")
     console.print(f"command     {summary['command']}")
     console.print(
         f"status      {summary['status']}" + ("" if summary["complete"] else " (incomplete: --resume it)")
     )
+
+
+def print_top(console: Any, top: list[dict[str, Any]]) -> None:
+    """The table of a result file's kept compositions (with plans), if any: place, cost, LB_seq, rank,
+    modules, seed (the ``top`` entries of :func:`celltool.elimination.summary.top_entry`)."""
+    from rich.table import Table
+
+    if not top:
+        return
+    t = Table(title="top compositions (with plans)")
+    for col in ("#", "cost [s]", "LB_seq [s]", "rank", "modules", "seed"):
+        t.add_column(col, justify="left" if col == "modules" else "right", no_wrap=True)
+    for e in top:
+        lb = e["lower_bound"]
+        t.add_row(
+            str(e["top_rank"]),
+            f"{e['cost']:.4f}" if math.isfinite(e["cost"]) else "inf",
+            "-" if lb is None or not math.isfinite(float(lb)) else f"{float(lb):.4f}",
+            str(e["rank"]),
+            str(e["composition"]),
+            str(e["seed"]),
+        )
+    console.print(t)
+
+
+def print_elimination(summary: dict[str, Any]) -> None:
+    """Print :func:`summarize_elimination`'s summary as tables on stdout."""
+    from rich.table import Table
+
+    console = summary_console()
+    sp = summary["space"]
+    sc = summary["scene"]
+    print_file_header(console, summary)
     console.print(
         f"scene       {sc['name']}: {sc['boxes']} boxes, {sc['poses']} task poses, {sc['obstacles']} obstacles"
     )
@@ -235,21 +273,7 @@ def print_elimination(summary: dict[str, Any]) -> None:
                 st["stage"], str(st["in"]), str(st["out"]), str(st.get("errors", 0)), f"{st['cpu_s']:.2f}"
             )
         console.print(t)
-    if summary["top"]:
-        t = Table(title="top compositions (with plans)")
-        for col in ("#", "cost [s]", "LB_seq [s]", "rank", "modules", "seed"):
-            t.add_column(col, justify="left" if col == "modules" else "right", no_wrap=True)
-        for e in summary["top"]:
-            lb = e["lower_bound"]
-            t.add_row(
-                str(e["top_rank"]),
-                f"{e['cost']:.4f}" if math.isfinite(e["cost"]) else "inf",
-                "-" if lb is None or not math.isfinite(float(lb)) else f"{float(lb):.4f}",
-                str(e["rank"]),
-                str(e["composition"]),
-                str(e["seed"]),
-            )
-        console.print(t)
+    print_top(console, summary["top"])
 
 
 #: The options ``eliminate`` shares with ``optimize`` (celltool/cli/optimize.py), declared once.

@@ -30,9 +30,12 @@ from celltool.cli.eliminate import (
     check_out,
     check_resume,
     describe_chain,
+    print_file_header,
+    print_top,
     resolve_run,
     space_record,
     start_executor,
+    summary_console,
 )
 from celltool.errors import CelltoolError, ExitCode, RunInterrupted, UsageError
 
@@ -377,18 +380,9 @@ def summarize_search(path: Path) -> dict[str, Any]:
 
 def print_search(summary: dict[str, Any]) -> None:
     """Print :func:`summarize_search`'s summary on stdout."""
-    from rich.console import Console
-    from rich.table import Table
-
-    tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
-    console = Console(file=sys.stdout, highlight=False, width=None if tty else 140)
+    console = summary_console()
     sp, sc = summary["space"], summary["scene"]
-    console.print(f"file        {summary['path']} (optimization, celltool {summary['celltool_version']})")
-    console.print(f"created     {summary['created']}")
-    console.print(f"command     {summary['command']}")
-    console.print(
-        f"status      {summary['status']}" + ("" if summary["complete"] else " (incomplete: --resume it)")
-    )
+    print_file_header(console, summary)
     console.print(f"optimizer   {summary['optimizer']} {summary['optimizer_options'] or ''}")
     console.print(f"scene       {sc['name']}: {sc['boxes']} boxes, {sc['poses']} task poses")
     console.print(
@@ -406,18 +400,4 @@ def print_search(summary: dict[str, Any]) -> None:
         if summary["optimum"]:
             line += f", {100 * (best['cost'] / summary['optimum'] - 1):+.2f} % from the optimum"
         console.print(line)
-    if summary["top"]:
-        t = Table(title="top compositions (with plans)")
-        for col in ("#", "cost [s]", "LB_seq [s]", "rank", "modules", "seed"):
-            t.add_column(col, justify="left" if col == "modules" else "right", no_wrap=True)
-        for e in summary["top"]:
-            lb = e["lower_bound"]
-            t.add_row(
-                str(e["top_rank"]),
-                f"{e['cost']:.4f}" if math.isfinite(e["cost"]) else "inf",
-                "-" if lb is None or not math.isfinite(float(lb)) else f"{float(lb):.4f}",
-                str(e["rank"]),
-                str(e["composition"]),
-                str(e["seed"]),
-            )
-        console.print(t)
+    print_top(console, summary["top"])
