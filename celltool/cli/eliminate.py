@@ -21,6 +21,8 @@ import json
 import math
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -524,6 +526,24 @@ def space_record(run: RunInputs, sample: int | None = None) -> dict[str, Any]:
     }
 
 
+def open_out(store_cls: Any, out: Path | None, resume: bool, request: dict[str, Any]) -> Any:
+    """The result store of ``--out`` (``store_cls(out)``; None without ``--out``). With ``--resume`` it
+    takes the file's writer lock at once (another run writing it is refused, nothing in it changes) and
+    checks the stored request against this run's (:func:`check_resume`); the store is closed if either
+    fails."""
+    if out is None:
+        return None
+    store = store_cls(out)
+    if resume:
+        store.take_over()
+        try:
+            check_resume(store, out, request)
+        except BaseException:
+            store.close()
+            raise
+    return store
+
+
 def start_executor(
     state: Any,
     command: str,
@@ -532,25 +552,48 @@ def start_executor(
     scheduler: str | None,
     dask_local: int | None,
     what: str,
+    store: Any = None,
 ) -> tuple[Any, Any]:
     """The executor of ``--workers`` / ``--scheduler`` / ``--dask-local`` and the workers' cache; prints
-    what runs where (and the dashboard link)."""
+    what runs where (and the dashboard link). Started before the result file is created or cut for
+    ``--resume`` (a cluster that cannot be reached leaves an existing ``--out`` untouched and no new
+    file behind); ``store`` (the ``--out`` store of :func:`open_out`, if any) is closed if it fails."""
     from celltool.evaluate import init_worker
     from celltool.parallel import make_executor, worker_cache_directory
 
-    executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
-    # on a cluster every worker uses its own machine's cache (never one shared SQLite file)
-    cache = dataclasses.replace(run.cache, directory=worker_cache_directory(executor, run.cache.directory))
-    describe = executor.describe()
-    info(
-        state,
-        f"celltool: {command}: {what}, planner {run.planner_cls.name}, "
-        f"{describe.get('workers', workers)} worker(s) ({describe.get('engine', 'local')})",
-    )
-    link = describe.get("dashboard") or describe.get("dashboard_link")
-    if link:
-        info(state, f"celltool: {command}: dashboard {link}")
+    try:
+        executor = make_executor(workers, scheduler, dask_local, initializer=init_worker)
+        # on a cluster every worker uses its own machine's cache (never one shared SQLite file)
+        cache = dataclasses.replace(
+            run.cache, directory=worker_cache_directory(executor, run.cache.directory)
+        )
+        describe = executor.describe()
+        info(
+            state,
+            f"celltool: {command}: {what}, planner {run.planner_cls.name}, "
+            f"{describe.get('workers', workers)} worker(s) ({describe.get('engine', 'local')})",
+        )
+        link = describe.get("dashboard") or describe.get("dashboard_link")
+        if link:
+            info(state, f"celltool: {command}: dashboard {link}")
+    except BaseException:
+        if store is not None:
+            store.close()
+        raise
     return executor, cache
+
+
+@contextmanager
+def closing_on_error(executor: Any, store: Any) -> Iterator[None]:
+    """Close the executor and the ``--out`` store (if any) when the block raises (creating or resuming
+    the result file), then re-raise."""
+    try:
+        yield
+    except BaseException:
+        executor.close()
+        if store is not None:
+            store.close()
+        raise
 
 
 def eliminate_command(
@@ -669,29 +712,15 @@ def eliminate_command(
         # a criterion, the bound or the planner whose results changed must not continue an old run
         "versions": {d["name"]: d["version"] for d in chain_desc} | {OPTIMIZER: opt_cls.version},
     }
-    store = None
+    store = open_out(EliminationStore, out, resume, request)
     done = None
-    if out is not None:
-        store = EliminationStore(out)
-        if resume:
-            store.take_over()  # another run writing the file: refused at once (nothing in it changes)
-            try:
-                check_resume(store, out, request)
-            except BaseException:
-                store.close()
-                raise
     n_items = sample if sample is not None else (rng_range[1] - rng_range[0] if rng_range else total)
     # the executor first: a cluster that cannot be reached leaves an existing --out untouched (--force
     # or --resume) and no new file behind
-    try:
-        executor, cache = start_executor(
-            state, "eliminate", run, workers, scheduler, dask_local, f"{n_items} of {total} compositions"
-        )
-    except BaseException:
-        if store is not None:
-            store.close()
-        raise
-    try:
+    executor, cache = start_executor(
+        state, "eliminate", run, workers, scheduler, dask_local, f"{n_items} of {total} compositions", store
+    )
+    with closing_on_error(executor, store):
         if store is not None and resume:
             done = store.resume()  # cuts what came after the last commit: only once connected
             if done.complete:
@@ -716,11 +745,6 @@ def eliminate_command(
                 n_criteria=len(chain) + 1,
                 overwrite=force,
             )
-    except BaseException:
-        executor.close()
-        if store is not None:
-            store.close()
-        raise
     context = OptimizerContext(
         seed=user_seed,
         planner=planner,

@@ -28,8 +28,9 @@ from celltool.cli.eliminate import (
     OPT,
     _final_table,
     check_out,
-    check_resume,
+    closing_on_error,
     describe_chain,
+    open_out,
     print_file_header,
     print_top,
     resolve_run,
@@ -190,35 +191,22 @@ def optimize_command(
         "planner": planner,
         "planner_overrides": run.overrides,
     }
-    store = None
+    store = open_out(SearchStore, out, resume, request)
     done = None
-    if out is not None:
-        store = SearchStore(out)
-        if resume:
-            store.take_over()  # another run writing the file: refused at once (nothing in it changes)
-            try:
-                check_resume(store, out, request)
-            except BaseException:
-                store.close()
-                raise
     lo, hi = run.range if run.range else (0, run.total)
     # the executor first: a cluster that cannot be reached leaves an existing --out untouched (--force
     # or --resume) and no new file behind
-    try:
-        executor, cache = start_executor(
-            state,
-            "optimize",
-            run,
-            workers,
-            scheduler,
-            dask_local,
-            f"{optimizer}, {budget} plans over {hi - lo} compositions",
-        )
-    except BaseException:
-        if store is not None:
-            store.close()
-        raise
-    try:
+    executor, cache = start_executor(
+        state,
+        "optimize",
+        run,
+        workers,
+        scheduler,
+        dask_local,
+        f"{optimizer}, {budget} plans over {hi - lo} compositions",
+        store,
+    )
+    with closing_on_error(executor, store):
         if store is not None and resume:
             done = store.committed()  # cuts what came after the last commit: only once connected
         elif store is not None:
@@ -244,11 +232,6 @@ def optimize_command(
                 n_stages=len(run.chain) + 2,
                 overwrite=force,
             )
-    except BaseException:
-        executor.close()
-        if store is not None:
-            store.close()
-        raise
     context = OptimizerContext(
         seed=run.seed,
         planner=planner,
