@@ -19,11 +19,9 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from celltool.elimination.store import (
-    CHUNK,
     COLUMNS,
     OPTIONAL_COLUMNS,
     EliminationStore,
-    _dtype,
     read_columns,
 )
 from celltool.errors import ResultFileError
@@ -602,6 +600,37 @@ def run_search(
     )
 
 
+def sample_search(
+    make_proposer: Callable[[CompositionGrammar, Any, np.random.Generator, int], Proposer],
+    space: DesignSpace,
+    scene: Scene,
+    evaluate: Callable[[EvalJob], Outcome],
+    options: Any,
+    *,
+    executor: Executor,
+    rng: np.random.Generator,
+    context: OptimizerContext,
+    name: str,
+) -> OptimizationResult:
+    """The body of a sampling optimizer's ``optimize``: the grammar of ``options.range`` (the whole
+    space without one), the proposer ``make_proposer(grammar, options, rng, n_criteria)``, then
+    :func:`run_search`. The built-in ``evolution`` and ``tpe`` are this call with their proposer."""
+    lo, hi = options.range if options.range is not None else (0, space.count())
+    grammar = CompositionGrammar(space, lo, hi)
+    proposer = make_proposer(grammar, options, rng, len(options.criteria))
+    return run_search(
+        space,
+        scene,
+        evaluate,
+        options,
+        executor=executor,
+        context=context,
+        proposer=proposer,
+        grammar=grammar,
+        name=name,
+    )
+
+
 def _run_batch(
     ranks: list[int],
     batch: int,
@@ -814,33 +843,21 @@ class SearchStore(EliminationStore):
         n_stages: int,
         overwrite: bool = False,
     ) -> None:
-        from celltool.results import ResultWriter
-
-        writer = ResultWriter(
-            self.path, command=command, request=request, plugins=plugins, overwrite=overwrite
-        )
-        writer.create()
-        writer.write_inputs(scene=scene)
-        self._writer = writer
-        with self._open() as f:
-            f.attrs["kind"] = SEARCH_KIND
-            f["inputs"].create_dataset("space", data=canonical_json(dict(space)))
-            g = f.create_group(SEARCH_KIND)
-            for k, v in attrs.items():
-                g.attrs[k] = canonical_json(v) if isinstance(v, (dict, list)) else v
-            g.attrs["status"] = "interrupted"
-            g.attrs["complete"] = False
-            ev = g.create_group("evaluated")
-            for name, kind in search_columns().items():
-                ev.create_dataset(name, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,))
-            g.create_dataset("commits", shape=(0, 2), maxshape=(None, 2), dtype=np.int64, chunks=(1024, 2))
-            g.create_dataset(
-                "stage_cpu",
-                shape=(0, n_stages),
-                maxshape=(None, n_stages),
-                dtype=np.float64,
-                chunks=(1024, n_stages),
-            )
+        """Create the file: root attributes, inputs, the ``/optimization`` group and empty columns."""
+        with self._create_file(
+            kind=SEARCH_KIND,
+            columns=search_columns(),
+            commit_width=2,
+            n_stages=n_stages,
+            command=command,
+            request=request,
+            plugins=plugins,
+            scene=scene,
+            space=space,
+            attrs=attrs,
+            overwrite=overwrite,
+        ):
+            pass
 
     def commit(  # type: ignore[override]
         self,
@@ -858,14 +875,7 @@ class SearchStore(EliminationStore):
                 if rows
                 else g["evaluated/rank"].shape[0]
             )
-            if stage_cpu is not None:
-                ds = g["stage_cpu"]
-                ds.resize((ds.shape[0] + 1, ds.shape[1]))
-                ds[-1] = np.asarray(stage_cpu, dtype=float)
-            c = g["commits"]
-            c.resize((c.shape[0] + 1, 2))
-            c[-1] = (index, n_rows)
-            f.flush()
+            self._record_commit(f, g, stage_cpu, (index, n_rows))
 
     def committed(self) -> SearchCommitted:  # type: ignore[override]
         """Truncate what was written after the last commit; what was committed."""

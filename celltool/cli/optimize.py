@@ -28,11 +28,15 @@ from celltool.cli.eliminate import (
     OPT,
     _final_table,
     check_out,
-    check_resume,
+    closing_on_error,
     describe_chain,
+    open_out,
+    print_file_header,
+    print_top,
     resolve_run,
     space_record,
     start_executor,
+    summary_console,
 )
 from celltool.errors import CelltoolError, ExitCode, RunInterrupted, UsageError
 
@@ -187,35 +191,22 @@ def optimize_command(
         "planner": planner,
         "planner_overrides": run.overrides,
     }
-    store = None
+    store = open_out(SearchStore, out, resume, request)
     done = None
-    if out is not None:
-        store = SearchStore(out)
-        if resume:
-            store.take_over()  # another run writing the file: refused at once (nothing in it changes)
-            try:
-                check_resume(store, out, request)
-            except BaseException:
-                store.close()
-                raise
     lo, hi = run.range if run.range else (0, run.total)
     # the executor first: a cluster that cannot be reached leaves an existing --out untouched (--force
     # or --resume) and no new file behind
-    try:
-        executor, cache = start_executor(
-            state,
-            "optimize",
-            run,
-            workers,
-            scheduler,
-            dask_local,
-            f"{optimizer}, {budget} plans over {hi - lo} compositions",
-        )
-    except BaseException:
-        if store is not None:
-            store.close()
-        raise
-    try:
+    executor, cache = start_executor(
+        state,
+        "optimize",
+        run,
+        workers,
+        scheduler,
+        dask_local,
+        f"{optimizer}, {budget} plans over {hi - lo} compositions",
+        store,
+    )
+    with closing_on_error(executor, store):
         if store is not None and resume:
             done = store.committed()  # cuts what came after the last commit: only once connected
         elif store is not None:
@@ -241,11 +232,6 @@ def optimize_command(
                 n_stages=len(run.chain) + 2,
                 overwrite=force,
             )
-    except BaseException:
-        executor.close()
-        if store is not None:
-            store.close()
-        raise
     context = OptimizerContext(
         seed=run.seed,
         planner=planner,
@@ -332,6 +318,7 @@ def summarize_search(path: Path) -> dict[str, Any]:
     Raises:
         ResultFileError: not a readable optimization result file.
     """
+    from celltool.elimination.summary import top_entry
     from celltool.optimize import best_so_far, read_search, trials_from_rows
 
     sf = read_search(path)
@@ -339,19 +326,7 @@ def summarize_search(path: Path) -> dict[str, Any]:
     chain = a.get("chain") or []
     trials = trials_from_rows(sf.evaluated, len(chain) - 1)
     curve = best_so_far(trials)
-    top = []
-    for rec in sf.plans:
-        meta = (rec.stats or {}).get("optimization", {})
-        top.append(
-            {
-                "top_rank": meta.get("top_rank"),
-                "rank": meta.get("rank"),
-                "composition": meta.get("composition"),
-                "cost": float(rec.cost),
-                "lower_bound": meta.get("lower_bound"),
-                "seed": rec.seed,
-            }
-        )
+    top = [top_entry(rec, "optimization") for rec in sf.plans]
     optimum = a.get("optimum")
     return {
         "path": str(path),
@@ -388,18 +363,9 @@ def summarize_search(path: Path) -> dict[str, Any]:
 
 def print_search(summary: dict[str, Any]) -> None:
     """Print :func:`summarize_search`'s summary on stdout."""
-    from rich.console import Console
-    from rich.table import Table
-
-    tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
-    console = Console(file=sys.stdout, highlight=False, width=None if tty else 140)
+    console = summary_console()
     sp, sc = summary["space"], summary["scene"]
-    console.print(f"file        {summary['path']} (optimization, celltool {summary['celltool_version']})")
-    console.print(f"created     {summary['created']}")
-    console.print(f"command     {summary['command']}")
-    console.print(
-        f"status      {summary['status']}" + ("" if summary["complete"] else " (incomplete: --resume it)")
-    )
+    print_file_header(console, summary)
     console.print(f"optimizer   {summary['optimizer']} {summary['optimizer_options'] or ''}")
     console.print(f"scene       {sc['name']}: {sc['boxes']} boxes, {sc['poses']} task poses")
     console.print(
@@ -417,18 +383,4 @@ def print_search(summary: dict[str, Any]) -> None:
         if summary["optimum"]:
             line += f", {100 * (best['cost'] / summary['optimum'] - 1):+.2f} % from the optimum"
         console.print(line)
-    if summary["top"]:
-        t = Table(title="top compositions (with plans)")
-        for col in ("#", "cost [s]", "LB_seq [s]", "rank", "modules", "seed"):
-            t.add_column(col, justify="left" if col == "modules" else "right", no_wrap=True)
-        for e in summary["top"]:
-            lb = e["lower_bound"]
-            t.add_row(
-                str(e["top_rank"]),
-                f"{e['cost']:.4f}" if math.isfinite(e["cost"]) else "inf",
-                "-" if lb is None or not math.isfinite(float(lb)) else f"{float(lb):.4f}",
-                str(e["rank"]),
-                str(e["composition"]),
-                str(e["seed"]),
-            )
-        console.print(t)
+    print_top(console, summary["top"])
