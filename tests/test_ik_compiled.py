@@ -118,3 +118,16 @@ def test_the_backend_is_chosen_by_celltool_ik(monkeypatch: pytest.MonkeyPatch) -
     assert a != b and {k: v for k, v in a.items() if k != "backend"} == {
         k: v for k, v in b.items() if k != "backend"
     }
+
+
+@pytest.mark.parametrize("n_seeds", [1, 3, 7])
+def test_fewer_seeds_than_lanes_solve_as_the_numpy_path(n_seeds: int) -> None:
+    """A batch smaller than the kernel's lanes leaves lanes unused (angle 0): they must not divide by zero."""
+    opts = IKOptions(n_seeds=n_seeds)
+    for t, (robot, T) in enumerate(_cases(4)):
+        a = InverseKinematics(robot, opts, backend="compiled").solve_detailed([T], np.random.default_rng(t))
+        b = InverseKinematics(robot, opts, backend="numpy").solve_detailed([T], np.random.default_rng(t))
+        assert a.seeds == b.seeds == n_seeds
+        assert abs(a.converged_seeds - b.converged_seeds) <= 1
+        if a.solutions.shape[0] and b.solutions.shape[0]:
+            assert np.all(a.residuals < 1e-4)

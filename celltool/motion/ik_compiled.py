@@ -370,8 +370,11 @@ def _lanes_step(nq, axes, tip_joint, damping, max_step, W, lay, ok):  # type: ig
         p1 = W[U((E0 + 4) * NB + n)]
         p2 = W[U((E0 + 5) * NB + n)]
         theta = np.sqrt((p0 * p0 + p1 * p1) + p2 * p2)
-        sh, c1h = _sincos1m_scalar(0.5 * theta)
-        big = 1.0 / (theta * theta) - (1.0 - c1h) / (2.0 * theta * sh)
+        # the closed form at a safe angle where the series is used: an unused lane (theta 0) must not divide
+        # by zero (numba raises ZeroDivisionError); for theta >= 1e-4 the numbers are the closed form's
+        ts = theta if theta >= 1e-4 else 1.0
+        sh, c1h = _sincos1m_scalar(0.5 * ts)
+        big = 1.0 / (ts * ts) - (1.0 - c1h) / (2.0 * ts * sh)
         coef = 1.0 / 12.0 + theta * theta / 720.0 if theta < 1e-4 else big
         q01, q02, q12 = p0 * p1, p0 * p2, p1 * p2
         W[U(JR * NB + n)] = 1.0 - coef * (p1 * p1 + p2 * p2)
