@@ -304,6 +304,14 @@ class ResultWriter:
             raise ResultFileError(f"cannot create result file {display(self.path)}: {exc}") from None
         self._take_lock(fd)
 
+    def _take_over(self) -> None:
+        """Open the existing file (nothing in it changes) and take the writer lock on it, or fail at once."""
+        try:
+            fd = os.open(self.path, os.O_RDWR)
+        except OSError as exc:
+            raise ResultFileError(f"cannot open result file {display(self.path)}: {exc}") from None
+        self._take_lock(fd)
+
     def _take_lock(self, fd: int) -> None:
         """Hold ``fd`` and take the exclusive writer lock on it, or fail at once (another run has it)."""
         self._lock_fd = fd
@@ -334,18 +342,8 @@ class ResultWriter:
         Raises:
             ResultFileError: the file cannot be opened, or another run is writing it.
         """
-        writer = cls.__new__(cls)
-        writer.path = Path(path)
-        writer._make_parents = False
-        writer.overwrite = False
-        writer._count = 0
-        writer._created_new = False
-        writer._lock_fd = None
-        try:
-            fd = os.open(writer.path, os.O_RDWR)
-        except OSError as exc:
-            raise ResultFileError(f"cannot open result file {display(writer.path)}: {exc}") from None
-        writer._take_lock(fd)
+        writer = cls(path, command="", request={})
+        writer._take_over()
         try:
             with _h5py().File(writer.path, "r", locking=False) as f:
                 writer.command = attr_text(f.attrs.get("command", ""))
@@ -425,11 +423,7 @@ class ResultWriter:
             return []
         if not self.path.is_file():
             raise UsageError(f"result file {display(self.path)} does not exist (nothing to resume)")
-        overwrite, self.overwrite = self.overwrite, True
-        try:
-            self._lock()  # an existing file is taken over (not truncated) under the exclusive lock
-        finally:
-            self.overwrite = overwrite
+        self._take_over()  # an existing file is taken over (not truncated) under the exclusive lock
         h5py = _h5py()
         try:
             with h5py.File(self.path, "r", locking=False) as f:
