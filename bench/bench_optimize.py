@@ -54,31 +54,10 @@ CHEAP = [
 ]
 
 
-def subtree(space: Any, composition: str, k: int) -> tuple[int, int]:
-    """The rank range of the compositions sharing ``composition``'s first ``k`` modules (contiguous in
-    the space's depth-first order: two binary searches)."""
-    c = space.rank(composition)
-    prefix = space.unrank(c).ids[:k]
-
-    def inside(r: int) -> bool:
-        return space.unrank(r).ids[:k] == prefix
-
-    lo, hi = 0, c
-    while lo < hi:
-        m = (lo + hi) // 2
-        lo, hi = (lo, m) if inside(m) else (m + 1, hi)
-    first = lo
-    lo, hi = c, space.count()
-    while lo < hi:
-        m = (lo + hi) // 2
-        lo, hi = (m + 1, hi) if inside(m) else (lo, m)
-    return first, lo
-
-
 def make_exact(path: Path, boxes: int, k: int) -> None:
     from celltool.robot import DEFAULT_COMPOSITION, DesignSpace
 
-    lo, hi = subtree(DesignSpace(min_motors=4), DEFAULT_COMPOSITION, k)
+    lo, hi = DesignSpace(min_motors=4).prefix_range(DEFAULT_COMPOSITION, k)
     cmd = [
         "celltool",
         "eliminate",

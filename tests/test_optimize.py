@@ -27,23 +27,7 @@ CELLTOOL = [sys.executable, "-c", "import sys; from celltool.cli.main import mai
 
 def _subtree(k: int) -> tuple[int, int]:
     """The rank range of the compositions sharing the default arm's first ``k`` modules (>= 4 motors)."""
-    space = DesignSpace(min_motors=4)
-    c = space.rank(DEFAULT_COMPOSITION)
-    prefix = space.unrank(c).ids[:k]
-
-    def inside(r: int) -> bool:
-        return space.unrank(r).ids[:k] == prefix
-
-    lo, hi = 0, c
-    while lo < hi:
-        m = (lo + hi) // 2
-        lo, hi = (lo, m) if inside(m) else (m + 1, hi)
-    first = lo
-    lo, hi = c, space.count()
-    while lo < hi:
-        m = (lo + hi) // 2
-        lo, hi = (m + 1, hi) if inside(m) else (lo, m)
-    return first, lo
+    return DesignSpace(min_motors=4).prefix_range(DEFAULT_COMPOSITION, k)
 
 
 SMALL = _subtree(6)  # 36 compositions: 8 of them pass the criteria on the one-box scene

@@ -106,3 +106,17 @@ def test_sample_is_uniform_without_replacement_and_deterministic(lib: ModuleLibr
     assert b1 == b2 and len(set(b1)) == 20
     with pytest.raises(UsageError):
         space.sample(n + 1, np.random.default_rng(0))
+
+
+def test_prefix_range_holds_exactly_the_compositions_of_the_prefix() -> None:
+    from celltool.robot import DEFAULT_COMPOSITION
+
+    space = DesignSpace(min_motors=4)
+    for k in (5, 6, 7):
+        lo, hi = space.prefix_range(DEFAULT_COMPOSITION, k)
+        prefix = space.unrank(space.rank(DEFAULT_COMPOSITION)).ids[:k]
+        assert lo < hi
+        assert all(space.unrank(r).ids[:k] == prefix for r in range(lo, min(hi, lo + 400)))
+        assert space.unrank(hi - 1).ids[:k] == prefix
+        assert lo == 0 or space.unrank(lo - 1).ids[:k] != prefix
+        assert hi == space.count() or space.unrank(hi).ids[:k] != prefix

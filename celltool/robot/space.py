@@ -216,6 +216,29 @@ class DesignSpace:
                 )
         raise CompositionError(f"composition {text!r} does not end with a tool")  # pragma: no cover
 
+    def prefix_range(self, composition: Composition | str, k: int) -> tuple[int, int]:
+        """The ranks ``[lo, hi)`` of the compositions that share ``composition``'s first ``k`` modules.
+
+        The fixed order is depth first over module positions, so they are contiguous; two binary searches
+        over :meth:`unrank` find the ends (a subtree of the design space, e.g. for ``--range``).
+        """
+        c = self.rank(composition)
+        prefix = self.unrank(c).ids[:k]
+
+        def inside(r: int) -> bool:
+            return self.unrank(r).ids[:k] == prefix
+
+        lo, hi = 0, c
+        while lo < hi:
+            m = (lo + hi) // 2
+            lo, hi = (lo, m) if inside(m) else (m + 1, hi)
+        first = lo
+        lo, hi = c, self.count()
+        while lo < hi:
+            m = (lo + hi) // 2
+            lo, hi = (m + 1, hi) if inside(m) else (lo, m)
+        return first, lo
+
     # ---------------------------------------------------------------- streaming and sampling
     def __iter__(self) -> Iterator[Composition]:
         """Every composition in the fixed order, streamed (constant memory per step)."""
