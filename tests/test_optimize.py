@@ -252,6 +252,8 @@ def test_show_render_report(reference, tmp_path, cache):
     fig = report.figure("optimization-progress")
     assert list(fig.data["plans"]) == list(range(1, obj["planned"] + 1))
     assert fig.data["best"][-1] == pytest.approx(obj["best"]["cost"])
+    top = build_report(out).figure("elimination-top")  # rendered, as `celltool report` does by default
+    assert top.data["titles"][0].startswith(f"#1 {obj['best']['composition']}")
 
 
 def test_report_draws_the_given_optimum(tmp_path, cache, exact):

@@ -111,7 +111,8 @@ def optimization_sections(source: Source, resolver: Any, *, render: bool = True)
     if data.funnel:
         sec.figures.append(funnel_figure(data.funnel))
     plans = source.results.plans
-    rows, items = [], []
+    rows: list[list[str]] = []
+    items: list[tuple[str, Any, Any]] = []  # (title, robot, q) of top_figure
     for i, rec in enumerate(plans):
         meta = as_dict(rec.stats.get("optimization"))
         comp = str(meta.get("composition", "?"))
@@ -131,12 +132,7 @@ def optimization_sections(source: Source, resolver: Any, *, render: bool = True)
             pi = resolver.plan_inputs(i)
             if pi.robot is not None:
                 items.append(
-                    (
-                        f"#{meta.get('top_rank', i + 1)} {comp}\n{fmt(rec.cost, 3)} s",
-                        pi.robot,
-                        rec.q,
-                        rec.segment_start,
-                    )
+                    (f"#{meta.get('top_rank', i + 1)} {comp}\n{fmt(rec.cost, 3)} s", pi.robot, rec.q)
                 )
             else:
                 sec.notes.extend(pi.notes)
