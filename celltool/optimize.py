@@ -20,6 +20,7 @@ import numpy as np
 
 from celltool.elimination.store import (
     COLUMNS,
+    ERROR_PREFIX,
     OPTIONAL_COLUMNS,
     EliminationStore,
     read_columns,
@@ -706,7 +707,7 @@ def _run_batch(
             reason = (
                 ""
                 if passed
-                else (f"error: {out.message}" if out.status == "error" else out.message or out.status)
+                else (f"{ERROR_PREFIX}{out.message}" if out.status == "error" else out.message or out.status)
             )
             cpu += float(out.cpu_s)
             cpu_row[n_crit + 1] += float(out.cpu_s)
@@ -772,7 +773,7 @@ def _search_result(
                     },
                 }
             e.record = rec
-    errors = [t.reason for t in planned if t.reason.startswith("error: ")]
+    errors = [t.reason for t in planned if t.reason.startswith(ERROR_PREFIX)]
     if top:
         status, message = "ok", f"best: {top[0].composition} in {top[0].cost:.3f} s"
     else:

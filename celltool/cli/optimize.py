@@ -119,6 +119,7 @@ def optimize_command(
 ) -> None:
     """Search the design space for a fast composition with a sampling optimizer, within a budget of plans."""
     from celltool.api import parse_options
+    from celltool.elimination.store import ERROR_PREFIX
     from celltool.evaluate import evaluate
     from celltool.hashing import derive_rng
     from celltool.optimize import OptimizerContext, SearchStore, best_so_far, search_fields
@@ -273,7 +274,9 @@ def optimize_command(
         )
     curve = best_so_far(result.history)
     errors = list(
-        dict.fromkeys(t.reason[len("error: ") :] for t in result.history if t.reason.startswith("error: "))
+        dict.fromkeys(
+            t.reason[len(ERROR_PREFIX) :] for t in result.history if t.reason.startswith(ERROR_PREFIX)
+        )
     )
     total_cpu = sum(s.cpu_s for s in result.funnel) or (time.process_time() - t0)
     if json_output:
@@ -318,6 +321,7 @@ def summarize_search(path: Path) -> dict[str, Any]:
     Raises:
         ResultFileError: not a readable optimization result file.
     """
+    from celltool.elimination.store import ERROR_PREFIX
     from celltool.elimination.summary import top_entry
     from celltool.optimize import best_so_far, read_search, trials_from_rows
 
@@ -353,7 +357,7 @@ def summarize_search(path: Path) -> dict[str, Any]:
         "batches": len({t.batch for t in trials}),
         "planned": sum(1 for t in trials if t.planned),
         "passed": sum(1 for t in trials if t.passed),
-        "errors": sum(1 for t in trials if t.reason.startswith("error: ")),
+        "errors": sum(1 for t in trials if t.reason.startswith(ERROR_PREFIX)),
         "best": sf.best,
         "best_so_far": [[n, b if math.isfinite(b) else None] for n, b in curve],
         "funnel": sf.funnel,

@@ -40,7 +40,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from celltool.elimination.chain import ScreenJob, ScreenResult, screen_block
-from celltool.elimination.store import PHASE_BLOCK, PHASE_PLAN, PHASE_PRUNED, PlanResult, ResumeState
+from celltool.elimination.store import (
+    ERROR_PREFIX,
+    PHASE_BLOCK,
+    PHASE_PLAN,
+    PHASE_PRUNED,
+    PlanResult,
+    ResumeState,
+)
 from celltool.optimize import Entry, FunnelStage, OptimizationResult, OptimizerContext
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -599,7 +606,7 @@ def bound_and_plan(run: Run, survivors: list[Survivor], state: ResumeState) -> P
                 ok = out.status == "ok" and math.isfinite(out.cost)
                 reason = "" if ok else (out.message or out.status)
                 if out.status == "error":
-                    reason = f"error: {out.message}"
+                    reason = f"{ERROR_PREFIX}{out.message}"
                 r = PlanResult(
                     out.cost if ok else math.inf, order[pos].cpu_s + out.cpu_s, reason, submitted[pos], t_end
                 )
@@ -766,7 +773,7 @@ def _result(
     by_rank = {s.rank: s for s in screening.survivors}
     planned = planning.planned
     plan_cpu = sum(r.cpu_s - by_rank[rank].cpu_s for rank, r in planned.items())
-    errors = [r.reason[len("error: ") :] for r in planned.values() if r.error]
+    errors = [r.reason[len(ERROR_PREFIX) :] for r in planned.values() if r.error]
     passed = sum(1 for r in planned.values() if math.isfinite(r.cost))
     funnel = [
         FunnelStage(

@@ -31,6 +31,8 @@ from celltool.hashing import canonical_json
 
 GROUP = "elimination"
 CHUNK = 4096
+#: the start of an evaluated row's ``reason`` when its plan raised (an error, never "no solution")
+ERROR_PREFIX = "error: "
 
 #: the columns of /elimination/evaluated: name -> numpy dtype ("str": variable-length UTF-8)
 COLUMNS: dict[str, Any] = {
@@ -115,7 +117,7 @@ class PlanResult:
     @property
     def error(self) -> bool:
         """Whether the planner raised (the row's reason starts with ``"error: "``)."""
-        return self.reason.startswith("error: ")
+        return self.reason.startswith(ERROR_PREFIX)
 
 
 @dataclass

@@ -8,7 +8,6 @@ from typing import Any
 import numpy as np
 
 #: How an evaluated row whose plan raised starts its ``reason`` (an error, not "no solution").
-ERROR_PREFIX = "error: "
 
 
 def is_elimination_file(path: str | Path) -> bool:
@@ -43,7 +42,7 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
     Raises:
         ResultFileError: the file is not a readable elimination result file.
     """
-    from celltool.elimination.store import read_elimination
+    from celltool.elimination.store import ERROR_PREFIX, read_elimination
     from celltool.errors import ResultFileError
 
     ef = read_elimination(path)

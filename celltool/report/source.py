@@ -41,8 +41,6 @@ EVALUATED_COLUMNS: dict[str, str] = {
     "seed": "int",
 }
 
-#: ``reason`` of an evaluated row whose plan raised starts with this (the row is not a "no solution").
-ERROR_PREFIX = "error: "
 #: How many distinct error messages a report quotes.
 ERROR_MESSAGES = 5
 #: Rows of the ``reason`` column read at a time when looking for errors (memory bound).
@@ -59,7 +57,7 @@ class EliminationData:
         space: the design space description (``/inputs/space``), or None.
         evaluated: column name -> (n,) array of the numeric columns (the text columns ``composition``
             and ``reason`` are not read: the top K's names come with their plans), or None; plus
-            ``error`` (bool): the row's plan raised (its ``reason`` starts with :data:`ERROR_PREFIX`).
+            ``error`` (bool): the row's plan raised (its ``reason`` starts with :data:`celltool.elimination.store.ERROR_PREFIX`).
         error_messages: the first (at most :data:`ERROR_MESSAGES`) distinct messages of the plans that
             raised, in row order, without the prefix.
         funnel: ``[{"stage", "in", "out", "cpu_s"}, ...]``, or None.
@@ -157,11 +155,13 @@ def _column(ds: Any, kind: str) -> np.ndarray:
 
 
 def _error_rows(ds: Any, candidates: np.ndarray, n: int) -> tuple[np.ndarray, list[str]]:
-    """Which rows' ``reason`` starts with :data:`ERROR_PREFIX`, and the first distinct messages.
+    """Which rows' ``reason`` starts with :data:`celltool.elimination.store.ERROR_PREFIX`, and the first distinct messages.
 
     Only the ``candidates`` (rows planned without a finite cost: an error is never anything else) are
     looked at, read :data:`REASON_CHUNK` rows at a time, so a table of millions of rows costs little.
     """
+    from celltool.elimination.store import ERROR_PREFIX
+
     error = np.zeros(n, dtype=bool)
     messages: list[str] = []
     prefix = ERROR_PREFIX.encode()
