@@ -1,7 +1,8 @@
 """Studies: plan a population of (design, scene) samples with a reference and variant planners.
 
 :func:`run_study` is what ``celltool metrics`` runs: each sample is planned once by the reference planner
-(the paper's ``near-optimal``) and ``max(1, repeats)`` times by each variant, on any executor, through the
+(the paper's ``near-optimal``) and ``max(1, repeats)`` times by each variant (only on the samples and
+variants of a :class:`ConsistencyScope`, once elsewhere), on any executor, through the
 evaluation service (:func:`celltool.evaluate.evaluate`); the estimators of :mod:`celltool.metrics` then
 give one :class:`MetricsReport` per variant (optimality, time gain, robustness, consistency, the gap to
 the physical limit).
@@ -63,6 +64,93 @@ ENV_EXIT_AFTER_COMMITS = "CELLTOOL_TEST_EXIT_AFTER_COMMITS"
 INJECTED_EXIT_STATUS = 86
 
 # ---------------------------------------------------------------------------------------- variants
+
+
+@dataclass(frozen=True)
+class ConsistencyScope:
+    """Which runs feed the consistency C: the samples and the variants that are planned ``repeats`` times.
+
+    The paper measures O, T and R over all its inputs run once and C over a subset run many times (100 of
+    its 250 inputs, 20 runs each; A* not at all), which is what a scope expresses. Every other (sample,
+    variant) pair is planned once (its run 0, which feeds O, T and R as always).
+
+    Attributes:
+        samples: the sample indices whose variants are repeated (sorted, distinct); None: every sample.
+        variants: the variant names that are repeated; None: every variant. A variant outside it has no C.
+    """
+
+    samples: tuple[int, ...] | None = None
+    variants: tuple[str, ...] | None = None
+
+    def covers(self, variant: str, sample: int) -> bool:
+        """Whether ``variant`` is repeated on ``sample``."""
+        return (self.variants is None or variant in self.variants) and (
+            self.samples is None or sample in self.samples
+        )
+
+    def runs(self, variant: str, sample: int, repeats: int) -> int:
+        """How many times ``variant`` plans ``sample``: ``repeats`` where the scope covers it, else 1."""
+        return max(1, repeats) if self.covers(variant, sample) else 1
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-able form (``null`` for "every")."""
+        return {
+            "samples": None if self.samples is None else list(self.samples),
+            "variants": None if self.variants is None else list(self.variants),
+        }
+
+    @property
+    def is_full(self) -> bool:
+        """Whether every sample and every variant is repeated (the default)."""
+        return self.samples is None and self.variants is None
+
+
+#: Every sample and every variant repeated: the default scope.
+FULL_SCOPE = ConsistencyScope()
+
+
+def consistency_scope(
+    n_samples: int,
+    variants: Sequence[str],
+    *,
+    n_consistency: int | None = None,
+    consistency_variants: Sequence[str] | None = None,
+    seed: int = 0,
+) -> ConsistencyScope:
+    """The scope of ``--consistency-samples N`` and ``--consistency-variants V1,V2``.
+
+    The N samples are a uniform draw without replacement from ``derive_rng(seed, "study",
+    "consistency-samples")`` (sorted), so the subset is reproducible and independent of the variants.
+
+    Raises:
+        UsageError: N outside ``1..n_samples``, or a name in ``consistency_variants`` that is not one of
+            the study's variants.
+    """
+    samples = None
+    if n_consistency is not None:
+        if isinstance(n_consistency, bool) or not 1 <= int(n_consistency) <= n_samples:
+            raise UsageError(
+                f"--consistency-samples must be between 1 and the {n_samples} samples, not {n_consistency}"
+            )
+        if int(n_consistency) < n_samples:
+            from celltool.hashing import derive_rng
+
+            rng = derive_rng(int(seed), "study", "consistency-samples")
+            samples = tuple(
+                sorted(int(i) for i in rng.choice(n_samples, size=int(n_consistency), replace=False))
+            )
+    chosen = None
+    if consistency_variants is not None:
+        names = [parse_variant(v).name for v in consistency_variants]
+        unknown = [v for v in names if v not in variants]
+        if unknown:
+            raise UsageError(
+                f"--consistency-variants: {', '.join(unknown)} not among the variants ({', '.join(variants)})"
+            )
+        if len(set(names)) != len(names):
+            raise UsageError("--consistency-variants names a variant twice")
+        chosen = tuple(v for v in variants if v in names)
+    return ConsistencyScope(samples, chosen)
 
 
 @dataclass(frozen=True)
@@ -472,6 +560,7 @@ class StudyResult:
         reference_summary: the reference's plain figures.
         reports: one :class:`MetricsReport` per variant.
         planners: the planner of every variant (and of the reference), by name.
+        scope: which samples and variants were repeated for C (:class:`ConsistencyScope`).
     """
 
     reference: str
@@ -483,6 +572,7 @@ class StudyResult:
     reference_summary: PlannerSummary
     reports: dict[str, MetricsReport]
     planners: dict[str, str] = field(default_factory=dict)
+    scope: ConsistencyScope = FULL_SCOPE
 
     def costs(self, planner: str, repeat: int = 0) -> np.ndarray:
         """(n_samples,) costs [s] of one variant's runs of one repeat index (inf without a motion)."""
@@ -505,6 +595,7 @@ class StudyResult:
             "planners": dict(self.planners),
             "seed": self.seed,
             "repeats": self.repeats,
+            "consistency_scope": self.scope.as_dict(),
             "samples": [
                 {
                     "index": i,
@@ -535,6 +626,27 @@ def _column(outcomes: Sequence[PlanOutcome], n: int, name: str, repeat: int, att
     if np.isnan(out).any() and attr != "lower_bound":
         raise UsageError(f"the study has no run {repeat} of {name!r} for some samples")
     return out
+
+
+def _repeated_costs(
+    outcomes: Sequence[PlanOutcome], n: int, name: str, repeats: int, covered: Sequence[int]
+) -> list[np.ndarray]:
+    """(n,) arrays of the costs of runs 0..repeats-1 of ``name`` that did not raise, for the ``covered``
+    samples (empty arrays elsewhere, which the consistency estimators skip)."""
+    got: dict[tuple[int, int], PlanOutcome] = {
+        (o.sample, o.repeat): o for o in outcomes if o.variant == name and o.repeat < repeats
+    }
+    runs = [np.zeros(0) for _ in range(n)]
+    for i in covered:
+        row = []
+        for r in range(repeats):
+            o = got.get((i, r))
+            if o is None:
+                raise UsageError(f"the study has no run {r} of {name!r} for sample {i}")
+            if not o.raised:
+                row.append(float(o.cost))
+        runs[i] = np.asarray(row, dtype=float)
+    return runs
 
 
 def _raised(outcomes: Sequence[PlanOutcome], n: int, name: str, repeat: int) -> np.ndarray:
@@ -582,6 +694,7 @@ def summarize(
     *,
     seed: int,
     planners: Mapping[str, str] | None = None,
+    scope: ConsistencyScope = FULL_SCOPE,
 ) -> tuple[PlannerSummary, dict[str, MetricsReport]]:
     """The reference summary and one :class:`MetricsReport` per variant from a study's plans.
 
@@ -597,6 +710,8 @@ def summarize(
         repeats: runs per sample and variant (0 or >= 2; repeats 0..repeats-1 feed the consistency).
         seed: the user's seed (the intervals' generators derive from it).
         planners: the planner of each variant name (default: the name).
+        scope: the samples and variants that were repeated; C is computed over the scope's samples
+            (a variant outside it has no C), O, T and R over every sample.
     """
     g_ref = _column(outcomes, n_samples, reference, 0, "cost")
     t_ref = _column(outcomes, n_samples, reference, 0, "wall_time_s")
@@ -611,11 +726,10 @@ def summarize(
         timed = use & np.isfinite(t_ref) & (t_ref > 0) & np.isfinite(t_var) & (t_var > 0)
         cons = None
         runs = None
-        if repeats >= 2:
-            costs = np.stack([_column(outcomes, n_samples, name, r, "cost") for r in range(repeats)], axis=1)
-            raised = np.stack([_raised(outcomes, n_samples, name, r) for r in range(repeats)], axis=1)
-            runs = [row[~bad] for row, bad in zip(costs, raised, strict=True)]
-            cons = consistency(runs)
+        if repeats >= 2 and (scope.variants is None or name in scope.variants):
+            covered = range(n_samples) if scope.samples is None else scope.samples
+            runs = _repeated_costs(outcomes, n_samples, name, repeats, covered)
+            cons = consistency([runs[i] for i in covered])
         intervals = bootstrap_intervals(
             g_ref, g_var, t_ref, t_var, runs, use=use, timed=timed, rng=bootstrap_rng(seed, name)
         )
@@ -739,7 +853,9 @@ class StudySetup:
         options: the validated options of every variant (and the reference), by name.
         seed: the user's seed.
         repeats: runs per sample of each variant for C (0: none).
-        jobs: every plan: per sample the reference once, then each variant ``max(1, repeats)`` times.
+        jobs: every plan: per sample the reference once, then each variant ``max(1, repeats)`` times
+            where ``scope`` covers the pair, else once.
+        scope: the samples and variants repeated for C.
     """
 
     samples: list[Sample]
@@ -749,6 +865,7 @@ class StudySetup:
     seed: int
     repeats: int
     jobs: list[PlanJob]
+    scope: ConsistencyScope = FULL_SCOPE
 
     @property
     def planners(self) -> dict[str, str]:
@@ -780,8 +897,10 @@ def study_jobs(
     repeats: int,
     modules: str | None = None,
     keep_records: bool = False,
+    scope: ConsistencyScope = FULL_SCOPE,
 ) -> list[PlanJob]:
-    """The plans of a study: per sample the reference once, then each variant ``max(1, repeats)`` times."""
+    """The plans of a study: per sample the reference once, then each variant ``max(1, repeats)`` times
+    where ``scope`` covers the (variant, sample) pair, else once."""
     ref = parse_variant(reference)
     parsed = [parse_variant(v) for v in variants]
     jobs: list[PlanJob] = []
@@ -789,7 +908,7 @@ def study_jobs(
         scene = s.scene.to_dict()
         scene_key = s.scene.key
         key = s.key
-        plan = [(ref, 0)] + [(v, r) for v in parsed for r in range(max(1, repeats))]
+        plan = [(ref, 0)] + [(v, r) for v in parsed for r in range(scope.runs(v.name, i, repeats))]
         for v, r in plan:
             jobs.append(
                 PlanJob(
@@ -821,12 +940,14 @@ def prepare_study(
     pm: Any = None,
     modules: str | None = None,
     keep_records: bool = False,
+    scope: ConsistencyScope = FULL_SCOPE,
 ) -> StudySetup:
     """Phase 1: check the samples, variants and options, and list the study's jobs (no plan runs).
 
     Raises:
         UsageError: no samples, a bad repeat count, a malformed variant, a variant equal to the reference,
-            given twice or with the same planner and options as another.
+            given twice or with the same planner and options as another; a scope without repeats, or
+            naming samples or variants the study does not have.
         UnknownComponentError: an unknown planner name.
         OptionsError: an unknown option or a bad value (of ``planner_options`` or of a variant).
     """
@@ -842,10 +963,36 @@ def prepare_study(
         pm = get_plugin_manager()
     options = resolve_options([ref, *parsed], planner_options, pm)
     _check_distinct([ref, *parsed], options)
+    _check_scope(scope, len(items), [v.name for v in parsed], repeats)
     jobs = study_jobs(
-        items, ref, parsed, options, seed=seed, repeats=repeats, modules=modules, keep_records=keep_records
+        items,
+        ref,
+        parsed,
+        options,
+        seed=seed,
+        repeats=repeats,
+        modules=modules,
+        keep_records=keep_records,
+        scope=scope,
     )
-    return StudySetup(items, ref, parsed, options, int(seed), int(repeats), jobs)
+    return StudySetup(items, ref, parsed, options, int(seed), int(repeats), jobs, scope)
+
+
+def _check_scope(scope: ConsistencyScope, n_samples: int, variants: Sequence[str], repeats: int) -> None:
+    if scope.is_full:
+        return
+    if repeats < 2:
+        raise UsageError(
+            "a consistency scope (--consistency-samples, --consistency-variants) needs --repeats"
+        )
+    if scope.samples is not None and (
+        not scope.samples
+        or list(scope.samples) != sorted(set(scope.samples))
+        or not all(0 <= i < n_samples for i in scope.samples)
+    ):
+        raise UsageError(f"the consistency samples must be distinct sorted indices below {n_samples}")
+    if scope.variants is not None and not set(scope.variants) <= set(variants):
+        raise UsageError("the consistency variants must be variants of the study")
 
 
 def resume_state(setup: StudySetup, records: Sequence[Any]) -> StudyState:
@@ -938,6 +1085,7 @@ def finish_study(setup: StudySetup, state: StudyState) -> StudyResult:
         setup.repeats,
         seed=setup.seed,
         planners=planners,
+        scope=setup.scope,
     )
     return StudyResult(
         reference=setup.reference.name,
@@ -949,6 +1097,7 @@ def finish_study(setup: StudySetup, state: StudyState) -> StudyResult:
         reference_summary=ref_summary,
         reports=reports,
         planners=planners,
+        scope=setup.scope,
     )
 
 
@@ -965,6 +1114,7 @@ def run_study(
     modules: str | None = None,
     keep_records: bool = False,
     on_result: Callable[[int, PlanOutcome], None] | None = None,
+    scope: ConsistencyScope = FULL_SCOPE,
 ) -> StudyResult:
     """Plan every sample with the reference and the variants and compute the metrics.
 
@@ -988,6 +1138,8 @@ def run_study(
         modules: an alternative module library path for the compositions.
         keep_records: return a :class:`celltool.results.PlanRecord` (sampled trajectory) with each plan.
         on_result: ``on_result(job index, outcome)`` as plans finish (main process).
+        scope: which samples and variants are repeated for C (default all; see
+            :func:`consistency_scope`).
 
     Returns:
         The :class:`StudyResult`.
@@ -1006,6 +1158,7 @@ def run_study(
         pm=pm,
         modules=modules,
         keep_records=keep_records,
+        scope=scope,
     )
     state = run_pending(setup, StudyState(), executor=executor, on_result=on_result)
     return finish_study(setup, state)

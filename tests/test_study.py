@@ -441,3 +441,88 @@ def test_a_planner_raising_on_every_dask_worker_is_counted_as_errors_not_as_no_m
     assert "daemonic" in dask.err_lines[-1]
     assert _numbers(a)["plans"] == _numbers(b)["plans"]
     assert a["reports"]["toy"]["optimality"] == b["reports"]["toy"]["optimality"]
+
+
+# ------------------------------------------------------------------------------------ consistency scope
+
+#: 4 samples (4 one-box scenes x the 5-axis composition), C over a seeded 2 of them, only for ``toy``
+SCOPED = [
+    "metrics",
+    "--environments",
+    "4",
+    "--seed",
+    "1",
+    "--boxes",
+    "1",
+    "--compositions",
+    DEFAULT_COMPOSITION_5AXIS,
+    "--reference",
+    "toy@noise=0",
+    "--variants",
+    "toy,toy@scale=1.2@noise=0.3",
+    "--repeats",
+    "3",
+    "--consistency-samples",
+    "2",
+    "--consistency-variants",
+    "toy",
+]
+
+
+def test_a_consistency_scope_repeats_only_its_samples_and_variants(run_cli, toy, tmp_path) -> None:
+    from celltool.metrics import consistency
+    from celltool.report import build_report
+    from celltool.study import consistency_scope
+
+    out = tmp_path / "s.h5"
+    res = run_cli([*SCOPED, "--out", str(out), "--json"])
+    assert res.code == 0, res.err
+    data = json.loads(res.out)
+    subset = data["consistency_scope"]["samples"]
+    assert data["consistency_scope"]["variants"] == ["toy"]
+    assert len(subset) == 2 and subset == sorted(set(subset)) and all(0 <= i < 4 for i in subset)
+    assert tuple(subset) == consistency_scope(4, ["toy"], n_consistency=2, seed=1).samples
+    runs = {(p["sample"], p["variant"]): [] for p in data["plans"]}
+    for p in data["plans"]:
+        runs[(p["sample"], p["variant"])].append(p)
+    for (sample, variant), plans in runs.items():
+        want = 3 if variant == "toy" and sample in subset else 1
+        assert sorted(p["repeat"] for p in plans) == list(range(want)), (sample, variant)
+    assert len(data["plans"]) == 4 * 3 + 2 * 2  # every pair once, 2 more runs of toy on 2 samples
+    # C of toy over the subset's 3 runs each; the other variant has none; O, T, R over all 4 samples
+    toy_c = data["reports"]["toy"]["consistency"]
+    expect = consistency([[p["cost"] for p in runs[(i, "toy")]] for i in subset])
+    assert toy_c["value"] == pytest.approx(expect.value, rel=1e-12) and toy_c["n_samples"] == 2
+    other = data["reports"]["toy@scale=1.2@noise=0.3"]
+    assert other["consistency"] is None and other["optimality"]["n"] == 4
+    # the plans of a full-scope study are a superset: the same seeds give the same costs
+    full = run_cli([*SCOPED[:-4], "--json"])
+    full_costs = {(p["sample"], p["variant"], p["repeat"]): p["cost"] for p in json.loads(full.out)["plans"]}
+    assert all(full_costs[(p["sample"], p["variant"], p["repeat"])] == p["cost"] for p in data["plans"])
+    # the report recomputes the same C from the file
+    fig = build_report(out).figure("study-metrics").data
+    assert fig["values"]["C"]["toy"] == pytest.approx(toy_c["value"], abs=1e-12)
+    # resume of the finished file changes nothing; another scope is another study
+    assert run_cli([*SCOPED, "--out", str(out), "--resume"]).code == 0
+    other_scope = run_cli([*SCOPED[:-1], "toy@scale=1.2@noise=0.3", "--out", str(out), "--resume"])
+    assert other_scope.code == 2 and "consistency_scope" in other_scope.err
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--consistency-samples", "5"], "between 1 and the 4 samples"),
+        (["--consistency-samples", "0"], "between 1 and the 4 samples"),
+        (["--consistency-variants", "spline"], "--consistency-variants: spline not among the variants"),
+        (["--consistency-variants", "toy,toy"], "names a variant twice"),
+    ],
+)
+def test_a_bad_consistency_scope_is_one_line_and_exit_2(run_cli, toy, tmp_path, args, match) -> None:
+    out = tmp_path / "s.h5"
+    res = run_cli([*SCOPED[:-4], *args, "--out", str(out)])
+    assert res.code == 2, res.err
+    lines = [line for line in res.err_lines if line.strip()]
+    assert len(lines) == 1 and match in lines[0], res.err
+    assert not out.exists()
+    no_repeats = run_cli([*SCOPED[:-6], "--consistency-samples", "2"])
+    assert no_repeats.code == 2 and "need --repeats" in no_repeats.err

@@ -191,6 +191,16 @@ def metrics_command(
     repeats: int = typer.Option(
         0, "--repeats", help="Runs per sample of each variant for consistency (0 skips it; else >= 2)."
     ),
+    consistency_samples: int | None = typer.Option(
+        None,
+        "--consistency-samples",
+        help="Repeat only N samples (a seeded subset) for C; the others run once (the paper: 100 of 250).",
+    ),
+    consistency_variants: str | None = typer.Option(
+        None,
+        "--consistency-variants",
+        help="Repeat only these variants V1,V2 for C; the others run once and have no C (the paper: not A*).",
+    ),
     option: list[str] | None = typer.Option(
         None, "--option", "-o", help="Planner option PLANNER.KEY=VALUE, e.g. near-optimal.max_nodes=2."
     ),
@@ -217,7 +227,7 @@ def metrics_command(
     from celltool.overrides import planner_options, split_planner_options
     from celltool.parallel import make_executor
     from celltool.robot import DEFAULT_COMPOSITION, DEFAULT_COMPOSITION_5AXIS, resolve_robot
-    from celltool.study import check_study, parse_variant, prepare_study, resolve_options
+    from celltool.study import check_study, consistency_scope, parse_variant, prepare_study, resolve_options
 
     state = get_state(ctx)
     pm = get_pm(state)
@@ -237,6 +247,11 @@ def metrics_command(
     ref = parse_variant(reference)
     variant_list = [parse_variant(v) for v in split_variants(variants)]
     check_study(ref, variant_list, repeats)
+    if (consistency_samples is not None or consistency_variants is not None) and repeats < 2:
+        raise UsageError("--consistency-samples and --consistency-variants need --repeats (at least 2)")
+    chosen_variants = None if consistency_variants is None else split_variants(consistency_variants)
+    if chosen_variants is not None:
+        consistency_scope(1, [v.name for v in variant_list], consistency_variants=chosen_variants)
     classes = {v.planner: pm.get_planner(v.planner) for v in [ref, *variant_list]}
     grouped = split_planner_options(option, list(classes))
     base_options = {name: planner_options(cls, grouped[name]) for name, cls in classes.items()}
@@ -255,6 +270,13 @@ def metrics_command(
             check_output(out, force=force, what="result file", inputs=(population, modules))
     samples, source = _samples(population, environments, seed, boxes, scenario, comps, pm)
     plan_seed = 0 if seed is None else int(seed)
+    scope = consistency_scope(
+        len(samples),
+        [v.name for v in variant_list],
+        n_consistency=consistency_samples,
+        consistency_variants=chosen_variants,
+        seed=plan_seed,
+    )
     setup = prepare_study(
         samples,
         ref,
@@ -265,6 +287,7 @@ def metrics_command(
         pm=pm,
         modules=mod,
         keep_records=out is not None,
+        scope=scope,
     )
     request = study_request(setup, source, comps, mod, classes)
     # a resumed study is read (under the writer lock) first, to know what is left to run; a new result
@@ -358,10 +381,13 @@ def study_request(
     """The ``request`` stored with a study's result file: what ``--resume`` must find unchanged.
 
     Besides the command line's settings it holds the variants' planners, the planner versions (a
-    planner whose results changed must not continue an old study) and the content key of the samples.
+    planner whose results changed must not continue an old study) and the content key of the samples;
+    ``consistency_scope`` only when the study repeats a subset (a file of a full-scope study reads the
+    same as before the scope existed).
     """
     from celltool.hashing import content_hash
 
+    scope = {} if setup.scope.is_full else {"consistency_scope": setup.scope.as_dict()}
     return {
         "command": "metrics",
         **source,
@@ -376,6 +402,7 @@ def study_request(
         "options": setup.options,
         "n_samples": len(setup.samples),
         "samples_key": content_hash([s.key for s in setup.samples]),
+        **scope,
     }
 
 

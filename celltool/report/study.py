@@ -100,7 +100,7 @@ def study_data(source: Source) -> StudyData:
     :func:`celltool.study.summarize` (the same errors rule and the same seeded intervals as
     ``celltool metrics``), over the samples whose every plan is stored."""
     from celltool.errors import ResultFileError
-    from celltool.study import outcome_from_record, summarize
+    from celltool.study import ConsistencyScope, outcome_from_record, summarize
 
     rf = source.results
     request = rf.attrs.get("request") or {}
@@ -142,9 +142,20 @@ def study_data(source: Source) -> StudyData:
         errors[key][o.sample] = o.raised
     if rf.incomplete:
         notes.append(f"{len(rf.incomplete)} plan(s) were interrupted while written and are left out")
-    expected = [(reference, 0)] + [(v, r) for v in variants for r in range(max(1, repeats))]
-    present = [cost.get(k, np.full(n, math.nan)) for k in expected]
-    used = np.all([~np.isnan(c) for c in present], axis=0) if n else np.zeros(0, dtype=bool)
+    stored_scope = request.get("consistency_scope") or {}
+    scope = ConsistencyScope(
+        None if stored_scope.get("samples") is None else tuple(int(i) for i in stored_scope["samples"]),
+        None if stored_scope.get("variants") is None else tuple(str(v) for v in stored_scope["variants"]),
+    )
+
+    def expected(i: int) -> set[tuple[str, int]]:
+        """The plans sample ``i`` must have: the reference once, each variant as the scope says."""
+        return {(reference, 0)} | {(v, r) for v in variants for r in range(scope.runs(v, i, repeats))}
+
+    missing = np.full(n, math.nan)
+    used = np.array(
+        [all(not np.isnan(cost.get(k, missing)[i]) for k in expected(i)) for i in range(n)], dtype=bool
+    )
     data = StudyData(
         reference,
         variants,
@@ -171,8 +182,10 @@ def study_data(source: Source) -> StudyData:
     kept = [
         dataclasses.replace(o, sample=int(position[o.sample]))
         for o in outcomes
-        if used[o.sample] and (o.variant, o.repeat) in set(expected)
+        if used[o.sample] and (o.variant, o.repeat) in expected(o.sample)
     ]
+    if scope.samples is not None:
+        scope = ConsistencyScope(tuple(int(position[i]) for i in scope.samples if used[i]), scope.variants)
     ref_summary, reports = summarize(
         kept,
         int(used.sum()),
@@ -181,6 +194,7 @@ def study_data(source: Source) -> StudyData:
         repeats,
         seed=int(request.get("seed") or 0),
         planners=planners,
+        scope=scope,
     )
     g_ref = cost[(reference, 0)][used]
     if not np.isfinite(g_ref).any():
