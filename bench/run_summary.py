@@ -1,8 +1,17 @@
-"""Summarize a full-space elimination run (Table 2) into one JSON file under ``bench/results/table2/``.
+"""Summarize a long run (a Table 2 elimination or a Table 1 study) into one JSON file under ``bench/results/``.
 
-A Table 2 run is ``celltool eliminate`` of the whole design space on one 4-box palletization scene,
-started once and continued with ``--resume`` after every stop (a session's end, a reboot). This script
-reads what such a run leaves behind and writes the summary the docs' Table 2 is made from:
+A long run is ``celltool eliminate`` of the whole design space on one 4-box palletization scene (Table
+2), or a ``celltool metrics`` study of a population (Table 1), started once and continued with
+``--resume`` after every stop (a session's end, a reboot). The kind is read from the result file.
+
+**A study** (``celltool metrics --out s.h5 --json > s.json``): the summary holds the command, commit,
+machine and invocations (as below), the reference and variants with their planners and options, the
+scope of the consistency, the reference summary, every variant's O, T, R, C and g/LB-1 with their 95 %
+intervals and counts (from the final ``--json`` output, ``--json-out``), and per sample the scene, the
+composition and each variant's cost, wall and CPU time of run 0 (the costs of the repeats too).
+
+**An elimination**: this script reads what such a run leaves behind and writes the summary the docs'
+Table 2 is made from:
 
 - the result file (``--result run.h5``): the request, the funnel and CPU per stage, the top K, the
   consistency, the scene JSON, and every survivor of the screening (rank, composition, lower bound,
@@ -21,12 +30,12 @@ their measured plan CPU (list scheduling, which is what the speculative window d
 plan proves the next survivor prunable), plus the re-plans of the top K (served from the cache) and the
 consistency plans, divided by W.
 
-    python bench/table2_summary.py --result t2-simple-spline.h5 --log t2-simple-spline.log \\
+    python bench/run_summary.py --result t2-simple-spline.h5 --log t2-simple-spline.log \\
         --heartbeat t2-simple-spline.heartbeat --json-out t2-simple-spline.json --commit bdf78cb \\
         --command "celltool eliminate --scenario palletization:simple --seed 0 --boxes 4 --top 20 ..." \\
         --out bench/results/table2/simple-spline.json
 
-``--markdown`` prints the Table 2 row of each given summary file instead.
+``--markdown`` prints the Table 2 (or Table 1) rows of the given summary files instead.
 """
 
 from __future__ import annotations
@@ -198,8 +207,79 @@ def estimate(summary: dict[str, Any], rows: list[dict[str, Any]], workers: int) 
     }
 
 
+def _run_info(args: argparse.Namespace) -> dict[str, Any]:
+    runs = invocations(Path(args.log), Path(args.heartbeat) if args.heartbeat else None)
+    return {
+        "command": args.command,
+        "commit": args.commit,
+        "machine": machine(),
+        "invocations": runs,
+        "wall_s": sum(r.get("wall_s", 0.0) for r in runs),
+        "process_cpu_s": (
+            sum(r.get("user_s", 0.0) + r.get("sys_s", 0.0) for r in runs)
+            if runs and all("user_s" in r for r in runs)
+            else None
+        ),
+    }
+
+
+def summarize_study(args: argparse.Namespace) -> dict[str, Any]:
+    """The summary of a finished study from its final ``--json`` output (which holds every plan)."""
+    if not args.json_out or not Path(args.json_out).exists():
+        raise SystemExit("a study summary needs the --json output of the finishing invocation (--json-out)")
+    data = json.loads(Path(args.json_out).read_text())
+    names = [data["reference"], *data["variants"]]
+    plans: dict[tuple[int, str, int], dict[str, Any]] = {
+        (p["sample"], p["variant"], p["repeat"]): p for p in data["plans"]
+    }
+    samples = []
+    for s in data["samples"]:
+        i = s["index"]
+        row: dict[str, Any] = {k: s[k] for k in ("index", "name", "composition", "scene_key")}
+        for v in names:
+            p0 = plans.get((i, v, 0))
+            if p0 is None:
+                continue
+            runs = sorted((r, p) for (j, name, r), p in plans.items() if j == i and name == v)
+            row[v] = {
+                "status": p0["status"],
+                "cost": p0["cost"],
+                "wall_s": p0["wall_time_s"],
+                "cpu_s": p0["cpu_time_s"],
+                "lower_bound": p0["lower_bound"],
+                "plan_seed": p0["plan_seed"],
+                "repeat_costs": [p["cost"] for _, p in runs] if len(runs) > 1 else None,
+            }
+        samples.append(row)
+    cpu = sum(p["cpu_time_s"] or 0.0 for p in data["plans"])
+    return {
+        "kind": "study",
+        **_run_info(args),
+        "plan_cpu_s": cpu,
+        "core_hours": cpu / 3600,
+        "seed": data["seed"],
+        "repeats": data["repeats"],
+        "consistency_scope": data.get("consistency_scope"),
+        "reference": data["reference"],
+        "variants": data["variants"],
+        "planners": data["planners"],
+        "population": {k: data[k] for k in ("population", "environments", "boxes", "scenario") if k in data},
+        "reference_summary": data["reference_summary"],
+        "reports": data["reports"],
+        "errors": data["errors"],
+        "samples": samples,
+    }
+
+
 def summarize(args: argparse.Namespace) -> dict[str, Any]:
     import subprocess
+
+    import h5py
+
+    with h5py.File(args.result, "r") as f:
+        is_elimination = "elimination" in f
+    if not is_elimination:
+        return summarize_study(args)
 
     show = json.loads(
         subprocess.run(
@@ -212,25 +292,16 @@ def summarize(args: argparse.Namespace) -> dict[str, Any]:
     final = (
         json.loads(Path(args.json_out).read_text()) if args.json_out and Path(args.json_out).exists() else {}
     )
-    import h5py
-
     with h5py.File(args.result, "r") as f:
         scene = json.loads(f["inputs/scene"][()])
         space = json.loads(f["inputs/space"][()])
         top_k = int(f["elimination"].attrs["top_k"])
     rows = survivors(Path(args.result))
-    runs = invocations(Path(args.log), Path(args.heartbeat) if args.heartbeat else None)
-    wall = sum(r.get("wall_s", 0.0) for r in runs)
-    cpu = sum(r.get("user_s", 0.0) + r.get("sys_s", 0.0) for r in runs)
     summary: dict[str, Any] = {
-        "command": args.command,
-        "commit": args.commit,
-        "machine": machine(),
+        "kind": "elimination",
+        **_run_info(args),
         "complete": show.get("complete"),
         "status": show.get("status"),
-        "invocations": runs,
-        "wall_s": wall,
-        "process_cpu_s": cpu if all("user_s" in r for r in runs) else None,
         "stage_cpu_s": {s["stage"]: s["cpu_s"] for s in show["funnel"]},
         "cpu_s": sum(s["cpu_s"] for s in show["funnel"]),
         "core_hours": sum(s["cpu_s"] for s in show["funnel"]) / 3600,
@@ -254,13 +325,42 @@ def summarize(args: argparse.Namespace) -> dict[str, Any]:
     return summary
 
 
+def _interval(metric: dict[str, Any] | None) -> str:
+    if not metric or metric.get("value") is None:
+        return "-"
+    ci = metric.get("interval") or {}
+    low, high = ci.get("low"), ci.get("high")
+    band = "" if low is None or high is None else f" [{low:.3f}, {high:.3f}]"
+    return f"{metric['value']:.3f}{band}"
+
+
+def markdown_study(s: dict[str, Any]) -> str:
+    """Table 1 rows (one per variant) of a study summary: T, O, R, C with their 95 % intervals."""
+    lines = [
+        "| variant | T | O | R | C | g/LB-1 | n(O) |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for v in s["variants"]:
+        r = s["reports"][v]
+        gap = (r.get("summary") or {}).get("physical_gap") or {}
+        o = r["optimality"]
+        lines.append(
+            f"| {v} | {_interval(r['time_gain'])} | {_interval(o)} | {_interval(r['robustness'])} | "
+            f"{_interval(r.get('consistency'))} | "
+            f"{'-' if gap.get('value') is None else format(gap['value'], '.3f')} | {o.get('n')}/{o.get('n_total')} |"
+        )
+    return "\n".join(lines)
+
+
 def markdown(paths: list[str]) -> str:
+    studies = [json.loads(Path(p).read_text()) for p in paths]
+    if all(s.get("kind") == "study" for s in studies):
+        return "\n\n".join(markdown_study(s) for s in studies)
     lines = [
         "| scene | planner | best composition | cost [s] | survivors | planned | core-h | wall [h] | est. 64 workers [h] | C |",
         "|---|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for p in paths:
-        s = json.loads(Path(p).read_text())
+    for s in studies:
         best = s["best"] or {}
         c = s.get("consistency_value")
         lines.append(
