@@ -113,32 +113,48 @@ def consistency_scope(
     n_samples: int,
     variants: Sequence[str],
     *,
-    n_consistency: int | None = None,
+    n_consistency: int | str | None = None,
     consistency_variants: Sequence[str] | None = None,
     seed: int = 0,
 ) -> ConsistencyScope:
-    """The scope of ``--consistency-samples N`` and ``--consistency-variants V1,V2``.
+    """The scope of ``--consistency-samples N|A:B`` and ``--consistency-variants V1,V2``.
 
-    The N samples are a uniform draw without replacement from ``derive_rng(seed, "study",
-    "consistency-samples")`` (sorted), so the subset is reproducible and independent of the variants.
+    ``N`` (an int or its text): a uniform draw of N samples without replacement from ``derive_rng(seed,
+    "study", "consistency-samples")`` (sorted), reproducible and independent of the variants; right for
+    a generated population, whose simple scenes come first. ``"A:B"``: the samples A..B-1 in the study's
+    order (scene by scene, each with every composition), for a population file ordered on purpose.
 
     Raises:
-        UsageError: N outside ``1..n_samples``, or a name in ``consistency_variants`` that is not one of
-            the study's variants.
+        UsageError: N outside ``1..n_samples``, a malformed or empty range, or a name in
+            ``consistency_variants`` that is not one of the study's variants.
     """
     samples = None
-    if n_consistency is not None:
-        if isinstance(n_consistency, bool) or not 1 <= int(n_consistency) <= n_samples:
+    if isinstance(n_consistency, str) and ":" in n_consistency:
+        a, _, b = n_consistency.partition(":")
+        try:
+            lo, hi = int(a), int(b)
+        except ValueError:
+            lo, hi = 0, -1
+        if not 0 <= lo < hi <= n_samples:
             raise UsageError(
-                f"--consistency-samples must be between 1 and the {n_samples} samples, not {n_consistency}"
+                f"--consistency-samples A:B must be a range within the {n_samples} samples, not {n_consistency!r}"
             )
-        if int(n_consistency) < n_samples:
+        samples = tuple(range(lo, hi))
+    elif n_consistency is not None:
+        try:
+            count = int(n_consistency)
+        except ValueError:
+            count = 0
+        if isinstance(n_consistency, bool) or not 1 <= count <= n_samples:
+            raise UsageError(
+                f"--consistency-samples must be between 1 and the {n_samples} samples (or A:B), "
+                f"not {n_consistency}"
+            )
+        if count < n_samples:
             from celltool.hashing import derive_rng
 
             rng = derive_rng(int(seed), "study", "consistency-samples")
-            samples = tuple(
-                sorted(int(i) for i in rng.choice(n_samples, size=int(n_consistency), replace=False))
-            )
+            samples = tuple(sorted(int(i) for i in rng.choice(n_samples, size=count, replace=False)))
     chosen = None
     if consistency_variants is not None:
         names = [parse_variant(v).name for v in consistency_variants]
@@ -150,6 +166,8 @@ def consistency_scope(
         if len(set(names)) != len(names):
             raise UsageError("--consistency-variants names a variant twice")
         chosen = tuple(v for v in variants if v in names)
+    if samples is not None and len(samples) == n_samples:
+        samples = None
     return ConsistencyScope(samples, chosen)
 
 

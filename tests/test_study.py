@@ -482,6 +482,8 @@ def test_a_consistency_scope_repeats_only_its_samples_and_variants(run_cli, toy,
     assert data["consistency_scope"]["variants"] == ["toy"]
     assert len(subset) == 2 and subset == sorted(set(subset)) and all(0 <= i < 4 for i in subset)
     assert tuple(subset) == consistency_scope(4, ["toy"], n_consistency=2, seed=1).samples
+    assert consistency_scope(4, ["toy"], n_consistency="1:3").samples == (1, 2)
+    assert consistency_scope(4, ["toy"], n_consistency="0:4").is_full  # every sample: the full scope
     runs = {(p["sample"], p["variant"]): [] for p in data["plans"]}
     for p in data["plans"]:
         runs[(p["sample"], p["variant"])].append(p)
@@ -513,6 +515,9 @@ def test_a_consistency_scope_repeats_only_its_samples_and_variants(run_cli, toy,
     [
         (["--consistency-samples", "5"], "between 1 and the 4 samples"),
         (["--consistency-samples", "0"], "between 1 and the 4 samples"),
+        (["--consistency-samples", "x"], "between 1 and the 4 samples"),
+        (["--consistency-samples", "3:5"], "A:B must be a range within the 4 samples"),
+        (["--consistency-samples", "2:2"], "A:B must be a range within the 4 samples"),
         (["--consistency-variants", "spline"], "--consistency-variants: spline not among the variants"),
         (["--consistency-variants", "toy,toy"], "names a variant twice"),
     ],

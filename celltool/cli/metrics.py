@@ -191,10 +191,11 @@ def metrics_command(
     repeats: int = typer.Option(
         0, "--repeats", help="Runs per sample of each variant for consistency (0 skips it; else >= 2)."
     ),
-    consistency_samples: int | None = typer.Option(
+    consistency_samples: str | None = typer.Option(
         None,
         "--consistency-samples",
-        help="Repeat only N samples (a seeded subset) for C; the others run once (the paper: 100 of 250).",
+        help="Repeat only N samples (a seeded subset) or the samples A:B for C; the others run once "
+        "(the paper: 100 of 250).",
     ),
     consistency_variants: str | None = typer.Option(
         None,
