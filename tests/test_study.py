@@ -447,20 +447,9 @@ def test_a_planner_raising_on_every_dask_worker_is_counted_as_errors_not_as_no_m
 
 #: 4 samples (4 one-box scenes x the 5-axis composition), C over a seeded 2 of them, only for ``toy``
 SCOPED = [
-    "metrics",
-    "--environments",
+    *STUDY[:2],
     "4",
-    "--seed",
-    "1",
-    "--boxes",
-    "1",
-    "--compositions",
-    DEFAULT_COMPOSITION_5AXIS,
-    "--reference",
-    "toy@noise=0",
-    "--variants",
-    "toy,toy@scale=1.2@noise=0.3",
-    "--repeats",
+    *STUDY[3:-1],
     "3",
     "--consistency-samples",
     "2",
