@@ -40,6 +40,7 @@ same pairs); it is the independent reference the tests and the dense validator u
 from __future__ import annotations
 
 import os
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -107,6 +108,141 @@ def _box_arrays(boxes: list[Box]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return R, p, h
 
 
+def _robot_tables(robot: Any, margin: float) -> dict[str, Any]:
+    """The checker's tables that depend on the robot and the margin only (not on obstacles or payload):
+    the chain, the spheres and their broad-phase clusters, the self-collision pair tables, the limits.
+
+    Memoized per robot object (:func:`_robot_tables_of`): a plan context builds one checker per segment
+    of the same robot, and the tables (their Python loops over spheres and pairs) are the bulk of a
+    checker's set-up. The checkers of one robot share these arrays; nothing writes to them.
+    """
+    t = SimpleNamespace()
+    model = robot.model
+    t.nq = int(model.nq)
+    t.chain = SerialChain(model, robot.tcp_frame_id)
+    tcp = model.frames[int(robot.tcp_frame_id)]
+    t.tcp_joint = int(tcp.parentJoint)
+
+    sj = np.asarray(robot.sphere_joint, dtype=int).reshape(-1)
+    # the grasp contact: only the gripper's spheres may touch the carried box (robots without the
+    # attribute: every sphere on the TCP's joint)
+    contact = getattr(robot, "sphere_contact", None)
+    contact = sj == t.tcp_joint if contact is None else np.asarray(contact, dtype=bool).reshape(-1)
+    sc = np.asarray(robot.sphere_center, dtype=float).reshape(-1, 3)
+    sr = np.asarray(robot.sphere_radius, dtype=float).reshape(-1)
+    if not (len(sj) == len(sc) == len(sr)):
+        raise ValueError("robot sphere_joint, sphere_center and sphere_radius differ in length")
+    t.sphere_joint, t.sphere_center, t.sphere_radius = sj, sc, sr
+    t.self_pairs = np.asarray(robot.self_pairs, dtype=int).reshape(-1, 2)
+    m = float(margin)
+    ns = len(sr)
+
+    # Clusters of nearby spheres on one body, each with a bounding sphere: the broad phase.
+    members, cl_joint, cl_centre, cl_bound, cl_contact = [], [], [], [], []
+    for j in range(t.nq + 1):
+        for touching in (False, True):  # a cluster never mixes gripper and other spheres
+            idx = np.flatnonzero((sj == j) & (contact == touching))
+            for group in _clusters(sc[idx], CLUSTER_SIZE) if len(idx) else ():
+                g = idx[group]
+                lo, hi = sc[g].min(axis=0), sc[g].max(axis=0)
+                centre = 0.5 * (lo + hi)
+                members.append(g)
+                cl_joint.append(j)
+                cl_contact.append(touching)
+                cl_centre.append(centre)
+                cl_bound.append(float(np.max(np.linalg.norm(sc[g] - centre, axis=1) + sr[g])))
+    nc = len(members)
+    t._n_spheres = ns
+    t._cl_joint = np.array(cl_joint, dtype=int)
+    t._cl_bound = np.array(cl_bound, dtype=float)
+    t._cl_of = np.empty(ns, dtype=int)
+    t._cl_members = np.zeros((nc, CLUSTER_SIZE), dtype=int)
+    t._cl_valid = np.zeros((nc, CLUSTER_SIZE), dtype=bool)
+    for c, g in enumerate(members):
+        t._cl_of[g] = c
+        t._cl_members[c, : len(g)] = g
+        t._cl_valid[c, : len(g)] = True
+    # Sphere and cluster centres are computed together, grouped by joint: R_j @ local + p_j.
+    all_joint = np.concatenate([sj, t._cl_joint])
+    t._cl_centre = np.array(cl_centre, dtype=float).reshape(-1, 3)
+    all_local = np.concatenate([sc, t._cl_centre])
+    # Group j maps the 9 entries of R_j (row-major) to its 3 k coordinates: kron(I_3, local).
+    t._groups = []
+    for j in range(t.nq + 1):
+        idx = np.flatnonzero(all_joint == j)
+        if len(idx):
+            t._groups.append((j, idx, all_local[idx].T.copy(), np.kron(np.eye(3), all_local[idx])))
+
+    # Self pairs, grouped by cluster pair; narrow-phase tables padded with never-hitting pairs.
+    a, b = t.self_pairs.T
+    ca, cb = t._cl_of[a], t._cl_of[b]
+    keys, inverse = np.unique(np.stack([ca, cb], axis=1), axis=0, return_inverse=True)
+    inverse = np.asarray(inverse).reshape(-1)
+    t._cp_a, t._cp_b = keys[:, 0].copy(), keys[:, 1].copy()
+    t._cp_r2 = (t._cl_bound[t._cp_a] + t._cl_bound[t._cp_b] + m) ** 2
+    width = int(np.bincount(inverse).max()) if len(inverse) else 1
+    t._np_a = np.zeros((len(keys), width), dtype=int)
+    t._np_b = np.zeros((len(keys), width), dtype=int)
+    t._np_r2 = np.full((len(keys), width), -1.0)
+    # pair k goes to the next free slot of its cluster pair, in pair order
+    order = np.argsort(inverse, kind="stable")
+    counts = np.bincount(inverse, minlength=len(keys))
+    slot = np.empty(len(inverse), dtype=int)
+    slot[order] = np.arange(len(inverse)) - np.repeat(np.cumsum(counts) - counts, counts)
+    t._np_a[inverse, slot] = a
+    t._np_b[inverse, slot] = b
+    t._np_r2[inverse, slot] = (sr[a] + sr[b] + m) ** 2
+
+    # Sphere radii grown by the margin, per cluster slot (padding never hits).
+    t._cl_r2 = np.where(t._cl_valid, (sr[t._cl_members] + m) ** 2, -1.0)
+
+    t.tau_max = np.asarray(robot.tau_max, dtype=float).reshape(t.nq)
+    ql = np.asarray(robot.q_lower, dtype=float).reshape(t.nq)
+    qu = np.asarray(robot.q_upper, dtype=float).reshape(t.nq)
+    t._limited = np.flatnonzero(np.isfinite(ql) | np.isfinite(qu))
+    t._limited_list = [int(j) for j in t._limited]
+    t._q_lower, t._q_upper = ql, qu
+    t._contact = contact
+    t._cl_contact = np.array(cl_contact, dtype=bool)
+    t._tcp_placement = np.asarray(tcp.placement.homogeneous, dtype=float)
+    return vars(t)
+
+
+#: The robot attributes the tables are made of (a memo entry holds when every one is the same object).
+_TABLE_INPUTS = (
+    "model",
+    "tcp_frame_id",
+    "sphere_joint",
+    "sphere_contact",
+    "sphere_center",
+    "sphere_radius",
+    "self_pairs",
+    "tau_max",
+    "q_lower",
+    "q_upper",
+)
+#: (robot, margin) -> (robot, its inputs, its tables) for the last few robots (held by reference).
+_TABLES: dict[tuple[int, float], tuple[Any, tuple[Any, ...], dict[str, Any]]] = {}
+_TABLES_KEPT = 8
+
+
+def _robot_tables_of(robot: Any, margin: float) -> dict[str, Any]:
+    """:func:`_robot_tables`, computed once per robot object and margin (the last :data:`_TABLES_KEPT`).
+
+    An entry is reused while the robot and each of its attributes in :data:`_TABLE_INPUTS` are the same
+    objects (a robot whose attribute is replaced gets new tables; arrays are not to be edited in place).
+    """
+    key = (id(robot), float(margin))
+    inputs = tuple(getattr(robot, name, None) for name in _TABLE_INPUTS)
+    hit = _TABLES.get(key)
+    if hit is None or hit[0] is not robot or any(a is not b for a, b in zip(hit[1], inputs, strict=True)):
+        if len(_TABLES) >= _TABLES_KEPT:
+            _TABLES.pop(next(iter(_TABLES)))
+        hit = (robot, inputs, _robot_tables(robot, margin))
+        _TABLES[key] = hit
+    return hit[2]
+
+
 class BatchChecker:
     """Batched validity checks of configurations of one robot in one static environment.
 
@@ -162,90 +298,9 @@ class BatchChecker:
     # ------------------------------------------------------------------ set-up and pickling
 
     def _setup(self) -> None:
-        robot = self.robot
-        model = robot.model
-        self.nq = int(model.nq)
-        self.chain = SerialChain(model, robot.tcp_frame_id)
-        tcp = model.frames[int(robot.tcp_frame_id)]
-        self.tcp_joint = int(tcp.parentJoint)
-
-        sj = np.asarray(robot.sphere_joint, dtype=int).reshape(-1)
-        # the grasp contact: only the gripper's spheres may touch the carried box (robots without the
-        # attribute: every sphere on the TCP's joint)
-        contact = getattr(robot, "sphere_contact", None)
-        contact = sj == self.tcp_joint if contact is None else np.asarray(contact, dtype=bool).reshape(-1)
-        sc = np.asarray(robot.sphere_center, dtype=float).reshape(-1, 3)
-        sr = np.asarray(robot.sphere_radius, dtype=float).reshape(-1)
-        if not (len(sj) == len(sc) == len(sr)):
-            raise ValueError("robot sphere_joint, sphere_center and sphere_radius differ in length")
-        self.sphere_joint, self.sphere_center, self.sphere_radius = sj, sc, sr
-        self.self_pairs = np.asarray(robot.self_pairs, dtype=int).reshape(-1, 2)
+        self.__dict__.update(_robot_tables_of(self.robot, self.margin))
         m = self.margin
-        ns = len(sr)
-
-        # Clusters of nearby spheres on one body, each with a bounding sphere: the broad phase.
-        members, cl_joint, cl_centre, cl_bound, cl_contact = [], [], [], [], []
-        for j in range(self.nq + 1):
-            for touching in (False, True):  # a cluster never mixes gripper and other spheres
-                idx = np.flatnonzero((sj == j) & (contact == touching))
-                for group in _clusters(sc[idx], CLUSTER_SIZE) if len(idx) else ():
-                    g = idx[group]
-                    lo, hi = sc[g].min(axis=0), sc[g].max(axis=0)
-                    centre = 0.5 * (lo + hi)
-                    members.append(g)
-                    cl_joint.append(j)
-                    cl_contact.append(touching)
-                    cl_centre.append(centre)
-                    cl_bound.append(float(np.max(np.linalg.norm(sc[g] - centre, axis=1) + sr[g])))
-        nc = len(members)
-        self._n_spheres = ns
-        self._cl_joint = np.array(cl_joint, dtype=int)
-        self._cl_bound = np.array(cl_bound, dtype=float)
-        self._cl_of = np.empty(ns, dtype=int)
-        self._cl_members = np.zeros((nc, CLUSTER_SIZE), dtype=int)
-        self._cl_valid = np.zeros((nc, CLUSTER_SIZE), dtype=bool)
-        for c, g in enumerate(members):
-            self._cl_of[g] = c
-            self._cl_members[c, : len(g)] = g
-            self._cl_valid[c, : len(g)] = True
-        # Sphere and cluster centres are computed together, grouped by joint: R_j @ local + p_j.
-        all_joint = np.concatenate([sj, self._cl_joint])
-        self._cl_centre = np.array(cl_centre, dtype=float).reshape(-1, 3)
-        all_local = np.concatenate([sc, self._cl_centre])
-        # Group j maps the 9 entries of R_j (row-major) to its 3 k coordinates: kron(I_3, local).
-        self._groups = []
-        for j in range(self.nq + 1):
-            idx = np.flatnonzero(all_joint == j)
-            if len(idx):
-                self._groups.append((j, idx, all_local[idx].T.copy(), np.kron(np.eye(3), all_local[idx])))
-
-        # Self pairs, grouped by cluster pair; narrow-phase tables padded with never-hitting pairs.
-        a, b = self.self_pairs.T
-        ca, cb = self._cl_of[a], self._cl_of[b]
-        keys, inverse = np.unique(np.stack([ca, cb], axis=1), axis=0, return_inverse=True)
-        inverse = np.asarray(inverse).reshape(-1)
-        self._cp_a, self._cp_b = keys[:, 0].copy(), keys[:, 1].copy()
-        self._cp_r2 = (self._cl_bound[self._cp_a] + self._cl_bound[self._cp_b] + m) ** 2
-        width = int(np.bincount(inverse).max()) if len(inverse) else 1
-        self._np_a = np.zeros((len(keys), width), dtype=int)
-        self._np_b = np.zeros((len(keys), width), dtype=int)
-        self._np_r2 = np.full((len(keys), width), -1.0)
-        fill = np.zeros(len(keys), dtype=int)
-        for k, cp in enumerate(inverse):
-            self._np_a[cp, fill[cp]] = a[k]
-            self._np_b[cp, fill[cp]] = b[k]
-            self._np_r2[cp, fill[cp]] = (sr[a[k]] + sr[b[k]] + m) ** 2
-            fill[cp] += 1
-
-        # Sphere radii grown by the margin, per cluster slot (padding never hits).
-        self._cl_r2 = np.where(self._cl_valid, (sr[self._cl_members] + m) ** 2, -1.0)
-
-        self.tau_max = np.asarray(robot.tau_max, dtype=float).reshape(self.nq)
-        ql = np.asarray(robot.q_lower, dtype=float).reshape(self.nq)
-        qu = np.asarray(robot.q_upper, dtype=float).reshape(self.nq)
-        self._limited = np.flatnonzero(np.isfinite(ql) | np.isfinite(qu))
-        self._limited_list = [int(j) for j in self._limited]
-        self._q_lower, self._q_upper = ql, qu
+        contact = self._contact
 
         # Obstacles, against the clusters of moving bodies only (two static things never move apart).
         self._oR, self._op, self._oh = _box_arrays(self.obstacles)
@@ -261,7 +316,7 @@ class BatchChecker:
         payload = self.payload
         self._has_payload = payload is not None
         if payload is not None:
-            P = np.asarray(tcp.placement.homogeneous) @ np.asarray(payload.pose_in_tcp, dtype=float)
+            P = self._tcp_placement @ np.asarray(payload.pose_in_tcp, dtype=float)
             self._pl_R = P[:3, :3].copy()  # payload frame in the TCP joint's frame
             self._pl_p = P[:3, 3].copy()
             self._pl_h = np.asarray(payload.size, dtype=float) * 0.5
@@ -269,7 +324,7 @@ class BatchChecker:
                 raise ValueError("payload size must be positive")
             self._pl_h_grown = self._pl_h + m
             self._pl_spheres = np.flatnonzero(~contact)
-            self._pl_clusters = np.flatnonzero(~np.array(cl_contact, dtype=bool))
+            self._pl_clusters = np.flatnonzero(~self._cl_contact)
             self._o_reach_payload = (self._o_aabb + float(np.linalg.norm(self._pl_h_grown))).T[:, :, None]
         self._pool: Any = None
         self._tau_pool: Any = None

@@ -408,6 +408,25 @@ class InverseKinematics:
         ok = (rep >= lo - 1e-12) & (rep <= hi + 1e-12)
         return np.all(ok, axis=1)
 
+    def _dedupe(self, Q: np.ndarray) -> np.ndarray:
+        """(n,) mask of the rows of Q (sorted by residual) kept by the greedy deduplication: a row is
+        dropped when an earlier kept row k is within ``dedup_tol`` (``max_j |wrap(Q[k, j] - Q[i, j])|``).
+        The compiled backend runs :func:`celltool.motion.ik_compiled.dedupe_kernel` (the same decisions)."""
+        tol = self.options.dedup_tol
+        if self.backend != "numpy":
+            from celltool.motion.ik_compiled import dedupe
+
+            return dedupe(Q, tol, kept_first=True)
+        taken = np.zeros(Q.shape[0], dtype=bool)
+        keep = np.zeros(Q.shape[0], dtype=bool)
+        if Q.shape[0]:
+            dist = np.abs(wrap(Q[:, None, :] - Q[None, :, :])).max(axis=2)  # (n, n)
+            for i in range(Q.shape[0]):  # n <= seeds x alternatives; not a per-iteration loop
+                if not taken[i]:
+                    keep[i] = True
+                    taken |= dist[i] < tol
+        return keep
+
     def _postprocess(
         self, Q: np.ndarray, e: np.ndarray, alt: np.ndarray, seeds: int, iterations: int
     ) -> IKResult:
@@ -421,16 +440,8 @@ class InverseKinematics:
         Q, e, res, alt = Q[good], e[good], res[good], alt[good]
         order = np.argsort(res, kind="stable")
         Q, e, res, alt = Q[order], e[order], res[order], alt[order]
-        keep: list[int] = []
-        if Q.shape[0]:
-            dist = np.abs(wrap(Q[:, None, :] - Q[None, :, :])).max(axis=2)  # (n, n)
-            taken = np.zeros(Q.shape[0], dtype=bool)
-            for i in range(Q.shape[0]):  # n <= seeds x alternatives; not a per-iteration loop
-                if not taken[i]:
-                    keep.append(i)
-                    taken |= dist[i] < opts.dedup_tol
-        idx = np.asarray(keep, dtype=np.intp)
-        Q, e, res, alt = Q[idx], e[idx], res[idx], alt[idx]
+        keep = self._dedupe(Q)
+        Q, e, res, alt = Q[keep], e[keep], res[keep], alt[keep]
         order = np.lexsort(Q.T[::-1]) if Q.shape[0] else np.zeros(0, dtype=np.intp)
         return IKResult(
             solutions=Q[order],

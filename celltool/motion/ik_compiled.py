@@ -509,6 +509,46 @@ def error_kernel(Q, Rd, pd, out, chain):  # type: ignore[no-untyped-def]
             out[r, a] = e[a]
 
 
+@_jit
+def dedupe_kernel(Q, tol, kept_first, keep):  # type: ignore[no-untyped-def]
+    """keep (n,) <- whether row i of Q (n, nq) is the first of its class: no earlier kept row k within tol.
+
+    Rows k and i are one when ``max_j |wrap(d_j)| < tol`` with ``d = Q[k] - Q[i]`` (``kept_first``) or
+    ``Q[i] - Q[k]``, wrapped by :func:`_wrap` (numpy's ``wrap``, to the bit): the greedy deduplication
+    of :meth:`celltool.motion.ik.InverseKinematics._postprocess` (``kept_first``) and of
+    :func:`celltool.planning.context.dedupe_wrapped`, without their (n, n, nq) difference array. A row is
+    compared with the kept rows only, and only until a joint differs by tol or more.
+    """
+    n, nq = Q.shape
+    kept = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        dup = False
+        for t in range(m):
+            k = kept[t]
+            near = True
+            for j in range(nq):
+                d = Q[k, j] - Q[i, j] if kept_first else Q[i, j] - Q[k, j]
+                if not abs(_wrap(d)) < tol:
+                    near = False
+                    break
+            if near:
+                dup = True
+                break
+        keep[i] = not dup
+        if not dup:
+            kept[m] = i
+            m += 1
+
+
+def dedupe(Q: np.ndarray, tol: float, kept_first: bool) -> np.ndarray:
+    """The mask of :func:`dedupe_kernel` for the rows of Q (n, nq)."""
+    keep = np.zeros(Q.shape[0], dtype=np.bool_)
+    if Q.shape[0]:
+        dedupe_kernel(np.ascontiguousarray(Q, dtype=np.float64), float(tol), bool(kept_first), keep)
+    return keep
+
+
 def chain_tables(chain: Any) -> tuple[Any, ...]:
     """The kernels' tables of a :class:`celltool.motion.kinematics.SerialChain` (contiguous float64)."""
     c = np.ascontiguousarray

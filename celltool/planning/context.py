@@ -160,16 +160,12 @@ def dedupe_wrapped(Q: np.ndarray, tol: float = 1e-3) -> np.ndarray:
     Returns:
         (k', nq) the first representative of each class, in input order.
     """
-    from celltool.motion.ways import wrap
+    from celltool.motion.ik_compiled import dedupe
 
     Q = np.asarray(Q, dtype=float).reshape(-1, Q.shape[-1] if np.ndim(Q) else 0)
     if Q.shape[0] <= 1:
         return Q
-    diff = np.abs(wrap(Q[:, None, :] - Q[None, :, :])).max(axis=2)
-    keep = np.ones(Q.shape[0], dtype=bool)
-    for i in range(1, Q.shape[0]):
-        keep[i] = not np.any(diff[i, :i][keep[:i]] < tol)
-    return Q[keep]
+    return Q[dedupe(Q, tol, kept_first=False)]  # compiled: no (k, k, nq) difference array
 
 
 def ik_rng(seed: int, frames: Any) -> np.random.Generator:
