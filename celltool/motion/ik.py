@@ -47,6 +47,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -205,12 +206,23 @@ def _jr_inv(phi: np.ndarray) -> np.ndarray:
 
 
 def _as_frames(frames: Any, what: str = "frames") -> np.ndarray:
-    """Validate one pose given as a 4x4 matrix or a list of alternative 4x4 matrices -> (m, 4, 4)."""
+    """Validate one pose given as a 4x4 matrix or a list of alternative 4x4 matrices -> (m, 4, 4).
+
+    The result is read-only and memoized by content (:func:`_rigid_frames`): a run solves the same few
+    task poses for thousands of robots.
+    """
     arr = np.asarray(frames, dtype=float)
     if arr.shape == (4, 4):
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[1:] != (4, 4) or arr.shape[0] < 1:
         raise ValueError(f"{what}: expected a 4x4 pose or a list of 4x4 poses, got shape {arr.shape}")
+    return _rigid_frames(np.ascontiguousarray(arr).tobytes(), arr.shape[0], what)
+
+
+@lru_cache(maxsize=1024)
+def _rigid_frames(data: bytes, m: int, what: str) -> np.ndarray:
+    """The (m, 4, 4) frames of ``data`` once checked to be finite rigid transforms (read-only)."""
+    arr = np.frombuffer(data, dtype=float).reshape(m, 4, 4)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{what}: pose contains non-finite values")
     R = arr[:, :3, :3]
@@ -258,6 +270,7 @@ class InverseKinematics:
         self.q_upper = (
             np.full(self.nq, np.inf) if hi is None else np.asarray(hi, dtype=float).reshape(self.nq)
         )
+        self._endless = not (np.isfinite(self.q_lower).any() or np.isfinite(self.q_upper).any())
         # Seed boxes: within the limits, one turn wide.
         lo_s = np.where(
             np.isfinite(self.q_lower),
@@ -399,6 +412,8 @@ class InverseKinematics:
     def _within_limits(self, Q: np.ndarray) -> np.ndarray:
         """(B,) True when every joint has a representative q + 2 pi k inside its limits."""
         lo, hi = self.q_lower, self.q_upper
+        if self._endless:  # every representative is inside (the rows are finite: they converged)
+            return np.ones(Q.shape[0], dtype=bool)
         finite_lo = np.isfinite(lo)
         only_hi = ~finite_lo & np.isfinite(hi)
         lo0 = np.where(finite_lo, lo, 0.0)

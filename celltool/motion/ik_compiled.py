@@ -61,7 +61,10 @@ _TWO_PI = 2.0 * np.pi
 @_inline
 def _wrap(x):  # type: ignore[no-untyped-def]
     """((x + pi) mod 2 pi) - pi with Python's (and numpy's) floating mod, in [-pi, pi)."""
-    m = (x + _PI) % _TWO_PI
+    y = x + _PI
+    if 0.0 <= y < _TWO_PI:  # the mod of y is y itself (the sign of a zero is lost in - pi): no fmod
+        return y - _PI
+    m = y % _TWO_PI
     if m == _TWO_PI:  # fmod of a tiny negative number plus 2 pi rounds to 2 pi: numpy gives 0
         m = 0.0
     return m - _PI
