@@ -408,25 +408,20 @@ def _adjacent_checkers(ctx: Any, i: int) -> list[Any]:
 def kinematic_robot(c: Candidate) -> Any:
     """The IK robot of a composition from module data alone (no robot model, no collision geometry).
 
-    A pinocchio model with only the motor joints (about z, at the placements of
-    :class:`celltool.elimination.geometry.Kinematics`) and the TCP frame, built the way
-    :class:`celltool.robot.model.RobotModel` builds its model, with the same position limits: its IK is
-    exactly that of the composition's robot model (the same kinematic tables, the same seed boxes), for
-    a fraction of the cost of the full model (its covering spheres and self-collision pairs).
+    Its kinematic chain (:meth:`celltool.motion.kinematics.SerialChain.from_placements`: the motor
+    joints about z at the placements of :class:`celltool.elimination.geometry.Kinematics`, the TCP on the
+    last) has the tables :class:`celltool.robot.model.RobotModel`'s pinocchio model gives, to the bit,
+    and the same position limits: its IK is exactly that of the composition's robot model (the same
+    seed boxes too), without building any pinocchio model.
     """
-    import pinocchio as pin
-
     from celltool.motion.ik import IKRobot
+    from celltool.motion.kinematics import SerialChain
 
     kin = _kinematics(c)
-    model = pin.Model()
-    for k in range(kin.n):
-        model.addJoint(k, pin.JointModelRZ(), pin.SE3(kin.placements[k]), f"joint{k + 1}")
-    tcp = model.addFrame(pin.Frame("tcp", kin.n, 0, pin.SE3(kin.tcp), pin.FrameType.OP_FRAME))
     motors = [j for m in c.composition.modules for j in m.joints if j.type != "fixed"]
     lower = np.array([-np.inf if j.endless else float(j.lower) for j in motors], dtype=float)
     upper = np.array([np.inf if j.endless else float(j.upper) for j in motors], dtype=float)
-    return IKRobot(model, int(tcp), lower, upper)
+    return IKRobot(None, -1, lower, upper, chain=SerialChain.from_placements(kin.placements, kin.tcp))
 
 
 class InverseKinematicsCriterion(_Builtin):

@@ -98,6 +98,9 @@ class IKRobot:
         q_lower: (nq,) lower position limits [rad], -inf for endless joints.
         q_upper: (nq,) upper position limits [rad], inf for endless joints.
         key: a content key of the robot (used in cache descriptions).
+        chain: the robot's :class:`celltool.motion.kinematics.SerialChain`, when it is built without a
+            model (:meth:`SerialChain.from_placements`; then ``model`` may be None and ``tcp_frame_id``
+            is not used); None: built from ``model`` and ``tcp_frame_id``.
     """
 
     model: Any
@@ -105,10 +108,11 @@ class IKRobot:
     q_lower: np.ndarray
     q_upper: np.ndarray
     key: str = ""
+    chain: Any = None
 
     @property
     def nq(self) -> int:
-        return int(self.model.nq)
+        return int(self.chain.nq if self.chain is not None else self.model.nq)
 
 
 @dataclass
@@ -244,7 +248,8 @@ class InverseKinematics:
     Args:
         robot: a :class:`celltool.robot.RobotModel`, or anything with ``model`` (pinocchio Model of a
             serial revolute chain), ``tcp_frame_id``, ``q_lower``/``q_upper`` (optional: endless when
-            missing) and ``key`` (optional), e.g. :class:`IKRobot`.
+            missing) and ``key`` (optional), e.g. :class:`IKRobot` (whose ``chain``, when given, is used
+            instead of ``model``).
         options: :class:`IKOptions` (defaults when None).
         backend: ``"compiled"`` (:mod:`celltool.motion.ik_compiled`) or ``"numpy"`` (the reference);
             None: :func:`default_backend` (``CELLTOOL_IK``, else :data:`DEFAULT_BACKEND`).
@@ -259,7 +264,8 @@ class InverseKinematics:
         self.backend = backend
         self.robot = robot
         self.options = options if options is not None else IKOptions()
-        self.chain = SerialChain(robot.model, int(robot.tcp_frame_id))
+        chain = getattr(robot, "chain", None)
+        self.chain = chain if chain is not None else SerialChain(robot.model, int(robot.tcp_frame_id))
         self._tables: tuple[Any, ...] | None = None
         self.nq = int(self.chain.nq)
         lo = getattr(robot, "q_lower", None)

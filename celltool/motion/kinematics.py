@@ -62,30 +62,69 @@ class SerialChain:
                 raise ValueError("the model is not a serial chain (joint parents must be 0, 1, 2, ...)")
             if model.joints[i].idx_q != i - 1:
                 raise ValueError("joint coordinates are not in chain order")
+        axes = np.array([_joint_axis(model.joints[i]) for i in range(1, model.njoints)]).reshape(nj, 3)
+        placements = [model.jointPlacements[i + 1] for i in range(nj)]
+        rotations = np.array([np.array(pl.rotation) for pl in placements]).reshape(nj, 3, 3)
+        translations = np.array([np.array(pl.translation) for pl in placements]).reshape(nj, 3)
+        if tip_frame_id is None:
+            self._tables(axes, rotations, translations, nj, np.eye(3), np.zeros(3))
+        else:
+            frame = model.frames[int(tip_frame_id)]
+            self._tables(
+                axes,
+                rotations,
+                translations,
+                int(frame.parentJoint),
+                np.array(frame.placement.rotation),
+                np.array(frame.placement.translation),
+            )
+
+    @classmethod
+    def from_placements(cls, placements: np.ndarray, tip: np.ndarray) -> SerialChain:
+        """The chain of joints about their z axes from its placements, without a pinocchio model.
+
+        Args:
+            placements: (nq, 4, 4) joint ``i + 1`` in the frame of joint ``i`` (the first in the world).
+            tip: (4, 4) the tip frame in the last joint's frame.
+
+        The tables are those of a pinocchio model with ``JointModelRZ`` joints at ``SE3(placements[i])``
+        and the tip frame ``SE3(tip)`` on the last joint (the same numbers, to the bit).
+        """
+        P = np.asarray(placements, dtype=float).reshape(-1, 4, 4)
+        T = np.asarray(tip, dtype=float).reshape(4, 4)
+        nq = P.shape[0]
+        chain = cls.__new__(cls)
+        axes = np.tile(np.array(_AXES["JointModelRZ"]), (nq, 1))
+        chain._tables(axes, P[:, :3, :3].copy(), P[:, :3, 3].copy(), nq, T[:3, :3].copy(), T[:3, 3].copy())
+        return chain
+
+    def _tables(
+        self,
+        axes: np.ndarray,
+        rotations: np.ndarray,
+        translations: np.ndarray,
+        tip_joint: int,
+        tip_R: np.ndarray,
+        tip_p: np.ndarray,
+    ) -> None:
+        """The constant parts of A_i(q) = Rp_i Rot(axis_i, q) = Rp_i + sin(q) Rp_i K_i + (1 - cos(q)) Rp_i K_i^2."""
+        nj = axes.shape[0]
         self.nq = nj
-        self.axes = np.array([_joint_axis(model.joints[i]) for i in range(1, model.njoints)]).reshape(nj, 3)
-        # Constant parts of A_i(q) = Rp_i Rot(axis_i, q) = Rp_i + sin(q) Rp_i K_i + (1 - cos(q)) Rp_i K_i^2.
+        self.axes = axes
         self._Rp = np.empty((nj, 3, 3))
         self._pp = np.empty((nj, 3))
         self._M1 = np.empty((nj, 3, 3))
         self._M2 = np.empty((nj, 3, 3))
         for i in range(nj):
-            placement = model.jointPlacements[i + 1]
-            Rp = np.array(placement.rotation)
+            Rp = rotations[i]
             K = _skew(self.axes[i])
             self._Rp[i] = Rp
-            self._pp[i] = np.array(placement.translation)
+            self._pp[i] = translations[i]
             self._M1[i] = Rp @ K
             self._M2[i] = Rp @ K @ K
-        if tip_frame_id is None:
-            self.tip_joint = nj
-            self._tip_R = np.eye(3)
-            self._tip_p = np.zeros(3)
-        else:
-            frame = model.frames[int(tip_frame_id)]
-            self.tip_joint = int(frame.parentJoint)
-            self._tip_R = np.array(frame.placement.rotation)
-            self._tip_p = np.array(frame.placement.translation)
+        self.tip_joint = int(tip_joint)
+        self._tip_R = tip_R
+        self._tip_p = tip_p
 
     def _as_batch(self, Q: Any) -> np.ndarray:
         Q = np.asarray(Q, dtype=float)
