@@ -108,7 +108,7 @@ def _box_arrays(boxes: list[Box]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return R, p, h
 
 
-def _robot_tables(robot: Any, margin: float) -> dict[str, Any]:
+def _robot_tables(robot: Any, margin: float) -> SimpleNamespace:
     """The checker's tables that depend on the robot and the margin only (not on obstacles or payload):
     the chain, the spheres and their broad-phase clusters, the self-collision pair tables, the limits.
 
@@ -205,7 +205,7 @@ def _robot_tables(robot: Any, margin: float) -> dict[str, Any]:
     t._contact = contact
     t._cl_contact = np.array(cl_contact, dtype=bool)
     t._tcp_placement = np.asarray(tcp.placement.homogeneous, dtype=float)
-    return vars(t)
+    return t
 
 
 #: The robot attributes the tables are made of (a memo entry holds when every one is the same object).
@@ -222,11 +222,11 @@ _TABLE_INPUTS = (
     "q_upper",
 )
 #: (robot, margin) -> (robot, its inputs, its tables) for the last few robots (held by reference).
-_TABLES: dict[tuple[int, float], tuple[Any, tuple[Any, ...], dict[str, Any]]] = {}
+_TABLES: dict[tuple[int, float], tuple[Any, tuple[Any, ...], SimpleNamespace]] = {}
 _TABLES_KEPT = 8
 
 
-def _robot_tables_of(robot: Any, margin: float) -> dict[str, Any]:
+def _robot_tables_of(robot: Any, margin: float) -> SimpleNamespace:
     """:func:`_robot_tables`, computed once per robot object and margin (the last :data:`_TABLES_KEPT`).
 
     An entry is reused while the robot and each of its attributes in :data:`_TABLE_INPUTS` are the same
@@ -298,7 +298,37 @@ class BatchChecker:
     # ------------------------------------------------------------------ set-up and pickling
 
     def _setup(self) -> None:
-        self.__dict__.update(_robot_tables_of(self.robot, self.margin))
+        t = _robot_tables_of(self.robot, self.margin)  # shared by the checkers of this robot
+        self.nq: int = t.nq
+        self.chain = t.chain
+        self.tcp_joint = t.tcp_joint
+        self.sphere_joint = t.sphere_joint
+        self.sphere_center = t.sphere_center
+        self.sphere_radius = t.sphere_radius
+        self.self_pairs = t.self_pairs
+        self._n_spheres = t._n_spheres
+        self._cl_joint = t._cl_joint
+        self._cl_bound = t._cl_bound
+        self._cl_of = t._cl_of
+        self._cl_members = t._cl_members
+        self._cl_valid = t._cl_valid
+        self._cl_centre = t._cl_centre
+        self._groups = t._groups
+        self._cp_a = t._cp_a
+        self._cp_b = t._cp_b
+        self._cp_r2 = t._cp_r2
+        self._np_a = t._np_a
+        self._np_b = t._np_b
+        self._np_r2 = t._np_r2
+        self._cl_r2 = t._cl_r2
+        self.tau_max = t.tau_max
+        self._limited = t._limited
+        self._limited_list = t._limited_list
+        self._q_lower = t._q_lower
+        self._q_upper = t._q_upper
+        self._contact = t._contact
+        self._cl_contact = t._cl_contact
+        self._tcp_placement = t._tcp_placement
         m = self.margin
         contact = self._contact
 
