@@ -183,3 +183,39 @@ def test_default_composition_in_the_complex_scenario() -> None:
         free = Q[~reference][:50]
         assert all(checker.is_valid(q) for q in free)
         assert not any(checker.is_valid(q) for q in Q[reference][:50])
+
+
+def test_the_checkers_of_one_robot_share_its_tables(robot: UR5Robot) -> None:
+    """The robot's tables are built once for all its checkers (the segments of a plan context), equal to
+    the pair table filled pair by pair, and rebuilt for a robot whose attribute was replaced."""
+    import copy
+
+    from celltool.motion.check import _robot_tables
+
+    a = BatchChecker(robot, cluttered_scene())
+    b = BatchChecker(robot, [], carried_box(), margin=0.0)
+    assert a._np_a is b._np_a and a.chain is b.chain  # shared
+    fresh = _robot_tables(robot, 0.0)
+    # the pair table as the checker used to fill it: pair k in the next free slot of its cluster pair
+    keys = {(int(x), int(y)): i for i, (x, y) in enumerate(zip(fresh._cp_a, fresh._cp_b, strict=True))}
+    fill = np.zeros(len(keys), dtype=int)
+    sr = robot.sphere_radius
+    expect_a, expect_r2 = np.zeros_like(fresh._np_a), np.full(fresh._np_r2.shape, -1.0)
+    for i, j in robot.self_pairs:
+        cp = keys[(int(fresh._cl_of[i]), int(fresh._cl_of[j]))]
+        expect_a[cp, fill[cp]] = i
+        expect_r2[cp, fill[cp]] = (sr[i] + sr[j]) ** 2
+        fill[cp] += 1
+    np.testing.assert_array_equal(a._np_a, expect_a)
+    np.testing.assert_array_equal(a._np_r2, expect_r2)
+    Q = _configurations(400, 3)
+    fresh_checker = BatchChecker(robot, cluttered_scene(), margin=0.02)  # another margin: its own tables
+    assert fresh_checker._np_r2 is not a._np_r2
+    np.testing.assert_array_equal(
+        a.collisions(Q), BatchChecker(robot, cluttered_scene(), backend="numpy").collisions(Q)
+    )
+    bigger = copy.copy(robot)
+    bigger.sphere_radius = robot.sphere_radius * 1.5
+    c = BatchChecker(bigger, cluttered_scene())
+    assert c._np_r2 is not a._np_r2 and np.all(c._np_r2[c._np_r2 > 0] > a._np_r2[a._np_r2 > 0])
+    assert c.collisions(Q).sum() > a.collisions(Q).sum()

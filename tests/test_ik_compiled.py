@@ -131,3 +131,54 @@ def test_fewer_seeds_than_lanes_solve_as_the_numpy_path(n_seeds: int) -> None:
         assert abs(a.converged_seeds - b.converged_seeds) <= 1
         if a.solutions.shape[0] and b.solutions.shape[0]:
             assert np.all(a.residuals < 1e-4)
+
+
+def test_the_compiled_wrap_is_numpys_to_the_bit() -> None:
+    from celltool.motion.ik_compiled import _wrap
+
+    tiny = np.nextafter(0.0, 1.0)
+    x = np.concatenate(
+        [
+            [
+                0.0,
+                -0.0,
+                np.pi,
+                -np.pi,
+                np.nextafter(np.pi, 0.0),
+                np.nextafter(-np.pi, 0.0),
+                -tiny,
+                tiny,
+                -1e-17,
+            ],
+            [3 * np.pi, -3 * np.pi, 2 * np.pi, -2 * np.pi, 1e5, -1e5],
+            np.random.default_rng(3).uniform(-10.0, 10.0, 2000),
+        ]
+    )
+    got = np.array([_wrap(v) for v in x])
+    np.testing.assert_array_equal(got, wrap(x))
+
+
+@pytest.mark.parametrize("kept_first", [True, False])
+def test_the_compiled_deduplication_keeps_what_numpy_keeps(kept_first: bool) -> None:
+    """Near-duplicates within and across the wrap at +-pi, at distances close to the tolerance."""
+    from celltool.motion.ik_compiled import dedupe
+
+    rng = np.random.default_rng(5)
+    tol = 1e-3
+    for _ in range(30):
+        base = rng.uniform(-np.pi, np.pi, (6, 5))
+        base[:, 0] = np.where(rng.random(6) < 0.5, np.pi - 2e-4, base[:, 0])  # next to the wrap
+        Q = wrap(base[rng.integers(0, 6, 40)] + rng.choice([0.0, 0.4e-3, 0.9e-3, 1.0e-3, 1.1e-3], (40, 5)))
+        if (
+            kept_first
+        ):  # the solver's rule: a kept row k takes the later rows j with |wrap(Q[k] - Q[j])| < tol
+            ref = InverseKinematics(_cases(1)[0][0], backend="numpy")._dedupe(Q)
+        else:  # dedupe_wrapped's rule: row i goes when |wrap(Q[i] - Q[k])| < tol for an earlier kept k
+            diff = np.abs(wrap(Q[:, None, :] - Q[None, :, :])).max(axis=2)
+            ref = np.ones(len(Q), dtype=bool)
+            for i in range(1, len(Q)):
+                ref[i] = not np.any(diff[i, :i][ref[:i]] < tol)
+        got = dedupe(Q, tol, kept_first=kept_first)
+        np.testing.assert_array_equal(got, ref)
+        assert 1 <= got.sum() < len(Q)
+    assert dedupe(np.zeros((0, 5)), tol, kept_first=kept_first).shape == (0,)

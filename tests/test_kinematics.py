@@ -95,3 +95,27 @@ def test_rejects_non_serial_models() -> None:
     free.addJoint(0, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "ff")
     with pytest.raises(ValueError):
         SerialChain(free)
+
+
+def test_a_chain_from_placements_has_the_tables_of_its_pinocchio_model() -> None:
+    """Joints about z at 4x4 placements and a tip frame: the same tables as the RZ model, to the bit."""
+    rng = np.random.default_rng(4)
+    for nq in (1, 5, 6):
+        P = np.array(
+            [
+                pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(scale=0.3, size=3)).homogeneous
+                for _ in range(nq)
+            ]
+        )
+        tip = pin.SE3(pin.exp3(rng.normal(size=3)), rng.normal(scale=0.2, size=3)).homogeneous
+        model = pin.Model()
+        for k in range(nq):
+            model.addJoint(k, pin.JointModelRZ(), pin.SE3(P[k]), f"j{k}")
+        tcp = model.addFrame(pin.Frame("tcp", nq, 0, pin.SE3(tip), pin.FrameType.OP_FRAME))
+        ref = SerialChain(model, tcp)
+        got = SerialChain.from_placements(P, tip)
+        for name in ("axes", "_Rp", "_pp", "_M1", "_M2", "_tip_R", "_tip_p"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(ref, name))
+        assert got.nq == ref.nq == nq and got.tip_joint == ref.tip_joint == nq
+        Q = rng.uniform(-np.pi, np.pi, (20, nq))
+        np.testing.assert_array_equal(got.tip_pose(Q), ref.tip_pose(Q))
