@@ -209,6 +209,12 @@ def _jr_inv(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + 0.5 * S + coef[:, None, None] * (S @ S)
 
 
+def _row_norms(x: np.ndarray) -> np.ndarray:
+    """The 2-norms of the rows of x (B, k): ``np.linalg.norm(x, axis=1)``'s arithmetic, without its
+    argument handling (it runs three times per pose)."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
+
+
 def _as_frames(frames: Any, what: str = "frames") -> np.ndarray:
     """Validate one pose given as a 4x4 matrix or a list of alternative 4x4 matrices -> (m, 4, 4).
 
@@ -453,7 +459,7 @@ class InverseKinematics:
     ) -> IKResult:
         """Verify, filter, deduplicate and sort the rows of one pose."""
         opts = self.options
-        res = np.linalg.norm(e, axis=1)
+        res = _row_norms(e)
         converged = int(np.count_nonzero(res < opts.tol))
         good = res < opts.tol
         if converged:
@@ -467,8 +473,8 @@ class InverseKinematics:
         return IKResult(
             solutions=Q[order],
             residuals=res[order],
-            position_error=np.linalg.norm(e[order, :3], axis=1),
-            orientation_error=np.linalg.norm(e[order, 3:], axis=1),
+            position_error=_row_norms(e[order, :3]),
+            orientation_error=_row_norms(e[order, 3:]),
             converged_seeds=converged,
             seeds=seeds,
             iterations=iterations,

@@ -156,7 +156,7 @@ def _error(Rd, pd, Rt, pt, Rerr, e):  # type: ignore[no-untyped-def]
 
 
 #: Rows iterated side by side (the lanes of a block).
-NB = 8
+NB = 16
 #: Unsigned workspace indices (as in :mod:`celltool.motion.check_compiled`: they keep the lane loops SIMD).
 U = np.uint64
 
