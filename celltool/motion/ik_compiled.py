@@ -24,6 +24,10 @@ skips the step of that round), so a row that converges in 5 iterations costs 5 i
 other rows do (the early exit per row of the numpy path, without its compaction of the batch). The rows
 are independent, so the results do not depend on how the rows are batched.
 
+**Deduplication.** :func:`dedupe_kernel` is the greedy deduplication of the post-processing (and of
+:func:`celltool.planning.context.dedupe_wrapped`) with the same decisions, a row compared with the kept
+rows only; the post-processing of the numpy backend keeps its numpy version.
+
 Arithmetic. The 6x6 system is solved by Cholesky (it is symmetric positive definite for ``lambda > 0``;
 the numpy path uses LU, ``np.linalg.solve``); sines and cosines come from the fdlibm port of the checker
 (:func:`celltool.motion.check_compiled._sincos1m_scalar`, within 1 ulp of the C library). The
