@@ -40,6 +40,7 @@ same pairs); it is the independent reference the tests and the dense validator u
 from __future__ import annotations
 
 import os
+import threading
 from types import SimpleNamespace
 from typing import Any
 
@@ -224,6 +225,7 @@ _TABLE_INPUTS = (
 #: (robot, margin) -> (robot, its inputs, its tables) for the last few robots (held by reference).
 _TABLES: dict[tuple[int, float], tuple[Any, tuple[Any, ...], SimpleNamespace]] = {}
 _TABLES_KEPT = 8
+_TABLES_LOCK = threading.Lock()
 
 
 def _robot_tables_of(robot: Any, margin: float) -> SimpleNamespace:
@@ -234,12 +236,15 @@ def _robot_tables_of(robot: Any, margin: float) -> SimpleNamespace:
     """
     key = (id(robot), float(margin))
     inputs = tuple(getattr(robot, name, None) for name in _TABLE_INPUTS)
-    hit = _TABLES.get(key)
+    with _TABLES_LOCK:  # checkers may be built in threads (a Dask worker's)
+        hit = _TABLES.get(key)
     if hit is None or hit[0] is not robot or any(a is not b for a, b in zip(hit[1], inputs, strict=True)):
-        if len(_TABLES) >= _TABLES_KEPT:
-            _TABLES.pop(next(iter(_TABLES)))
         hit = (robot, inputs, _robot_tables(robot, margin))
-        _TABLES[key] = hit
+        with _TABLES_LOCK:
+            _TABLES.pop(key, None)
+            while len(_TABLES) >= _TABLES_KEPT:
+                _TABLES.pop(next(iter(_TABLES)))
+            _TABLES[key] = hit
     return hit[2]
 
 
