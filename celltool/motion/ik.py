@@ -47,6 +47,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -97,6 +98,9 @@ class IKRobot:
         q_lower: (nq,) lower position limits [rad], -inf for endless joints.
         q_upper: (nq,) upper position limits [rad], inf for endless joints.
         key: a content key of the robot (used in cache descriptions).
+        chain: the robot's :class:`celltool.motion.kinematics.SerialChain`, when it is built without a
+            model (:meth:`SerialChain.from_placements`; then ``model`` may be None and ``tcp_frame_id``
+            is not used); None: built from ``model`` and ``tcp_frame_id``.
     """
 
     model: Any
@@ -104,10 +108,11 @@ class IKRobot:
     q_lower: np.ndarray
     q_upper: np.ndarray
     key: str = ""
+    chain: Any = None
 
     @property
     def nq(self) -> int:
-        return int(self.model.nq)
+        return int(self.chain.nq if self.chain is not None else self.model.nq)
 
 
 @dataclass
@@ -204,13 +209,30 @@ def _jr_inv(phi: np.ndarray) -> np.ndarray:
     return np.eye(3) + 0.5 * S + coef[:, None, None] * (S @ S)
 
 
+def _row_norms(x: np.ndarray) -> np.ndarray:
+    """The 2-norms of the rows of x (B, k): ``np.linalg.norm(x, axis=1)``'s arithmetic, without its
+    argument handling (it runs three times per pose)."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
+
+
 def _as_frames(frames: Any, what: str = "frames") -> np.ndarray:
-    """Validate one pose given as a 4x4 matrix or a list of alternative 4x4 matrices -> (m, 4, 4)."""
+    """Validate one pose given as a 4x4 matrix or a list of alternative 4x4 matrices -> (m, 4, 4).
+
+    The result is read-only and memoized by content (:func:`_rigid_frames`): a run solves the same few
+    task poses for thousands of robots.
+    """
     arr = np.asarray(frames, dtype=float)
     if arr.shape == (4, 4):
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[1:] != (4, 4) or arr.shape[0] < 1:
         raise ValueError(f"{what}: expected a 4x4 pose or a list of 4x4 poses, got shape {arr.shape}")
+    return _rigid_frames(np.ascontiguousarray(arr).tobytes(), arr.shape[0], what)
+
+
+@lru_cache(maxsize=1024)
+def _rigid_frames(data: bytes, m: int, what: str) -> np.ndarray:
+    """The (m, 4, 4) frames of ``data`` once checked to be finite rigid transforms (read-only)."""
+    arr = np.frombuffer(data, dtype=float).reshape(m, 4, 4)
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{what}: pose contains non-finite values")
     R = arr[:, :3, :3]
@@ -232,7 +254,8 @@ class InverseKinematics:
     Args:
         robot: a :class:`celltool.robot.RobotModel`, or anything with ``model`` (pinocchio Model of a
             serial revolute chain), ``tcp_frame_id``, ``q_lower``/``q_upper`` (optional: endless when
-            missing) and ``key`` (optional), e.g. :class:`IKRobot`.
+            missing) and ``key`` (optional), e.g. :class:`IKRobot` (whose ``chain``, when given, is used
+            instead of ``model``).
         options: :class:`IKOptions` (defaults when None).
         backend: ``"compiled"`` (:mod:`celltool.motion.ik_compiled`) or ``"numpy"`` (the reference);
             None: :func:`default_backend` (``CELLTOOL_IK``, else :data:`DEFAULT_BACKEND`).
@@ -247,7 +270,8 @@ class InverseKinematics:
         self.backend = backend
         self.robot = robot
         self.options = options if options is not None else IKOptions()
-        self.chain = SerialChain(robot.model, int(robot.tcp_frame_id))
+        chain = getattr(robot, "chain", None)
+        self.chain = chain if chain is not None else SerialChain(robot.model, int(robot.tcp_frame_id))
         self._tables: tuple[Any, ...] | None = None
         self.nq = int(self.chain.nq)
         lo = getattr(robot, "q_lower", None)
@@ -258,6 +282,7 @@ class InverseKinematics:
         self.q_upper = (
             np.full(self.nq, np.inf) if hi is None else np.asarray(hi, dtype=float).reshape(self.nq)
         )
+        self._endless = not (np.isfinite(self.q_lower).any() or np.isfinite(self.q_upper).any())
         # Seed boxes: within the limits, one turn wide.
         lo_s = np.where(
             np.isfinite(self.q_lower),
@@ -399,6 +424,8 @@ class InverseKinematics:
     def _within_limits(self, Q: np.ndarray) -> np.ndarray:
         """(B,) True when every joint has a representative q + 2 pi k inside its limits."""
         lo, hi = self.q_lower, self.q_upper
+        if self._endless:  # every representative is inside (the rows are finite: they converged)
+            return np.ones(Q.shape[0], dtype=bool)
         finite_lo = np.isfinite(lo)
         only_hi = ~finite_lo & np.isfinite(hi)
         lo0 = np.where(finite_lo, lo, 0.0)
@@ -408,12 +435,31 @@ class InverseKinematics:
         ok = (rep >= lo - 1e-12) & (rep <= hi + 1e-12)
         return np.all(ok, axis=1)
 
+    def _dedupe(self, Q: np.ndarray) -> np.ndarray:
+        """(n,) mask of the rows of Q (sorted by residual) kept by the greedy deduplication: a row is
+        dropped when an earlier kept row k is within ``dedup_tol`` (``max_j |wrap(Q[k, j] - Q[i, j])|``).
+        The compiled backend runs :func:`celltool.motion.ik_compiled.dedupe_kernel` (the same decisions)."""
+        tol = self.options.dedup_tol
+        if self.backend != "numpy":
+            from celltool.motion.ik_compiled import dedupe
+
+            return dedupe(Q, tol, kept_first=True)
+        taken = np.zeros(Q.shape[0], dtype=bool)
+        keep = np.zeros(Q.shape[0], dtype=bool)
+        if Q.shape[0]:
+            dist = np.abs(wrap(Q[:, None, :] - Q[None, :, :])).max(axis=2)  # (n, n)
+            for i in range(Q.shape[0]):  # n <= seeds x alternatives; not a per-iteration loop
+                if not taken[i]:
+                    keep[i] = True
+                    taken |= dist[i] < tol
+        return keep
+
     def _postprocess(
         self, Q: np.ndarray, e: np.ndarray, alt: np.ndarray, seeds: int, iterations: int
     ) -> IKResult:
         """Verify, filter, deduplicate and sort the rows of one pose."""
         opts = self.options
-        res = np.linalg.norm(e, axis=1)
+        res = _row_norms(e)
         converged = int(np.count_nonzero(res < opts.tol))
         good = res < opts.tol
         if converged:
@@ -421,22 +467,14 @@ class InverseKinematics:
         Q, e, res, alt = Q[good], e[good], res[good], alt[good]
         order = np.argsort(res, kind="stable")
         Q, e, res, alt = Q[order], e[order], res[order], alt[order]
-        keep: list[int] = []
-        if Q.shape[0]:
-            dist = np.abs(wrap(Q[:, None, :] - Q[None, :, :])).max(axis=2)  # (n, n)
-            taken = np.zeros(Q.shape[0], dtype=bool)
-            for i in range(Q.shape[0]):  # n <= seeds x alternatives; not a per-iteration loop
-                if not taken[i]:
-                    keep.append(i)
-                    taken |= dist[i] < opts.dedup_tol
-        idx = np.asarray(keep, dtype=np.intp)
-        Q, e, res, alt = Q[idx], e[idx], res[idx], alt[idx]
+        keep = self._dedupe(Q)
+        Q, e, res, alt = Q[keep], e[keep], res[keep], alt[keep]
         order = np.lexsort(Q.T[::-1]) if Q.shape[0] else np.zeros(0, dtype=np.intp)
         return IKResult(
             solutions=Q[order],
             residuals=res[order],
-            position_error=np.linalg.norm(e[order, :3], axis=1),
-            orientation_error=np.linalg.norm(e[order, 3:], axis=1),
+            position_error=_row_norms(e[order, :3]),
+            orientation_error=_row_norms(e[order, 3:]),
             converged_seeds=converged,
             seeds=seeds,
             iterations=iterations,

@@ -24,6 +24,10 @@ skips the step of that round), so a row that converges in 5 iterations costs 5 i
 other rows do (the early exit per row of the numpy path, without its compaction of the batch). The rows
 are independent, so the results do not depend on how the rows are batched.
 
+**Deduplication.** :func:`dedupe_kernel` is the greedy deduplication of the post-processing (and of
+:func:`celltool.planning.context.dedupe_wrapped`) with the same decisions, a row compared with the kept
+rows only; the post-processing of the numpy backend keeps its numpy version.
+
 Arithmetic. The 6x6 system is solved by Cholesky (it is symmetric positive definite for ``lambda > 0``;
 the numpy path uses LU, ``np.linalg.solve``); sines and cosines come from the fdlibm port of the checker
 (:func:`celltool.motion.check_compiled._sincos1m_scalar`, within 1 ulp of the C library). The
@@ -61,7 +65,10 @@ _TWO_PI = 2.0 * np.pi
 @_inline
 def _wrap(x):  # type: ignore[no-untyped-def]
     """((x + pi) mod 2 pi) - pi with Python's (and numpy's) floating mod, in [-pi, pi)."""
-    m = (x + _PI) % _TWO_PI
+    y = x + _PI
+    if 0.0 <= y < _TWO_PI:  # the mod of y is y itself (the sign of a zero is lost in - pi): no fmod
+        return y - _PI
+    m = y % _TWO_PI
     if m == _TWO_PI:  # fmod of a tiny negative number plus 2 pi rounds to 2 pi: numpy gives 0
         m = 0.0
     return m - _PI
@@ -153,7 +160,7 @@ def _error(Rd, pd, Rt, pt, Rerr, e):  # type: ignore[no-untyped-def]
 
 
 #: Rows iterated side by side (the lanes of a block).
-NB = 8
+NB = 16
 #: Unsigned workspace indices (as in :mod:`celltool.motion.check_compiled`: they keep the lane loops SIMD).
 U = np.uint64
 
@@ -507,6 +514,46 @@ def error_kernel(Q, Rd, pd, out, chain):  # type: ignore[no-untyped-def]
         _error(Rd[r], pd[r], Rt, pt, Rerr, e)
         for a in range(6):
             out[r, a] = e[a]
+
+
+@_jit
+def dedupe_kernel(Q, tol, kept_first, keep):  # type: ignore[no-untyped-def]
+    """keep (n,) <- whether row i of Q (n, nq) is the first of its class: no earlier kept row k within tol.
+
+    Rows k and i are one when ``max_j |wrap(d_j)| < tol`` with ``d = Q[k] - Q[i]`` (``kept_first``) or
+    ``Q[i] - Q[k]``, wrapped by :func:`_wrap` (numpy's ``wrap``, to the bit): the greedy deduplication
+    of :meth:`celltool.motion.ik.InverseKinematics._postprocess` (``kept_first``) and of
+    :func:`celltool.planning.context.dedupe_wrapped`, without their (n, n, nq) difference array. A row is
+    compared with the kept rows only, and only until a joint differs by tol or more.
+    """
+    n, nq = Q.shape
+    kept = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        dup = False
+        for t in range(m):
+            k = kept[t]
+            near = True
+            for j in range(nq):
+                d = Q[k, j] - Q[i, j] if kept_first else Q[i, j] - Q[k, j]
+                if not abs(_wrap(d)) < tol:
+                    near = False
+                    break
+            if near:
+                dup = True
+                break
+        keep[i] = not dup
+        if not dup:
+            kept[m] = i
+            m += 1
+
+
+def dedupe(Q: np.ndarray, tol: float, kept_first: bool) -> np.ndarray:
+    """The mask of :func:`dedupe_kernel` for the rows of Q (n, nq)."""
+    keep = np.zeros(Q.shape[0], dtype=np.bool_)
+    if Q.shape[0]:
+        dedupe_kernel(np.ascontiguousarray(Q, dtype=np.float64), float(tol), bool(kept_first), keep)
+    return keep
 
 
 def chain_tables(chain: Any) -> tuple[Any, ...]:
