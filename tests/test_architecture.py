@@ -406,8 +406,8 @@ def test_help_imports_neither_numpy_nor_pydantic_nor_the_planners() -> None:
 
 
 def test_a_plan_without_a_result_file_imports_neither_h5py_nor_pycmas_optional_modules() -> None:
-    # The paper preset: VP-STO only. The default preset also times direct paths with TOPP-RA, whose
-    # toppra.algorithm module imports matplotlib.pyplot at import time (as ompl10 always did).
+    # The paper preset: VP-STO only. The default preset also times direct paths with TOPP-RA, which
+    # celltool imports without matplotlib too (celltool.motion.retime.import_toppra).
     quick = [
         "-opreset=paper",
         "-oik.n_seeds=16",

@@ -160,3 +160,30 @@ def test_strategy_without_archive_leaves_pycmas_switch_alone():
     plain = cma.CMAEvolutionStrategy(np.zeros(4), 0.5, {"verbose": -9, "seed": 1, "popsize": 6})
     plain.ask()
     assert len(plain.sent_solutions) == 6  # other strategies archive as usual
+
+
+def test_strategy_without_archive_still_handles_injected_solutions():
+    # The injection scan is skipped only while nothing was injected: with es.inject the lean strategy
+    # still runs in lockstep with pycma's default one (the injected solution is recognized in tell).
+    cma = import_cma()
+    rngs = [np.random.default_rng(3), np.random.default_rng(3)]
+    opts = [
+        {"popsize": 10, "verbose": -9, "seed": np.nan, "randn": lambda *s, r=r: r.standard_normal(s)}
+        for r in rngs
+    ]
+    plain = cma.CMAEvolutionStrategy(np.zeros(5), 0.5, opts[0])
+    lean = strategy_without_archive(np.zeros(5), 0.5, opts[1])
+    for it in range(6):
+        if it in (1, 3):
+            for es in (plain, lean):
+                es.inject([np.full(5, 0.1 * it)], force=True)
+        X, Y = np.asarray(plain.ask()), np.asarray(lean.ask())
+        np.testing.assert_array_equal(X, Y)
+        f = np.sum((X - 1.0) ** 2, axis=1).tolist()
+        if it in (1, 3):  # the injected solution is archived: tell takes pycma's own scan
+            assert len(lean._injected_solutions_archive) == len(plain._injected_solutions_archive) == 1
+        plain.tell(list(X), f)
+        lean.tell(list(Y), f, check_points=False)
+        np.testing.assert_array_equal(plain.mean, lean.mean)
+        np.testing.assert_array_equal(plain.sm.C, lean.sm.C)
+        assert plain.sigma == lean.sigma

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from motion_fixtures import UR5Robot, carried_box
@@ -199,3 +204,34 @@ def test_sampling_equals_toppra_const_accel_output(robot: UR5Robot) -> None:
     np.testing.assert_allclose(q, out(t), atol=1e-10)
     np.testing.assert_allclose(qd, out(t, 1), atol=1e-9)
     np.testing.assert_allclose(qdd, out(t, 2), atol=1e-7)
+
+
+def test_toppra_is_imported_without_matplotlib_and_times_the_same() -> None:
+    # A fresh interpreter: retiming imports toppra but not matplotlib; toppra's plotting helpers still
+    # reach the real matplotlib.pyplot when used; the duration equals the one timed in this process.
+    expected = retime(PATH, UR5Robot(), None)
+    assert expected is not None
+    code = """
+import json, sys
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from motion_fixtures import UR5Robot
+from celltool.motion.retime import retime
+traj = retime(np.array(json.loads(sys.argv[2])), UR5Robot(), None)
+before = sorted(m for m in ("matplotlib", "matplotlib.pyplot") if m in sys.modules)
+import toppra.algorithm.algorithm as algorithm
+has_plot = callable(algorithm.plt.plot)
+print(json.dumps({"T": traj.duration, "before": before, "toppra": "toppra" in sys.modules,
+                  "plot": has_plot, "pyplot": type(sys.modules["matplotlib.pyplot"]).__name__}))
+"""
+    tests_dir = str(Path(__file__).parent)
+    proc = subprocess.run(
+        [sys.executable, "-c", code, tests_dir, json.dumps(PATH.tolist())],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["toppra"] and out["before"] == []
+    assert out["plot"] and out["pyplot"] == "module"  # the real module, imported on first use
+    assert out["T"] == expected.duration

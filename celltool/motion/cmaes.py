@@ -11,7 +11,8 @@ evolution strategy is the same code with the same numbers. Modules already impor
 importing matplotlib or scipy.stats later works as usual.
 
 :func:`strategy_without_archive` builds an evolution strategy that skips pycma's per-solution archive,
-which celltool's unbounded, untransformed search does not need (same numbers, less bookkeeping).
+which celltool's unbounded, untransformed search does not need, and that skips pycma's per-solution scan
+for injected solutions while none was injected (same numbers, less bookkeeping).
 """
 
 from __future__ import annotations
@@ -80,6 +81,29 @@ def strategy_without_archive(x0: Any, sigma0: float, options: dict[str, Any]) ->
         previous = module.archive_sent_solutions
         module.archive_sent_solutions = False
         try:
-            return cma.CMAEvolutionStrategy(x0, sigma0, options)
+            es = cma.CMAEvolutionStrategy(x0, sigma0, options)
         finally:
             module.archive_sent_solutions = previous
+    _skip_empty_injection_scan(es)
+    return es
+
+
+def _skip_empty_injection_scan(es: Any) -> None:
+    """Let ``tell`` skip pycma's scan for injected solutions while none was injected.
+
+    Every ``tell`` calls ``_clean_injected_solutions_archive(pop)``, which looks each solution of the
+    population up (a hash of its bytes) in the archive of solutions given to ``es.inject`` and then
+    drops stale entries. With that archive empty (celltool never injects) every lookup misses and the
+    method returns ``[]`` with no other effect; it cost 0.2-0.4 ms per iteration at populations 25-50,
+    a tenth of ``tell``. The instance's method is replaced by one that returns ``[]`` at once while the
+    archive is empty and calls pycma's own otherwise, so the numbers are the same bit for bit.
+    """
+    scan = getattr(es, "_clean_injected_solutions_archive", None)
+    archive = getattr(es, "_injected_solutions_archive", None)
+    if scan is None or archive is None:  # another pycma 4 layout: keep its own code
+        return
+
+    def scan_if_injected(pop: Any) -> list[int]:
+        return scan(pop) if len(archive) else []
+
+    es._clean_injected_solutions_archive = scan_if_injected

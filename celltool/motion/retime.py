@@ -23,13 +23,18 @@ The spline can stray from the straight segments between waypoints that a path pl
 :func:`retime_checked` to re-check the timed motion densely and refine the path where it collides.
 
 Infinite limits are replaced by ``UNLIMITED`` (TOPP-RA needs finite bounds). ``toppra`` is imported
-lazily: importing it takes about two seconds (it imports matplotlib).
+lazily, and without matplotlib (:func:`import_toppra`): ``toppra.algorithm`` imports ``matplotlib.pyplot``
+at import time for its plotting helpers only, 0.6-0.8 s of CPU (up to 2 s of wall time) per process.
 """
 
 from __future__ import annotations
 
+import importlib
 import math
+import sys
+import threading
 from functools import lru_cache
+from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -45,6 +50,54 @@ DUPLICATE_TOL = 1e-9
 LIMIT_PRESCALE = 2e-7
 #: A joint limit that was exceeded is tightened to (1 - LIMIT_SAFETY) / ratio of itself.
 LIMIT_SAFETY = 1e-5
+
+
+#: The modules ``toppra`` imports only for its plotting helpers (``toppra.algorithm`` unconditionally).
+TOPPRA_PLOT_MODULES = ("matplotlib", "matplotlib.pyplot")
+#: Held while the stand-ins of :data:`TOPPRA_PLOT_MODULES` are in ``sys.modules`` (threads may plan).
+_IMPORT_LOCK = threading.Lock()
+
+
+class _DeferredModule(ModuleType):
+    """Stands in for a module that is not imported yet: the first attribute read imports the real
+    module (``importlib.import_module(name)``) and every read is forwarded to it."""
+
+    def __getattr__(self, attribute: str) -> Any:
+        if attribute.startswith("__"):
+            raise AttributeError(attribute)
+        return getattr(importlib.import_module(self.__name__), attribute)
+
+
+def import_toppra() -> ModuleType:
+    """``import toppra`` without importing matplotlib.
+
+    ``toppra.algorithm`` runs ``import matplotlib.pyplot as plt`` at import time, and uses ``plt`` only
+    in its plotting helpers (``compute_feasible_sets(..., plot)``-style methods celltool never calls).
+    While toppra is imported, ``matplotlib`` and ``matplotlib.pyplot`` (those not imported yet) are
+    :class:`_DeferredModule` stand-ins in ``sys.modules``; they are removed right after, so a later
+    ``import matplotlib`` is the real one, and toppra's ``plt`` imports the real ``matplotlib.pyplot``
+    the first time a plotting helper uses it. TOPP-RA's numbers are untouched (nothing of matplotlib
+    runs).
+
+    Returns:
+        The ``toppra`` module (the one already imported, if any).
+    """
+    module = sys.modules.get("toppra")
+    if module is not None:
+        return module
+    with _IMPORT_LOCK:
+        stand_ins = {name: _DeferredModule(name) for name in TOPPRA_PLOT_MODULES if name not in sys.modules}
+        parent, child = TOPPRA_PLOT_MODULES
+        if parent in stand_ins and child in stand_ins:  # ``import a.b as c`` reads ``b`` from ``a``
+            stand_ins[parent].pyplot = stand_ins[child]  # type: ignore[attr-defined]
+        sys.modules.update(stand_ins)
+        try:
+            import toppra
+        finally:
+            for name, stand_in in stand_ins.items():
+                if sys.modules.get(name) is stand_in:
+                    del sys.modules[name]
+    return toppra
 
 
 class RetimeOptions(Options):
@@ -215,7 +268,7 @@ def retime(
     tau = _limits(robot.tau_max if torque is None else torque, nq, "torque") if options.use_torque else None
     model = robot.model if payload is None else robot.payload_model(payload)
 
-    import toppra
+    toppra = import_toppra()
 
     spline = toppra.SplineInterpolator(s, W)
     # TOPP-RA enforces the limits at the gridpoints; between them the constant path acceleration can
@@ -258,7 +311,7 @@ def _toppra(
     gridpoints: int,
 ) -> RetimedTrajectory | None:
     """One TOPP-RA solve along ``spline`` with the given limits (torque skipped when ``tau`` is None)."""
-    import toppra.algorithm as algo
+    algo = import_toppra().algorithm
 
     constraints = list(_limit_constraints(tuple(v.tolist()), tuple(a.tolist())))
     if tau is not None:
@@ -317,7 +370,7 @@ def _torque_constraint(model: Any, tau: np.ndarray) -> Any:
     at once with ``pin.rneaInParallel`` (toppra's own constraint calls RNEA three times per gridpoint
     from Python).
     """
-    import toppra.constraint as constraint
+    constraint = import_toppra().constraint
 
     class _BatchedJointTorque(constraint.LinearConstraint):
         def __init__(self) -> None:
@@ -381,7 +434,7 @@ def _pool_for(model: Any) -> Any:
 def _limit_constraints(v: tuple[float, ...], a: tuple[float, ...]) -> tuple[Any, Any]:
     """Velocity and acceleration constraints (toppra builds a description string in each constructor,
     which costs milliseconds, so they are kept per limit set; they hold no path state)."""
-    import toppra.constraint as constraint
+    constraint = import_toppra().constraint
 
     vv, aa = np.array(v), np.array(a)
     return (
