@@ -62,6 +62,40 @@ def test_exact_duration_is_tight_on_a_dense_grid() -> None:
     assert np.all(worst >= 1.0 - 1e-4)  # and tight: a limit is reached
 
 
+def _numpy_duration(W: np.ndarray, v: np.ndarray, a: np.ndarray, floor: float = vpsto.T_FLOOR) -> np.ndarray:
+    """The exact duration as whole-array numpy operations (the formula the compiled kernel follows)."""
+    N = W.shape[-2] - 3
+    _, Gm, Gb, Gd = vpsto._node_maps(N)
+    h = 1.0 / N
+    M, b, slopes = Gm @ W, Gb @ W, Gd @ W
+    M0, M1 = M[:, :-1], M[:, 1:]
+    cross = M0 * M1 < 0.0
+    denom = np.where(cross, M0 - M1, 1.0)
+    us = np.where(cross, h * M0 / denom, 0.0)
+    peak = np.where(cross, np.abs(b + M0 * us + (M1 - M0) * us**2 / (2.0 * h)), 0.0)
+    vel = np.maximum(np.abs(slopes).max(axis=1), peak.max(axis=1))
+    acc = np.abs(M).max(axis=1)
+    t_vel = np.where(np.isfinite(v), vel / np.where(np.isfinite(v), v, 1.0), 0.0)
+    t_acc = np.where(np.isfinite(a), np.sqrt(acc / np.where(np.isfinite(a), a, 1.0)), 0.0)
+    return np.maximum(np.maximum(t_vel, t_acc).max(axis=1), floor)
+
+
+@pytest.mark.parametrize("n_via", [2, 5, 8])
+def test_exact_duration_equals_the_numpy_formula_bit_for_bit(n_via: int) -> None:
+    rng = np.random.default_rng(n_via)
+    P, nq = 200, 6
+    W = np.zeros((P, n_via + 3, nq))
+    W[:, : n_via + 1] = rng.normal(scale=rng.uniform(1e-4, 3.0, size=(P, 1, 1)), size=(P, n_via + 1, nq))
+    W[:3] = 0.0  # zero moves: the floor
+    for v, a in [
+        (V, A),
+        (np.array([1.0, 2.0, np.inf, 3.0, np.inf, 0.5]), np.array([3.0, np.inf, 10.0, 1.0, 2.0, np.inf])),
+    ]:
+        T = vpsto.exact_duration(W, v, a)
+        np.testing.assert_array_equal(T, _numpy_duration(W, v, a))
+        assert np.all(T[:3] == vpsto.T_FLOOR)
+
+
 @pytest.mark.parametrize(
     ("qT", "v", "a"),
     [

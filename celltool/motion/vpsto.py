@@ -247,6 +247,8 @@ def exact_duration(
 
     Exact over the whole spline (not only at sample points): acceleration extrema are at the nodes,
     velocity extrema at the nodes or at the sign changes of the second derivative inside a segment.
+    The node maps are applied in numpy, the peaks are found by a compiled loop
+    (:func:`celltool.motion.vpsto_compiled.duration_kernel`).
 
     Args:
         W: (P, N + 3, nq) spline coefficients ``(y_0 .. y_N, m_0, m_N)`` per candidate and joint, with
@@ -258,25 +260,23 @@ def exact_duration(
     Returns:
         (P,) durations T [s].
     """
+    from celltool.motion.vpsto_compiled import duration_kernel
+
     W = np.asarray(W, dtype=float)
     N = W.shape[-2] - 3
     _, Gm, Gb, Gd = _node_maps(N)
-    h = 1.0 / N
-    M = Gm @ W  # (P, N+1, nq)
-    b = Gb @ W  # (P, N, nq)
-    slopes = Gd @ W  # (P, N+1, nq)
-    M0, M1 = M[:, :-1], M[:, 1:]
-    cross = M0 * M1 < 0.0
-    denom = np.where(cross, M0 - M1, 1.0)
-    us = np.where(cross, h * M0 / denom, 0.0)
-    peak = np.where(cross, np.abs(b + M0 * us + (M1 - M0) * us**2 / (2.0 * h)), 0.0)
-    vel = np.maximum(np.abs(slopes).max(axis=1), peak.max(axis=1))  # (P, nq)
-    acc = np.abs(M).max(axis=1)
-    v = np.asarray(v_max, dtype=float)
-    a = np.asarray(a_max, dtype=float)
-    t_vel = np.where(np.isfinite(v), vel / np.where(np.isfinite(v), v, 1.0), 0.0)
-    t_acc = np.where(np.isfinite(a), np.sqrt(acc / np.where(np.isfinite(a), a, 1.0)), 0.0)
-    return np.maximum(np.maximum(t_vel, t_acc).max(axis=1), floor)
+    out = np.empty(W.shape[0])
+    duration_kernel(
+        Gm @ W,  # (P, N+1, nq) node moments
+        Gb @ W,  # (P, N, nq) segment start slopes
+        Gd @ W,  # (P, N+1, nq) node slopes
+        np.asarray(v_max, dtype=float),
+        np.asarray(a_max, dtype=float),
+        1.0 / N,
+        float(floor),
+        out,
+    )
+    return out
 
 
 @dataclass
