@@ -284,9 +284,16 @@ class PlanContext:
     # ------------------------------------------------------------------ cache plumbing
 
     def _cached(
-        self, namespace: str, key: dict[str, Any], compute: Callable[[], Any], memo: dict[str, Any]
+        self,
+        namespace: str,
+        key: dict[str, Any],
+        compute: Callable[[], Any],
+        memo: dict[str, Any],
+        digest: str | None = None,
     ) -> Any:
-        digest = content_hash(key)
+        """``compute()`` once per key: from the memo, else from the disk cache, else computed and stored.
+        ``digest`` is ``content_hash(key)`` when the caller has it already (it is computed otherwise)."""
+        digest = content_hash(key) if digest is None else digest
         if digest in memo:
             return memo[digest]
         value: Any = None
@@ -508,6 +515,7 @@ class PlanContext:
         q_end = np.asarray(q_end, dtype=float)
         warm = None if warm_start is None else key_array(warm_start)
         key = self.edge_key(k, qs, q_end, options, stage=stage, planner=planner, extra={"warm_start": warm})
+        digest = content_hash(key)  # the memo's key, the run's generator and the evaluation's key
         self.stats["connections_requested"] += 1
 
         def compute() -> EdgeEvaluation:
@@ -521,7 +529,7 @@ class PlanContext:
                 self.robot.a_max,
                 self.checker(k).violations,
                 options,
-                self.rng_for("edge", key),
+                derive_rng(self.seed, "edge", digest),  # = self.rng_for("edge", key)
                 warm_start=None if warm_start is None else np.asarray(warm_start, dtype=float),
             )
             valid = bool(res.valid)
@@ -537,10 +545,10 @@ class PlanContext:
                 stage=stage,
                 message="" if valid else f"VP-STO found no valid motion ({res.n_c} violating points)",
                 extra={"stop_reason": str(res.stop_reason), "best_T": float(res.T)},
-                key=content_hash(key),
+                key=digest,
             )
 
-        return self._cached("edge", key, compute, self._edges)
+        return self._cached("edge", key, compute, self._edges, digest)
 
     def bound_edge(self, k: int, qs: np.ndarray, q_end: np.ndarray) -> EdgeEvaluation:
         """The time-optimal motion of the way, when it is valid: the synchronized trapezoid at ``T*``.
@@ -686,14 +694,15 @@ class PlanContext:
             compute: ``compute(rng) -> EdgeEvaluation`` with the connection's own generator.
         """
         self.stats["connections_requested"] += 1
+        digest = content_hash(key)  # the memo's key, the generator's and the evaluation's
 
         def run() -> EdgeEvaluation:
             self.stats["connections"] += 1
-            ev = compute(self.rng_for("edge", key))
-            ev.key = content_hash(key)
+            ev = compute(derive_rng(self.seed, "edge", digest))  # = self.rng_for("edge", key)
+            ev.key = digest
             return ev
 
-        return self._cached("edge", key, run, self._edges)
+        return self._cached("edge", key, run, self._edges, digest)
 
     # ------------------------------------------------------------------ results
 
