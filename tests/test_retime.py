@@ -235,3 +235,20 @@ print(json.dumps({"T": traj.duration, "before": before, "toppra": "toppra" in sy
     assert out["toppra"] and out["before"] == []
     assert out["plot"] and out["pyplot"] == "module"  # the real module, imported on first use
     assert out["T"] == expected.duration
+
+
+def test_a_stand_in_read_during_the_import_imports_the_real_modules() -> None:
+    # Were toppra to use ``plt`` while it is imported, the stand-ins step aside and the real
+    # matplotlib.pyplot is imported, as it would be without them (run in a fresh interpreter).
+    code = """
+import sys
+from celltool.motion import retime
+stand_ins = {name: retime._DeferredModule(name) for name in retime.TOPPRA_PLOT_MODULES}
+stand_ins["matplotlib"].pyplot = stand_ins["matplotlib.pyplot"]
+sys.modules.update(stand_ins)
+plot = stand_ins["matplotlib.pyplot"].plot
+real = sys.modules["matplotlib.pyplot"]
+print(type(real).__name__, plot is real.plot, type(sys.modules["matplotlib"]).__name__)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.split() == ["module", "True", "module"]

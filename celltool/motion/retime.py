@@ -55,17 +55,27 @@ LIMIT_SAFETY = 1e-5
 #: The modules ``toppra`` imports only for its plotting helpers (``toppra.algorithm`` unconditionally).
 TOPPRA_PLOT_MODULES = ("matplotlib", "matplotlib.pyplot")
 #: Held while the stand-ins of :data:`TOPPRA_PLOT_MODULES` are in ``sys.modules`` (threads may plan).
-_IMPORT_LOCK = threading.Lock()
+_IMPORT_LOCK = threading.RLock()
 
 
 class _DeferredModule(ModuleType):
-    """Stands in for a module that is not imported yet: the first attribute read imports the real
-    module (``importlib.import_module(name)``) and every read is forwarded to it."""
+    """Stands in for a module that is not imported yet: an attribute read imports the real module
+    (``importlib.import_module(name)``) and is forwarded to it.
+
+    A read while the stand-ins are still in ``sys.modules`` (another thread waits for
+    :func:`import_toppra` to finish; the importing thread itself, if toppra used ``plt`` at import
+    time) removes them first, so the real modules are imported, as without stand-ins.
+    """
 
     def __getattr__(self, attribute: str) -> Any:
         if attribute.startswith("__"):
             raise AttributeError(attribute)
-        return getattr(importlib.import_module(self.__name__), attribute)
+        with _IMPORT_LOCK:
+            for name in TOPPRA_PLOT_MODULES:
+                if isinstance(sys.modules.get(name), _DeferredModule):
+                    del sys.modules[name]
+            module = importlib.import_module(self.__name__)
+        return getattr(module, attribute)
 
 
 def import_toppra() -> ModuleType:
