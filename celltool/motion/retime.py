@@ -380,7 +380,7 @@ def _torque_constraint(model: Any, tau: np.ndarray) -> Any:
     at once with ``pin.rneaInParallel`` (toppra's own constraint calls RNEA three times per gridpoint
     from Python).
     """
-    constraint = import_toppra().constraint
+    constraint: Any = import_toppra().constraint
 
     class _BatchedJointTorque(constraint.LinearConstraint):
         def __init__(self) -> None:
@@ -444,7 +444,7 @@ def _pool_for(model: Any) -> Any:
 def _limit_constraints(v: tuple[float, ...], a: tuple[float, ...]) -> tuple[Any, Any]:
     """Velocity and acceleration constraints (toppra builds a description string in each constructor,
     which costs milliseconds, so they are kept per limit set; they hold no path state)."""
-    constraint = import_toppra().constraint
+    constraint: Any = import_toppra().constraint
 
     vv, aa = np.array(v), np.array(a)
     return (
