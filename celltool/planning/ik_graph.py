@@ -154,11 +154,15 @@ class _EdgeWays:
         ends: (K, nq) end values [rad].
         index: (K,) way indices.
         bounds: (K,) exact rest-to-rest minimum times ``T*(way)`` [s], ascending.
+        vpsto_bounds: (K,) lower bounds of the duration of each way's VP-STO run [s]: ``T*`` and the
+            bound of the VP-STO spline family (:func:`celltool.motion.vpsto_bound.spline_duration_bound`),
+            whichever is larger; equal to ``bounds`` when the planner's VP-STO is not the real one.
     """
 
     ends: np.ndarray
     index: np.ndarray
     bounds: np.ndarray
+    vpsto_bounds: np.ndarray
 
 
 class _GraphWays:
@@ -166,10 +170,18 @@ class _GraphWays:
 
     Both searches read the ways, their order and their bounds from here, so the Dijkstra and the lazy
     search see bit-identical bounds (the lazy search's initial edge estimates are their minima).
+
+    Args:
+        layers: the IK nodes per task pose.
+        robot: the robot model (limits).
+        n_via: the VP-STO segments of every way's run, for the spline bound of its duration; None when
+            the evaluation is not :meth:`PlanContext.vpsto_edge` (e.g. a test's stub), whose durations
+            are then only known to be at least ``T*``.
     """
 
-    def __init__(self, layers: list[np.ndarray], robot: Any) -> None:
+    def __init__(self, layers: list[np.ndarray], robot: Any, n_via: int | None = None) -> None:
         self.layers = layers
+        self.n_via = n_via
         self.lo = np.asarray(robot.q_lower, dtype=float)
         self.hi = np.asarray(robot.q_upper, dtype=float)
         self.v = np.asarray(robot.v_max, dtype=float)
@@ -184,12 +196,19 @@ class _GraphWays:
             qs = self.layers[layer][tail]
             heads = self.layers[layer + 1]
             ends, source, index = edge_ways_many(qs, heads, self.lo, self.hi)
-            bounds = np.atleast_1d(np.asarray(min_time(ends - qs[None, :], self.v, self.a), dtype=float))
+            moves = ends - qs[None, :]
+            bounds = np.atleast_1d(np.asarray(min_time(moves, self.v, self.a), dtype=float))
+            if self.n_via is None:
+                spline = bounds
+            else:
+                from celltool.motion.vpsto_bound import spline_duration_bound
+
+                spline = np.maximum(bounds, spline_duration_bound(moves, self.v, self.a, self.n_via))
             row = []
             for head in range(heads.shape[0]):
                 rows = np.flatnonzero(source == head)
                 order = rows[np.argsort(bounds[rows], kind="stable")]
-                row.append(_EdgeWays(ends[order], index[order], bounds[order]))
+                row.append(_EdgeWays(ends[order], index[order], bounds[order], spline[order]))
             self._rows[(layer, tail)] = row
         return row
 
@@ -197,14 +216,15 @@ class _GraphWays:
         """The ways of the edge from node ``tail`` of layer ``layer`` to node ``head`` of the next."""
         return self._row(layer, tail)[head]
 
-    def min_bounds(self, layer: int) -> np.ndarray:
-        """(n_layer, n_layer+1) the smallest way bound of every edge [s] (inf for an edge with no way)."""
+    def min_bounds(self, layer: int, *, vpsto: bool = False) -> np.ndarray:
+        """(n_layer, n_layer+1) the smallest way bound of every edge [s] (inf for an edge with no way):
+        of ``T*``, or with ``vpsto`` of the VP-STO duration bounds (ways evaluated by VP-STO alone)."""
         n_a, n_b = self.layers[layer].shape[0], self.layers[layer + 1].shape[0]
         out = np.full((n_a, n_b), np.inf)
         for tail in range(n_a):
             for head, ways in enumerate(self._row(layer, tail)):
                 if ways.bounds.shape[0]:
-                    out[tail, head] = ways.bounds[0]
+                    out[tail, head] = ways.vpsto_bounds.min() if vpsto else ways.bounds[0]
         return out
 
 
@@ -307,7 +327,8 @@ def plan_ik_graph(
     if n_p < 2:
         return context.no_solution("a motion needs at least two task poses", stats)
 
-    graph = _GraphWays(layers, context.robot)
+    n_via = vpsto_options.n_via if isinstance(vpsto_options, VPSTOOptions) else None
+    graph = _GraphWays(layers, context.robot, n_via)
     seen_ways: set[tuple[int, int, int, int]] = set()
     rejected_ways: set[tuple[int, int, int, int]] = set()
 
@@ -317,39 +338,56 @@ def plan_ik_graph(
     # is infeasible from then on
     retry_rejected = bool(bound or direct)
 
-    def evaluate_way(layer: int, tail: int, head: int, ways: _EdgeWays, pos: int) -> EdgeEvaluation:
-        """The evaluation of the way at position ``pos`` of an edge's evaluation order: its VP-STO run,
-        or the shortest of its valid connections (memoized by the context; a rejected one is skipped)."""
-        seen_ways.add((layer, tail, head, int(ways.index[pos])))
+    def connections(layer: int, tail: int, head: int, ways: _EdgeWays, pos: int) -> list[_Connection]:
+        """The connections of the way at position ``pos`` of an edge's evaluation order, cheapest first,
+        each with a lower bound of its duration (memoized by the context)."""
         qs, q_end = layers[layer][tail], ways.ends[pos]
-
-        def vpsto() -> EdgeEvaluation:
-            return context.vpsto_edge(
-                layer, qs, q_end, vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
-            )
-
-        if not retry_rejected:
-            return vpsto()
-        make: list[Callable[[], EdgeEvaluation]] = []
+        out: list[_Connection] = []
+        t_star = float(ways.bounds[pos])
         if bound:
-            make.append(lambda: context.bound_edge(layer, qs, q_end))
+            out.append(_Connection(lambda: context.bound_edge(layer, qs, q_end), t_star))
         if direct:
-            make.append(lambda: context.direct_edge(layer, qs, q_end, retime_opts, direct_resolution))
-        best_ev = context.best_valid(layer, [*make, vpsto], float(ways.bounds[pos]), confirm=False)
-        if best_ev is None:
-            from celltool.planning.context import EdgeEvaluation
-
-            return EdgeEvaluation.infeasible("no connection of the way is valid", stage="graph")
-        return best_ev
-
-    def usable(layer: int, tail: int, head: int, way: int, ev: EdgeEvaluation) -> bool:
-        return bool(ev.valid) and (layer, tail, head, way) not in rejected_ways
+            out.append(
+                _Connection(
+                    lambda: context.direct_edge(layer, qs, q_end, retime_opts, direct_resolution), t_star
+                )
+            )
+        out.append(
+            _Connection(
+                lambda: context.vpsto_edge(
+                    layer, qs, q_end, vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
+                ),
+                float(ways.vpsto_bounds[pos]),
+                vpsto=True,
+            )
+        )
+        return out
 
     if lazy:
         picks, path, search_stats = _lazy_graph_search(
-            context, graph, sizes, evaluate_way, usable, rejected_ways, prune_ways, retry_rejected
+            context, graph, sizes, connections, seen_ways, rejected_ways, prune_ways, retry_rejected
         )
     else:
+
+        def evaluate_way(layer: int, tail: int, head: int, ways: _EdgeWays, pos: int) -> EdgeEvaluation:
+            """The evaluation of a way: its VP-STO run, or the shortest of its valid connections
+            (:meth:`PlanContext.best_valid`; memoized by the context, a rejected one is skipped)."""
+            seen_ways.add((layer, tail, head, int(ways.index[pos])))
+            links = connections(layer, tail, head, ways, pos)
+            if not retry_rejected:
+                return links[-1].make()
+            best_ev = context.best_valid(
+                layer, [c.make for c in links], float(ways.bounds[pos]), confirm=False
+            )
+            if best_ev is None:
+                from celltool.planning.context import EdgeEvaluation
+
+                return EdgeEvaluation.infeasible("no connection of the way is valid", stage="graph")
+            return best_ev
+
+        def usable(layer: int, tail: int, head: int, way: int, ev: EdgeEvaluation) -> bool:
+            return bool(ev.valid) and (layer, tail, head, way) not in rejected_ways
+
         picks, path, search_stats = _dijkstra_graph_search(
             context, graph, sizes, heuristic, evaluate_way, usable, rejected_ways, prune_ways, retry_rejected
         )
@@ -442,80 +480,169 @@ def _dijkstra_graph_search(
     return picks, res.path, stats
 
 
-#: Refinement stages of an edge in the lazy search: 0 its best way is not evaluated yet, 1 evaluated but
-#: not densely validated, 2 exact.
-_LAZY_STAGES = 2
+@dataclass
+class _Connection:
+    """One connection of a way: how to run it (memoized by the context) and a lower bound [s] of the
+    duration of any valid result (``T*`` of the way; for VP-STO the spline bound, ``vpsto_bounds``)."""
+
+    make: Callable[[], EdgeEvaluation]
+    lower: float
+    vpsto: bool = False
+
+
+#: Where a way's staged evaluation stands: ``(estimate, evaluation, exact)``. ``exact``: the evaluation
+#: is the way's (None when no connection is valid; the estimate is then inf); else the estimate is a
+#: lower bound of the way's value and the evaluation None.
+_WayState = tuple[float, "EdgeEvaluation | None", bool]
+_INFEASIBLE: _WayState = (math.inf, None, True)
+
+
+class _StagedWay:
+    """The connections of one way, run one at a time in their order (cheapest first), and what the ones
+    run so far prove about the way's value.
+
+    The value of a way is the connection :meth:`PlanContext.best_valid` (``confirm=False``) picks from
+    all of them: the first valid one in order whose duration reaches the way's bound ``T*`` (nothing is
+    shorter; the rest is not looked at), else the shortest valid one (the first on ties). :meth:`state`
+    applies that rule to the connections run so far and the lower bounds of the others: once a valid
+    connection is no longer than every bound of the remaining ones, no remaining one can be chosen, and
+    the way is exact without running them (e.g. a direct path no longer than the VP-STO spline bound
+    makes the VP-STO run unnecessary). A connection the dense validator rejected is invalid in place
+    and drops out, as it does for :meth:`PlanContext.best_valid`.
+    """
+
+    def __init__(self, links: list[_Connection], t_star: float) -> None:
+        self.links = links
+        self.t_star = t_star
+        self.runs: list[EdgeEvaluation] = []
+
+    @property
+    def pending(self) -> _Connection | None:
+        """The next connection to run, or None when all have run."""
+        return self.links[len(self.runs)] if len(self.runs) < len(self.links) else None
+
+    def run_next(self) -> None:
+        link = self.pending
+        if link is not None:
+            self.runs.append(link.make())
+
+    def state(self) -> _WayState:
+        found: EdgeEvaluation | None = None
+        for ev in self.runs:
+            if not ev.valid:
+                continue
+            if ev.T <= self.t_star * (1.0 + 1e-9):  # best_valid's early end: nothing is shorter
+                return float(ev.T), ev, True
+            if found is None or ev.T < found.T:
+                found = ev
+        n = len(self.runs)
+        if n < len(self.links):
+            rest = min(link.lower for link in self.links[n:])
+            if found is None or found.T > rest:
+                return (rest if found is None else min(float(found.T), rest)), None, False
+        return _INFEASIBLE if found is None else (float(found.T), found, True)
+
+
+#: Refinement stages of an edge in the lazy search: 0 the best way has a cheap connection (trapezoid,
+#: direct path) to run, 1 its VP-STO run is needed, 2 it is exact but not densely validated, 3 exact.
+#: Without cheap connections (VP-STO alone) the stages start at 1 and are counted from there (so every
+#: edge starts at stage 0, the stage of its first refinement).
+_LAZY_STAGES = 3
 
 
 def _lazy_graph_search(
     context: PlanContext,
     graph: _GraphWays,
     sizes: list[int],
-    evaluate_way: _EvaluateWay,
-    usable: _Usable,
+    connections: Callable[[int, int, int, _EdgeWays, int], list[_Connection]],
+    seen_ways: set[tuple[int, int, int, int]],
     rejected_ways: set[tuple[int, int, int, int]],
     prune_ways: bool,
     retry_rejected: bool = False,
 ) -> tuple[list[_ChosenEdge], list[int] | None, dict[str, Any]]:
-    """LazySP over the IK graph: evaluate and validate only the ways of the current shortest path
-    (``retry_rejected``: a rejected connection leaves its way's next one, see :func:`plan_ik_graph`)."""
+    """LazySP over the IK graph with staged way evaluations: only the ways of the current shortest path
+    are evaluated, one connection at a time (cheap ones first, VP-STO only while a cheap result does not
+    already settle the way), then validated (``retry_rejected``: a rejected connection leaves its way's
+    next one, see :func:`plan_ik_graph`)."""
     n_p = len(sizes)
     layers = graph.layers
-    evaluations: dict[tuple[int, int, int], list[EdgeEvaluation | None]] = {}
+    staged: dict[tuple[int, int, int], list[_StagedWay | None]] = {}
     validated: set[tuple[int, int, int, int]] = set()
     rejected = 0
 
-    def representative(layer: int, tail: int, head: int) -> tuple[int, float]:
-        """The first way (in evaluation order) of the edge's smallest estimate, and that estimate."""
+    def way_state(layer: int, tail: int, head: int, pos: int) -> _WayState:
         ways = graph.edge(layer, tail, head)
-        slots = evaluations.setdefault((layer, tail, head), [None] * ways.bounds.shape[0])
-        best_pos, best = -1, math.inf
-        for pos, ev in enumerate(slots):
-            if ev is None:
-                value = float(ways.bounds[pos])
-            elif usable(layer, tail, head, int(ways.index[pos]), ev):
-                value = float(ev.T)
-            else:
-                continue
-            if value < best:
-                best_pos, best = pos, value
+        if (layer, tail, head, int(ways.index[pos])) in rejected_ways:
+            return _INFEASIBLE
+        way = staged[(layer, tail, head)][pos]
+        if way is None:  # nothing run yet: the smallest bound of its connections
+            first = float(ways.bounds[pos]) if retry_rejected else float(ways.vpsto_bounds[pos])
+            return first, None, False
+        return way.state()
+
+    def staged_way(layer: int, tail: int, head: int, pos: int) -> _StagedWay:
+        slots = staged[(layer, tail, head)]
+        way = slots[pos]
+        if way is None:
+            ways = graph.edge(layer, tail, head)
+            seen_ways.add((layer, tail, head, int(ways.index[pos])))
+            way = slots[pos] = _StagedWay(connections(layer, tail, head, ways, pos), float(ways.bounds[pos]))
+        return way
+
+    def representative(layer: int, tail: int, head: int) -> tuple[int, _WayState]:
+        """The first way (in evaluation order) of the edge's smallest estimate, and its state."""
+        n_ways = graph.edge(layer, tail, head).bounds.shape[0]
+        staged.setdefault((layer, tail, head), [None] * n_ways)
+        best_pos, best = -1, _INFEASIBLE
+        for pos in range(n_ways):
+            state = way_state(layer, tail, head, pos)
+            if state[0] < best[0]:
+                best_pos, best = pos, state
         return best_pos, best
 
     def refine(layer: int, tail: int, head: int) -> tuple[float, int]:
         nonlocal rejected
         ways = graph.edge(layer, tail, head)
-        pos, _ = representative(layer, tail, head)
-        slots = evaluations[(layer, tail, head)]
-        ev = slots[pos]
-        if ev is None:
-            todo = [pos] if prune_ways else [p for p, e in enumerate(slots) if e is None]
+        pos, (_, ev, exact) = representative(layer, tail, head)
+        if not exact:
+            todo = [pos] if prune_ways else range(ways.bounds.shape[0])
             for p in todo:
-                slots[p] = evaluate_way(layer, tail, head, ways, p)
-        else:
-            way = (layer, tail, head, int(ways.index[pos]))
-            if context.accept(layer, ev):
-                validated.add(way)
-            else:
-                rejected += 1
-                if retry_rejected:
-                    slots[pos] = None  # evaluated again: its next valid connection (at least T*) counts
+                way = staged_way(layer, tail, head, p)
+                if prune_ways:
+                    way.run_next()
                 else:
-                    rejected_ways.add(way)
-        pos, value = representative(layer, tail, head)
+                    while way.pending is not None:
+                        way.run_next()
+        elif ev is not None:
+            key = (layer, tail, head, int(ways.index[pos]))
+            if context.accept(layer, ev):
+                validated.add(key)
+            else:  # the evaluation is invalid in place from now on
+                rejected += 1
+                if not retry_rejected:
+                    rejected_ways.add(key)
+        pos, (value, ev, exact) = representative(layer, tail, head)
         if not math.isfinite(value):
-            return math.inf, _LAZY_STAGES
-        ev = slots[pos]
-        if ev is None:
-            return value, 0
-        return value, 2 if (layer, tail, head, int(ways.index[pos])) in validated else 1
+            return math.inf, stages
+        if not exact:
+            current = staged[(layer, tail, head)][pos]
+            link = current.pending if current is not None else None
+            cheap = retry_rejected if current is None else (link is not None and not link.vpsto)
+            return value, (0 if cheap else 1) - offset
+        return value, (3 if (layer, tail, head, int(ways.index[pos])) in validated else 2) - offset
 
-    estimates = [graph.min_bounds(i) for i in range(n_p - 1)]
-    res = lazy_search(estimates, refine, stages=_LAZY_STAGES)
+    offset = 0 if retry_rejected else 1
+    stages = _LAZY_STAGES - offset
+    estimates = [graph.min_bounds(i, vpsto=not retry_rejected) for i in range(n_p - 1)]
+    res = lazy_search(estimates, refine, stages=stages)
+    ways_run = [w for slots in staged.values() for w in slots if w is not None]
     stats = {
         "visited_nodes": res.visited_nodes,
         "evaluated_edges": res.evaluated_edges,
         # Ways of the refined edges that never needed an evaluation.
-        "pruned_ways": sum(1 for slots in evaluations.values() for ev in slots if ev is None),
+        "pruned_ways": sum(len(slots) for slots in staged.values()) - len(ways_run),
+        # Evaluated ways settled (or still bounded) without their VP-STO run.
+        "vpsto_skipped": sum(1 for w in ways_run if len(w.runs) < len(w.links)),
         "searches": res.searches,
         "rejected_ways": rejected,
     }
@@ -524,10 +651,9 @@ def _lazy_graph_search(
     picks = []
     for i in range(n_p - 1):
         tail, head = res.path[i], res.path[i + 1]
-        pos, _ = representative(i, tail, head)
-        ways = graph.edge(i, tail, head)
-        ev = evaluations[(i, tail, head)][pos]
-        if ev is None:  # unreachable: the search ends only when every edge of its path is exact
+        pos, (_, ev, exact) = representative(i, tail, head)
+        if ev is None or not exact:  # unreachable: the search ends only when its path is exact
             raise RuntimeError(f"the lazy search returned an unevaluated edge {i}:{tail} -> {i + 1}:{head}")
+        ways = graph.edge(i, tail, head)
         picks.append(_ChosenEdge(ev, layers[i][tail], ways.ends[pos], int(ways.index[pos])))
     return picks, res.path, stats
