@@ -3,7 +3,8 @@
 For each sample (a generated palletization scene and the composition), plans with ``near-optimal`` in a
 fresh context without a disk cache (every VP-STO run computed) and prints the CPU time of the process
 (IK, search, VP-STO runs and validation; not wall time, which depends on the machine's load), the VP-STO
-runs, the edges evaluated and the cost; with ``--full`` also with ``-o lazy=false``, alternating, and
+runs, the edges evaluated, the ways evaluated (at least one connection run), the ways of those settled
+without their VP-STO run (``skipped``, the staged evaluation of the lazy search) and the cost; with ``--full`` also with ``-o lazy=false``, alternating, and
 whether both plans are equal bit for bit (cost, segment durations, path, ways, waypoints). The medians
 close the table.
 
@@ -88,7 +89,8 @@ def main() -> None:
 
     print(f"near-optimal {' '.join('-o ' + o for o in overrides) or '(defaults)'}; {args.composition}")
     header = (
-        f"{'sample':<14} {'mode':<5} {'CPU [s]':>8} {'VP-STO':>7} {'edges':>6} {'ways':>6} {'cost [s]':>9}"
+        f"{'sample':<14} {'mode':<5} {'CPU [s]':>8} {'VP-STO':>7} {'edges':>6} {'ways':>6} {'skipped':>7} "
+        f"{'cost [s]':>9}"
     )
     print(header + ("  same plan" if args.full else ""))
     figures: dict[str, list[tuple[float, int, int]]] = {"lazy": [], "full": []}
@@ -106,7 +108,7 @@ def main() -> None:
             same = f"  {_same(results['lazy'], result)}" if mode == "full" else ""
             print(
                 f"{spec:<14} {mode:<5} {cpu:8.1f} {st['vpsto_runs']:>7} {st['evaluated_edges']:>6} "
-                f"{st['ways_evaluated']:>6} {result.cost:9.4f}{same}",
+                f"{st['ways_evaluated']:>6} {st.get('vpsto_skipped', '-'):>7} {result.cost:9.4f}{same}",
                 flush=True,
             )
     for mode, rows in figures.items():

@@ -65,6 +65,8 @@ def test_lazy_and_full_give_the_same_plan(kind: str, seed: int, boxes: int, max_
         np.testing.assert_array_equal(lazy.waypoints, full.waypoints)
     assert lazy.stats["vpsto_runs"] <= full.stats["vpsto_runs"]
     assert lazy.stats["evaluated_edges"] <= full.stats["evaluated_edges"]
+    # staged: every evaluated way ran VP-STO unless a cheap connection (or its absence) settled it
+    assert lazy.stats["vpsto_runs"] == lazy.stats["ways_evaluated"] - lazy.stats["vpsto_skipped"]
 
 
 def test_the_lazy_option_is_near_optimal_s_only() -> None:

@@ -307,3 +307,170 @@ def test_plan_ik_graph_lazy_takes_no_heuristic() -> None:
     ctx = _StubContext([[[0.0, 0.0]], [[1.0, 1.0]]], seed=0)
     with pytest.raises(ValueError, match="no heuristic"):
         plan_ik_graph(ctx, vpsto_options=None, lazy=True, heuristic="min-time")
+
+
+def _candidate_lists(rng: np.random.Generator):
+    """Random connection lists of one way: (durations, validity, lower bounds) with T >= lower."""
+    from celltool.planning.context import EdgeEvaluation
+
+    t_star = float(rng.uniform(0.5, 2.0))
+    n = int(rng.integers(1, 4))
+    lowers = [t_star] * (n - 1) + [t_star * float(rng.choice([1.0, 1.05]))]
+    evs = []
+    for lower in lowers:
+        # a coarse grid: ties between connections and with the bounds are frequent
+        T = lower if rng.random() < 0.3 else math.ceil(lower * float(rng.uniform(1.0, 1.3)) * 20) / 20
+        ev = EdgeEvaluation(T=T, cost=T, n_c=0, valid=bool(rng.random() < 0.7))
+        if not ev.valid:
+            ev.T = math.inf
+        evs.append(ev)
+    return t_star, lowers, evs
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_staged_way_is_exact_only_when_best_valid_would_pick_the_same(seed: int) -> None:
+    """After every connection run, a staged way is either exact with the connection best_valid picks
+    from all of them (confirm=False), or bounded below that connection's duration."""
+    from celltool.planning.context import PlanContext
+    from celltool.planning.ik_graph import _Connection, _StagedWay
+
+    rng = np.random.default_rng(seed)
+    ctx = PlanContext.__new__(PlanContext)  # best_valid(confirm=False) reads nothing of the context
+    saw_early = saw_skip = 0
+    for _ in range(300):
+        t_star, lowers, evs = _candidate_lists(rng)
+        links = [
+            _Connection(lambda ev=ev: ev, lo, vpsto=i == len(evs) - 1)
+            for i, (ev, lo) in enumerate(zip(evs, lowers, strict=True))
+        ]
+        ref = ctx.best_valid(0, [link.make for link in links], t_star, confirm=False)
+        ref_T = math.inf if ref is None else ref.T
+        way = _StagedWay(links, t_star)
+        while True:
+            estimate, ev, exact = way.state()
+            if exact:
+                assert ev is ref and estimate == ref_T
+                saw_skip += way.pending is not None and way.pending.vpsto
+                break
+            assert ev is None and estimate <= ref_T
+            way.run_next()
+        saw_early += ref is not None and ref.T <= t_star
+    assert saw_early > 20 and saw_skip > 20  # both shortcuts occur
+
+
+class _StagedStub(_StubContext):
+    """The stub with the connections of preset ``best``, memoized like PlanContext's: the time-optimal
+    trapezoid (valid on a content-drawn share, at ``T*``), the direct path (``T*`` to 1.25 ``T*``) and a
+    VP-STO run whose duration is at least the spline bound of ``n_via`` segments, as the real one."""
+
+    def __init__(self, layers, seed: int, n_via: int, **kw):
+        super().__init__(layers, seed, **kw)
+        self.n_via = n_via
+        self.memo: dict = {}
+        self.kinds: list[str] = []
+
+    def best_valid(self, k, candidates, lower=0.0, *, confirm=True):
+        from celltool.planning.context import PlanContext
+
+        return PlanContext.best_valid(self, k, candidates, lower, confirm=confirm)  # type: ignore[arg-type]
+
+    def _memo(self, kind, k, qs, q_end, make):
+        key = (kind, k, *np.round(qs, 9), *np.round(q_end, 9))
+        if key not in self.memo:
+            self.kinds.append(kind)
+            self.memo[key] = make(self._draw(len(kind), k, *qs, *q_end))
+        return self.memo[key]
+
+    def _ev(self, T, valid, kind, k, q_end):
+        from celltool.planning.context import EdgeEvaluation
+
+        if not valid:
+            return EdgeEvaluation.infeasible(f"stub: no {kind}")
+        return EdgeEvaluation(T=T, cost=T, n_c=0, valid=True, trajectory=(kind, k, tuple(q_end)))
+
+    def _t_star(self, qs, q_end):
+        from celltool.motion.bounds import min_time
+
+        return float(min_time(q_end - qs, self.robot.v_max, self.robot.a_max))
+
+    def bound_edge(self, k, qs, q_end):
+        return self._memo(
+            "bound",
+            k,
+            qs,
+            q_end,
+            lambda r: self._ev(self._t_star(qs, q_end), r.random() < 0.1, "bound", k, q_end),
+        )
+
+    def direct_edge(self, k, qs, q_end, retime_options, resolution):
+        def make(r):
+            return self._ev(
+                self._t_star(qs, q_end) * r.uniform(1.0, 1.25), r.random() < 0.6, "direct", k, q_end
+            )
+
+        return self._memo("direct", k, qs, q_end, make)
+
+    def vpsto_edge(self, k, qs, q_end, options, *, stage, planner):
+        from celltool.motion.vpsto_bound import spline_duration_bound
+
+        def make(r):
+            self.runs.append((k, *np.round(qs, 9), *np.round(q_end, 9)))
+            lb = max(
+                self._t_star(qs, q_end),
+                float(spline_duration_bound(q_end - qs, self.robot.v_max, self.robot.a_max, self.n_via)),
+            )
+            return self._ev(lb * r.uniform(1.0, 1.3), r.random() > self.p_invalid, "vpsto", k, q_end)
+
+        return self._memo("vpsto", k, qs, q_end, make)
+
+    def accept(self, k, ev):
+        self.validations += 1
+        if self._draw(-2.0, k, len(ev.trajectory[0]), *ev.trajectory[2]).random() < self.p_reject:
+            ev.valid, ev.T = False, math.inf
+            return False
+        return True
+
+
+@pytest.mark.parametrize("sample", range(12))
+def test_staged_lazy_search_skips_vpsto_runs_and_equals_dijkstra(sample: int) -> None:
+    """With trapezoid, direct path and VP-STO per way (and the spline bound of VP-STO's duration), the
+    lazy search settles ways without their VP-STO run where a cheap connection decides them, and
+    returns Dijkstra's plan bit for bit, rejections included."""
+    from celltool.motion.vpsto import VPSTOOptions
+    from celltool.planning.ik_graph import plan_ik_graph
+
+    rng = np.random.default_rng(900 + sample)
+    n_poses = int(rng.integers(2, 6))
+    layers = [rng.uniform(-np.pi, np.pi, size=(int(rng.integers(1, 5)), 2)) for _ in range(n_poses)]
+    vp = VPSTOOptions(n_via=4, n_eval=30)
+    out, ctxs = {}, {}
+    for lazy in (False, True):
+        ctxs[lazy] = _StagedStub(layers, seed=sample, n_via=4, p_invalid=0.4, p_reject=0.2)
+        out[lazy] = plan_ik_graph(ctxs[lazy], vpsto_options=vp, bound=True, direct=True, lazy=lazy)
+    full, lazy = out[False], out[True]
+    assert lazy.get("segments") == full.get("segments")  # durations (exact floats) and trajectories
+    assert lazy["stats"].get("path") == full["stats"].get("path")
+    assert lazy["stats"].get("ways") == full["stats"].get("ways")
+    assert lazy["stats"]["ways_evaluated"] == ctxs[True].kinds.count("bound")
+    # ways settled by a cheap connection never run VP-STO
+    assert len(ctxs[True].runs) == ctxs[True].kinds.count("vpsto")
+    assert lazy["stats"]["vpsto_skipped"] == lazy["stats"]["ways_evaluated"] - len(ctxs[True].runs)
+    assert len(ctxs[True].runs) <= len(ctxs[False].runs)
+
+
+def test_staged_lazy_search_saves_vpsto_runs_over_many_samples() -> None:
+    from celltool.motion.vpsto import VPSTOOptions
+    from celltool.planning.ik_graph import plan_ik_graph
+
+    skipped = runs = 0
+    for sample in range(12):
+        rng = np.random.default_rng(900 + sample)
+        n_poses = int(rng.integers(2, 6))
+        layers = [rng.uniform(-np.pi, np.pi, size=(int(rng.integers(1, 5)), 2)) for _ in range(n_poses)]
+        ctx = _StagedStub(layers, seed=sample, n_via=4, p_invalid=0.4, p_reject=0.2)
+        res = plan_ik_graph(
+            ctx, vpsto_options=VPSTOOptions(n_via=4, n_eval=30), bound=True, direct=True, lazy=True
+        )
+        skipped += res["stats"]["vpsto_skipped"]
+        runs += len(ctx.runs)
+    assert skipped >= 0.1 * runs
