@@ -41,9 +41,9 @@ import numpy as np
 LP_MARGIN = 1e-4
 #: Grid of the front: this many velocity caps ``A_k``, geometrically spaced from 1 to the velocity peak
 #: of the shape of least curvature.
-FRONT_POINTS = 96
+FRONT_POINTS = 48
 #: Phases per segment at which the velocity constraint is imposed.
-PHASES_PER_SEGMENT = 200
+PHASES_PER_SEGMENT = 100
 
 
 def _linprog_min(c: np.ndarray, A_ub: np.ndarray, b_ub: np.ndarray) -> tuple[float, np.ndarray | None]:
