@@ -48,12 +48,19 @@ def test_an_edge_evaluation_does_not_depend_on_order_or_on_other_evaluations() -
         np.testing.assert_array_equal(x, y)
 
 
-@pytest.mark.parametrize(("kind", "seed", "boxes", "max_nodes"), [("complex", 2, 2, 2), ("simple", 3, 1, 3)])
-def test_lazy_and_full_give_the_same_plan(kind: str, seed: int, boxes: int, max_nodes: int) -> None:
+@pytest.mark.parametrize(
+    ("kind", "seed", "boxes", "max_nodes", "preset"),
+    [("complex", 2, 2, 2, "best"), ("simple", 3, 1, 3, "best"), ("simple", 3, 1, 2, "paper")],
+)
+def test_lazy_and_full_give_the_same_plan(
+    kind: str, seed: int, boxes: int, max_nodes: int, preset: str
+) -> None:
+    """Preset best: staged ways (trapezoid, direct path, VP-STO); paper: VP-STO alone, every way starting
+    at its spline bound, which the real VP-STO runs must respect for the plans to agree."""
     problem = _problem(kind, seed, boxes)
     results = {}
     for lazy in (False, True):
-        options = NearOptimalOptions(ik=IK, vpsto=VP, max_nodes=max_nodes, lazy=lazy)
+        options = NearOptimalOptions(ik=IK, vpsto=VP, max_nodes=max_nodes, lazy=lazy, preset=preset)
         ctx = PlanContext(problem, cache=None, seed=seed)  # no cache: every evaluation computed afresh
         results[lazy] = NearOptimalPlanner().plan(problem, options, context=ctx)
     lazy, full = results[True], results[False]
