@@ -255,13 +255,15 @@ def plan_ik_graph(
     Every way's evaluation is a deterministic function of its content key and the plan seed (never of
     the evaluation order or the cache state), and its ``T`` is never below ``T*(way)``. Hence:
 
-    - **LazySP** (``lazy``): every edge starts with the smallest ``T*`` of its ways; the shortest path
-      under these estimates is found, the first not yet evaluated edge along it has its best remaining
-      way evaluated (the edge's estimate becomes the smallest of its evaluated durations and its
-      unevaluated bounds), and the search repeats; once every edge of the path is evaluated, its
-      edges are densely validated one at a time (a rejected way is infeasible from then on). The path
-      is returned when every edge of it is evaluated and validated. With ``prune_ways=false`` an edge
-      has all its ways evaluated at once.
+    - **LazySP** (``lazy``): every edge starts with the smallest lower bound of its ways (``T*``; with
+      VP-STO alone the spline bound of :mod:`celltool.motion.vpsto_bound`); the shortest path under
+      these estimates is found, the first edge along it that is not exact has its best way refined by
+      one connection (*staged*: the trapezoid and the direct path on every edge of the path before any
+      VP-STO run; a way is exact once a valid connection is no longer than the bounds of those not run,
+      :class:`_StagedWay`), the edge's estimate becomes the smallest of its ways' estimates, and the
+      search repeats; once every edge of the path is exact, its edges are densely validated one at a
+      time (a rejected way is infeasible from then on). The path is returned when every edge of it is
+      exact and validated. With ``prune_ways=false`` an edge has all its ways evaluated at once.
     - **Dijkstra / A*** (``lazy=false``): an edge is evaluated when its tail is settled. Way pruning
       (``prune_ways``) stops evaluating the ways of an edge once ``T*(next way)`` is no better than the
       best valid ``T`` found, or could neither improve nor tie the head node. The trajectories of the
