@@ -329,7 +329,8 @@ def plan_ik_graph(
     if n_p < 2:
         return context.no_solution("a motion needs at least two task poses", stats)
 
-    n_via = vpsto_options.n_via if isinstance(vpsto_options, VPSTOOptions) else None
+    # the spline bound of VP-STO's durations: only the lazy search reads it, and only for the real VP-STO
+    n_via = vpsto_options.n_via if lazy and isinstance(vpsto_options, VPSTOOptions) else None
     graph = _GraphWays(layers, context.robot, n_via)
     seen_ways: set[tuple[int, int, int, int]] = set()
     rejected_ways: set[tuple[int, int, int, int]] = set()
