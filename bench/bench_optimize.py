@@ -185,7 +185,13 @@ class ReplayExecutor:
 
 
 def run_one(
-    name: str, seed: int, oracle: Oracle, budget: int, max_proposals: int, executor: Any = None
+    name: str,
+    seed: int,
+    oracle: Oracle,
+    budget: int,
+    max_proposals: int,
+    executor: Any = None,
+    options: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """One optimizer run; the plans and CPU time to the optimum and to within 1 % of it."""
     from celltool.api import parse_options
@@ -217,6 +223,7 @@ def run_one(
             "range": tuple(sp["range"]),
             "keep_plans": False,
             "top": 1,
+            **(options or {}),
         },
         component=name,
     )

@@ -199,6 +199,9 @@ def _num(x: float) -> float | str | None:
 PENALTY = 1000.0
 #: [s] a survivor is planned only when its LB_seq is below the best cost so far by more than this
 SEARCH_BOUND_SLACK = 1e-6
+#: the reason of a survivor a proposer with ``select`` did not choose to plan (yet): it stays a candidate
+#: for the plans of later batches (see :class:`Proposer`)
+DEFERRED = "deferred: not chosen for a plan yet"
 
 
 @dataclass(frozen=True)
@@ -212,12 +215,15 @@ class Trial:
             that rejected it, ``len(criteria)`` for a survivor left unplanned, ``len(criteria) + 1`` planned.
         planned: a plan was made (one unit of the budget).
         passed: planned with a finite cost.
-        pruned: a survivor left unplanned (its bound cannot beat the best so far, or the budget is spent).
-        reason: why it failed or was left unplanned ("" when it passed).
+        pruned: a survivor left unplanned for good (its bound cannot beat the best so far, or the budget is
+            spent).
+        reason: why it failed or was left unplanned ("" when it passed; :data:`DEFERRED` for a survivor
+            the proposer's ``select`` left for later).
         lower_bound: LB_seq [s] (nan unless it survived the criteria).
         cost: the plan's cost [s] (nan: not planned; inf: planned, no motion).
         seed: the plan seed (-1 unless it survived the criteria).
-        cpu_s: CPU time of its screening and plan [s].
+        cpu_s: CPU time of its screening and plan [s] (of the plan only, for the second trial of a
+            deferred survivor planned in a later batch).
     """
 
     rank: int
@@ -234,6 +240,11 @@ class Trial:
     seed: int
     cpu_s: float
 
+    @property
+    def deferred(self) -> bool:
+        """A survivor left unplanned for now by the proposer's ``select`` (it may be planned later)."""
+        return not self.planned and self.reason == DEFERRED
+
     def score(self, n_criteria: int) -> float:
         """A number to minimise: the cost when planned with a motion; LB_seq for a survivor left unplanned
         (its cost is at least that); otherwise ``PENALTY`` plus 100 per stage short of a motion, so a
@@ -249,10 +260,21 @@ class Proposer(Protocol):
     """The ask/tell core of a sampling optimizer, driven by :func:`run_search`.
 
     ``ask(n, seen)`` returns up to ``n`` distinct ranks of the grammar's subspace that are not in ``seen``
-    (every proposal so far, rank -> :class:`Trial`); an empty list ends the search. ``tell(trials)`` gets
-    the batch's trials in proposal order. A proposer's only randomness is the generator it was built with,
-    and it must be a function of what it was told: the driver resumes a run by replaying the committed
-    batches through a fresh proposer and checks that it asks for the same compositions.
+    (every proposal so far, rank -> its latest :class:`Trial`); an empty list ends the search.
+    ``tell(trials)`` gets the batch's trials: its proposals in proposal order, then the earlier deferred
+    survivors planned in it. A proposer's only randomness is the generator it was built with, and it must
+    be a function of what it was told: the driver resumes a run by replaying the committed batches through
+    a fresh proposer and checks that it asks for the same compositions.
+
+    Optional, ``select(candidates, budget_left) -> list[rank]``: which survivors to plan now. Without it,
+    the driver plans every survivor of a batch whose LB_seq can beat the best cost, in (LB_seq, rank)
+    order while the budget lasts. With it, the candidates are every survivor not planned yet whose LB_seq
+    can beat the best cost (this batch's and those deferred before; trials of stage ``len(criteria)``, in
+    (LB_seq, rank) order); the proposer returns at most ``budget_left`` of them, and the others are
+    *deferred* (reason :data:`DEFERRED`): candidates again in later batches, so screening many proposals
+    and planning few costs no survivor for good. ``select`` must not change the proposer's state (a
+    replay does not call it). When ``ask`` has nothing left, batches without proposals plan what
+    ``select`` still chooses.
     """
 
     def ask(self, n: int, seen: Mapping[int, Trial]) -> list[int]: ...
@@ -393,12 +415,14 @@ def search_fields() -> dict[str, Any]:
 
 @dataclass
 class SearchCommitted:
-    """What a previous run of a search result file committed (for ``--resume``): its rows (every column)
-    and the per-batch stage CPU times."""
+    """What a previous run of a search result file committed (for ``--resume``): its rows (every column),
+    the per-batch stage CPU times, and whether the run had finished (``complete``: then the search is only
+    replayed, nothing is planned and nothing written)."""
 
     rows: dict[str, Any] = field(default_factory=dict)
     batches: int = 0
     stage_cpu: Any = None
+    complete: bool = False
 
 
 def _trial_rows(trials: Sequence[Trial], best0: float) -> dict[str, Any]:
@@ -473,7 +497,8 @@ def run_search(
     on the order in which jobs finish, so the result is the same for any worker count.
 
     With ``context.resume`` (a :class:`SearchCommitted`), the committed batches are replayed through the
-    fresh proposer without any work (it must ask for the same compositions) and the run carries on.
+    fresh proposer without any work (it must ask for the same compositions) and the run carries on; a
+    complete one is only replayed (no screening, no plan, the top K not re-planned).
     """
     import time
 
@@ -545,21 +570,26 @@ def run_search(
         )
 
     emit()
-    while n_planned < budget and len(seen) < min(max_proposals, grammar.size):
+    select = getattr(proposer, "select", None)
+    pool: dict[int, Trial] = {}  # deferred survivors (select only), in deferral order
+    events: list[Trial] = []  # every trial, in file order
+    while n_planned < budget:
+        more = len(seen) < min(max_proposals, grammar.size)
         want = min(int(options.batch), max_proposals - len(seen))
-        ranks = [int(r) for r in proposer.ask(want, seen)]
-        if not ranks:
-            break
+        ranks = [int(r) for r in proposer.ask(want, seen)] if more else []
         if len(set(ranks)) != len(ranks) or any(r in seen for r in ranks) or len(ranks) > want:
             raise ValueError(f"optimizer {name!r} proposed a repeated composition or too many")
-        replay = [t for t in committed if t.batch == batch]
+        if not ranks and (select is None or not pool):
+            break
+        if done.complete and batch >= done.batches:
+            break  # a finished run replayed: its end was here
         if batch < done.batches:
-            if [t.rank for t in replay] != ranks:
+            trials = [t for t in committed if t.batch == batch]
+            if [t.rank for t in trials if t.rank not in seen] != ranks:
                 raise ResultFileError(
                     f"--resume: the optimizer's batch {batch} differs from the one stored "
                     "(another optimizer version or options?)"
                 )
-            trials = replay
         else:
             trials, cpu_row = _run_batch(
                 ranks,
@@ -567,6 +597,9 @@ def run_search(
                 best,
                 budget - n_planned,
                 n_crit,
+                pool,
+                select,
+                name,
                 int(options.chunk),
                 executor,
                 evaluate,
@@ -584,20 +617,36 @@ def run_search(
                     cache_dict,
                 ),
             )
+            if not trials:  # nothing new to screen and select chose no deferred survivor: done
+                break
             if sink is not None:
                 sink.commit(batch, batch, rows=_trial_rows(trials, best), stage_cpu=cpu_row)
             stage_cpu += np.asarray(cpu_row)
         for t in trials:
             seen[t.rank] = t
+            events.append(t)
             n_planned += int(t.planned)
             if t.passed:
                 best = min(best, t.cost)
+            if t.deferred:
+                pool[t.rank] = t
+            else:
+                pool.pop(t.rank, None)
         proposer.tell(trials)
         batch += 1
         emit()
     emit(final=True)
     return _search_result(
-        list(seen.values()), names, stage_cpu, options, executor, evaluate, job, batch, done.batches
+        events,
+        names,
+        stage_cpu,
+        options,
+        executor,
+        evaluate,
+        job,
+        batch,
+        done.batches,
+        replan=not done.complete,
     )
 
 
@@ -632,19 +681,14 @@ def sample_search(
     )
 
 
-def _run_batch(
+def _screen(
     ranks: list[int],
-    batch: int,
-    best: float,
-    budget_left: int,
-    n_crit: int,
     chunk: int,
+    n_crit: int,
     executor: Executor,
-    evaluate: Callable[[EvalJob], Outcome],
-    job: Callable[..., EvalJob],
     screen_job: Callable[[int, tuple[int, ...]], Any],
-) -> tuple[list[Trial], list[float]]:
-    """Screen one batch, plan its promising survivors; its trials (proposal order) and stage CPU row."""
+) -> tuple[dict[int, dict[str, Any]], list[float]]:
+    """Screen ``ranks``, ``chunk`` per executor job: per rank its screening fields, and the stage CPU row."""
     from celltool.elimination.chain import screen_block
 
     parts = [tuple(ranks[i : i + chunk]) for i in range(0, len(ranks), chunk)]
@@ -668,71 +712,143 @@ def _run_batch(
                 "seed": int(res.seed[j]),
                 "cpu_s": float(res.cpu_s[j]),
             }
+    return info, cpu_row
+
+
+def _lb_key(lb: float, rank: int) -> tuple[float, int]:
+    """The (LB_seq, rank) order of survivors (a missing bound first)."""
+    return (-math.inf if math.isnan(lb) else lb, rank)
+
+
+def _run_batch(
+    ranks: list[int],
+    batch: int,
+    best: float,
+    budget_left: int,
+    n_crit: int,
+    pool: Mapping[int, Trial],
+    select: Callable[[list[Trial], int], Sequence[int]] | None,
+    name: str,
+    chunk: int,
+    executor: Executor,
+    evaluate: Callable[[EvalJob], Outcome],
+    job: Callable[..., EvalJob],
+    screen_job: Callable[[int, tuple[int, ...]], Any],
+) -> tuple[list[Trial], list[float]]:
+    """Screen one batch, plan the survivors chosen; its trials (file order) and stage CPU row."""
+    info, cpu_row = _screen(ranks, chunk, n_crit, executor, screen_job)
+
+    def beats(lb: float) -> bool:
+        return math.isnan(lb) or lb + SEARCH_BOUND_SLACK < best
+
     survivors = sorted(
-        (r for r in ranks if info[r]["stage"] == n_crit),
-        key=lambda r: (-math.inf if math.isnan(info[r]["lower_bound"]) else info[r]["lower_bound"], r),
+        (r for r in ranks if info[r]["stage"] == n_crit), key=lambda r: _lb_key(info[r]["lower_bound"], r)
     )
-    to_plan: list[int] = []
     for r in survivors:
         lb = info[r]["lower_bound"]
-        if not math.isnan(lb) and lb + SEARCH_BOUND_SLACK >= best:
+        if not beats(lb):
             info[r]["reason"] = f"lower bound {lb:.4f} s does not beat the best cost {best:.4f} s"
             info[r]["pruned"] = True
-        elif len(to_plan) >= budget_left:
+    fresh = [r for r in survivors if not info[r].get("pruned")]
+    if select is None:
+        to_plan = fresh[:budget_left]
+        for r in fresh[budget_left:]:
             info[r]["reason"] = "budget of plans spent"
             info[r]["pruned"] = True
-        else:
-            to_plan.append(r)
+    else:
+        candidates = sorted(
+            [t for t in pool.values() if beats(t.lower_bound)]
+            + [_trial(r, info[r], batch, reason=DEFERRED) for r in fresh],
+            key=lambda t: _lb_key(t.lower_bound, t.rank),
+        )
+        to_plan = [int(r) for r in select(candidates, budget_left)] if candidates else []
+        allowed = {t.rank for t in candidates}
+        if len(set(to_plan)) != len(to_plan) or not set(to_plan) <= allowed or len(to_plan) > budget_left:
+            raise ValueError(
+                f"optimizer {name!r} selected a composition that is not a candidate, or too many"
+            )
+        for r in fresh:
+            if r not in to_plan:
+                info[r]["reason"] = DEFERRED
     outcomes: dict[int, Outcome] = {}
     if to_plan:
-        jobs = [job(r, info[r]["seed"], False, info[r]["composition"]) for r in to_plan]
+        jobs = [
+            job(
+                r,
+                pool[r].seed if r in pool else info[r]["seed"],
+                False,
+                (pool[r].composition if r in pool else info[r]["composition"]),
+            )
+            for r in to_plan
+        ]
         for _, out in executor.imap(evaluate, jobs):
             outcomes[int(out.tag)] = out
     trials = []
-    for r in ranks:
-        d = info[r]
+    for r in [*ranks, *(r for r in to_plan if r in pool)]:
+        d = info[r] if r in info else _fields(pool[r])
         out = outcomes.get(r)
-        stage, planned, passed, cost, reason, cpu = (
-            d["stage"],
-            False,
-            False,
-            math.nan,
-            d["reason"],
-            d["cpu_s"],
-        )
         if out is not None:
-            planned, stage = True, n_crit + 1
-            passed = out.status == "ok" and math.isfinite(out.cost)
-            cost = float(out.cost) if passed else math.inf
-            reason = (
-                ""
-                if passed
-                else (f"{ERROR_PREFIX}{out.message}" if out.status == "error" else out.message or out.status)
-            )
-            cpu += float(out.cpu_s)
             cpu_row[n_crit + 1] += float(out.cpu_s)
-        trials.append(
-            Trial(
-                rank=r,
-                composition=d["composition"],
-                n_motors=d["n_motors"],
-                batch=batch,
-                stage=stage,
-                planned=planned,
-                passed=passed,
-                pruned=bool(d.get("pruned", False)),
-                reason=reason,
-                lower_bound=d["lower_bound"],
-                cost=cost,
-                seed=d["seed"],
-                cpu_s=cpu,
-            )
-        )
+        trials.append(_trial(r, d, batch, out, n_crit, cpu_s=d["cpu_s"] if r in info else 0.0))
     return trials, cpu_row
 
 
+def _fields(t: Trial) -> dict[str, Any]:
+    """The screening fields of an earlier trial (a deferred survivor planned now)."""
+    return {
+        "composition": t.composition,
+        "n_motors": t.n_motors,
+        "stage": t.stage,
+        "reason": t.reason,
+        "lower_bound": t.lower_bound,
+        "seed": t.seed,
+        "cpu_s": t.cpu_s,
+    }
+
+
+def _trial(
+    rank: int,
+    d: Mapping[str, Any],
+    batch: int,
+    out: Outcome | None = None,
+    n_crit: int = 0,
+    *,
+    reason: str | None = None,
+    cpu_s: float | None = None,
+) -> Trial:
+    """The trial of screening fields ``d`` and, when it was planned, the plan's outcome ``out``."""
+    cpu = float(d["cpu_s"] if cpu_s is None else cpu_s)
+    stage, planned, passed, cost = int(d["stage"]), False, False, math.nan
+    why = str(d["reason"] if reason is None else reason)
+    if out is not None:
+        planned, stage = True, n_crit + 1
+        passed = out.status == "ok" and math.isfinite(out.cost)
+        cost = float(out.cost) if passed else math.inf
+        why = (
+            ""
+            if passed
+            else (f"{ERROR_PREFIX}{out.message}" if out.status == "error" else out.message or out.status)
+        )
+        cpu += float(out.cpu_s)
+    return Trial(
+        rank=rank,
+        composition=str(d["composition"]),
+        n_motors=int(d["n_motors"]),
+        batch=batch,
+        stage=stage,
+        planned=planned,
+        passed=passed,
+        pruned=bool(d.get("pruned", False)) and out is None,
+        reason=why,
+        lower_bound=float(d["lower_bound"]),
+        cost=cost,
+        seed=int(d["seed"]),
+        cpu_s=cpu,
+    )
+
+
 def _search_result(
-    trials: list[Trial],
+    events: list[Trial],
     names: list[str],
     stage_cpu: Any,
     options: Any,
@@ -741,9 +857,14 @@ def _search_result(
     job: Callable[..., EvalJob],
     batches: int,
     batches_resumed: int,
+    *,
+    replan: bool = True,
 ) -> OptimizationResult:
-    """The funnel over every proposal, the top K (re-planned with trajectories) and the counts."""
+    """The funnel over every proposal (its latest trial), the top K (re-planned with trajectories unless
+    ``replan`` is off: a finished file holds their plans) and the counts; ``history`` holds every trial in
+    order."""
     n_crit = len(names) - 2
+    trials = list({t.rank: t for t in events}.values())
     stages = [t.stage for t in trials]
     funnel = []
     for s in range(n_crit):
@@ -756,7 +877,7 @@ def _search_result(
     funnel.append(FunnelStage(names[n_crit + 1], len(planned), len(passed), float(stage_cpu[n_crit + 1])))
     ordered = sorted(passed, key=lambda t: (t.cost, t.rank))[: int(options.top)]
     top = [Entry(t.rank, t.composition, t.cost, t.lower_bound, t.seed, t.n_motors) for t in ordered]
-    if top and options.keep_plans:
+    if top and options.keep_plans and replan:
         recs = {}
         for _, out in executor.imap(evaluate, [job(e.rank, e.seed, True, e.composition) for e in top]):
             recs[int(out.tag)] = out.record
@@ -791,12 +912,13 @@ def _search_result(
             "pruned_by_bound": sum(1 for t in trials if t.pruned and t.reason.startswith("lower bound")),
             "survivors": survivors,
             "passed": len(passed),
+            "deferred": sum(1 for t in trials if t.deferred),
             "batches": batches,
             "batches_resumed": batches_resumed,
             "errors": len(errors),
         },
         message=message,
-        history=trials,
+        history=events,
     )
 
 
@@ -879,10 +1001,17 @@ class SearchStore(EliminationStore):
             self._record_commit(f, g, stage_cpu, (index, n_rows))
 
     def committed(self) -> SearchCommitted:  # type: ignore[override]
-        """Truncate what was written after the last commit; what was committed."""
+        """What was committed (after :meth:`take_over
+        <celltool.elimination.store.EliminationStore.take_over>`). A complete file is only read (not a
+        byte of it changes); otherwise what was written after the last commit is truncated and the
+        outputs of the end (funnel, best, top plans) removed."""
+        with self._open("r") as f:
+            self._group(f)
+            complete = bool(f[SEARCH_KIND].attrs.get("complete", False))
+        if complete:
+            with self._open("r") as f:
+                return self._committed(f[SEARCH_KIND], complete=True)
         with self._open() as f:
-            if f.attrs.get("kind") != SEARCH_KIND or SEARCH_KIND not in f:
-                raise ResultFileError(f"{self.path} is not an optimization result file")
             g = f[SEARCH_KIND]
             commits = np.asarray(g["commits"][...]).reshape(-1, 2)
             n_rows = int(commits[-1, 1]) if len(commits) else 0
@@ -897,13 +1026,23 @@ class SearchStore(EliminationStore):
                     del f["plans"][name]
             g.attrs["complete"] = False
             g.attrs["status"] = "interrupted"
-            out = SearchCommitted(
-                rows=read_columns(g["evaluated"], search_columns()),
-                batches=len(commits),
-                stage_cpu=np.asarray(g["stage_cpu"][...]),
-            )
+            out = self._committed(g, complete=False)
             f.flush()
         return out
+
+    def _group(self, f: Any) -> Any:
+        if f.attrs.get("kind") != SEARCH_KIND or SEARCH_KIND not in f or "commits" not in f[SEARCH_KIND]:
+            raise ResultFileError(f"{self.path} is not an optimization result file")
+        return f[SEARCH_KIND]
+
+    @staticmethod
+    def _committed(g: Any, *, complete: bool) -> SearchCommitted:
+        return SearchCommitted(
+            rows=read_columns(g["evaluated"], search_columns()),
+            batches=int(g["commits"].shape[0]),
+            stage_cpu=np.asarray(g["stage_cpu"][...]),
+            complete=complete,
+        )
 
     def finish(  # type: ignore[override]
         self,

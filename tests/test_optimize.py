@@ -159,7 +159,7 @@ def test_budget_screening_and_the_file(reference, exact):
     sf = read_search(out)
     ev = sf.evaluated
     n_crit = 6
-    assert len(ev["rank"]) == obj["evaluated"] and len(set(ev["rank"].tolist())) == obj["evaluated"]
+    assert len(set(ev["rank"].tolist())) == obj["evaluated"]
     assert set(ev["batch"].tolist()) == set(range(obj["batches"]))
     assert np.all(np.diff(ev["batch"]) >= 0)
     planned = ev["stage"] == n_crit + 1
@@ -167,11 +167,21 @@ def test_budget_screening_and_the_file(reference, exact):
     assert np.all(np.isnan(ev["cost"][~planned])) and np.all(ev["seed"][ev["stage"] < n_crit] == -1)
     trials = trials_from_rows(ev, n_crit + 1)
     best = np.inf
+    first: dict = {}
     for t in trials:
         if t.pruned:
             assert t.stage == n_crit and (t.lower_bound >= best - 1e-6 or "budget" in t.reason)
+        if t.deferred:
+            assert t.stage == n_crit and np.isfinite(t.lower_bound) and t.rank not in first
+        if t.rank in first:  # a survivor evolution deferred, planned in a later batch: its second row
+            earlier = first[t.rank]
+            assert earlier.deferred and t.planned and t.batch > earlier.batch and t.seed == earlier.seed
+        first.setdefault(t.rank, t)
         if t.passed:
             best = min(best, t.cost)
+    assert len(ev["rank"]) == obj["evaluated"] + sum(
+        1 for t in first.values() if t.deferred and t.rank in {u.rank for u in trials if u.planned}
+    )
     assert ev["best"][-1] == pytest.approx(obj["best"]["cost"])
     assert obj["best"]["cost"] >= exact["best"]["cost"] - 1e-9
     assert obj["best_so_far"][-1][1] == pytest.approx(obj["best"]["cost"])
@@ -228,6 +238,62 @@ def test_kill_9_and_resume_identical(tmp_path, reference):
     got = json.loads(done.stdout)
     assert got["batches_resumed"] >= 1
     assert _same(got) == {**_same(reference[0]), "out": str(out)}
+
+
+def test_resume_of_a_complete_file_changes_nothing(reference, tmp_path, cache, monkeypatch):
+    """--resume of a finished file: read only (byte for byte the same), no screening and no plan (both
+    raise here; one worker runs in this process), the first run's result."""
+    import celltool.elimination.chain
+    import celltool.evaluate
+
+    def no_work(*_args, **_kwargs):
+        raise AssertionError("a complete file is resumed without any work")
+
+    monkeypatch.setattr(celltool.evaluate, "evaluate", no_work)
+    monkeypatch.setattr(celltool.elimination.chain, "screen_block", no_work)
+    obj, out = reference
+    done = tmp_path / "done.h5"
+    done.write_bytes(Path(out).read_bytes())
+    before = done.read_bytes()
+    args = _optimize("--budget", "4", "--batch", "4", "--top", "2", "--json", "--out", str(done), "--resume")
+    code, stdout, err = run_in_process(args, cache)
+    assert code == 0, err[-2000:]
+    assert done.read_bytes() == before
+    assert f"{done} is complete; nothing to resume (it is not changed)" in err
+    got = json.loads(stdout)
+    assert got["batches_resumed"] == got["batches"] == obj["batches"]
+    assert {**got, "batches_resumed": 0, "out": None} == {**obj, "batches_resumed": 0, "out": None}
+
+
+def _file_rows(path: Path) -> dict:
+    """An optimization file's rows, funnel, best and top plans without the CPU and wall-clock columns."""
+    from celltool.optimize import read_search
+
+    sf = read_search(path)
+    def plain(v):  # NaN -> None, so that equal rows compare equal
+        return [None if isinstance(x, float) and np.isnan(x) else x for x in np.asarray(v).tolist()]
+
+    rows = {k: plain(v) for k, v in sf.evaluated.items() if k != "cpu_s"}
+    plans = [(p.cost, p.seed, p.stats.get("optimization")) for p in sf.plans]
+    return {
+        "rows": rows,
+        "funnel": [{k: v for k, v in s.items() if k != "cpu_s"} for s in sf.funnel],
+        "best": sf.best,
+        "plans": plans,
+    }
+
+
+def test_dask_local_2_gives_the_local_pool_file(reference, tmp_path, cache):
+    """A 2-worker LocalCluster: the same result and file rows as the local pool. The reference's cache
+    keeps it cheap (the IK sets are read, not recomputed; the orchestration (batches, seeds, the order
+    of the rows) is what differs between the engines; test_dask_eliminate.py computes on a cold one)."""
+    obj, out = reference
+    dask = tmp_path / "dask.h5"
+    args = _optimize("--budget", "4", "--batch", "4", "--top", "2", "--json", "--out", str(dask))
+    got = _run([*args, "--dask-local", "2"], cache)
+    assert _same(got) == {**_same(obj), "out": str(dask)}
+    assert _file_rows(dask) == _file_rows(out)
+    assert len(set(_file_rows(dask)["rows"]["rank"])) == obj["evaluated"] and obj["planned"] >= 1
 
 
 def test_show_render_report(reference, tmp_path, cache):

@@ -210,6 +210,8 @@ def optimize_command(
     with closing_on_error(executor, store):
         if store is not None and resume:
             done = store.committed()  # cuts what came after the last commit: only once connected
+            if done.complete:
+                info(state, f"celltool: optimize: {out} is complete; nothing to resume (it is not changed)")
         elif store is not None:
             store.create(
                 command=argv,
@@ -244,7 +246,7 @@ def optimize_command(
         pm=pm,
         progress=Progress(state.show_progress),  # stderr: it shows with --json too
         resume=done,
-        sink=store,
+        sink=None if done is not None and done.complete else store,
     )
     t0 = time.process_time()
     try:
@@ -265,7 +267,9 @@ def optimize_command(
         ) from None
     finally:
         executor.close()
-    if store is not None:
+    if store is not None and context.sink is None:
+        store.close()  # a complete file, only read
+    elif store is not None:
         store.finish(
             funnel=[s.as_dict() for s in result.funnel],
             best=result.best.as_dict() if result.best else None,
