@@ -78,11 +78,17 @@ def make_exact(path: Path, boxes: int, k: int) -> None:
 class Oracle:
     """Every composition of an exhaustive elimination file: its screening and its plan, as recorded."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, rank_range: tuple[int, int] | None = None) -> None:
         from celltool.elimination.store import read_elimination
 
         ef = read_elimination(path)
         self.file = ef
+        #: the ranks searched: the file's range, or ``rank_range`` inside it (a sub-range of an exhaustive
+        #: elimination is an exhaustive elimination of that sub-range: screening is per composition)
+        lo, hi = ef.space["range"]
+        self.range = (int(lo), int(hi)) if rank_range is None else rank_range
+        if not lo <= self.range[0] < self.range[1] <= hi:
+            raise SystemExit(f"--range {self.range[0]}:{self.range[1]} is not inside the file's {lo}:{hi}")
         ev = ef.evaluated
         chain = ef.elimination["chain"]
         self.n_crit = len(chain) - 2
@@ -94,6 +100,8 @@ class Oracle:
         self.rows: dict[int, dict[str, Any]] = {}
         for i in range(len(ev["rank"])):
             r = int(ev["rank"][i])
+            if not self.range[0] <= r < self.range[1]:
+                continue
             stage = int(ev["stage"][i])
             planned = stage == self.n_crit + 1
             s_cpu = screen_cpu.get(r, float(ev["cpu_s"][i]))
@@ -112,7 +120,8 @@ class Oracle:
         planned = [v for v in self.rows.values() if not math.isnan(v["plan_cpu"])]
         self.n_plans = len(planned)
         self.optimum = min(v["cost"] for v in planned)
-        self.cpu = float(np.sum(ev["cpu_s"]))
+        in_range = (ev["rank"] >= self.range[0]) & (ev["rank"] < self.range[1])
+        self.cpu = float(np.sum(ev["cpu_s"][in_range]))
         # the elimination's own anytime figure: plans in ascending (LB_seq, rank), as its waves go
         order = sorted(
             (r for r, v in self.rows.items() if not math.isnan(v["plan_cpu"])),
@@ -129,7 +138,7 @@ class ReplayExecutor:
 
     def __init__(self, oracle: Oracle) -> None:
         self.oracle = oracle
-        self.missing = 0
+        self.live = 0  # plans made live (survivors the elimination did not plan)
 
     def imap(self, fn: Any, jobs: Any, window: int | None = None) -> Any:
         from celltool.elimination.chain import ScreenJob, ScreenResult
@@ -162,6 +171,12 @@ class ReplayExecutor:
             else:
                 v = self.oracle.rows[self.oracle.by_text[job.robot.composition]]
                 assert job.seed == v["seed"], "the plan seed differs from the elimination's"
+                if math.isnan(v["plan_cpu"]):
+                    # a survivor a full (not --exhaustive) elimination left unplanned (its bound could
+                    # not beat its best): no recorded cost, so it is planned live, here
+                    self.live += 1
+                    yield i, fn(job)
+                    continue
                 ok = math.isfinite(v["cost"])
                 yield (
                     i,
@@ -220,7 +235,7 @@ def run_one(
         {
             "budget": budget,
             "max_proposals": max_proposals,
-            "range": tuple(sp["range"]),
+            "range": oracle.range,
             "keep_plans": False,
             "top": 1,
             **(options or {}),
@@ -258,6 +273,7 @@ def run_one(
             if key not in out and best <= oracle.optimum * level:
                 out[key] = (plans, cpu)
     out["search_cpu"] = own_cpu
+    out["live_plans"] = getattr(ex, "live", 0)
     out["history"] = [(t.rank, t.planned, t.cost) for t in res.history]
     return out
 
@@ -283,7 +299,11 @@ def main() -> None:
     ap.add_argument("--exact", type=Path, default=Path("exh.h5"), help="an eliminate --exhaustive file")
     ap.add_argument("--boxes", type=int, default=2, help="boxes of the scene, when the file is made")
     ap.add_argument("--prefix", type=int, default=4, help="modules of the default arm fixing the subtree")
+    ap.add_argument(
+        "--range", default=None, help="A:B: search only these ranks of the file's (default: all of them)"
+    )
     ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed+seeds-1")
     ap.add_argument(
         "--budget-share", type=float, default=0.25, help="budget: this share of the elimination's plans"
     )
@@ -295,11 +315,12 @@ def main() -> None:
     os.environ.setdefault("CELLTOOL_DISABLE_PLUGIN_AUTOLOAD", "1")
     if not args.exact.exists():
         make_exact(args.exact, args.boxes, args.prefix)
-    oracle = Oracle(args.exact)
+    rank_range = None if args.range is None else tuple(int(x) for x in args.range.split(":"))
+    oracle = Oracle(args.exact, rank_range)
     budget = max(1, math.ceil(args.budget_share * oracle.n_plans))
     target = 0.10 * oracle.n_plans
     print(
-        f"subspace: {len(oracle.rows)} compositions (ranks {oracle.file.space['range']}), "
+        f"subspace: {len(oracle.rows)} compositions (ranks {oracle.range[0]}:{oracle.range[1]}), "
         f"{oracle.n_plans} plans in the exhaustive elimination, exact optimum {oracle.optimum:.4f} s"
     )
     print(
@@ -322,7 +343,8 @@ def main() -> None:
     }
     for name in args.optimizers.split(","):
         t0 = time.perf_counter()
-        runs = [run_one(name, s, oracle, budget, args.max_proposals) for s in range(args.seeds)]
+        seeds = range(args.first_seed, args.first_seed + args.seeds)
+        runs = [run_one(name, s, oracle, budget, args.max_proposals) for s in seeds]
         rows = {}
         for key in ("opt", "1pct"):
             got = [r[key] for r in runs if key in r]
@@ -342,6 +364,9 @@ def main() -> None:
             }
         print(f"{name}: {args.seeds} runs in {time.perf_counter() - t0:.0f} s", flush=True)
         search_cpu = [r["search_cpu"] for r in runs]
+        live = sum(r["live_plans"] for r in runs)
+        if live:
+            print(f"{name}: {live} live plans (survivors the elimination file does not hold a plan of)")
         proposals = [r["proposals"] for r in runs]
         print(
             f"{name}: optimum reached by {rows['opt']['reached']}/{len(runs)} seeds, plans {_median(rows['opt']['plans'])}, "

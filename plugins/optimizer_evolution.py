@@ -1,10 +1,8 @@
 """The built-in optimizer ``evolution``: a steady-state evolutionary search over compositions.
 
-The population is the best ``population`` compositions proposed so far (by :meth:`Trial.score
-<celltool.optimize.Trial.score>`: the plan's cost, LB_seq for a survivor left unplanned, a penalty by
-how early the screening rejected it). Each batch starts with ``initial`` uniform draws from the design
-space (the first batches), then holds children: a parent chosen by a tournament of ``tournament``
-members, changed by one variation operator that respects the composition grammar (docs/optimize.md):
+Each batch starts with ``initial`` uniform draws from the design space (the first batches), then holds
+children: a parent chosen by a tournament of ``tournament`` members of the population, changed by one
+variation operator that respects the composition grammar (docs/optimize.md):
 
 - **insert** an interior module that fits between two neighbours;
 - **delete** an interior module whose neighbours fit each other;
@@ -14,12 +12,24 @@ members, changed by one variation operator that respects the composition grammar
 The base stays first and the tool last; a child must be a composition of the space (motor count within
 ``--min-motors`` and ``--max-motors``, at most ``--max-modules`` modules, inside ``--range``) that was
 never proposed, else another operator and parent are tried (after ``tries`` failures, a uniform draw).
-The screening decides what a child costs: one the criteria reject costs its screening only, and only a
-survivor whose LB_seq can beat the best cost is planned (:func:`celltool.optimize.run_search`).
+
+Screening is cheap beside a plan, so children are screened freely and **plans are chosen**
+(:meth:`EvolutionProposer.select`, the driver's ``select``): the survivors not planned yet wait in a pool,
+and each batch plans at most ``plans_per_batch`` of them, those expected cheapest: a survivor's estimate
+is the median cost of its planned *neighbours* (the compositions one variation away), or, when none of
+them is planned, the median cost planned so far; ties go to the lower LB_seq. Costs are local in the
+composition grammar (on the benchmark subspaces the median cost of a composition's neighbours ranks
+costs with Spearman 0.41-0.48, LB_seq with -0.15-0.15), so the plans go where planned neighbours were
+fast, and a survivor far from any plan is planned when nothing near a fast one is left. The population
+(``population`` members) is, best first: the planned by cost, the survivors not planned by their
+estimate, then the rest by :meth:`Trial.score <celltool.optimize.Trial.score>` (how far the screening got).
+A proposal the criteria reject costs its screening only, and only a survivor whose LB_seq can beat the
+best cost is planned (:func:`celltool.optimize.run_search`).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -53,17 +63,19 @@ EvolutionOptions = create_model(
     __doc__="""Options of ``evolution`` (the shared search options, docs/optimize.md, and):
 
     Attributes:
-        population: the parents: the best this many proposals so far.
+        population: the parents: the best this many proposals so far (see the module).
         initial: uniform draws before any child (at least one batch of them).
         tournament: members of a parent's tournament (1: uniform parent).
         operators: the variation operators to draw from, uniformly.
         tries: children tried per proposal before a uniform draw instead.
+        plans_per_batch: survivors planned per batch at most (the others wait, see the module).
     """,
     population=(int, Field(default=12, ge=1, le=10_000)),
     initial=(int, Field(default=16, ge=1, le=100_000)),
     tournament=(int, Field(default=3, ge=1, le=100)),
     operators=(tuple[str, ...], OPERATORS),
     tries=(int, Field(default=50, ge=1, le=100_000)),
+    plans_per_batch=(int, Field(default=1, ge=1, le=10_000)),
     **_search_fields(),
 )
 
@@ -100,15 +112,75 @@ def mutate(ids: Sequence[str], op: str, grammar: CompositionGrammar, rng: np.ran
     return ids
 
 
+def neighbours(ids: Sequence[str], grammar: CompositionGrammar) -> list[int]:
+    """The ranks of every composition of the grammar one variation away from ``ids`` (each operator at
+    every position, with every module that fits), ascending, ``ids`` itself excluded."""
+    ids = list(ids)
+    keep = max(1, len(grammar.prefix))
+    out: set[int] = set()
+
+    def add(child: list[str]) -> None:
+        r = grammar.rank_of(child)
+        if r is not None:
+            out.add(r)
+
+    for p in range(keep, len(ids)):
+        for m in grammar.interior:
+            if grammar.fits(ids[p - 1], m) and grammar.fits(m, ids[p]):
+                add([*ids[:p], m, *ids[p:]])
+        pool = grammar.tools if p == len(ids) - 1 else grammar.interior
+        nxt = ids[p + 1] if p + 1 < len(ids) else None
+        for m in pool:
+            if m != ids[p] and grammar.fits(ids[p - 1], m) and (nxt is None or grammar.fits(m, nxt)):
+                add([*ids[:p], m, *ids[p + 1 :]])
+    for p in range(keep, len(ids) - 1):
+        if grammar.fits(ids[p - 1], ids[p + 1]):
+            add([*ids[:p], *ids[p + 1 :]])
+        for q in range(p + 1, len(ids) - 1):
+            if ids[p] != ids[q]:
+                child = list(ids)
+                child[p], child[q] = child[q], child[p]
+                add(child)
+    out.discard(grammar.rank_of(ids))  # type: ignore[arg-type]
+    return sorted(out)
+
+
 class EvolutionProposer:
-    """The ask/tell core of ``evolution`` (see the module docstring)."""
+    """The ask/tell/select core of ``evolution`` (see the module docstring)."""
 
     def __init__(self, grammar: CompositionGrammar, options: Any, rng: np.random.Generator, n_criteria: int):
         self.grammar = grammar
         self.options = options
         self.rng = rng
         self.n_criteria = n_criteria
-        self.scored: list[tuple[float, int]] = []  # (score, rank) of every proposal told
+        self.latest: dict[int, Trial] = {}  # rank -> the latest trial told
+        self._neighbours: dict[int, list[int]] = {}
+
+    def neighbours(self, rank: int) -> list[int]:
+        """:func:`neighbours` of the composition at ``rank`` (memoized)."""
+        got = self._neighbours.get(rank)
+        if got is None:
+            got = self._neighbours[rank] = neighbours(self.grammar.ids(rank), self.grammar)
+        return got
+
+    def prior(self) -> float:
+        """The median cost planned so far (inf before any plan with a motion)."""
+        costs = [t.cost for t in self.latest.values() if t.passed]
+        return float(np.median(costs)) if costs else math.inf
+
+    def estimate(self, rank: int, prior: float) -> float:
+        """The cost expected of a survivor not planned: the median cost of its planned neighbours, or
+        ``prior`` when none is planned."""
+        costs = [t.cost for r in self.neighbours(rank) if (t := self.latest.get(r)) is not None and t.passed]
+        return float(np.median(costs)) if costs else prior
+
+    def _key(self, t: Trial, prior: float) -> tuple[int, float, float, int]:
+        """Population order (see the module): planned by cost, survivors by estimate, the rest by score."""
+        if t.passed:
+            return (0, float(t.cost), 0.0, t.rank)
+        if not t.planned and t.stage >= self.n_criteria:
+            return (1, self.estimate(t.rank, prior), t.lower_bound, t.rank)
+        return (2, t.score(self.n_criteria), 0.0, t.rank)
 
     def _uniform(self, taken: set[int]) -> int | None:
         g = self.grammar
@@ -134,7 +206,9 @@ class EvolutionProposer:
     def ask(self, n: int, seen: Mapping[int, Trial]) -> list[int]:
         taken = set(seen)
         out: list[int] = []
-        parents = [r for _, r in sorted(self.scored)[: int(self.options.population)]]
+        prior = self.prior()
+        ordered = sorted(self.latest.values(), key=lambda t: self._key(t, prior))
+        parents = [t.rank for t in ordered[: int(self.options.population)]]
         for _ in range(n):
             r = (
                 self._uniform(taken)
@@ -147,15 +221,22 @@ class EvolutionProposer:
             out.append(r)
         return out
 
+    def select(self, candidates: Sequence[Trial], budget_left: int) -> list[int]:
+        """The ``plans_per_batch`` candidates of lowest (estimate, LB_seq, rank); the others wait."""
+        prior = self.prior()
+        keyed = sorted((self.estimate(t.rank, prior), t.lower_bound, t.rank) for t in candidates)
+        return [r for _, _, r in keyed[: min(int(self.options.plans_per_batch), budget_left)]]
+
     def tell(self, trials: Sequence[Trial]) -> None:
-        self.scored += [(t.score(self.n_criteria), t.rank) for t in trials]
+        for t in trials:
+            self.latest[t.rank] = t
 
 
 class Evolution:
     """A steady-state evolutionary search over compositions (see the module)."""
 
     name: ClassVar[str] = "evolution"
-    version: ClassVar[str] = "1"
+    version: ClassVar[str] = "2"
     Options: ClassVar[type[Options]] = EvolutionOptions
 
     def optimize(

@@ -357,7 +357,7 @@ def summarize_search(path: Path) -> dict[str, Any]:
             "boxes": len(sf.scene.get("boxes", [])),
             "poses": len(sf.scene.get("poses", [])),
         },
-        "evaluated": len(trials),
+        "evaluated": len({t.rank for t in trials}),  # a deferred survivor planned later has two rows
         "batches": len({t.batch for t in trials}),
         "planned": sum(1 for t in trials if t.planned),
         "passed": sum(1 for t in trials if t.passed),

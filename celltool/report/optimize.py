@@ -90,7 +90,8 @@ def optimization_sections(source: Source, resolver: Any, *, render: bool = True)
         ["budget", f"{a.get('budget', '-')} plans ({n_planned} made)"],
         [
             "proposals",
-            f"{len(ev.get('rank', []))} in {int(ev['batch'].max()) + 1 if len(ev.get('batch', [])) else 0} batches",
+            f"{len(set(np.asarray(ev.get('rank', [])).tolist()))} in "
+            f"{int(ev['batch'].max()) + 1 if len(ev.get('batch', [])) else 0} batches",
         ],
         ["seed", str(a.get("seed", "-"))],
         [
