@@ -999,6 +999,7 @@ class SearchStore(EliminationStore):
                 else g["evaluated/rank"].shape[0]
             )
             self._record_commit(f, g, stage_cpu, (index, n_rows))
+        self._after_commit()
 
     def committed(self) -> SearchCommitted:  # type: ignore[override]
         """What was committed (after :meth:`take_over

@@ -209,8 +209,15 @@ def test_workers_1_and_2_identical(tmp_path, reference):
 
 
 def test_kill_9_and_resume_identical(tmp_path, reference):
+    """A real SIGKILL after the first batch's commit (the run pauses there, so the kill cannot race the
+    run's end), then --resume: the uninterrupted run's result."""
     out = tmp_path / "r.h5"
-    env = {**os.environ, "CELLTOOL_CACHE_DIR": str(tmp_path / "cold"), "HDF5_USE_FILE_LOCKING": "FALSE"}
+    env = {
+        **os.environ,
+        "CELLTOOL_CACHE_DIR": str(tmp_path / "cold"),
+        "HDF5_USE_FILE_LOCKING": "FALSE",
+        "CELLTOOL_FAULT_PAUSE_AFTER_COMMIT": "1",
+    }
     args = _optimize("--budget", "4", "--batch", "4", "--top", "2", "--json", "--out", str(out))
     proc = subprocess.Popen([*CELLTOOL, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     import h5py
@@ -226,9 +233,11 @@ def test_kill_9_and_resume_identical(tmp_path, reference):
         if commits >= 1:
             break
         time.sleep(0.05)
-    assert proc.poll() is None, "the run finished before it could be killed"
+    assert proc.poll() is None, proc.stderr.read().decode()[-2000:] if proc.stderr else "ended"
+    assert commits == 1
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    del env["CELLTOOL_FAULT_PAUSE_AFTER_COMMIT"]
     with h5py.File(out, "r") as f:
         assert not f["optimization"].attrs["complete"]
     done = subprocess.run(

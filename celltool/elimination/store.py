@@ -10,7 +10,9 @@ same writer lock as a new run (:meth:`celltool.results.ResultWriter.open_existin
 file is refused at once, and it leaves a complete file untouched, byte for byte.
 
 Fault injection (tests only): with ``CELLTOOL_FAULT_EXIT_AFTER_COMMIT=k`` in the environment, the process
-ends with ``os._exit(FAULT_EXIT_STATUS)`` right after its k-th commit, as a crash at that point would.
+ends with ``os._exit(FAULT_EXIT_STATUS)`` right after its k-th commit, as a crash at that point would; with
+``CELLTOOL_FAULT_PAUSE_AFTER_COMMIT=k`` it sleeps right after its k-th commit, so that a test can kill it
+with a real SIGKILL at a known point (no race with the run's end).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -70,6 +73,8 @@ SURVIVOR_COLUMNS: dict[str, Any] = {
 PHASE_BLOCK, PHASE_PLAN, PHASE_PRUNED = 0, 1, 2
 #: the environment variable of the fault injection (see the module docstring)
 ENV_FAULT = "CELLTOOL_FAULT_EXIT_AFTER_COMMIT"
+#: the environment variable of the injected pause (see the module docstring)
+ENV_FAULT_PAUSE = "CELLTOOL_FAULT_PAUSE_AFTER_COMMIT"
 #: the exit status of an injected fault (no celltool exit code uses it)
 FAULT_EXIT_STATUS = 86
 
@@ -162,6 +167,8 @@ class EliminationStore:
         self._commits = 0
         fault = os.environ.get(ENV_FAULT, "").strip()
         self._fault_after = int(fault) if fault.isdigit() else 0
+        pause = os.environ.get(ENV_FAULT_PAUSE, "").strip()
+        self._pause_after = int(pause) if pause.isdigit() else 0
 
     def _open(self, mode: str = "a") -> Any:
         # Writes go through HDF5 without its own file lock: the result writer that created the file
@@ -307,9 +314,16 @@ class EliminationStore:
             if stage_errors is not None:
                 _append_row(g["stage_errors"], np.asarray(stage_errors, dtype=np.int64))
             self._record_commit(f, g, stage_cpu, (phase, index, n_rows, n_surv))
+        self._after_commit()
+
+    def _after_commit(self) -> None:
+        """Count a commit; the injected faults of the tests (module docstring) act here."""
         self._commits += 1
         if self._commits == self._fault_after:
             os._exit(FAULT_EXIT_STATUS)  # the injected crash, right after the commit (tests only)
+        if self._commits == self._pause_after:
+            while True:  # the injected pause: the test kills the process (tests only)
+                time.sleep(60)
 
     @staticmethod
     def _record_commit(f: Any, group: Any, stage_cpu: Any, record: Sequence[int]) -> None:
