@@ -17,7 +17,7 @@ Table 2 is made from:
   consistency, the scene JSON, and every survivor of the screening (rank, composition, lower bound,
   cost, seed; ``pruned`` for those the bound skipped);
 - the run's log (``--log run.log``): one ``=== start <UTC time> ...`` / ``=== end <UTC time> rc=N`` pair
-  per invocation, each followed by the ``/usr/bin/time -v`` figures of that invocation (wall, user and
+  (or ``<UTC time> start ...`` / ``<UTC time> end rc=N``) per invocation, each followed by the ``/usr/bin/time -v`` figures of that invocation (wall, user and
   system CPU of the process and its workers); an invocation killed before its end line is closed by the
   last timestamp of the heartbeat file (``--heartbeat``, one UTC time every 30 s while the run lives);
 - the final ``--json`` output of the run when it finished (``--json-out``), for ``plans_wasted`` and
@@ -72,11 +72,12 @@ def invocations(log: Path, heartbeat: Path | None) -> list[dict[str, Any]]:
     """The invocations of a run from its log (and heartbeat for one that was killed)."""
     beats = []
     if heartbeat is not None and heartbeat.exists():
-        beats = [_utc(line.strip()) for line in heartbeat.read_text().splitlines() if line.strip()]
+        # a heartbeat line is a UTC time, optionally followed by other fields (the load average)
+        beats = [_utc(line.split()[0]) for line in heartbeat.read_text().splitlines() if line.strip()]
     out: list[dict[str, Any]] = []
     cur: dict[str, Any] | None = None
     for line in log.read_text(errors="replace").splitlines():
-        m = re.match(r"=== start (\S+)(.*)", line)
+        m = re.match(r"=== start (\S+)(.*)", line) or re.match(r"(\d{4}-\S+Z) start(.*)", line)
         if m:
             if cur is not None:
                 out.append(cur)
@@ -84,7 +85,7 @@ def invocations(log: Path, heartbeat: Path | None) -> list[dict[str, Any]]:
             continue
         if cur is None:
             continue
-        m = re.match(r"=== end (\S+) rc=(-?\d+)", line)
+        m = re.match(r"=== end (\S+) rc=(-?\d+)", line) or re.match(r"(\d{4}-\S+Z) end rc=(-?\d+)", line)
         if m:
             cur["end"], cur["rc"] = m.group(1), int(m.group(2))
             continue
