@@ -168,6 +168,7 @@ def survivors(path: Path) -> list[dict[str, Any]]:
                 "seed": int(cols["seed"][i]),
                 "pruned": bool(cols["pruned"][i]),
                 "cpu_s": float(cols["cpu_s"][i]),
+                "t_end": float(cols["t_end"][i]) if math.isfinite(cols["t_end"][i]) else None,
             }
         )
     return rows
@@ -193,7 +194,7 @@ def estimate(summary: dict[str, Any], rows: list[dict[str, Any]], workers: int) 
         makespan = max(makespan, t)
         heapq.heappush(slots, t)
     mean_plan = total_plan / len(planned) if planned else 0.0
-    consistency_plans = sum(int(c.get("runs", 0)) for c in summary.get("consistency") or [])
+    consistency_plans = sum(len(c.get("costs") or []) for c in summary.get("consistency") or [])
     tail = consistency_plans * mean_plan / workers
     return {
         "workers": workers,
@@ -322,8 +323,27 @@ def summarize(args: argparse.Namespace) -> dict[str, Any]:
         "scene": scene,
         "survivors": rows,
     }
+    summary.update(consistency_cost(summary, rows))
     summary["estimate"] = estimate(summary, rows, args.estimate_workers)
     return summary
+
+
+def consistency_cost(summary: dict[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """The consistency phase's CPU (recorded per re-plan by celltool after effed09) or, for a file that
+    does not record it, its wall time: from the last plan's end to the end of a run of one invocation."""
+    entries = summary.get("consistency") or []
+    out: dict[str, Any] = {"consistency_plans": sum(len(c.get("costs") or []) for c in entries)}
+    if entries and all("cpu_s" in c for c in entries):
+        cpu = float(sum(sum(c["cpu_s"]) for c in entries))
+        out["consistency_cpu_s"] = cpu
+        out["core_hours_with_consistency"] = (summary["cpu_s"] + cpu) / 3600
+        return out
+    out["consistency_cpu_s"] = None
+    runs = summary.get("invocations") or []
+    ends = [r.get("t_end") for r in rows if r.get("t_end") is not None and math.isfinite(r["t_end"])]
+    if entries and len(runs) == 1 and runs[0].get("wall_s") and ends:
+        out["consistency_wall_s"] = float(runs[0]["wall_s"] - max(ends))
+    return out
 
 
 def _interval(metric: dict[str, Any] | None) -> str:

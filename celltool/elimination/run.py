@@ -721,6 +721,7 @@ def top_and_consistency(
                     "rank": e.rank,
                     "costs": costs,
                     "seeds": [int(o.seed) for o in outs],
+                    "cpu_s": [float(o.cpu_s) for o in outs],
                     "value": consistency_of([np.asarray(costs)]).value,
                 }
             )
