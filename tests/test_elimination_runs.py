@@ -352,6 +352,17 @@ def test_a_criterion_that_raises_is_counted_in_its_stage(stub, tmp_path, monkeyp
         assert all(
             r.startswith("error in boom: ValueError: odd rank") for r in ev["reason"].asstr()[...][rejected]
         )
+    # show counts them from the per-block counts, without reading every row's reason; a file without
+    # those counts (an older celltool's) from the reasons: the same number
+    from celltool.elimination.summary import summarize_elimination
+
+    shown = summarize_elimination(out)
+    assert shown["criteria_errors"] == boom["errors"] and shown["errors"] == 0
+    old = tmp_path / "old.h5"
+    shutil.copy(out, old)
+    with h5py.File(old, "a") as f:
+        del f["elimination/stage_errors"]
+    assert summarize_elimination(old)["criteria_errors"] == boom["errors"]
 
 
 def test_a_crash_while_speculative_plans_are_in_flight_resumes_to_the_same_file(reference, stub, tmp_path):

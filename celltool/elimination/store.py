@@ -525,8 +525,14 @@ class EliminationFile:
     plans: list[Any]
 
 
-def read_elimination(path: str | Path) -> EliminationFile:
+def read_elimination(path: str | Path, columns: Sequence[str] | None = None) -> EliminationFile:
     """Read an elimination result file.
+
+    Args:
+        path: the file.
+        columns: the columns of ``/elimination/evaluated`` to read (default: all of them). A full-space
+            run holds millions of rows, most of their bytes in the composition and reason strings: a
+            reader that needs the numbers only (or nothing of the rows) reads much less.
 
     Raises:
         ResultFileError: not a readable celltool elimination file.
@@ -547,7 +553,8 @@ def read_elimination(path: str | Path) -> EliminationFile:
             funnel = json.loads(g["funnel"][()]) if "funnel" in g else []
             consistency = json.loads(g["consistency"][()]) if "consistency" in g else []
             space = json.loads(f["inputs/space"][()])
-            evaluated = read_columns(g["evaluated"], COLUMNS)
+            spec = COLUMNS if columns is None else {k: COLUMNS[k] for k in columns}
+            evaluated = read_columns(g["evaluated"], spec) if spec else {}
     except OSError as exc:
         raise ResultFileError(f"cannot read result file {path}: {exc}") from None
     except KeyError as exc:

@@ -45,7 +45,8 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
     from celltool.elimination.store import ERROR_PREFIX, read_elimination
     from celltool.errors import ResultFileError
 
-    ef = read_elimination(path)
+    # the numbers of every row; the reason strings only where a plan may have raised (below)
+    ef = read_elimination(path, columns=("rank", "stage", "cpu_s", "pruned", "passed"))
     ev = ef.evaluated
     el = ef.elimination
     chain = el.get("chain") or []
@@ -62,7 +63,8 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
                 "cpu_s": float(ev["cpu_s"][stage == s].sum()),
             }
         )
-    errors = [str(r)[len(ERROR_PREFIX) :] for r in ev["reason"] if str(r).startswith(ERROR_PREFIX)]
+    reasons, criteria_errors = _error_reasons(path, stage, len(names))
+    errors = [str(r)[len(ERROR_PREFIX) :] for r in reasons if str(r).startswith(ERROR_PREFIX)]
     top = [
         {**top_entry(rec, "elimination"), "samples": 0 if rec.t is None else int(len(rec.t))}
         for rec in ef.plans
@@ -92,12 +94,30 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
         # plans that raised ("error: ..."), and compositions a criterion rejected by raising ("error in ...")
         "errors": len(errors),
         "errors_first": list(dict.fromkeys(errors))[:5],
-        "criteria_errors": int(sum(1 for r in ev["reason"] if str(r).startswith("error in "))),
+        "criteria_errors": criteria_errors,
         "funnel": ef.funnel,
         "rows_per_stage": per_stage,
         "top": top,
         "consistency": ef.consistency,
     }
+
+
+def _error_reasons(path: str | Path, stage: np.ndarray, n_stages: int) -> tuple[list[str], int]:
+    """The reasons of the planned rows (where a plan may have raised) and the number of compositions a
+    criterion rejected by raising: from the per-block counts ``/elimination/stage_errors`` where the file
+    has them (its committed blocks), else by reading every row's reason (a file of an older celltool)."""
+    import h5py
+
+    from celltool.elimination.store import COLUMNS, read_columns
+
+    with h5py.File(path, "r") as f:
+        ev = f["elimination/evaluated"]
+        planned = np.flatnonzero(stage == n_stages - 1) if n_stages else np.zeros(0, dtype=np.int64)
+        if "stage_errors" in f["elimination"]:
+            reasons = read_columns(ev, {"reason": COLUMNS["reason"]}, rows=planned)["reason"]
+            return [str(r) for r in reasons], int(np.asarray(f["elimination/stage_errors"][...]).sum())
+        every = read_columns(ev, {"reason": COLUMNS["reason"]})["reason"]
+    return [str(r) for r in every[planned]], int(sum(1 for r in every if str(r).startswith("error in ")))
 
 
 def plan_robot(path: str | Path, record: Any) -> Any:
@@ -114,5 +134,5 @@ def plan_robot(path: str | Path, record: Any) -> Any:
     comp = meta.get("composition")
     if not comp:
         raise ResultFileError(f"plan {record.name} of {path} does not name its composition")
-    space = read_elimination(path).space
+    space = read_elimination(path, columns=()).space
     return resolve_robot(composition=str(comp), modules=space.get("library"))
