@@ -29,6 +29,7 @@ best cost is planned (:func:`celltool.optimize.run_search`).
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -155,6 +156,14 @@ class EvolutionProposer:
         self.n_criteria = n_criteria
         self.latest: dict[int, Trial] = {}  # rank -> the latest trial told
         self._neighbours: dict[int, list[int]] = {}
+        # The population order's first two classes (planned with a motion, survivors not planned) are
+        # few and their keys change with the plans; the third (everything else: rejected by a criterion,
+        # planned without a motion) is most trials once the search runs long, its keys never change and
+        # no trial leaves it: only its best `population` can be parents, kept in a bounded heap of
+        # (-score, -rank), so a batch costs O(population) instead of sorting every trial told.
+        self._front: dict[int, Trial] = {}
+        self._rest: list[tuple[float, int]] = []
+        self._in_rest: set[int] = set()
 
     def neighbours(self, rank: int) -> list[int]:
         """:func:`neighbours` of the composition at ``rank`` (memoized)."""
@@ -203,12 +212,18 @@ class EvolutionProposer:
                 return r
         return self._uniform(taken)
 
+    def parents(self) -> list[int]:
+        """The ``population`` best trials told, in population order (the first classes sorted by their
+        keys, then the kept best of the third class): the trials told sorted by :meth:`_key`, cut."""
+        prior = self.prior()
+        front = sorted(self._front.values(), key=lambda t: self._key(t, prior))
+        rest = [r for _, r in sorted((-ns, -nr) for ns, nr in self._rest)]
+        return ([t.rank for t in front] + rest)[: int(self.options.population)]
+
     def ask(self, n: int, seen: Mapping[int, Trial]) -> list[int]:
         taken = set(seen)
         out: list[int] = []
-        prior = self.prior()
-        ordered = sorted(self.latest.values(), key=lambda t: self._key(t, prior))
-        parents = [t.rank for t in ordered[: int(self.options.population)]]
+        parents = self.parents()
         for _ in range(n):
             r = (
                 self._uniform(taken)
@@ -228,8 +243,21 @@ class EvolutionProposer:
         return [r for _, _, r in keyed[: min(int(self.options.plans_per_batch), budget_left)]]
 
     def tell(self, trials: Sequence[Trial]) -> None:
+        size = int(self.options.population)
         for t in trials:
             self.latest[t.rank] = t
+            if t.passed or (not t.planned and t.stage >= self.n_criteria):
+                self._front[t.rank] = t
+                continue
+            self._front.pop(t.rank, None)
+            if t.rank in self._in_rest:
+                continue
+            self._in_rest.add(t.rank)
+            item = (-t.score(self.n_criteria), -t.rank)
+            if len(self._rest) < size:
+                heapq.heappush(self._rest, item)
+            elif item > self._rest[0]:
+                heapq.heapreplace(self._rest, item)
 
 
 class Evolution:

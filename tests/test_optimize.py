@@ -8,6 +8,7 @@ subtree of the space with >= 4 motors) on the one-box simple scene of seed 0 wit
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -120,6 +121,63 @@ def test_every_proposal_is_a_valid_new_composition_of_the_space(name, where):
             trials.append(Trial(r, space.unrank(r).text, 6, b, 7, True, True, False, "", 1.0, cost, 1, 0.0))
             seen[r] = trials[-1]
         proposer.tell(trials)
+
+
+def test_evolution_parents_are_the_best_of_every_trial_told():
+    """The parents kept incrementally equal the first ``population`` of every trial told sorted by the
+    population order, batch after batch (planned, deferred survivors planned later, rejected at every
+    stage, ties in score broken by rank)."""
+    from celltool.api import parse_options
+    from celltool.optimize import CompositionGrammar, Trial
+    from celltool.plugins import get_plugin_manager
+
+    space = DesignSpace(min_motors=4)
+    lo, hi = _subtree(5)
+    cls = get_plugin_manager().get_optimizer("evolution")
+    opts = parse_options(cls.Options, {"range": (lo, hi), "population": 7}, component="evolution")
+    module = sys.modules[cls.__module__]
+    n_crit = 6
+    proposer = module.EvolutionProposer(
+        CompositionGrammar(space, lo, hi), opts, np.random.default_rng(0), n_crit
+    )
+    rng = np.random.default_rng(5)
+    ranks = rng.permutation(np.arange(lo, hi))[:400].tolist()
+    deferred: list[int] = []
+    for b in range(20):
+        trials = []
+        for r in ranks[b * 20 : (b + 1) * 20]:
+            kind = int(rng.integers(4))
+            stage = int(rng.integers(1, n_crit)) if kind == 0 else n_crit
+            planned, passed = kind >= 2, kind == 3
+            cost = float(rng.choice([2.0, 2.5, rng.uniform(1, 3)])) if passed else math.inf
+            trials.append(
+                Trial(r, space.unrank(r).text, 6, b, stage, planned, passed, False, "", 1.5, cost, 1, 0.0)
+            )
+            if kind == 1:
+                deferred.append(r)
+        for r in deferred[: int(rng.integers(3))]:  # deferred survivors planned in a later batch
+            trials.append(
+                Trial(
+                    r,
+                    space.unrank(r).text,
+                    6,
+                    b,
+                    n_crit,
+                    True,
+                    bool(rng.integers(2)),
+                    False,
+                    "",
+                    1.5,
+                    float(rng.uniform(1, 3)),
+                    1,
+                    0.0,
+                )
+            )
+            deferred.remove(r)
+        proposer.tell(trials)
+        prior = proposer.prior()
+        brute = sorted(proposer.latest.values(), key=lambda t: proposer._key(t, prior))
+        assert proposer.parents() == [t.rank for t in brute[:7]]
 
 
 @pytest.mark.parametrize("op", ["insert", "delete", "swap", "replace"])
@@ -279,6 +337,7 @@ def _file_rows(path: Path) -> dict:
     from celltool.optimize import read_search
 
     sf = read_search(path)
+
     def plain(v):  # NaN -> None, so that equal rows compare equal
         return [None if isinstance(x, float) and np.isnan(x) else x for x in np.asarray(v).tolist()]
 
