@@ -239,7 +239,13 @@ def _wait(predicate, seconds: float) -> bool:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL, signal.SIGINT])
 def test_a_stopped_client_leaves_a_valid_result_file_and_no_worker_behind(population, tmp_path, sig):
     out = tmp_path / "study.h5"
-    env = {**os.environ, "CELLTOOL_CACHE_DIR": str(tmp_path / "cache")}
+    # the client pauses after its first commit: the signal comes before the first plan or during the
+    # pause, never after the study finished (a loaded machine could otherwise finish it first)
+    env = {
+        **os.environ,
+        "CELLTOOL_CACHE_DIR": str(tmp_path / "cache"),
+        "CELLTOOL_FAULT_PAUSE_AFTER_COMMIT": "1",
+    }
     proc = subprocess.Popen(
         [
             sys.executable,

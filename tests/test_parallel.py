@@ -230,7 +230,9 @@ def test_ctrl_c_says_interrupted_and_exits_130(tmp_path: Path) -> None:
     time.sleep(3.0)  # after the imports, inside planning
     try:
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=30)
+        # the interrupt acts once compiled code in progress returns (a kernel compiling on first use, an
+        # LP): on a loaded machine that took more than 30 s once
+        _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
