@@ -53,6 +53,22 @@ FORMAT_NAME = "celltool-results"
 
 _TRAJECTORY_FIELDS = ("t", "q", "qd", "qdd", "segment_start")
 
+#: Testing hook of every writer that commits to a result file (eliminations, optimizations, studies): with
+#: ``CELLTOOL_FAULT_PAUSE_AFTER_COMMIT=k`` the process sleeps right after its k-th commit, so that a test can
+#: signal or kill it at a known point, never after the run finished.
+ENV_PAUSE_AFTER_COMMIT = "CELLTOOL_FAULT_PAUSE_AFTER_COMMIT"
+
+
+def pause_after_commit(commits: int) -> None:
+    """The injected pause (tests only): sleep for good when ``commits`` is the k of
+    :data:`ENV_PAUSE_AFTER_COMMIT`; return at once otherwise."""
+    raw = os.environ.get(ENV_PAUSE_AFTER_COMMIT, "").strip()
+    if raw.isdigit() and commits == int(raw):
+        import time
+
+        while True:  # the test signals or kills the process
+            time.sleep(60)
+
 
 @dataclass
 class PlanRecord:

@@ -62,9 +62,6 @@ FIRST_ERRORS = 5
 ENV_EXIT_AFTER_COMMITS = "CELLTOOL_TEST_EXIT_AFTER_COMMITS"
 #: The exit status of that injected exit.
 INJECTED_EXIT_STATUS = 86
-#: Testing hook: a study process sleeps right after its N-th commit (until it is signalled or killed), so a
-#: test stops it at a known point, never after it finished (the elimination's hook of the same name).
-ENV_PAUSE_AFTER_COMMITS = "CELLTOOL_FAULT_PAUSE_AFTER_COMMIT"
 
 # ---------------------------------------------------------------------------------------- variants
 
@@ -1045,8 +1042,8 @@ def resume_state(setup: StudySetup, records: Sequence[Any]) -> StudyState:
     return state
 
 
-def _exit_after_commits(name: str = ENV_EXIT_AFTER_COMMITS) -> int | None:
-    raw = os.environ.get(name, "").strip()
+def _exit_after_commits() -> int | None:
+    raw = os.environ.get(ENV_EXIT_AFTER_COMMITS, "").strip()
     return int(raw) if raw.isdigit() else None
 
 
@@ -1070,11 +1067,11 @@ def run_pending(
         ``state``, now holding every job.
     """
     from celltool.parallel import LocalExecutor
+    from celltool.results import pause_after_commit
 
     pending = state.pending(setup)
     runner = executor if executor is not None else LocalExecutor(1)
     stop_after = _exit_after_commits()
-    pause_after = _exit_after_commits(ENV_PAUSE_AFTER_COMMITS)
     commits = 0
     for position, outcome in runner.imap(run_plan_job, [setup.jobs[i] for i in pending]):
         index = pending[position]
@@ -1084,11 +1081,7 @@ def run_pending(
         commits += 1
         if stop_after is not None and commits >= stop_after:
             os._exit(INJECTED_EXIT_STATUS)
-        if pause_after is not None and commits == pause_after:
-            import time
-
-            while True:  # the injected pause (tests only): the test signals or kills the process
-                time.sleep(60)
+        pause_after_commit(commits)  # the injected pause of the tests (celltool.results)
     return state
 
 

@@ -11,8 +11,8 @@ file is refused at once, and it leaves a complete file untouched, byte for byte.
 
 Fault injection (tests only): with ``CELLTOOL_FAULT_EXIT_AFTER_COMMIT=k`` in the environment, the process
 ends with ``os._exit(FAULT_EXIT_STATUS)`` right after its k-th commit, as a crash at that point would; with
-``CELLTOOL_FAULT_PAUSE_AFTER_COMMIT=k`` it sleeps right after its k-th commit, so that a test can kill it
-with a real SIGKILL at a known point (no race with the run's end).
+``CELLTOOL_FAULT_PAUSE_AFTER_COMMIT=k`` it sleeps there (:func:`celltool.results.pause_after_commit`), so
+that a test can kill it with a real SIGKILL at a known point (no race with the run's end).
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -73,8 +72,6 @@ SURVIVOR_COLUMNS: dict[str, Any] = {
 PHASE_BLOCK, PHASE_PLAN, PHASE_PRUNED = 0, 1, 2
 #: the environment variable of the fault injection (see the module docstring)
 ENV_FAULT = "CELLTOOL_FAULT_EXIT_AFTER_COMMIT"
-#: the environment variable of the injected pause (see the module docstring)
-ENV_FAULT_PAUSE = "CELLTOOL_FAULT_PAUSE_AFTER_COMMIT"
 #: the exit status of an injected fault (no celltool exit code uses it)
 FAULT_EXIT_STATUS = 86
 
@@ -167,8 +164,6 @@ class EliminationStore:
         self._commits = 0
         fault = os.environ.get(ENV_FAULT, "").strip()
         self._fault_after = int(fault) if fault.isdigit() else 0
-        pause = os.environ.get(ENV_FAULT_PAUSE, "").strip()
-        self._pause_after = int(pause) if pause.isdigit() else 0
 
     def _open(self, mode: str = "a") -> Any:
         # Writes go through HDF5 without its own file lock: the result writer that created the file
@@ -318,12 +313,12 @@ class EliminationStore:
 
     def _after_commit(self) -> None:
         """Count a commit; the injected faults of the tests (module docstring) act here."""
+        from celltool.results import pause_after_commit
+
         self._commits += 1
         if self._commits == self._fault_after:
             os._exit(FAULT_EXIT_STATUS)  # the injected crash, right after the commit (tests only)
-        if self._commits == self._pause_after:
-            while True:  # the injected pause: the test kills the process (tests only)
-                time.sleep(60)
+        pause_after_commit(self._commits)
 
     @staticmethod
     def _record_commit(f: Any, group: Any, stage_cpu: Any, record: Sequence[int]) -> None:
