@@ -163,7 +163,6 @@ class EvolutionProposer:
         # (-score, -rank), so a batch costs O(population) instead of sorting every trial told.
         self._front: dict[int, Trial] = {}
         self._rest: list[tuple[float, int]] = []
-        self._in_rest: set[int] = set()
 
     def neighbours(self, rank: int) -> list[int]:
         """:func:`neighbours` of the composition at ``rank`` (memoized)."""
@@ -183,11 +182,19 @@ class EvolutionProposer:
         costs = [t.cost for r in self.neighbours(rank) if (t := self.latest.get(r)) is not None and t.passed]
         return float(np.median(costs)) if costs else prior
 
+    def _class(self, t: Trial) -> int:
+        """The trial's class in the population order: 0 planned with a motion, 1 a survivor not planned,
+        2 the rest (rejected by a criterion, planned without a motion; final)."""
+        if t.passed:
+            return 0
+        return 1 if not t.planned and t.stage >= self.n_criteria else 2
+
     def _key(self, t: Trial, prior: float) -> tuple[int, float, float, int]:
         """Population order (see the module): planned by cost, survivors by estimate, the rest by score."""
-        if t.passed:
+        c = self._class(t)
+        if c == 0:
             return (0, float(t.cost), 0.0, t.rank)
-        if not t.planned and t.stage >= self.n_criteria:
+        if c == 1:
             return (1, self.estimate(t.rank, prior), t.lower_bound, t.rank)
         return (2, t.score(self.n_criteria), 0.0, t.rank)
 
@@ -245,14 +252,14 @@ class EvolutionProposer:
     def tell(self, trials: Sequence[Trial]) -> None:
         size = int(self.options.population)
         for t in trials:
+            prev = self.latest.get(t.rank)
             self.latest[t.rank] = t
-            if t.passed or (not t.planned and t.stage >= self.n_criteria):
+            if self._class(t) < 2:
                 self._front[t.rank] = t
                 continue
             self._front.pop(t.rank, None)
-            if t.rank in self._in_rest:
-                continue
-            self._in_rest.add(t.rank)
+            if prev is not None and self._class(prev) == 2:
+                continue  # in the heap (or beaten by it) already: class 2 is final
             item = (-t.score(self.n_criteria), -t.rank)
             if len(self._rest) < size:
                 heapq.heappush(self._rest, item)
