@@ -17,9 +17,10 @@ Table 2 is made from:
   consistency, the scene JSON, and every survivor of the screening (rank, composition, lower bound,
   cost, seed; ``pruned`` for those the bound skipped);
 - the run's log (``--log run.log``): one ``=== start <UTC time> ...`` / ``=== end <UTC time> rc=N`` pair
-  (or ``<UTC time> start ...`` / ``<UTC time> end rc=N``) per invocation, each followed by the ``/usr/bin/time -v`` figures of that invocation (wall, user and
-  system CPU of the process and its workers); an invocation killed before its end line is closed by the
-  last timestamp of the heartbeat file (``--heartbeat``, one UTC time every 30 s while the run lives);
+  (or ``<UTC time> start ...`` / ``<UTC time> end rc=N``) per invocation, each followed by the
+  ``/usr/bin/time -v`` figures of that invocation (wall, user and system CPU of the process and its
+  workers); an invocation killed before its end line is closed by the last timestamp of the heartbeat
+  file (``--heartbeat``, a line starting with the UTC time at regular intervals while the run lives);
 - the final ``--json`` output of the run when it finished (``--json-out``), for ``plans_wasted`` and
   ``plan_occupancy``, which only the finishing invocation measures.
 
@@ -194,8 +195,7 @@ def estimate(summary: dict[str, Any], rows: list[dict[str, Any]], workers: int) 
         makespan = max(makespan, t)
         heapq.heappush(slots, t)
     mean_plan = total_plan / len(planned) if planned else 0.0
-    consistency_plans = sum(len(c.get("costs") or []) for c in summary.get("consistency") or [])
-    tail = consistency_plans * mean_plan / workers
+    tail = summary["consistency_plans"] * mean_plan / workers
     return {
         "workers": workers,
         "screening_h": screen_cpu / workers / 3600,
@@ -340,7 +340,7 @@ def consistency_cost(summary: dict[str, Any], rows: list[dict[str, Any]]) -> dic
         return out
     out["consistency_cpu_s"] = None
     runs = summary.get("invocations") or []
-    ends = [r.get("t_end") for r in rows if r.get("t_end") is not None and math.isfinite(r["t_end"])]
+    ends = [r["t_end"] for r in rows if r["t_end"] is not None]
     if entries and len(runs) == 1 and runs[0].get("wall_s") and ends:
         out["consistency_wall_s"] = float(runs[0]["wall_s"] - max(ends))
     return out
