@@ -309,9 +309,10 @@ class PlanContext:
         memo[digest] = value
         return value
 
-    def rng_for(self, namespace: str, key: dict[str, Any]) -> np.random.Generator:
-        """The generator of one job: ``derive_rng(seed, namespace, content_hash(key))``."""
-        return derive_rng(self.seed, namespace, content_hash(key))
+    def rng_for(self, namespace: str, key: dict[str, Any], digest: str | None = None) -> np.random.Generator:
+        """The generator of one job: ``derive_rng(seed, namespace, content_hash(key))`` (``digest`` is
+        ``content_hash(key)`` when the caller has it already)."""
+        return derive_rng(self.seed, namespace, content_hash(key) if digest is None else digest)
 
     def rng(self, *labels: str | int) -> np.random.Generator:
         """A generator for a planner's own stochastic part: ``derive_rng(seed, "plan", *labels)``.
@@ -525,7 +526,7 @@ class PlanContext:
                 self.robot.a_max,
                 self.checker(k).violations,
                 options,
-                derive_rng(self.seed, "edge", digest),  # = self.rng_for("edge", key)
+                self.rng_for("edge", key, digest),
                 warm_start=None if warm_start is None else np.asarray(warm_start, dtype=float),
             )
             valid = bool(res.valid)
@@ -694,7 +695,7 @@ class PlanContext:
 
         def run() -> EdgeEvaluation:
             self.stats["connections"] += 1
-            ev = compute(derive_rng(self.seed, "edge", digest))  # = self.rng_for("edge", key)
+            ev = compute(self.rng_for("edge", key, digest))
             ev.key = digest
             return ev
 
