@@ -43,7 +43,8 @@ class AStarPlanner:
     """IK graph + A* with the paper's heuristic (or the exact minimum-time bound)."""
 
     name = "astar"
-    version = "2"
+    #: 3: every way's VP-STO path timed by TOPP-RA too (``retime_vpsto``, the best preset).
+    version = "3"
     Options = AStarOptions
 
     def plan(

@@ -51,8 +51,9 @@ class NearOptimalPlanner:
 
     name = "near-optimal"
     #: 3: the best of its valid connections per way (trapezoid, direct path, VP-STO; 2) and LazySP by
-    #: default (the same plans as Dijkstra; other statistics and times).
-    version = "3"
+    #: default (the same plans as Dijkstra; other statistics and times). 4: every way's VP-STO path timed
+    #: by TOPP-RA too (``retime_vpsto``, the best preset).
+    version = "4"
     Options = NearOptimalOptions
 
     def plan(

@@ -14,8 +14,10 @@ That is ``-o preset=paper``. The default preset (``best``) changes what the pape
 measured (docs/planners.md, "Presets"): candidates are ordered by their exact lower bound plus the
 bound of the rest of the motion (``sort=lookahead``, and the start node likewise), and a connection is
 the shortest valid of the way's time-optimal trapezoid at its exact bound (``bound``), its direct
-joint-space path timed by TOPP-RA (``direct``) and the two stages, stage 2 warm-started from the direct
-path when it is valid (``warm_start=direct``).
+joint-space path timed by TOPP-RA (``direct``), the two stages, stage 2 warm-started from the direct
+path when it is valid (``warm_start=direct``), and the two stages' path timed by TOPP-RA
+(``retime_vpsto``: VP-STO's equal-duration spline segments cannot follow a joint's accelerate-cruise-brake
+profile, TOPP-RA can).
 
 The chosen trajectory of every segment is confirmed by the dense validator (carried box included).
 """
@@ -62,23 +64,28 @@ class SplineOptions(GreedyOptions):
         warm_start: where stage 2 starts: ``stage1`` (the feasibility run's result, the paper's) or
             ``direct`` (the TOPP-RA-timed direct path when it is valid, stage 1 skipped; else stage 1).
             None: the preset's (``best``: ``direct``; ``paper``: ``stage1``).
+        retime_vpsto: also time the path of the two stages' result by TOPP-RA
+            (:meth:`celltool.PlanContext.retimed_edge`, settings ``retime``) and keep the shorter valid
+            one. None: the preset's (``best``: true; ``paper``: false).
     """
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
-        "best": {**GreedyOptions.PRESETS["best"], "warm_start": "direct"},
-        "paper": {**GreedyOptions.PRESETS["paper"], "warm_start": "stage1"},
+        "best": {**GreedyOptions.PRESETS["best"], "warm_start": "direct", "retime_vpsto": True},
+        "paper": {**GreedyOptions.PRESETS["paper"], "warm_start": "stage1", "retime_vpsto": False},
     }
 
     stage1: VPSTOOptions = STAGE1
     stage2: VPSTOOptions = STAGE2
     warm_start: Literal["stage1", "direct"] | None = None
+    retime_vpsto: bool | None = None
 
 
 class SplinePlanner:
     """Greedy sequence of two-stage VP-STO connections (the paper's spline variant)."""
 
     name = "spline"
-    version = "2"
+    #: 3: the two stages' path timed by TOPP-RA too (``retime_vpsto``, the best preset).
+    version = "3"
     Options = SplineOptions
 
     def plan(
@@ -94,7 +101,7 @@ class SplinePlanner:
         Returns:
             The :class:`MotionResult`; stats include ``candidates``, ``tried``, ``connected`` and
             ``connection`` per segment (the chosen connection: ``bound``, ``direct``, ``optimize``,
-            ``optimize-direct`` or ``feasibility``), ``vpsto_runs`` and ``ik_solutions``.
+            ``optimize-direct``, ``feasibility`` or ``vpsto-toppra``), ``vpsto_runs`` and ``ik_solutions``.
         """
         from celltool.motion.bounds import min_time
         from celltool.planning.context import require_context
@@ -105,6 +112,7 @@ class SplinePlanner:
         ctx = require_context(context)
         shared = options.shared_connections(ctx)
         from_direct = options.setting("warm_start") == "direct"
+        retime_vpsto = bool(options.setting("retime_vpsto"))
         v, a = ctx.robot.v_max, ctx.robot.a_max
 
         def connect(k: int, qs: np.ndarray, q_end: np.ndarray) -> EdgeEvaluation | None:
@@ -147,8 +155,23 @@ class SplinePlanner:
                     return second
                 return first
 
+            stages: list[EdgeEvaluation | None] = []
+
+            def two_stage_run() -> EdgeEvaluation | None:
+                stages.append(two_stage())
+                return stages[-1]
+
+            def retimed() -> EdgeEvaluation | None:
+                source = stages[-1] if stages else None
+                if source is None:
+                    return None
+                return ctx.retimed_edge(k, source, options.retime)
+
             lower = float(min_time(q_end - qs, v, a))
-            return ctx.best_valid(k, [*(shared_candidate(m) for m in shared), two_stage], lower)
+            candidates = [*(shared_candidate(m) for m in shared), two_stage_run]
+            if retime_vpsto:
+                candidates.append(retimed)
+            return ctx.best_valid(k, candidates, lower)
 
         result = plan_greedy(ctx, connect, **options.search_arguments())
         result.stats["planner"] = self.name

@@ -94,6 +94,51 @@ def test_the_reference_is_never_worse_than_the_direct_path_in_free_space(free) -
     assert paper.stats["preset"] == "paper" and paper.stats["vpsto_runs"] > result.stats["vpsto_runs"]
 
 
+def test_vpsto_s_path_timed_by_toppra_is_never_slower_and_reaches_toward_the_bound(free) -> None:
+    """A VP-STO run's geometric path timed by TOPP-RA: valid, at least T*, no slower than VP-STO's own
+    timing (up to TOPP-RA's grid), and on a long base turn clearly faster (VP-STO's equal-duration
+    spline segments cannot accelerate, cruise and brake)."""
+    ctx = PlanContext(free, cache=None, seed=4)
+    robot = free.robot
+    qs = ctx.ik(0, IK)[0]
+    ends, _, _ = extend_many(qs, ctx.ik(1, IK)[:1], robot.q_lower, robot.q_upper)
+    bounds = np.asarray(min_time(ends - qs[None, :], robot.v_max, robot.a_max))
+    q_end = ends[int(np.argmin(bounds))]
+    t_star = float(bounds.min())
+    vp = ctx.vpsto_edge(0, qs, q_end, VP, stage="graph", planner="test/1")
+    assert vp.valid and vp.T > t_star * 1.005
+    ev = ctx.retimed_edge(0, vp, RETIME)
+    assert ev.valid and ctx.accept(0, ev), ev.message
+    assert ev.extra["connection"] == "vpsto-toppra" and ev.extra["source_T"] == pytest.approx(vp.T)
+    assert t_star * (1.0 - 1e-9) <= ev.T <= vp.T * (1.0 + 2e-3)
+    assert ev.T < vp.T - 0.25 * (vp.T - t_star)
+    report = validate_trajectory(ev.trajectory, ctx.checker(0))
+    assert report.ok, report.message
+    np.testing.assert_allclose(ev.trajectory.sample(np.array([0.0]))[0][0], qs, atol=1e-6)
+    np.testing.assert_allclose(ev.trajectory.sample(np.array([ev.T]))[0][0], q_end, atol=1e-6)
+    # Deterministic and keyed by its source: a second context computes the same timing.
+    again = PlanContext(free, cache=None, seed=4)
+    vp2 = again.vpsto_edge(0, qs, q_end, VP, stage="graph", planner="test/1")
+    assert again.retimed_edge(0, vp2, RETIME).T == ev.T
+    # A source without a usable path is not retimed.
+    assert not ctx.retimed_edge(0, vp.__class__.infeasible("none"), RETIME).valid
+    # The reference with VP-STO and its retimed path as its only connections is no worse than with
+    # VP-STO alone (the paper's edges), and above the exact bound.
+    graph = {"ik": IK, "vpsto": VP, "max_nodes": 2, "retime": RETIME, "bound": False, "direct": False}
+    vp_only, c1 = _plan(NearOptimalPlanner, free, NearOptimalOptions(retime_vpsto=False, **graph))
+    retimed, c2 = _plan(NearOptimalPlanner, free, NearOptimalOptions(retime_vpsto=True, **graph))
+    assert vp_only.ok and retimed.ok
+    assert sequence_lower_bound(c2, NearOptimalOptions(**graph)) * (1 - 1e-9) <= retimed.cost
+    assert retimed.cost < vp_only.cost
+    assert retimed.stats["vpsto_runs"] <= vp_only.stats["vpsto_runs"] + 4
+    # The spline planner, its two stages alone (no trapezoid, no direct path): retimed is shorter.
+    cheap = {"ik": IK, "stage1": STAGE1, "stage2": STAGE2, "max_nodes": 3, "retime": RETIME}
+    plain, _ = _plan(SplinePlanner, free, SplineOptions(bound=False, direct=False, retime_vpsto=False, **cheap))
+    timed, _ = _plan(SplinePlanner, free, SplineOptions(bound=False, direct=False, **cheap))
+    assert plain.ok and timed.ok and timed.stats["connection"] == ["vpsto-toppra"]
+    assert timed.cost < plain.cost
+
+
 def test_the_paper_preset_is_the_explicit_paper_options_bit_for_bit(free) -> None:
     cheap = {"ik": IK, "stage1": STAGE1, "stage2": STAGE2, "max_nodes": 3}
     preset, _ = _plan(SplinePlanner, free, SplineOptions(preset="paper", **cheap))
@@ -107,6 +152,7 @@ def test_the_paper_preset_is_the_explicit_paper_options_bit_for_bit(free) -> Non
             bound=False,
             direct=False,
             warm_start="stage1",
+            retime_vpsto=False,
             **cheap,
         ),
     )
@@ -123,7 +169,11 @@ def test_the_paper_preset_is_the_explicit_paper_options_bit_for_bit(free) -> Non
     # The graph planners: the paper preset is VP-STO-only edges and A*'s velocity heuristic.
     graph = {"ik": IK, "vpsto": VP, "max_nodes": 2}
     a, _ = _plan(AStarPlanner, free, AStarOptions(preset="paper", **graph))
-    b, _ = _plan(AStarPlanner, free, AStarOptions(bound=False, direct=False, heuristic="velocity", **graph))
+    b, _ = _plan(
+        AStarPlanner,
+        free,
+        AStarOptions(bound=False, direct=False, retime_vpsto=False, heuristic="velocity", **graph),
+    )
     assert a.cost == b.cost and a.stats["path"] == b.stats["path"] and a.stats["ways"] == b.stats["ways"]
     assert a.stats["heuristic"] == "velocity"
 

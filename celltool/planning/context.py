@@ -11,6 +11,8 @@ A planner receives a :class:`PlanContext` for one motion problem (a robot and a 
 - :meth:`PlanContext.bound_edge`: the time-optimal trapezoid of a way at its exact bound ``T*`` (valid
   when it is free and within the torque limits);
 - :meth:`PlanContext.direct_edge`: the direct joint-space path of a way timed by TOPP-RA;
+- :meth:`PlanContext.retimed_edge`: the geometric path of another connection (a VP-STO run) timed by
+  TOPP-RA;
 - :meth:`PlanContext.best_valid`: the shortest of several connections of a way that passes the dense
   validator;
 - :meth:`PlanContext.cached_edge`: any other cached connection (AIT* + TOPP-RA).
@@ -75,6 +77,10 @@ CONNECTION_LABEL = "connection/1"
 DIRECT_RESOLUTION = 0.005
 #: Time step [s] of the batched check of the time-optimal trapezoid (:meth:`PlanContext.bound_edge`).
 CHECK_DT = 1e-3
+#: Waypoints, equally spaced by arc length, of the path :meth:`PlanContext.retimed_edge` gives TOPP-RA.
+RETIME_WAYPOINTS = 32
+#: Samples of the source trajectory the arc length of :meth:`PlanContext.retimed_edge` is measured on.
+RETIME_SAMPLES = 2001
 
 
 def key_array(q: Any) -> list[Any]:
@@ -633,6 +639,78 @@ class PlanContext:
         return EdgeEvaluation(
             T, T, 0, True, trajectory=traj, stage=stage, extra={"connection": "direct", "waypoints": 2}
         )
+
+    def retimed_edge(
+        self, k: int, source: EdgeEvaluation, retime_options: RetimeOptions
+    ) -> EdgeEvaluation:
+        """The geometric path of ``source`` (a VP-STO run of segment ``k``) timed by TOPP-RA (cached).
+
+        VP-STO's motions are splines with equal segment durations, so a joint that should accelerate,
+        cruise at its limit and brake cannot: its durations stay above the way's exact bound ``T*``
+        (by the spline bound of :mod:`celltool.motion.vpsto_bound`, 2-3 % on long base turns). TOPP-RA
+        finds the fastest timing of the same path under the velocity, acceleration and torque limits,
+        which is never slower than VP-STO's own timing up to its grid. The source trajectory is sampled
+        at :data:`RETIME_SAMPLES` instants, :data:`RETIME_WAYPOINTS` waypoints equally spaced by arc
+        length are taken from it, and :func:`celltool.motion.retime.retime_checked` times them and
+        re-checks the timed motion every ``retime_options.check_dt`` (collisions with the carried box,
+        position limits), refining the path where it strays. A deterministic function of the source's
+        content key (stage ``"vpsto-toppra"``); confirm a valid result with :meth:`accept`.
+
+        Only a source with a trajectory and no violating evaluation point (``n_c == 0``) is retimed;
+        whether the dense validator has rejected the source does not matter (the result depends on the
+        source's content alone, never on the order of the evaluations).
+
+        Args:
+            k: segment index.
+            source: the connection whose path is retimed (its ``key`` identifies it).
+            retime_options: :class:`celltool.motion.retime.RetimeOptions`.
+
+        Returns:
+            The :class:`EdgeEvaluation` (``extra["connection"] = "vpsto-toppra"``, ``extra["source_T"]``
+            the source's duration), infeasible when the source has no usable path or TOPP-RA cannot
+            time it collision-free.
+        """
+        stage = "vpsto-toppra"
+        if source.trajectory is None or source.n_c != 0 or not source.key:
+            self.stats["connections_requested"] += 1
+            return EdgeEvaluation.infeasible(
+                "the source connection has no valid path to retime", stage=stage, connection=stage
+            )
+        key = {
+            "source": source.key,
+            "retime": retime_options,
+            "waypoints": RETIME_WAYPOINTS,
+            "samples": RETIME_SAMPLES,
+            "stage": stage,
+            "planner": CONNECTION_LABEL,
+            "version": EDGE_VERSION,
+        }
+        trajectory = source.trajectory
+        source_T = float(source.extra.get("best_T", source.T))
+
+        def compute(_rng: np.random.Generator) -> EdgeEvaluation:
+            from celltool.motion import retime
+
+            T0 = float(trajectory.duration)
+            q = np.asarray(trajectory.sample(np.linspace(0.0, T0, RETIME_SAMPLES))[0], dtype=float)
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))])
+            if arc[-1] <= 0.0:
+                traj = retime.RetimedTrajectory.at_rest(q[0])
+                return EdgeEvaluation(0.0, 0.0, 0, True, trajectory=traj, stage=stage, extra={"connection": stage})
+            u = np.linspace(0.0, float(arc[-1]), RETIME_WAYPOINTS)
+            W = np.stack([np.interp(u, arc, q[:, j]) for j in range(q.shape[1])], axis=1)
+            checker = self.checker(k)
+            traj = retime.retime_checked(W, self.robot, checker, checker.payload, retime_options)
+            if traj is None:
+                return EdgeEvaluation.infeasible(
+                    "TOPP-RA could not time the path collision-free", stage=stage, connection=stage
+                )
+            T = float(traj.duration)
+            return EdgeEvaluation(
+                T, T, 0, True, trajectory=traj, stage=stage, extra={"connection": stage, "source_T": source_T}
+            )
+
+        return self.cached_edge(key, compute)
 
     def batch_valid(self, k: int, trajectory: Trajectory) -> bool:
         """Whether a trajectory of segment ``k`` passes the batched checker every :data:`CHECK_DT`

@@ -68,7 +68,10 @@ class IKGraphOptions(PresetOptions):
         direct: evaluate every way by its direct joint-space path timed by TOPP-RA too. None: the
             preset's (``best``: true; ``paper``: false). With either, a way costs the shortest of its
             connections (trapezoid, direct path, VP-STO run) that passes the dense validator.
-        retime: TOPP-RA settings of the ``direct`` connection.
+        retime_vpsto: evaluate every way by its VP-STO run's path timed by TOPP-RA too
+            (:meth:`PlanContext.retimed_edge`): the same path without the spline's excess time. None:
+            the preset's (``best``: true; ``paper``: false).
+        retime: TOPP-RA settings of the ``direct`` and ``retime_vpsto`` connections.
         direct_resolution: largest joint-space distance between the checked samples of the direct path
             [rad].
         prune_ways: evaluate ways in ascending lower bound and skip those that cannot win
@@ -77,14 +80,15 @@ class IKGraphOptions(PresetOptions):
     """
 
     PRESETS: ClassVar[dict[str, dict[str, Any]]] = {
-        "best": {"bound": True, "direct": True},
-        "paper": {"bound": False, "direct": False},
+        "best": {"bound": True, "direct": True, "retime_vpsto": True},
+        "paper": {"bound": False, "direct": False, "retime_vpsto": False},
     }
 
     ik: IKOptions | None = None
     vpsto: VPSTOOptions = VPSTOOptions(**GRAPH_VPSTO_DEFAULTS)
     bound: bool | None = None
     direct: bool | None = None
+    retime_vpsto: bool | None = None
     retime: RetimeOptions = RetimeOptions()
     direct_resolution: float = Field(default=DIRECT_RESOLUTION, gt=0.0, le=0.5)
     prune_ways: bool = True
@@ -129,6 +133,7 @@ def run_ik_graph_planner(
         max_nodes=opts.max_nodes,
         bound=opts.setting("bound"),
         direct=opts.setting("direct"),
+        retime_vpsto=opts.setting("retime_vpsto"),
         retime_options=opts.retime,
         direct_resolution=opts.direct_resolution,
         lazy=lazy,
@@ -238,6 +243,7 @@ def plan_ik_graph(
     max_nodes: int | None = None,
     bound: bool = False,
     direct: bool = False,
+    retime_vpsto: bool = False,
     retime_options: RetimeOptions | None = None,
     direct_resolution: float = DIRECT_RESOLUTION,
     lazy: bool = False,
@@ -277,7 +283,9 @@ def plan_ik_graph(
     Connections: by default (the paper's) a way costs its VP-STO run. With ``bound`` and/or ``direct`` a
     way costs the shortest of its valid connections (:meth:`PlanContext.best_valid`): the time-optimal
     trapezoid at ``T*(way)`` (:meth:`PlanContext.bound_edge`; when valid, nothing is shorter and the rest
-    is skipped), the TOPP-RA-timed direct path (:meth:`PlanContext.direct_edge`), and the VP-STO run.
+    is skipped), the TOPP-RA-timed direct path (:meth:`PlanContext.direct_edge`), the VP-STO run, and
+    with ``retime_vpsto`` the VP-STO run's path timed by TOPP-RA (:meth:`PlanContext.retimed_edge`,
+    whose lower bound is ``T*``, not the spline bound: it can beat VP-STO's own timing).
     Every connection is at least ``T*(way)`` long, so the bounds of both searches stay exact. A
     connection the dense validator rejects is invalid from then on (the paper's VP-STO-only edges: the
     way is infeasible), and the way is evaluated again: its next valid connection counts.
@@ -292,7 +300,9 @@ def plan_ik_graph(
         max_nodes: keep at most this many IK nodes per layer (None: all).
         bound: also try the time-optimal trapezoid of every way (see above).
         direct: also try the TOPP-RA-timed direct path of every way.
-        retime_options: TOPP-RA settings of ``"direct"`` (None: the defaults).
+        retime_vpsto: also try every way's VP-STO path timed by TOPP-RA (needs ``bound`` or
+            ``direct``: a rejected connection must leave the way's next one).
+        retime_options: TOPP-RA settings of ``"direct"`` and ``retime_vpsto`` (None: the defaults).
         direct_resolution: check resolution of the direct path [rad].
         lazy: search with LazySP (needs ``heuristic=None``).
 
@@ -339,7 +349,7 @@ def plan_ik_graph(
     # with connections besides VP-STO, a connection the dense validator rejects is marked invalid in
     # place and the way is evaluated again (its next valid connection counts); with VP-STO alone the way
     # is infeasible from then on
-    retry_rejected = bool(bound or direct)
+    retry_rejected = bool(bound or direct or retime_vpsto)
 
     def connections(layer: int, tail: int, head: int, ways: _EdgeWays, pos: int) -> list[_Connection]:
         """The connections of the way at position ``pos`` of an edge's evaluation order, cheapest first,
@@ -355,15 +365,13 @@ def plan_ik_graph(
                     lambda: context.direct_edge(layer, qs, q_end, retime_opts, direct_resolution), t_star
                 )
             )
-        out.append(
-            _Connection(
-                lambda: context.vpsto_edge(
-                    layer, qs, q_end, vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
-                ),
-                float(ways.vpsto_bounds[pos]),
-                vpsto=True,
-            )
-        )
+
+        def run_vpsto() -> EdgeEvaluation:
+            return context.vpsto_edge(layer, qs, q_end, vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL)
+
+        out.append(_Connection(run_vpsto, float(ways.vpsto_bounds[pos]), vpsto=True))
+        if retime_vpsto:
+            out.append(_Connection(lambda: context.retimed_edge(layer, run_vpsto(), retime_opts), t_star))
         return out
 
     if lazy:
