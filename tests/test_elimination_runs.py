@@ -24,6 +24,8 @@ import numpy as np
 import pytest
 from elimination_fixtures import run_in_process, subspace
 
+from celltool.elimination.store import COLUMNS, VALUES_SUFFIX, read_columns
+
 HERE = Path(__file__).parent
 HALF = 40  # 80 compositions around the default arm: 16 survivors on the one-box scene
 CELLTOOL = [sys.executable, "-c", "import sys; from celltool.cli.main import main; sys.exit(main())"]
@@ -156,6 +158,80 @@ def test_a_crash_after_every_commit_then_resume_gives_the_uninterrupted_file(ref
         assert contents(out) == expected, f"the file resumed after commit {k} differs"
 
 
+def _cut_commits(path: Path, k: int) -> None:
+    """As a crash in the middle of the commit after the k-th leaves a file: rows (and reason values)
+    written after the k-th commit, its record not."""
+    with h5py.File(path, "a") as f:
+        g = f["elimination"]
+        g["commits"].resize((k, g["commits"].shape[1]))
+        for name in ("funnel", "consistency"):
+            if name in g:
+                del g[name]
+        g.attrs["complete"] = False
+        g.attrs["status"] = "interrupted"
+
+
+def _to_string_reasons(path: Path) -> None:
+    """Rewrite the file's reasons in the layout of files before the coded column: one string per row."""
+    with h5py.File(path, "a") as f:
+        ev = f["elimination/evaluated"]
+        text = read_columns(ev, {"reason": COLUMNS["reason"]})["reason"]
+        del ev["reason"], ev["reason" + VALUES_SUFFIX]
+        ev.create_dataset(
+            "reason", data=text.tolist(), dtype=h5py.string_dtype("utf-8"), maxshape=(None,), chunks=(4096,)
+        )
+
+
+def test_reasons_are_coded_and_rows_written_after_the_last_commit_are_dropped(reference, stub, tmp_path):
+    ref, ref_json = reference
+    with h5py.File(ref, "r") as f:
+        ev = f["elimination/evaluated"]
+        codes = ev["reason"][...]
+        values = ev["reason" + VALUES_SUFFIX].asstr()[...]
+        commits = f["elimination/commits"][...]
+        assert codes.dtype == np.int32 and ev["cost"].compression == "gzip"
+        # every distinct reason once, in order of first appearance
+        assert len(set(values.tolist())) == len(values) == codes.max() + 1 < len(codes)
+        assert [int(c) for c in dict.fromkeys(codes.tolist())] == list(range(len(values)))
+        assert any(v.startswith("lower bound") for v in values) and "" in values.tolist()
+    expected = contents(ref)
+    # a crash inside the commit of the second block: its rows and its new reason values are in the file
+    first_blocks = int(np.flatnonzero(commits[:, 0] == 0)[0]) + 1
+    out = tmp_path / "cut.h5"
+    shutil.copy(ref, out)
+    _cut_commits(out, first_blocks)
+    code, stdout, err = run_in_process([*_args(out), "--resume"], stub["CELLTOOL_CACHE_DIR"])
+    assert code == 0, err[-2000:]
+    assert json.loads(stdout)["top"] == ref_json["top"]
+    assert contents(out) == expected
+
+
+def test_a_file_with_string_reasons_is_read_and_resumed_in_its_layout(reference, stub, tmp_path):
+    from celltool.elimination.store import read_elimination
+
+    ref, ref_json = reference
+    old = tmp_path / "old.h5"
+    shutil.copy(ref, old)
+    _to_string_reasons(old)
+    want = read_elimination(ref).evaluated
+    got = read_elimination(old).evaluated
+    assert got["reason"].tolist() == want["reason"].tolist()
+    with h5py.File(ref, "r") as f:
+        n_commits = f["elimination/commits"].shape[0]
+    _cut_commits(old, n_commits // 2)
+    code, stdout, err = run_in_process([*_args(old), "--resume"], stub["CELLTOOL_CACHE_DIR"])
+    assert code == 0, err[-2000:]
+    assert json.loads(stdout)["top"] == ref_json["top"]
+    with h5py.File(old, "r") as f:
+        assert f["elimination/evaluated/reason"].dtype.kind == "O"
+        assert "reason" + VALUES_SUFFIX not in f["elimination/evaluated"]
+    again = read_elimination(old).evaluated
+    for name in ("rank", "stage", "reason", "seed", "composition"):
+        assert again[name].tolist() == want[name].tolist(), name
+    for name in ("lower_bound", "cost"):
+        np.testing.assert_array_equal(again[name], want[name])
+
+
 def test_resume_of_a_complete_file_changes_nothing(reference, stub, tmp_path):
     ref, ref_json = reference
     out = tmp_path / "done.h5"
@@ -260,7 +336,7 @@ def test_plans_that_raise_are_counted_apart_and_end_with_exit_9(stub, tmp_path):
     assert got["errors_first"][0] in last and "Traceback" not in err
     with h5py.File(out, "r") as f:
         assert bool(f["elimination"].attrs["complete"])
-        reasons = f["elimination/evaluated/reason"].asstr()[...]
+        reasons = read_columns(f["elimination/evaluated"], {"reason": COLUMNS["reason"]})["reason"]
         assert sum(r.startswith("error: ") for r in reasons) == got["errors"]
         assert len(f["plans"]) == 2
     shown = json.loads(run_in_process(["show", str(out), "--json"], stub["CELLTOOL_CACHE_DIR"])[1])
@@ -349,9 +425,8 @@ def test_a_criterion_that_raises_is_counted_in_its_stage(stub, tmp_path, monkeyp
         odd = ev["rank"][...] % 2 == 1
         rejected = ev["stage"][...] == 6
         assert np.all(odd[rejected]) and rejected.sum() == boom["errors"]
-        assert all(
-            r.startswith("error in boom: ValueError: odd rank") for r in ev["reason"].asstr()[...][rejected]
-        )
+        reasons = read_columns(ev, {"reason": COLUMNS["reason"]})["reason"]
+        assert all(r.startswith("error in boom: ValueError: odd rank") for r in reasons[rejected])
     # show counts them from the per-block counts, without reading every row's reason; a file without
     # those counts (an older celltool's) from the reasons: the same number
     from celltool.elimination.summary import summarize_elimination

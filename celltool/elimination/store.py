@@ -36,7 +36,10 @@ CHUNK = 4096
 #: the start of an evaluated row's ``reason`` when its plan raised (an error, never "no solution")
 ERROR_PREFIX = "error: "
 
-#: the columns of /elimination/evaluated: name -> numpy dtype ("str": variable-length UTF-8)
+#: the columns of /elimination/evaluated: name -> numpy dtype ("str": variable-length UTF-8; "cat": a
+#: string column stored as int32 codes into the table of its distinct values, ``<column>_values`` beside
+#: it in the same group, in order of first appearance; files of celltool 0.x before it hold ``reason``
+#: as "str", and are read and resumed in that layout)
 COLUMNS: dict[str, Any] = {
     "rank": np.int64,
     "composition": "str",
@@ -44,7 +47,7 @@ COLUMNS: dict[str, Any] = {
     "stage": np.int16,
     "passed": np.bool_,
     "pruned": np.bool_,
-    "reason": "str",
+    "reason": "cat",
     "lower_bound": np.float64,
     "cost": np.float64,
     "cpu_s": np.float64,
@@ -82,15 +85,52 @@ def _h5py() -> Any:
     return h5py
 
 
+#: the suffix of a "cat" column's table of distinct values (a dataset of the same group)
+VALUES_SUFFIX = "_values"
+#: gzip level of the numeric and code columns (byte-shuffled first): a full-space run's millions of
+#: rejected rows are mostly NaN costs and repeated stages, which compress many times over
+COMPRESSION = 4
+
+
 def _dtype(kind: Any) -> Any:
-    return _h5py().string_dtype("utf-8") if kind == "str" else np.dtype(kind)
+    if kind == "str":
+        return _h5py().string_dtype("utf-8")
+    return np.dtype(np.int32) if kind == "cat" else np.dtype(kind)
 
 
 def _columns_group(parent: Any, name: str, spec: Mapping[str, Any]) -> None:
-    """Create group ``name`` of ``parent`` with one empty, resizable, chunked dataset per column."""
+    """Create group ``name`` of ``parent`` with one empty, resizable, chunked dataset per column (the
+    numeric and code columns compressed), and the empty table of values of every "cat" column."""
     group = parent.create_group(name)
     for column, kind in spec.items():
-        group.create_dataset(column, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,))
+        packed = {} if kind == "str" else {"compression": "gzip", "compression_opts": COMPRESSION, "shuffle": True}
+        group.create_dataset(column, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,), **packed)
+        if kind == "cat":
+            group.create_dataset(
+                column + VALUES_SUFFIX, shape=(0,), maxshape=(None,), dtype=_dtype("str"), chunks=(1024,)
+            )
+
+
+def _is_codes(ds: Any) -> bool:
+    """Whether a string column's dataset holds "cat" codes (else the strings themselves)."""
+    return ds.dtype.kind in ("i", "u")
+
+
+def _category_values(group: Any, name: str) -> np.ndarray:
+    """The table of distinct values of the "cat" column ``name`` of ``group`` (an object array)."""
+    return np.asarray(group[name + VALUES_SUFFIX].asstr()[...], dtype=object)
+
+
+def _used_values(group: Any, name: str) -> int:
+    """How many values of the "cat" column's table its rows use: codes are given in order of first
+    appearance, so the rows written so far use exactly the first ``max(code) + 1``."""
+    ds = group[name]
+    top = -1
+    for a in range(0, ds.shape[0], 1 << 20):
+        chunk = np.asarray(ds[a : a + (1 << 20)])
+        if chunk.size:
+            top = max(top, int(chunk.max()))
+    return top + 1
 
 
 def _append_row(ds: Any, row: Any) -> None:
@@ -162,6 +202,8 @@ class EliminationStore:
         self.path = Path(path)
         self._writer: Any = None
         self._commits = 0
+        #: per "cat" dataset (its HDF5 path): value -> code, as in the file (loaded at the first append)
+        self._codes: dict[str, dict[str, int]] = {}
         fault = os.environ.get(ENV_FAULT, "").strip()
         self._fault_after = int(fault) if fault.isdigit() else 0
 
@@ -266,8 +308,7 @@ class EliminationStore:
             return json.loads(f.attrs["request"])
 
     # ------------------------------------------------------------------ appending
-    @staticmethod
-    def _append(group: Any, columns: Mapping[str, Any], spec: Mapping[str, Any]) -> int:
+    def _append(self, group: Any, columns: Mapping[str, Any], spec: Mapping[str, Any]) -> int:
         n = None
         for name in spec:
             data = columns[name]
@@ -279,9 +320,38 @@ class EliminationStore:
                 raise ValueError(f"column {name!r} has {m} rows, expected {n}")
             old = ds.shape[0]
             ds.resize((old + m,))
-            if m:
-                ds[old:] = np.asarray(data, dtype=object) if spec[name] == "str" else np.asarray(data)
+            if not m:
+                continue
+            if spec[name] == "cat" and _is_codes(ds):
+                ds[old:] = self._encode(group, name, data)
+            elif spec[name] in ("str", "cat"):
+                ds[old:] = np.asarray(data, dtype=object)
+            else:
+                ds[old:] = np.asarray(data)
         return int(group[next(iter(spec))].shape[0])
+
+    def _encode(self, group: Any, name: str, data: Sequence[str]) -> np.ndarray:
+        """The codes of ``data`` in the "cat" column ``name``; new values are appended to its table."""
+        ds = group[name]
+        codes_of = self._codes.get(ds.name)
+        if codes_of is None:
+            codes_of = {str(v): i for i, v in enumerate(_category_values(group, name))}
+            self._codes[ds.name] = codes_of
+        codes = np.empty(len(data), dtype=np.int32)
+        new: list[str] = []
+        for i, value in enumerate(data):
+            text = str(value)
+            code = codes_of.get(text)
+            if code is None:
+                code = codes_of[text] = len(codes_of)
+                new.append(text)
+            codes[i] = code
+        if new:
+            table = group[name + VALUES_SUFFIX]
+            start = table.shape[0]
+            table.resize((start + len(new),))
+            table[start:] = np.asarray(new, dtype=object)
+        return codes
 
     def commit(
         self,
@@ -413,6 +483,12 @@ class EliminationStore:
                         name, data=np.full(ev["rank"].shape[0], math.nan), maxshape=(None,), chunks=(CHUNK,)
                     )
                 ev[name].resize((n_rows,))
+            for name, kind in COLUMNS.items():
+                # values first seen in rows after the last commit go too: the table is then the one an
+                # uninterrupted run has at this commit
+                if kind == "cat" and _is_codes(ev[name]):
+                    ev[name + VALUES_SUFFIX].resize((_used_values(ev, name),))
+            self._codes.clear()
             for name in SURVIVOR_COLUMNS:
                 g["survivors"][name].resize((n_surv,))
             g["stage_cpu"].resize((n_blocks, g["stage_cpu"].shape[1]))
@@ -496,12 +572,17 @@ def read_columns(
         if name not in group and name in OPTIONAL_COLUMNS:
             out[name] = np.full(n, math.nan)
             continue
-        ds = group[name].asstr() if kind == "str" else group[name]
+        text = kind in ("str", "cat")
+        codes = kind == "cat" and _is_codes(group[name])
+        ds = group[name].asstr() if text and not codes else group[name]
         if rows is None:
             data = ds[...]
         else:
             data = ds[np.asarray(rows, dtype=np.int64)] if len(rows) else ds[0:0]
-        out[name] = np.asarray(data, dtype=object) if kind == "str" else np.asarray(data)
+        if codes:
+            out[name] = _category_values(group, name)[np.asarray(data, dtype=np.int64)]
+        else:
+            out[name] = np.asarray(data, dtype=object) if text else np.asarray(data)
     return out
 
 

@@ -162,14 +162,22 @@ def _error_rows(ds: Any, candidates: np.ndarray, n: int) -> tuple[np.ndarray, li
     """
     from celltool.elimination.store import ERROR_PREFIX
 
+    from celltool.elimination.store import VALUES_SUFFIX
+
     error = np.zeros(n, dtype=bool)
     messages: list[str] = []
     prefix = ERROR_PREFIX.encode()
+    # the reasons are codes into the table of their distinct values beside them (else the strings)
+    values = None
+    if ds.dtype.kind in ("i", "u"):
+        values = np.asarray(ds.parent[ds.name.rsplit("/", 1)[-1] + VALUES_SUFFIX][()], dtype=object)
     for a in range(0, n, REASON_CHUNK):
         idx = candidates[(candidates >= a) & (candidates < a + REASON_CHUNK)]
         if not idx.size:
             continue
         chunk = ds[a : min(a + REASON_CHUNK, n)]
+        if values is not None:
+            chunk = values[np.asarray(chunk, dtype=np.int64)]
         for i in idx:
             raw = chunk[i - a]
             text = raw if isinstance(raw, bytes) else str(raw).encode()
