@@ -216,6 +216,14 @@ def test_a_file_with_string_reasons_is_read_and_resumed_in_its_layout(reference,
     want = read_elimination(ref).evaluated
     got = read_elimination(old).evaluated
     assert got["reason"].tolist() == want["reason"].tolist()
+    # the report's own reader: the same rows and errors from both layouts
+    from celltool.report.source import read_elimination as report_rows
+
+    a, b = report_rows(ref), report_rows(old)
+    assert a.problems == b.problems and a.error_messages == b.error_messages
+    assert sorted(a.evaluated) == sorted(b.evaluated) and "error" in a.evaluated
+    for name in a.evaluated:
+        np.testing.assert_array_equal(a.evaluated[name], b.evaluated[name])
     with h5py.File(ref, "r") as f:
         n_commits = f["elimination/commits"].shape[0]
     _cut_commits(old, n_commits // 2)
@@ -339,6 +347,11 @@ def test_plans_that_raise_are_counted_apart_and_end_with_exit_9(stub, tmp_path):
         reasons = read_columns(f["elimination/evaluated"], {"reason": COLUMNS["reason"]})["reason"]
         assert sum(r.startswith("error: ") for r in reasons) == got["errors"]
         assert len(f["plans"]) == 2
+    from celltool.report.source import read_elimination as report_rows
+
+    rows = report_rows(out)
+    assert int(rows.evaluated["error"].sum()) == got["errors"]
+    assert rows.error_messages and all("stub failure for base-" in m for m in rows.error_messages)
     shown = json.loads(run_in_process(["show", str(out), "--json"], stub["CELLTOOL_CACHE_DIR"])[1])
     assert shown["errors"] == got["errors"] and shown["criteria_errors"] == 0
 

@@ -555,7 +555,8 @@ class _StagedWay:
 
 
 #: Refinement stages of an edge in the lazy search: 0 the best way has a cheap connection (trapezoid,
-#: direct path) to run, 1 its VP-STO run is needed, 2 it is exact but not densely validated, 3 exact.
+#: direct path, or the TOPP-RA timing of its VP-STO run's path once that run is made) to run, 1 its
+#: VP-STO run is needed, 2 it is exact but not densely validated, 3 exact.
 #: Without cheap connections (VP-STO alone) the stages start at 1 and are counted from there (so every
 #: edge starts at stage 0, the stage of its first refinement).
 _LAZY_STAGES = 3
