@@ -44,14 +44,18 @@ def main() -> None:
         for a in range(0, n, args.block):
             rows = read_columns(ev, as_read, np.arange(a, min(n, a + args.block)))
             store._append(group["evaluated"], rows, COLUMNS)
-    print(f"rows {n:,}: {args.run} {os.path.getsize(args.run) / 1e6:.1f} MB, rewritten {os.path.getsize(dst) / 1e6:.1f} MB "
-          f"({time.process_time() - t0:.1f} CPU-s)")
+    print(
+        f"rows {n:,}: {args.run} {os.path.getsize(args.run) / 1e6:.1f} MB, rewritten {os.path.getsize(dst) / 1e6:.1f} MB "
+        f"({time.process_time() - t0:.1f} CPU-s)"
+    )
     with h5py.File(dst, "r") as g:
         ev = g["elimination/evaluated"]
         for name in ev:
             ds = ev[name]
             note = " (pointers; the strings are in the file's heap)" if ds.dtype.kind == "O" else ""
-            print(f"  {name:16s} {str(ds.dtype):8s} {ds.shape[0]:>10,} rows {ds.id.get_storage_size() / 1e6:8.2f} MB{note}")
+            print(
+                f"  {name:16s} {str(ds.dtype):8s} {ds.shape[0]:>10,} rows {ds.id.get_storage_size() / 1e6:8.2f} MB{note}"
+            )
     if args.out is None:
         dst.unlink()
 

@@ -133,6 +133,10 @@ class Planner(Protocol):
     ``plan`` never raises for "no motion": it returns ``MotionResult.no_solution(...)`` (or
     ``context.no_solution(...)``). Bad arguments are ``ValueError``/``TypeError``; anything a plan
     raises is reported as a failure of the planner's plugin.
+
+    A planner that computes in other processes (``ompl10``'s AIT* worker) reports their CPU time in
+    ``stats["child_cpu_s"]`` [s]; the hosts add it to the plan's CPU time (studies, eliminations,
+    optimizations), which otherwise counts the planning process only.
     """
 
     name: ClassVar[str]

@@ -364,7 +364,8 @@ def evaluate(
         from celltool.planning.bounds import sequence_lower_bound
 
         lower = float(sequence_lower_bound(context, options))
-    cpu = time.process_time() - cpu0
+    # CPU of helper processes the planner ran for this plan (AIT*'s worker), which process_time misses
+    cpu = time.process_time() - cpu0 + _child_cpu(result.stats)
     record = None
     if job.keep_trajectory:
         from celltool.results import PlanRecord
@@ -391,6 +392,16 @@ def evaluate(
         record=record,
         **base,
     )
+
+
+def _child_cpu(stats: Any) -> float:
+    """``stats["child_cpu_s"]`` of a planner's result: the CPU time [s] of the helper processes it ran
+    for the plan (0 when it ran none, or the value is not a finite non-negative number)."""
+    try:
+        value = float(stats.get("child_cpu_s", 0.0))
+    except (TypeError, ValueError, AttributeError):
+        return 0.0
+    return value if math.isfinite(value) and value > 0.0 else 0.0
 
 
 def options_dict(options: Any) -> dict[str, Any]:

@@ -98,6 +98,7 @@ class OMPL10Planner:
         ait_iterations: list[int] = []
         ait_stopped_by: list[str] = []
         counts = {"direct_tried": 0, "direct_used": 0}
+        child_cpu = [0.0]  # CPU of the AIT* worker processes of this plan's computed connections
         accepted: dict[int, Any] = {}
         use_bound, use_direct = options.setting("bound"), options.setting("direct")
 
@@ -127,7 +128,14 @@ class OMPL10Planner:
                 stage="ait-toppra",
                 planner=EDGE_LABEL,
             )
-            ev = ctx.cached_edge(key, lambda edge_rng: _connect_ait(ctx, k, qs, q_end, options, edge_rng))
+
+            def run(edge_rng: np.random.Generator) -> Any:
+                made = _connect_ait(ctx, k, qs, q_end, options, edge_rng)
+                if not options.ait.in_process:  # the search ran in a worker process: count its CPU
+                    child_cpu[0] += float(made.extra.get("ait_cpu_s", 0.0))
+                return made
+
+            ev = ctx.cached_edge(key, run)
             ait_iterations.append(int(ev.extra.get("iterations", 0)))
             ait_stopped_by.append(str(ev.extra.get("stopped_by", "")))
             if ev.valid and ctx.accept(k, ev):
@@ -140,6 +148,7 @@ class OMPL10Planner:
         result.stats["ait_iterations"] = ait_iterations
         result.stats["ait_stopped_by"] = ait_stopped_by
         result.stats.update(counts)
+        result.stats["child_cpu_s"] = child_cpu[0]
         if result.ok:
             # The chosen evaluation of each segment, found by its trajectory (shifted by whole turns).
             picks = [accepted[id(getattr(seg, "base", seg))] for seg in result.trajectory.segments]

@@ -107,6 +107,46 @@ def test_a_blocked_direct_path_goes_to_ait_and_passes_the_validator(robot, block
     assert report.max_velocity_ratio <= 1.0 + 1e-6 and report.max_torque_ratio <= 1.0 + 1e-6
 
 
+def test_the_ait_worker_s_cpu_is_reported_and_counted_in_the_plan_s_cpu(
+    robot, blocked, blocked_plan, monkeypatch
+) -> None:
+    """AIT* searches in a worker process, whose CPU time ``process_time`` of the planning process misses:
+    the planner reports it (``child_cpu_s``) and the host adds it to the plan's CPU."""
+    from celltool.evaluate import EvalJob, RobotSpec, _child_cpu, evaluate
+    from celltool.robot import DEFAULT_COMPOSITION
+
+    result, _ = blocked_plan
+    assert result.stats["child_cpu_s"] > 0.0
+    # in the planning process itself there is no worker to count
+    inside, _ = _plan(
+        robot, blocked, OMPL10Options(preset="paper", ik=IK, ait=AIT.model_copy(update={"in_process": True}))
+    )
+    assert inside.ok and inside.stats["child_cpu_s"] == 0.0
+    # the host's plan CPU includes it: a plan whose helpers report 1000 s costs over 1000 s
+    from celltool.scenarios import resolve_scene
+
+    real = OMPL10Planner.plan
+
+    def with_helpers(self, problem, options, *, context):
+        out = real(self, problem, options, context=context)
+        out.stats["child_cpu_s"] = 1000.0
+        return out
+
+    monkeypatch.setattr(OMPL10Planner, "plan", with_helpers)
+    job = EvalJob(
+        robot=RobotSpec(composition=DEFAULT_COMPOSITION),
+        scene=resolve_scene("palletization:simple", seed=3, boxes=1).to_dict(),
+        planner="ompl10",
+        options={"ik": {"n_seeds": 16}, "max_nodes": 2, "ait": {"iterations": 200}},
+        seed=3,
+    )
+    outcome = evaluate(job)
+    assert outcome.stats["child_cpu_s"] == 1000.0 and outcome.cpu_s >= 1000.0
+    assert _child_cpu({"child_cpu_s": 2.5}) == 2.5
+    assert _child_cpu({}) == 0.0 and _child_cpu({"child_cpu_s": float("nan")}) == 0.0
+    assert _child_cpu({"child_cpu_s": "x"}) == 0.0 and _child_cpu({"child_cpu_s": -1.0}) == 0.0
+
+
 def test_the_same_seed_gives_the_same_plan(robot, blocked, blocked_plan) -> None:
     first, _ = blocked_plan
     again, _ = _plan(robot, blocked, OMPL10Options(preset="paper", ik=IK, ait=AIT))

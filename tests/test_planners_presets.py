@@ -133,7 +133,9 @@ def test_vpsto_s_path_timed_by_toppra_is_never_slower_and_reaches_toward_the_bou
     assert retimed.stats["vpsto_runs"] <= vp_only.stats["vpsto_runs"] + 4
     # The spline planner, its two stages alone (no trapezoid, no direct path): retimed is shorter.
     cheap = {"ik": IK, "stage1": STAGE1, "stage2": STAGE2, "max_nodes": 3, "retime": RETIME}
-    plain, _ = _plan(SplinePlanner, free, SplineOptions(bound=False, direct=False, retime_vpsto=False, **cheap))
+    plain, _ = _plan(
+        SplinePlanner, free, SplineOptions(bound=False, direct=False, retime_vpsto=False, **cheap)
+    )
     timed, _ = _plan(SplinePlanner, free, SplineOptions(bound=False, direct=False, **cheap))
     assert plain.ok and timed.ok and timed.stats["connection"] == ["vpsto-toppra"]
     assert timed.cost < plain.cost

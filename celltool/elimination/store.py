@@ -103,8 +103,12 @@ def _columns_group(parent: Any, name: str, spec: Mapping[str, Any]) -> None:
     numeric and code columns compressed), and the empty table of values of every "cat" column."""
     group = parent.create_group(name)
     for column, kind in spec.items():
-        packed = {} if kind == "str" else {"compression": "gzip", "compression_opts": COMPRESSION, "shuffle": True}
-        group.create_dataset(column, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,), **packed)
+        packed = (
+            {} if kind == "str" else {"compression": "gzip", "compression_opts": COMPRESSION, "shuffle": True}
+        )
+        group.create_dataset(
+            column, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,), **packed
+        )
         if kind == "cat":
             group.create_dataset(
                 column + VALUES_SUFFIX, shape=(0,), maxshape=(None,), dtype=_dtype("str"), chunks=(1024,)

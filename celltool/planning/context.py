@@ -640,9 +640,7 @@ class PlanContext:
             T, T, 0, True, trajectory=traj, stage=stage, extra={"connection": "direct", "waypoints": 2}
         )
 
-    def retimed_edge(
-        self, k: int, source: EdgeEvaluation, retime_options: RetimeOptions
-    ) -> EdgeEvaluation:
+    def retimed_edge(self, k: int, source: EdgeEvaluation, retime_options: RetimeOptions) -> EdgeEvaluation:
         """The geometric path of ``source`` (a VP-STO run of segment ``k``) timed by TOPP-RA (cached).
 
         VP-STO's motions are splines with equal segment durations, so a joint that should accelerate,
@@ -696,7 +694,9 @@ class PlanContext:
             arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(q, axis=0), axis=1))])
             if arc[-1] <= 0.0:
                 traj = retime.RetimedTrajectory.at_rest(q[0])
-                return EdgeEvaluation(0.0, 0.0, 0, True, trajectory=traj, stage=stage, extra={"connection": stage})
+                return EdgeEvaluation(
+                    0.0, 0.0, 0, True, trajectory=traj, stage=stage, extra={"connection": stage}
+                )
             u = np.linspace(0.0, float(arc[-1]), RETIME_WAYPOINTS)
             W = np.stack([np.interp(u, arc, q[:, j]) for j in range(q.shape[1])], axis=1)
             checker = self.checker(k)

@@ -367,7 +367,9 @@ def plan_ik_graph(
             )
 
         def run_vpsto() -> EdgeEvaluation:
-            return context.vpsto_edge(layer, qs, q_end, vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL)
+            return context.vpsto_edge(
+                layer, qs, q_end, vpsto_options, stage="graph", planner=GRAPH_EDGE_LABEL
+            )
 
         out.append(_Connection(run_vpsto, float(ways.vpsto_bounds[pos]), vpsto=True))
         if retime_vpsto:

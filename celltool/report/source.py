@@ -160,9 +160,7 @@ def _error_rows(ds: Any, candidates: np.ndarray, n: int) -> tuple[np.ndarray, li
     Only the ``candidates`` (rows planned without a finite cost: an error is never anything else) are
     looked at, read :data:`REASON_CHUNK` rows at a time, so a table of millions of rows costs little.
     """
-    from celltool.elimination.store import ERROR_PREFIX
-
-    from celltool.elimination.store import VALUES_SUFFIX
+    from celltool.elimination.store import ERROR_PREFIX, VALUES_SUFFIX
 
     error = np.zeros(n, dtype=bool)
     messages: list[str] = []
