@@ -17,7 +17,8 @@ Run:
   a variant beat it by more than 0.5 %).
 
 Every plan gets a fresh plan context without a disk cache. CPU times are ``time.process_time`` of the
-planner call (the machine's load inflates them; compare the variants of one run).
+planner call plus the CPU of its helper processes (``stats["child_cpu_s"]``: AIT*'s worker; the
+machine's load inflates them; compare the variants of one run).
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def plan(problem, cls, options, seed: int):
     ctx = PlanContext(problem, cache=None, seed=seed)
     t0 = time.process_time()
     result = cls().plan(problem, options, context=ctx)
-    cpu = time.process_time() - t0
+    cpu = time.process_time() - t0 + float(result.stats.get("child_cpu_s", 0.0))  # AIT*'s worker
     return result, cpu, float(sequence_lower_bound(ctx, options))
 
 
