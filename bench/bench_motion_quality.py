@@ -66,13 +66,14 @@ def _variant(text: str, pm):
 
 def plan(problem, cls, options, seed: int):
     """(result, CPU seconds, LB_seq) of one plan with a fresh context."""
+    from celltool.evaluate import child_cpu
     from celltool.planning.bounds import sequence_lower_bound
     from celltool.planning.context import PlanContext
 
     ctx = PlanContext(problem, cache=None, seed=seed)
     t0 = time.process_time()
     result = cls().plan(problem, options, context=ctx)
-    cpu = time.process_time() - t0 + float(result.stats.get("child_cpu_s", 0.0))  # AIT*'s worker
+    cpu = time.process_time() - t0 + child_cpu(result.stats)  # AIT*'s worker
     return result, cpu, float(sequence_lower_bound(ctx, options))
 
 

@@ -365,7 +365,7 @@ def evaluate(
 
         lower = float(sequence_lower_bound(context, options))
     # CPU of helper processes the planner ran for this plan (AIT*'s worker), which process_time misses
-    cpu = time.process_time() - cpu0 + _child_cpu(result.stats)
+    cpu = time.process_time() - cpu0 + child_cpu(result.stats)
     record = None
     if job.keep_trajectory:
         from celltool.results import PlanRecord
@@ -394,7 +394,7 @@ def evaluate(
     )
 
 
-def _child_cpu(stats: Any) -> float:
+def child_cpu(stats: Any) -> float:
     """``stats["child_cpu_s"]`` of a planner's result: the CPU time [s] of the helper processes it ran
     for the plan (0 when it ran none, or the value is not a finite non-negative number)."""
     try:

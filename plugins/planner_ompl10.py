@@ -87,6 +87,7 @@ class OMPL10Planner:
             found within its budget), ``simplified`` per segment (the shortcutting shortened the AIT*
             path; false otherwise), ``direct_tried`` and ``direct_used`` (candidates whose direct path
             was tried / taken), ``ait_iterations`` and ``ait_stopped_by`` per AIT* query made,
+            ``child_cpu_s`` (the AIT* worker processes' CPU of the queries computed, not cached),
             ``connections`` and ``ik_solutions``.
         """
         from celltool.planning.context import require_context
@@ -97,8 +98,8 @@ class OMPL10Planner:
         ctx = require_context(context)
         ait_iterations: list[int] = []
         ait_stopped_by: list[str] = []
-        counts = {"direct_tried": 0, "direct_used": 0}
-        child_cpu = [0.0]  # CPU of the AIT* worker processes of this plan's computed connections
+        # child_cpu_s: CPU of the AIT* worker processes of this plan's computed connections
+        counts: dict[str, float] = {"direct_tried": 0, "direct_used": 0, "child_cpu_s": 0.0}
         accepted: dict[int, Any] = {}
         use_bound, use_direct = options.setting("bound"), options.setting("direct")
 
@@ -132,7 +133,7 @@ class OMPL10Planner:
             def run(edge_rng: np.random.Generator) -> Any:
                 made = _connect_ait(ctx, k, qs, q_end, options, edge_rng)
                 if not options.ait.in_process:  # the search ran in a worker process: count its CPU
-                    child_cpu[0] += float(made.extra.get("ait_cpu_s", 0.0))
+                    counts["child_cpu_s"] += float(made.extra.get("ait_cpu_s", 0.0))
                 return made
 
             ev = ctx.cached_edge(key, run)
@@ -148,7 +149,6 @@ class OMPL10Planner:
         result.stats["ait_iterations"] = ait_iterations
         result.stats["ait_stopped_by"] = ait_stopped_by
         result.stats.update(counts)
-        result.stats["child_cpu_s"] = child_cpu[0]
         if result.ok:
             # The chosen evaluation of each segment, found by its trajectory (shifted by whole turns).
             picks = [accepted[id(getattr(seg, "base", seg))] for seg in result.trajectory.segments]

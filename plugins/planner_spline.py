@@ -162,10 +162,9 @@ class SplinePlanner:
                 return stages[-1]
 
             def retimed() -> EdgeEvaluation | None:
-                source = stages[-1] if stages else None
-                if source is None:
-                    return None
-                return ctx.retimed_edge(k, source, options.retime)
+                # best_valid runs the candidates in order: the two stages have run (None: no motion)
+                source = stages[-1]
+                return None if source is None else ctx.retimed_edge(k, source, options.retime)
 
             lower = float(min_time(q_end - qs, v, a))
             candidates = [*(shared_candidate(m) for m in shared), two_stage_run]

@@ -112,7 +112,7 @@ def test_the_ait_worker_s_cpu_is_reported_and_counted_in_the_plan_s_cpu(
 ) -> None:
     """AIT* searches in a worker process, whose CPU time ``process_time`` of the planning process misses:
     the planner reports it (``child_cpu_s``) and the host adds it to the plan's CPU."""
-    from celltool.evaluate import EvalJob, RobotSpec, _child_cpu, evaluate
+    from celltool.evaluate import EvalJob, RobotSpec, child_cpu, evaluate
     from celltool.robot import DEFAULT_COMPOSITION
 
     result, _ = blocked_plan
@@ -142,9 +142,9 @@ def test_the_ait_worker_s_cpu_is_reported_and_counted_in_the_plan_s_cpu(
     )
     outcome = evaluate(job)
     assert outcome.stats["child_cpu_s"] == 1000.0 and outcome.cpu_s >= 1000.0
-    assert _child_cpu({"child_cpu_s": 2.5}) == 2.5
-    assert _child_cpu({}) == 0.0 and _child_cpu({"child_cpu_s": float("nan")}) == 0.0
-    assert _child_cpu({"child_cpu_s": "x"}) == 0.0 and _child_cpu({"child_cpu_s": -1.0}) == 0.0
+    assert child_cpu({"child_cpu_s": 2.5}) == 2.5
+    assert child_cpu({}) == 0.0 and child_cpu({"child_cpu_s": float("nan")}) == 0.0
+    assert child_cpu({"child_cpu_s": "x"}) == 0.0 and child_cpu({"child_cpu_s": -1.0}) == 0.0
 
 
 def test_the_same_seed_gives_the_same_plan(robot, blocked, blocked_plan) -> None:

@@ -115,12 +115,12 @@ def _columns_group(parent: Any, name: str, spec: Mapping[str, Any]) -> None:
             )
 
 
-def _is_codes(ds: Any) -> bool:
+def is_coded(ds: Any) -> bool:
     """Whether a string column's dataset holds "cat" codes (else the strings themselves)."""
     return ds.dtype.kind in ("i", "u")
 
 
-def _category_values(group: Any, name: str) -> np.ndarray:
+def category_values(group: Any, name: str) -> np.ndarray:
     """The table of distinct values of the "cat" column ``name`` of ``group`` (an object array)."""
     return np.asarray(group[name + VALUES_SUFFIX].asstr()[...], dtype=object)
 
@@ -326,7 +326,7 @@ class EliminationStore:
             ds.resize((old + m,))
             if not m:
                 continue
-            if spec[name] == "cat" and _is_codes(ds):
+            if spec[name] == "cat" and is_coded(ds):
                 ds[old:] = self._encode(group, name, data)
             elif spec[name] in ("str", "cat"):
                 ds[old:] = np.asarray(data, dtype=object)
@@ -339,7 +339,7 @@ class EliminationStore:
         ds = group[name]
         codes_of = self._codes.get(ds.name)
         if codes_of is None:
-            codes_of = {str(v): i for i, v in enumerate(_category_values(group, name))}
+            codes_of = {str(v): i for i, v in enumerate(category_values(group, name))}
             self._codes[ds.name] = codes_of
         codes = np.empty(len(data), dtype=np.int32)
         new: list[str] = []
@@ -490,7 +490,7 @@ class EliminationStore:
             for name, kind in COLUMNS.items():
                 # values first seen in rows after the last commit go too: the table is then the one an
                 # uninterrupted run has at this commit
-                if kind == "cat" and _is_codes(ev[name]):
+                if kind == "cat" and is_coded(ev[name]):
                     ev[name + VALUES_SUFFIX].resize((_used_values(ev, name),))
             self._codes.clear()
             for name in SURVIVOR_COLUMNS:
@@ -577,14 +577,14 @@ def read_columns(
             out[name] = np.full(n, math.nan)
             continue
         text = kind in ("str", "cat")
-        codes = kind == "cat" and _is_codes(group[name])
+        codes = kind == "cat" and is_coded(group[name])
         ds = group[name].asstr() if text and not codes else group[name]
         if rows is None:
             data = ds[...]
         else:
             data = ds[np.asarray(rows, dtype=np.int64)] if len(rows) else ds[0:0]
         if codes:
-            out[name] = _category_values(group, name)[np.asarray(data, dtype=np.int64)]
+            out[name] = category_values(group, name)[np.asarray(data, dtype=np.int64)]
         else:
             out[name] = np.asarray(data, dtype=object) if text else np.asarray(data)
     return out

@@ -160,15 +160,13 @@ def _error_rows(ds: Any, candidates: np.ndarray, n: int) -> tuple[np.ndarray, li
     Only the ``candidates`` (rows planned without a finite cost: an error is never anything else) are
     looked at, read :data:`REASON_CHUNK` rows at a time, so a table of millions of rows costs little.
     """
-    from celltool.elimination.store import ERROR_PREFIX, VALUES_SUFFIX
+    from celltool.elimination.store import ERROR_PREFIX, category_values, is_coded
 
     error = np.zeros(n, dtype=bool)
     messages: list[str] = []
     prefix = ERROR_PREFIX.encode()
     # the reasons are codes into the table of their distinct values beside them (else the strings)
-    values = None
-    if ds.dtype.kind in ("i", "u"):
-        values = np.asarray(ds.parent[ds.name.rsplit("/", 1)[-1] + VALUES_SUFFIX][()], dtype=object)
+    values = category_values(ds.parent, ds.name.rsplit("/", 1)[-1]) if is_coded(ds) else None
     for a in range(0, n, REASON_CHUNK):
         idx = candidates[(candidates >= a) & (candidates < a + REASON_CHUNK)]
         if not idx.size:
