@@ -2,6 +2,13 @@
 
 Run: ``/work/venv/bin/python bench/bench_aitstar.py [--queries 5] [--time-limit 10]``
 
+Calibration of the default iteration budget (``ait.iterations``, the reproducible stand-in for the
+paper's 10 s): ``/work/venv/bin/python bench/bench_aitstar.py --calibrate [--queries 6]`` runs each
+query once with the whole wall-clock budget (``budget="time"``, no first-solution stop, as OMPL-10
+does) and once with the default iteration budget, and prints the iterations 10 s reached, the search
+CPU of the iteration budget and the two path lengths. Run it on an idle machine: under load 10 s
+reach fewer iterations.
+
 Robot: the default 6-axis composition in the complex palletization scene (seed 1, 4 boxes, the last
 pick -> place segment, carried box included). Queries: random collision-free start and goal
 configurations whose straight joint-space line collides. Each query runs in a fresh worker process
@@ -32,6 +39,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--queries", type=int, default=5)
     ap.add_argument("--time-limit", type=float, default=10.0)
+    ap.add_argument(
+        "--calibrate", action="store_true", help="iterations reached in --time-limit s against the default budget"
+    )
     args = ap.parse_args()
     robot = resolve_robot()
     scene = resolve_scene("palletization:complex", seed=1, boxes=4)
@@ -51,6 +61,9 @@ def main() -> None:
         f"robot: default composition; scene palletization:complex segment {k} "
         f"({len(scene.segment_obstacles(k))} obstacles, payload {scene.payload(k)})"
     )
+    if args.calibrate:
+        calibrate(queries, checker, args.time_limit)
+        return
     for n, (qs, qe) in enumerate(queries):
         for simplify in (False, True):
             options = AITOptions(
@@ -65,6 +78,24 @@ def main() -> None:
         print(
             f"free-space query, in_process={in_process}: wall {res.wall_s:.3f} s, search {res.time_s:.4f} s"
         )
+
+
+def calibrate(queries, checker, time_limit: float) -> None:
+    """Iterations AIT* reaches in ``time_limit`` s of search against the default iteration budget."""
+    reached = []
+    for n, (qs, qe) in enumerate(queries):
+        timed = plan_path(qs, qe, checker, AITOptions(budget="time", time_limit=time_limit), seed=n)
+        counted = plan_path(qs, qe, checker, AITOptions(), seed=n)
+        reached.append(timed.iterations)
+        print(
+            f"query {n}: {time_limit:g} s reach {timed.iterations:6d} iterations "
+            f"(search CPU {timed.cpu_s:5.2f} s, length {timed.cost:6.3f} rad); "
+            f"{counted.iterations} iterations take {counted.cpu_s:6.2f} CPU-s (length {counted.cost:6.3f} rad)"
+        )
+    print(
+        f"iterations in {time_limit:g} s: median {np.median(reached):.0f}, range {min(reached)}-{max(reached)};"
+        f" default budget {AITOptions().iterations}"
+    )
 
 
 def one_query(label, qs, qe, robot, checker, options, seed) -> str:

@@ -67,7 +67,7 @@ class OMPL10Planner:
     """Greedy sequence of direct or AIT* paths timed by TOPP-RA (the paper's OMPL-10 variant)."""
 
     name = "ompl10"
-    version = "3"
+    version = "4"
     Options = OMPL10Options
 
     def plan(

@@ -17,7 +17,7 @@ Set-up (see also the reference notes in the project's motion documentation):
 * **Budget** (``budget``): the source paper gives AIT* 10 s per connection (hence "OMPL-10") and uses
   them to improve the path. A wall-clock limit makes the result depend on the machine's speed and load,
   so the default budget is a number of AIT* iterations (its "iterations" progress property),
-  ``iterations``, calibrated to what 10 s of AIT* reach from Python on a 2-core x86-64 VM: the same seed
+  ``iterations``, calibrated to what 10 s of AIT* search reach on an idle 2-core x86-64 VM: the same seed
   gives the same path on every machine. ``budget="time"`` uses the wall-clock ``time_limit`` instead
   (the paper's literal setting; not reproducible). In iteration mode a generous wall-clock
   ``safety_time_limit`` stops a pathological query; a query it stops is flagged (``stopped_by``).
@@ -60,10 +60,12 @@ from celltool.errors import UsageError
 TWO_PI = 2.0 * math.pi
 
 
-#: Default AIT* iteration budget per connection: about what 10 s of AIT* reach from Python on an idle
-#: 2-core x86-64 VM in the palletization cells (measured 1,100-2,900 iterations per second of process
-#: CPU time with the 6-axis default composition and a carried box; see docs/planners.md).
-DEFAULT_ITERATIONS = 10_000
+#: Default AIT* iteration budget per connection: about what 10 s of AIT* search reach on an idle 2-core
+#: x86-64 VM in the palletization cells (measured with ``bench/bench_aitstar.py --calibrate`` in two idle
+#: runs of six queries: 3,600-7,300 iterations, median about 5,000, with the 6-axis default composition
+#: and a carried box). AIT*'s cost per iteration grows with its graph, so the first thousand iterations
+#: are much cheaper than the last.
+DEFAULT_ITERATIONS = 5_000
 
 
 class AITOptions(Options):
@@ -73,8 +75,8 @@ class AITOptions(Options):
         budget: ``"iterations"`` (default: stop after ``iterations`` AIT* iterations; reproducible on any
             machine) or ``"time"`` (stop after ``time_limit`` seconds of wall time, the paper's setting;
             results then depend on the machine's speed and load).
-        iterations: the iteration budget of ``budget="iterations"`` (the default is about what 10 s of
-            AIT* reach from Python on a 2-core VM).
+        iterations: the iteration budget of ``budget="iterations"`` (the default, 5,000, is about what 10 s
+            of AIT* search reach on an idle 2-core VM).
         time_limit: the wall-clock budget of ``budget="time"`` [s] (the paper's OMPL-10 uses 10 s).
         safety_time_limit: with ``budget="iterations"``, a wall-clock stop [s] against pathological
             queries (a query it stops is no longer reproducible and says so in ``stopped_by``).
