@@ -40,7 +40,9 @@ def main() -> None:
     ap.add_argument("--queries", type=int, default=5)
     ap.add_argument("--time-limit", type=float, default=10.0)
     ap.add_argument(
-        "--calibrate", action="store_true", help="iterations reached in --time-limit s against the default budget"
+        "--calibrate",
+        action="store_true",
+        help="iterations reached in --time-limit s against the default budget",
     )
     args = ap.parse_args()
     robot = resolve_robot()
