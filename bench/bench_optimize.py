@@ -308,7 +308,11 @@ def main() -> None:
         "--budget-share", type=float, default=0.25, help="budget: this share of the elimination's plans"
     )
     ap.add_argument("--max-proposals", type=int, default=400, help="proposals per run at most")
-    ap.add_argument("--optimizers", default="evolution,tpe")
+    ap.add_argument(
+        "--optimizers",
+        default="evolution,tpe",
+        help="comma-separated NAME[@KEY=VALUE]... (options of the optimizer, e.g. evolution@plan_order=bound)",
+    )
     ap.add_argument("--check", action="store_true", help="also run seed 0 of each optimizer live and compare")
     ap.add_argument("--json", type=Path, default=None, help="write the figures as JSON")
     args = ap.parse_args()
@@ -341,10 +345,12 @@ def main() -> None:
         "budget": budget,
         "optimizers": {},
     }
-    for name in args.optimizers.split(","):
+    for label in args.optimizers.split(","):
+        name, *items = label.split("@")
+        options = dict(item.split("=", 1) for item in items)
         t0 = time.perf_counter()
         seeds = range(args.first_seed, args.first_seed + args.seeds)
-        runs = [run_one(name, s, oracle, budget, args.max_proposals) for s in seeds]
+        runs = [run_one(name, s, oracle, budget, args.max_proposals, options=options) for s in seeds]
         rows = {}
         for key in ("opt", "1pct"):
             got = [r[key] for r in runs if key in r]
@@ -362,6 +368,7 @@ def main() -> None:
                 "plans": plans,
                 "cpu_s": [c for _, c in got],
             }
+        name = label
         print(f"{name}: {args.seeds} runs in {time.perf_counter() - t0:.0f} s", flush=True)
         search_cpu = [r["search_cpu"] for r in runs]
         live = sum(r["live_plans"] for r in runs)
@@ -381,10 +388,12 @@ def main() -> None:
 
             ex = make_executor(1, None, None, initializer=init_worker)
             try:
-                live = run_one(name, 0, oracle, min(budget, 6), 60, executor=ex)
+                live = run_one(
+                    label.split("@")[0], 0, oracle, min(budget, 6), 60, executor=ex, options=options
+                )
             finally:
                 ex.close()
-            replay = run_one(name, 0, oracle, min(budget, 6), 60)
+            replay = run_one(label.split("@")[0], 0, oracle, min(budget, 6), 60, options=options)
             same = [(a[0], a[1]) for a in live["history"]] == [(a[0], a[1]) for a in replay["history"]]
             costs = all(
                 (math.isnan(a[2]) and math.isnan(b[2])) or a[2] == b[2]

@@ -32,7 +32,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, create_model
@@ -70,6 +70,12 @@ EvolutionOptions = create_model(
         operators: the variation operators to draw from, uniformly.
         tries: children tried per proposal before a uniform draw instead.
         plans_per_batch: survivors planned per batch at most (the others wait, see the module).
+        plan_order: how waiting survivors are ranked, for plans and as parents: ``neighbours`` (the
+            median cost of their planned neighbours, see the module) or ``bound`` (their LB_seq: the
+            elimination's branch-and-bound order, restricted to the survivors found so far).
+        screen_first: proposals screened before the first plan (at most ``max_proposals``): the search
+            first explores by screening alone, so that with ``plan_order=bound`` its first plans go to
+            the lowest bounds among many survivors, not to the first survivors found.
     """,
     population=(int, Field(default=12, ge=1, le=10_000)),
     initial=(int, Field(default=16, ge=1, le=100_000)),
@@ -77,6 +83,8 @@ EvolutionOptions = create_model(
     operators=(tuple[str, ...], OPERATORS),
     tries=(int, Field(default=50, ge=1, le=100_000)),
     plans_per_batch=(int, Field(default=1, ge=1, le=10_000)),
+    plan_order=(Literal["neighbours", "bound"], "neighbours"),
+    screen_first=(int, Field(default=0, ge=0, le=100_000_000)),
     **_search_fields(),
 )
 
@@ -176,9 +184,11 @@ class EvolutionProposer:
         costs = [t.cost for t in self.latest.values() if t.passed]
         return float(np.median(costs)) if costs else math.inf
 
-    def estimate(self, rank: int, prior: float) -> float:
+    def estimate(self, rank: int, prior: float, lower_bound: float = math.nan) -> float:
         """The cost expected of a survivor not planned: the median cost of its planned neighbours, or
-        ``prior`` when none is planned."""
+        ``prior`` when none is planned (``plan_order=bound``: its ``lower_bound``)."""
+        if self.options.plan_order == "bound":
+            return float(lower_bound)
         costs = [t.cost for r in self.neighbours(rank) if (t := self.latest.get(r)) is not None and t.passed]
         return float(np.median(costs)) if costs else prior
 
@@ -195,7 +205,7 @@ class EvolutionProposer:
         if c == 0:
             return (0, float(t.cost), 0.0, t.rank)
         if c == 1:
-            return (1, self.estimate(t.rank, prior), t.lower_bound, t.rank)
+            return (1, self.estimate(t.rank, prior, t.lower_bound), t.lower_bound, t.rank)
         return (2, t.score(self.n_criteria), 0.0, t.rank)
 
     def _uniform(self, taken: set[int]) -> int | None:
@@ -244,9 +254,16 @@ class EvolutionProposer:
         return out
 
     def select(self, candidates: Sequence[Trial], budget_left: int) -> list[int]:
-        """The ``plans_per_batch`` candidates of lowest (estimate, LB_seq, rank); the others wait."""
+        """The ``plans_per_batch`` candidates of lowest (estimate, LB_seq, rank); the others wait (all of
+        them until ``screen_first`` proposals are screened)."""
+        o = self.options
+        max_proposals = int(o.max_proposals) or 200 * int(o.budget)  # as the driver counts them
+        if len(self.latest) < min(int(o.screen_first), max_proposals, self.grammar.size):
+            return []
         prior = self.prior()
-        keyed = sorted((self.estimate(t.rank, prior), t.lower_bound, t.rank) for t in candidates)
+        keyed = sorted(
+            (self.estimate(t.rank, prior, t.lower_bound), t.lower_bound, t.rank) for t in candidates
+        )
         return [r for _, _, r in keyed[: min(int(self.options.plans_per_batch), budget_left)]]
 
     def tell(self, trials: Sequence[Trial]) -> None:

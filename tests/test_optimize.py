@@ -509,3 +509,94 @@ def test_optuna_is_imported_only_when_a_tpe_search_starts():
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "False"
+
+
+def test_evolution_plan_order_bound_plans_the_lowest_lower_bound_first():
+    """``plan_order=bound`` chooses the waiting survivors in ascending (LB_seq, rank) whatever their planned
+    neighbours cost, and ranks them so as parents; ``neighbours`` (the default) follows the neighbours."""
+    from celltool.api import parse_options
+    from celltool.optimize import CompositionGrammar, Trial
+    from celltool.plugins import get_plugin_manager
+
+    space = DesignSpace(min_motors=4)
+    lo, hi = _subtree(5)
+    cls = get_plugin_manager().get_optimizer("evolution")
+    module = sys.modules[cls.__module__]
+    grammar = CompositionGrammar(space, lo, hi)
+    n_crit = 6
+
+    def proposer(order: str):
+        opts = parse_options(
+            cls.Options, {"range": (lo, hi), "plan_order": order, "plans_per_batch": 2}, component="evolution"
+        )
+        return module.EvolutionProposer(grammar, opts, np.random.default_rng(0), n_crit)
+
+    def trial(r: int, planned: bool, cost: float, lb: float) -> Trial:
+        return Trial(r, space.unrank(r).text, 6, 0, n_crit, planned, planned, False, "", lb, cost, 1, 0.0)
+
+    fast = lo  # a fast plan with two waiting neighbours; a slow plan far from every waiting survivor
+    near = module.neighbours(grammar.ids(fast), grammar)[:2]
+    close = {fast, *near}
+    for r in near:
+        close.update(module.neighbours(grammar.ids(r), grammar))
+    others = [r for r in range(lo, hi) if r not in close]
+    far, slow = others[:2], others[-1]
+    assert len(near) == 2 and slow not in far
+    waiting = [
+        trial(near[0], False, math.inf, 3.0),
+        trial(near[1], False, math.inf, 2.5),
+        trial(far[0], False, math.inf, 1.0),
+        trial(far[1], False, math.inf, 1.2),
+    ]
+    for order in ("bound", "neighbours"):
+        p = proposer(order)
+        p.tell([trial(fast, True, 1.5, 1.0), trial(slow, True, 9.0, 1.0), *waiting])
+        chosen = p.select(waiting, budget_left=5)
+        if order == "bound":
+            assert chosen == [far[0], far[1]]  # LB 1.0 then 1.2
+            assert p.parents()[2:4] == [far[0], far[1]]  # after the two planned, by LB
+        else:
+            assert chosen == [near[1], near[0]]  # estimate 1.5 (planned neighbour), ties by LB
+
+
+def test_evolution_screen_first_defers_every_plan_until_that_many_proposals():
+    """``screen_first=N`` plans nothing before N proposals are told, then plans as usual; N above
+    ``max_proposals`` waits for ``max_proposals`` only (the search would otherwise never plan)."""
+    from celltool.api import parse_options
+    from celltool.optimize import CompositionGrammar, Trial
+    from celltool.plugins import get_plugin_manager
+
+    space = DesignSpace(min_motors=4)
+    lo, hi = _subtree(5)
+    cls = get_plugin_manager().get_optimizer("evolution")
+    module = sys.modules[cls.__module__]
+    n_crit = 6
+
+    def trial(r: int, stage: int, lb: float) -> Trial:
+        return Trial(r, space.unrank(r).text, 6, 0, stage, False, False, False, "", lb, math.inf, 1, 0.0)
+
+    for screen_first, max_proposals, waits_for in ((10, 0, 10), (10, 4, 4)):
+        opts = parse_options(
+            cls.Options,
+            {
+                "range": (lo, hi),
+                "plan_order": "bound",
+                "screen_first": screen_first,
+                "max_proposals": max_proposals,
+            },
+            component="evolution",
+        )
+        p = module.EvolutionProposer(
+            CompositionGrammar(space, lo, hi), opts, np.random.default_rng(0), n_crit
+        )
+        told = []
+        for r in range(lo, lo + waits_for):
+            survivor = trial(r, n_crit, 2.0 + (r - lo) / 10)
+            p.tell([survivor if r % 2 == 0 else trial(r, 2, math.nan)])
+            told.append(survivor)
+            waiting = [t for t in told if (t.rank % 2 == 0)]
+            chosen = p.select(waiting, budget_left=3)
+            if r < lo + waits_for - 1:
+                assert chosen == []
+            else:
+                assert chosen == [waiting[0].rank]  # the lowest bound
