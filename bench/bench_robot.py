@@ -60,6 +60,8 @@ def main() -> None:
     print(
         f"design space unrank (per index)         {_per_call(lambda: space.unrank(123456), 200) * 1e6:8.2f} us"
     )
+    some = space.unrank(123456)
+    print(f"design space rank (per composition)     {_per_call(lambda: space.rank(some), 200) * 1e6:8.2f} us")
 
     rng = np.random.default_rng(1)
     Q = rng.uniform(-np.pi, np.pi, (args.n, robot.nq))

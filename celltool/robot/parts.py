@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -136,9 +137,10 @@ class Module:
     out: Connector
     data: dict[str, Any] = field(repr=False, compare=False, default_factory=dict)
 
-    @property
+    @cached_property
     def n_motors(self) -> int:
-        """Number of actuated joints (each counts as one motor)."""
+        """Number of actuated joints (each counts as one motor; computed once: the design space's ranking
+        reads it millions of times)."""
         return sum(1 for j in self.joints if j.type != "fixed")
 
     @property

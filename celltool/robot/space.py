@@ -70,6 +70,8 @@ class DesignSpace:
                     f"(kind '{kind}'): every composition starts with a base and ends with a tool"
                 )
         self._interior = self.library.interior()
+        # open-connector key after each module, by module id (ranking reads it millions of times)
+        self._out_key: dict[str, tuple] = {m.id: _key(m.out) for m in [*self._bases, *self._interior]}
         # successors of an open connector: interior modules and tools that fit on it
         self._next_interior: dict[tuple, list[Module]] = {}
         self._next_tool: dict[tuple, list[Module]] = {}
@@ -100,7 +102,7 @@ class DesignSpace:
             for m in self._next_interior.get(conn, []):
                 if m.n_motors <= k:
                     total += self._ways(
-                        _key(m.out), n - 1, k - m.n_motors, min(used + m.n_motors, self.min_motors)
+                        self._out_key[m.id], n - 1, k - m.n_motors, min(used + m.n_motors, self.min_motors)
                     )
         return total
 
@@ -108,7 +110,10 @@ class DesignSpace:
         if b.n_motors > self.max_motors:
             return 0
         return self._ways(
-            _key(b.out), self.max_modules - 2, self.max_motors - b.n_motors, min(b.n_motors, self.min_motors)
+            self._out_key[b.id],
+            self.max_modules - 2,
+            self.max_motors - b.n_motors,
+            min(b.n_motors, self.min_motors),
         )
 
     def count(self) -> int:
@@ -130,7 +135,7 @@ class DesignSpace:
             if i < c:
                 chain = [b]
                 conn, n, k, used = (
-                    _key(b.out),
+                    self._out_key[b.id],
                     self.max_modules - 2,
                     self.max_motors - b.n_motors,
                     min(b.n_motors, self.min_motors),
@@ -149,7 +154,12 @@ class DesignSpace:
                     for m in self._next_interior.get(conn, []) if n > 0 else []:
                         if m.n_motors > k:
                             continue
-                        nxt = (_key(m.out), n - 1, k - m.n_motors, min(used + m.n_motors, self.min_motors))
+                        nxt = (
+                            self._out_key[m.id],
+                            n - 1,
+                            k - m.n_motors,
+                            min(used + m.n_motors, self.min_motors),
+                        )
                         w = self._ways(*nxt)
                         if i < w:
                             chain.append(m)
@@ -185,7 +195,7 @@ class DesignSpace:
             raise CompositionError(f"composition {text!r}: {base.id!r} is not a base of this space") from None
         index = sum(self._base_count(b) for b in self._bases[:bi])
         conn, n, k, used = (
-            _key(base.out),
+            self._out_key[base.id],
             self.max_modules - 2,
             self.max_motors - base.n_motors,
             min(base.n_motors, self.min_motors),
@@ -205,7 +215,12 @@ class DesignSpace:
             for cand in self._next_interior.get(conn, []) if n > 0 else []:
                 if cand.n_motors > k:
                     continue
-                nxt = (_key(cand.out), n - 1, k - cand.n_motors, min(used + cand.n_motors, self.min_motors))
+                nxt = (
+                    self._out_key[cand.id],
+                    n - 1,
+                    k - cand.n_motors,
+                    min(used + cand.n_motors, self.min_motors),
+                )
                 if cand.id == m.id:
                     conn, n, k, used = nxt
                     break
@@ -254,7 +269,7 @@ class DesignSpace:
             # depth-first walk in the fixed order, skipping whole subtrees before ``start``
             yield from self._walk(
                 [b],
-                _key(b.out),
+                self._out_key[b.id],
                 self.max_modules - 2,
                 self.max_motors - b.n_motors,
                 min(b.n_motors, self.min_motors),
@@ -276,7 +291,7 @@ class DesignSpace:
         for m in self._next_interior.get(conn, []):
             if m.n_motors > k:
                 continue
-            nxt = (_key(m.out), n - 1, k - m.n_motors, min(used + m.n_motors, self.min_motors))
+            nxt = (self._out_key[m.id], n - 1, k - m.n_motors, min(used + m.n_motors, self.min_motors))
             w = self._ways(*nxt)
             if pos[0] >= stop:
                 return
