@@ -158,6 +158,41 @@ def test_a_crash_after_every_commit_then_resume_gives_the_uninterrupted_file(ref
         assert contents(out) == expected, f"the file resumed after commit {k} differs"
 
 
+def test_consistency_runs_are_committed_one_by_one_and_kept_by_resume(stub, tmp_path):
+    """With ``--consistency-top 2 --repeats 2`` every re-plan is a commit (phase 3, a row of
+    /elimination/repeats); a crash after any of them, then ``--resume``, plans only the rest and gives
+    the uninterrupted run's file and consistency."""
+    extra = ("--consistency-top", "2", "--repeats", "2")
+    ref = tmp_path / "ref.h5"
+    done = _sub(_args(ref, *extra, sleep=0.0), stub)
+    assert done.returncode == 0, done.stderr[-2000:]
+    ref_json = json.loads(done.stdout)
+    assert len(ref_json["consistency"]) == 2
+    with h5py.File(ref, "r") as f:
+        phases = f["elimination/commits"][:, 0].tolist()
+        rows = read_columns(f["elimination/repeats"], {"rank": np.int64, "rep": np.int32})
+    assert phases[-4:] == [3, 3, 3, 3] and phases.count(3) == 4
+    assert sorted(zip(rows["rank"].tolist(), rows["rep"].tolist(), strict=True)) == sorted(
+        (c["rank"], r) for c in ref_json["consistency"] for r in range(2)
+    )
+    expected = contents(ref)
+    first = phases.index(3)
+    for k in range(first, len(phases) + 1):  # the last plan or pruned commit, then every repeat
+        out = tmp_path / f"crash{k}.h5"
+        crashed = _sub(_args(out, *extra, sleep=0.0), stub, CELLTOOL_FAULT_EXIT_AFTER_COMMIT=str(k))
+        assert crashed.returncode == 86, (k, crashed.stderr[-2000:])
+        code, stdout, err = run_in_process(
+            [*_args(out, *extra, sleep=0.0), "--resume"], stub["CELLTOOL_CACHE_DIR"]
+        )
+        assert code == 0, (k, err[-2000:])
+        resumed = json.loads(stdout)
+        assert resumed["repeats_resumed"] == max(0, k - first)  # the re-plans made before the crash
+        strip = [{key: v for key, v in c.items() if key != "cpu_s"} for c in resumed["consistency"]]
+        assert strip == [{key: v for key, v in c.items() if key != "cpu_s"} for c in ref_json["consistency"]]
+        got = contents(out)
+        assert got == expected, f"the file resumed after commit {k} differs"
+
+
 def _cut_commits(path: Path, k: int) -> None:
     """As a crash in the middle of the commit after the k-th leaves a file: rows (and reason values)
     written after the k-th commit, its record not."""

@@ -45,6 +45,7 @@ from celltool.elimination.store import (
     PHASE_BLOCK,
     PHASE_PLAN,
     PHASE_PRUNED,
+    PHASE_REPEAT,
     PlanResult,
     ResumeState,
 )
@@ -697,6 +698,11 @@ def top_and_consistency(
     if options.consistency_top and options.repeats and top:
         chosen = top[: int(options.consistency_top)]
         repeats = int(options.repeats)
+        # each re-plan is committed as it finishes (a row of /elimination/repeats), so a resumed run
+        # keeps the ones made and plans the rest: the same seeds, so the same numbers
+        got: dict[tuple[int, int], dict[str, float]] = {
+            key: dict(value) for key, value in state.repeats.items() if key[0] in {e.rank for e in chosen}
+        }
         jobs = [
             run.eval_job(
                 by_rank[e.rank],
@@ -706,22 +712,42 @@ def top_and_consistency(
             )
             for e in chosen
             for rep in range(repeats)
+            if (e.rank, rep) not in got
         ]
-        got: dict[tuple[int, int], Outcome] = {}
+        done = len(state.repeats)
         for _, out in executor.imap(run.evaluate, jobs):
-            got[(int(out.tag[0]), int(out.tag[1]))] = out
+            key = (int(out.tag[0]), int(out.tag[1]))
+            item = {
+                "cost": float(out.cost) if out.status == "ok" else math.inf,
+                "seed": int(out.seed),
+                "cpu_s": float(out.cpu_s),
+            }
+            got[key] = item
+            run.commit(
+                PHASE_REPEAT,
+                done,
+                repeats={
+                    "rank": [key[0]],
+                    "rep": [key[1]],
+                    "cost": [item["cost"]],
+                    "seed": [item["seed"]],
+                    "cpu_s": [item["cpu_s"]],
+                },
+            )
+            done += 1
+        run.committer.drain()
         runs = []
         for e in chosen:
             outs = [got[(e.rank, r)] for r in range(repeats)]
-            costs = [float(o.cost) if o.status == "ok" else math.inf for o in outs]
+            costs = [float(o["cost"]) for o in outs]
             runs.append(np.asarray(costs))
             consistency.append(
                 {
                     "composition": e.composition,
                     "rank": e.rank,
                     "costs": costs,
-                    "seeds": [int(o.seed) for o in outs],
-                    "cpu_s": [float(o.cpu_s) for o in outs],
+                    "seeds": [int(o["seed"]) for o in outs],
+                    "cpu_s": [float(o["cpu_s"]) for o in outs],
                     "value": consistency_of([np.asarray(costs)]).value,
                 }
             )
@@ -821,6 +847,7 @@ def _result(
             "blocks": run.n_blocks,
             "blocks_resumed": len(state.blocks),
             "plans_resumed": len(state.plans),
+            "repeats_resumed": len(state.repeats),
             "plans_wasted": planning.wasted,
             "plan_window": planning.window,
         },

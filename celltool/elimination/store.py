@@ -70,9 +70,19 @@ SURVIVOR_COLUMNS: dict[str, Any] = {
     "cpu_s": np.float64,
     "seed": np.int64,
 }
+#: the consistency runs finished so far (``/elimination/repeats``, one row per re-plan, committed as each
+#: finishes, so that ``--resume`` keeps them): the composition's rank, the repeat, the cost (inf: no
+#: motion), the plan seed and its CPU time
+REPEAT_COLUMNS: dict[str, Any] = {
+    "rank": np.int64,
+    "rep": np.int32,
+    "cost": np.float64,
+    "seed": np.int64,
+    "cpu_s": np.float64,
+}
 #: commit phases: a screened block, one planned survivor (index: its position in (LB_seq, rank) order),
-#: the rows of the survivors pruned by the bound
-PHASE_BLOCK, PHASE_PLAN, PHASE_PRUNED = 0, 1, 2
+#: the rows of the survivors pruned by the bound, one consistency run (a row of ``repeats``)
+PHASE_BLOCK, PHASE_PLAN, PHASE_PRUNED, PHASE_REPEAT = 0, 1, 2, 3
 #: the environment variable of the fault injection (see the module docstring)
 ENV_FAULT = "CELLTOOL_FAULT_EXIT_AFTER_COMMIT"
 #: the exit status of an injected fault (no celltool exit code uses it)
@@ -181,6 +191,7 @@ class ResumeState:
         pruned_written: the rows of the survivors pruned by the bound are written (planning is over).
         complete: the file is finished (then nothing is truncated or written).
         status: the stored status; consistency: the stored consistency results (of a complete file).
+        repeats: (rank, repeat) -> ``{"cost", "seed", "cpu_s"}`` of every consistency run committed.
     """
 
     blocks: set[int] = field(default_factory=set)
@@ -193,6 +204,7 @@ class ResumeState:
     complete: bool = False
     status: str = "interrupted"
     consistency: list[dict[str, Any]] = field(default_factory=list)
+    repeats: dict[tuple[int, int], dict[str, float]] = field(default_factory=dict)
 
 
 class EliminationStore:
@@ -365,11 +377,16 @@ class EliminationStore:
         survivors: Mapping[str, Any] | None = None,
         stage_cpu: Sequence[float] | None = None,
         stage_errors: Sequence[int] | None = None,
+        repeats: Mapping[str, Any] | None = None,
     ) -> None:
-        """Append rows (and survivors, and a block's per-criterion CPU times and error counts), then the
-        commit record."""
+        """Append rows (and survivors, a block's per-criterion CPU times and error counts, consistency
+        runs), then the commit record."""
         with self._open() as f:
             g = f[GROUP]
+            if repeats is not None:
+                if "repeats" not in g:
+                    _columns_group(g, "repeats", REPEAT_COLUMNS)
+                self._append(g["repeats"], repeats, REPEAT_COLUMNS)
             n_rows = (
                 self._append(g["evaluated"], rows, COLUMNS)
                 if rows is not None
@@ -454,7 +471,17 @@ class EliminationStore:
             )
             for i in range(len(planned))
         }
+        repeats: dict[tuple[int, int], dict[str, float]] = {}
+        if "repeats" in g:
+            rep = read_columns(g["repeats"], REPEAT_COLUMNS)
+            for i in range(len(rep["rank"])):
+                repeats[(int(rep["rank"][i]), int(rep["rep"][i]))] = {
+                    "cost": float(rep["cost"][i]),
+                    "seed": int(rep["seed"][i]),
+                    "cpu_s": float(rep["cpu_s"][i]),
+                }
         return ResumeState(
+            repeats=repeats,
             blocks={int(i) for p, i, _, _ in commits if p == PHASE_BLOCK},
             rows=rows,
             survivors=read_columns(g["survivors"], SURVIVOR_COLUMNS),
@@ -499,6 +526,10 @@ class EliminationStore:
             if "stage_errors" not in g:  # a file of an older celltool: no criterion raised in it
                 _stage_errors_dataset(g, g["stage_cpu"].shape[1] - 1, n_blocks)
             g["stage_errors"].resize((n_blocks, g["stage_errors"].shape[1]))
+            if "repeats" in g:  # one row per consistency commit
+                n_repeats = int(np.count_nonzero(commits[:, 0] == PHASE_REPEAT))
+                for name in REPEAT_COLUMNS:
+                    g["repeats"][name].resize((n_repeats,))
             for name in ("funnel", "consistency"):
                 if name in g:
                     del g[name]
