@@ -375,13 +375,23 @@ def main() -> None:
         if live:
             print(f"{name}: {live} live plans (survivors the elimination file does not hold a plan of)")
         proposals = [r["proposals"] for r in runs]
+        bests = [r["best"] for r in runs]
+        print(
+            f"{name}: best found per seed {', '.join(f'{b:.4f}' for b in bests)} s "
+            f"({', '.join(f'{100 * (b / oracle.optimum - 1):+.1f} %' for b in bests)} from the optimum)"
+        )
         print(
             f"{name}: optimum reached by {rows['opt']['reached']}/{len(runs)} seeds, plans {_median(rows['opt']['plans'])}, "
             f"CPU {_median(rows['opt']['cpu_s'])} s; within 1 %: {rows['1pct']['reached']}/{len(runs)}, plans "
             f"{_median(rows['1pct']['plans'])} (median over all seeds {rows['1pct']['plans_median']}), CPU "
             f"{_median(rows['1pct']['cpu_s'])} s; proposals {_median(proposals)}, search's own CPU {_median(search_cpu)} s"
         )
-        report["optimizers"][name] = {**rows, "search_cpu_s": search_cpu, "proposals": proposals}
+        report["optimizers"][name] = {
+            **rows,
+            "search_cpu_s": search_cpu,
+            "proposals": proposals,
+            "best": bests,
+        }
         if args.check:
             from celltool.evaluate import init_worker
             from celltool.parallel import make_executor
