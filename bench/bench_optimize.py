@@ -345,12 +345,15 @@ def main() -> None:
         "budget": budget,
         "optimizers": {},
     }
+    from celltool.study import parse_variant  # the syntax of metrics --variants: NAME[@KEY=VALUE]...
+
     for label in args.optimizers.split(","):
-        name, *items = label.split("@")
-        options = dict(item.split("=", 1) for item in items)
+        variant = parse_variant(label)
+        optimizer, name = variant.planner, variant.name
+        options = dict(item.split("=", 1) for item in variant.overrides)
         t0 = time.perf_counter()
         seeds = range(args.first_seed, args.first_seed + args.seeds)
-        runs = [run_one(name, s, oracle, budget, args.max_proposals, options=options) for s in seeds]
+        runs = [run_one(optimizer, s, oracle, budget, args.max_proposals, options=options) for s in seeds]
         rows = {}
         for key in ("opt", "1pct"):
             got = [r[key] for r in runs if key in r]
@@ -368,7 +371,6 @@ def main() -> None:
                 "plans": plans,
                 "cpu_s": [c for _, c in got],
             }
-        name = label
         print(f"{name}: {args.seeds} runs in {time.perf_counter() - t0:.0f} s", flush=True)
         search_cpu = [r["search_cpu"] for r in runs]
         live = sum(r["live_plans"] for r in runs)
@@ -398,12 +400,10 @@ def main() -> None:
 
             ex = make_executor(1, None, None, initializer=init_worker)
             try:
-                live = run_one(
-                    label.split("@")[0], 0, oracle, min(budget, 6), 60, executor=ex, options=options
-                )
+                live = run_one(optimizer, 0, oracle, min(budget, 6), 60, executor=ex, options=options)
             finally:
                 ex.close()
-            replay = run_one(label.split("@")[0], 0, oracle, min(budget, 6), 60, options=options)
+            replay = run_one(optimizer, 0, oracle, min(budget, 6), 60, options=options)
             same = [(a[0], a[1]) for a in live["history"]] == [(a[0], a[1]) for a in replay["history"]]
             costs = all(
                 (math.isnan(a[2]) and math.isnan(b[2])) or a[2] == b[2]

@@ -413,6 +413,11 @@ def search_fields() -> dict[str, Any]:
     }
 
 
+def proposal_limit(options: Any) -> int:
+    """The proposals a search makes at most: ``max_proposals``, or 200 per plan of the budget when 0."""
+    return int(options.max_proposals) or 200 * int(options.budget)
+
+
 @dataclass
 class SearchCommitted:
     """What a previous run of a search result file committed (for ``--resume``): its rows (every column),
@@ -514,7 +519,7 @@ def run_search(
     plan_stage = n_crit + 1
     names = [*chain_names, "bound", f"plan:{context.planner}"]
     budget = int(options.budget)
-    max_proposals = int(options.max_proposals) or 200 * budget
+    max_proposals = proposal_limit(options)
     scene_dict = scene.to_dict()
     planner_opts = context.planner_options.model_dump(mode="python")
     cache = context.cache

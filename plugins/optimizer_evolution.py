@@ -256,9 +256,10 @@ class EvolutionProposer:
     def select(self, candidates: Sequence[Trial], budget_left: int) -> list[int]:
         """The ``plans_per_batch`` candidates of lowest (estimate, LB_seq, rank); the others wait (all of
         them until ``screen_first`` proposals are screened)."""
-        o = self.options
-        max_proposals = int(o.max_proposals) or 200 * int(o.budget)  # as the driver counts them
-        if len(self.latest) < min(int(o.screen_first), max_proposals, self.grammar.size):
+        from celltool.optimize import proposal_limit
+
+        wait = min(int(self.options.screen_first), proposal_limit(self.options), self.grammar.size)
+        if len(self.latest) < wait:
             return []
         prior = self.prior()
         keyed = sorted(

@@ -700,9 +700,8 @@ def top_and_consistency(
         repeats = int(options.repeats)
         # each re-plan is committed as it finishes (a row of /elimination/repeats), so a resumed run
         # keeps the ones made and plans the rest: the same seeds, so the same numbers
-        got: dict[tuple[int, int], dict[str, float]] = {
-            key: dict(value) for key, value in state.repeats.items() if key[0] in {e.rank for e in chosen}
-        }
+        ranks = {e.rank for e in chosen}
+        got = {key: value for key, value in state.repeats.items() if key[0] in ranks}
         jobs = [
             run.eval_job(
                 by_rank[e.rank],

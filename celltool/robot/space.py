@@ -75,7 +75,7 @@ class DesignSpace:
         # successors of an open connector: interior modules and tools that fit on it
         self._next_interior: dict[tuple, list[Module]] = {}
         self._next_tool: dict[tuple, list[Module]] = {}
-        outs = {_key(m.out): m.out for m in [*self._bases, *self._interior]}
+        outs = {self._out_key[m.id]: m.out for m in [*self._bases, *self._interior]}
         for k, c in outs.items():
             self._next_interior[k] = [m for m in self._interior if c.fits(m.inp)]
             self._next_tool[k] = [m for m in self._tools if c.fits(m.inp)]
