@@ -969,9 +969,11 @@ class SearchStore(EliminationStore):
         space: Mapping[str, Any],
         attrs: Mapping[str, Any],
         n_stages: int,
+        text_width: int | None = None,
         overwrite: bool = False,
     ) -> None:
-        """Create the file: root attributes, inputs, the ``/optimization`` group and empty columns."""
+        """Create the file: root attributes, inputs, the ``/optimization`` group and empty columns
+        (``text_width``: as for :meth:`EliminationStore.create`)."""
         with self._create_file(
             kind=SEARCH_KIND,
             columns=search_columns(),
@@ -983,6 +985,7 @@ class SearchStore(EliminationStore):
             scene=scene,
             space=space,
             attrs=attrs,
+            text_width=text_width,
             overwrite=overwrite,
         ):
             pass

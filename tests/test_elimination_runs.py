@@ -275,6 +275,75 @@ def test_a_file_with_string_reasons_is_read_and_resumed_in_its_layout(reference,
         np.testing.assert_array_equal(again[name], want[name])
 
 
+def _to_variable_compositions(path: Path) -> None:
+    """Rewrite the file's compositions in the layout of files before the fixed-width column: one
+    variable-length string per row, uncompressed, in ``evaluated`` and ``survivors``."""
+    with h5py.File(path, "a") as f:
+        for group in ("evaluated", "survivors"):
+            g = f["elimination"][group]
+            text = g["composition"].asstr()[...].tolist()
+            del g["composition"]
+            g.create_dataset(
+                "composition", data=text, dtype=h5py.string_dtype("utf-8"), maxshape=(None,), chunks=(4096,)
+            )
+
+
+def test_compositions_are_fixed_width_compressed_and_name_their_rank(reference):
+    from celltool.robot import DesignSpace
+
+    ref, _ = reference
+    with h5py.File(ref, "r") as f:
+        space = json.loads(f["inputs/space"][()])
+        ds = DesignSpace(
+            max_modules=space["max_modules"], max_motors=space["max_motors"], min_motors=space["min_motors"]
+        )
+        assert ds.text_width() == 40  # base (4) + tool (3) + 8 interior places of 3, 9 separators
+        for group in ("evaluated", "survivors"):
+            col = f["elimination"][group]["composition"]
+            assert col.dtype.kind == "S" and col.dtype.itemsize == ds.text_width(), group
+            assert col.compression == "gzip", group
+            names = col.asstr()[...]
+            ranks = f["elimination"][group]["rank"][...]
+            assert len(names) == len(ranks) > 0
+            assert names.tolist() == [ds.unrank(int(r)).text for r in ranks], group
+
+
+def test_fixed_width_refuses_a_composition_longer_than_its_field(tmp_path):
+    from celltool.elimination.store import _columns_group, _fixed_width
+
+    with h5py.File(tmp_path / "w.h5", "w") as f:
+        _columns_group(f, "rows", {"composition": "str"}, {"composition": 8})
+        col = f["rows/composition"]
+        assert _fixed_width(col, ["base-vac", "é-vac"]).tolist() == [b"base-vac", "é-vac".encode()]
+        with pytest.raises(ValueError, match="9 bytes does not fit the 8-byte column"):
+            _fixed_width(col, ["base-mvac"])
+
+
+def test_a_file_with_variable_length_compositions_is_read_and_resumed_in_its_layout(
+    reference, stub, tmp_path
+):
+    from celltool.elimination.store import read_elimination
+
+    ref, ref_json = reference
+    old = tmp_path / "old.h5"
+    shutil.copy(ref, old)
+    _to_variable_compositions(old)
+    want = read_elimination(ref).evaluated
+    assert read_elimination(old).evaluated["composition"].tolist() == want["composition"].tolist()
+    with h5py.File(ref, "r") as f:
+        n_commits = f["elimination/commits"].shape[0]
+    _cut_commits(old, n_commits // 2)
+    code, stdout, err = run_in_process([*_args(old), "--resume"], stub["CELLTOOL_CACHE_DIR"])
+    assert code == 0, err[-2000:]
+    assert json.loads(stdout)["top"] == ref_json["top"]
+    with h5py.File(old, "r") as f:
+        for group in ("evaluated", "survivors"):
+            assert f["elimination"][group]["composition"].dtype.kind == "O", group
+    again = read_elimination(old).evaluated
+    for name in ("rank", "stage", "reason", "seed", "composition"):
+        assert again[name].tolist() == want[name].tolist(), name
+
+
 def test_resume_of_a_complete_file_changes_nothing(reference, stub, tmp_path):
     ref, ref_json = reference
     out = tmp_path / "done.h5"

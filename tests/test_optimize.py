@@ -244,6 +244,14 @@ def test_budget_screening_and_the_file(reference, exact):
     assert obj["best"]["cost"] >= exact["best"]["cost"] - 1e-9
     assert obj["best_so_far"][-1][1] == pytest.approx(obj["best"]["cost"])
     assert len(sf.plans) == len(obj["top"]) <= 2
+    # compositions in fields of the space's text width (compressed), naming their ranks
+    import h5py
+
+    space = DesignSpace(min_motors=4)
+    assert [space.rank(c) for c in ev["composition"]] == ev["rank"].tolist()
+    with h5py.File(out, "r") as f:
+        col = f["optimization/evaluated/composition"]
+        assert col.dtype.itemsize == space.text_width() and col.compression == "gzip"
 
 
 def test_full_budget_finds_the_exact_optimum(cache, exact):

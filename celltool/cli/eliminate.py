@@ -743,6 +743,7 @@ def eliminate_command(
                     "seed": user_seed,
                 },
                 n_criteria=len(chain) + 1,
+                text_width=run.space.text_width(),
                 overwrite=force,
             )
     context = OptimizerContext(

@@ -233,6 +233,7 @@ def optimize_command(
                     "optimum": math.nan if optimum_s is None else optimum_s,
                 },
                 n_stages=len(run.chain) + 2,
+                text_width=run.space.text_width(),
                 overwrite=force,
             )
     context = OptimizerContext(

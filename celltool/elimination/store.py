@@ -102,27 +102,52 @@ VALUES_SUFFIX = "_values"
 COMPRESSION = 4
 
 
-def _dtype(kind: Any) -> Any:
+def _dtype(kind: Any, width: int | None = None) -> Any:
     if kind == "str":
-        return _h5py().string_dtype("utf-8")
+        return _h5py().string_dtype("utf-8", length=width)
     return np.dtype(np.int32) if kind == "cat" else np.dtype(kind)
 
 
-def _columns_group(parent: Any, name: str, spec: Mapping[str, Any]) -> None:
+def _columns_group(
+    parent: Any, name: str, spec: Mapping[str, Any], widths: Mapping[str, int] | None = None
+) -> None:
     """Create group ``name`` of ``parent`` with one empty, resizable, chunked dataset per column (the
-    numeric and code columns compressed), and the empty table of values of every "cat" column."""
+    numeric and code columns compressed), and the empty table of values of every "cat" column.
+
+    ``widths`` gives "str" columns a fixed width in UTF-8 bytes (the composition column: the design
+    space's :meth:`celltool.robot.DesignSpace.text_width`): such a column is stored in place and
+    compressed like the numbers (a few bytes per row), where a variable-length one costs a pointer and
+    a heap object per row (about 70 bytes for a 40-character composition, uncompressed)."""
+    widths = widths or {}
     group = parent.create_group(name)
     for column, kind in spec.items():
+        width = widths.get(column) if kind == "str" else None
         packed = (
-            {} if kind == "str" else {"compression": "gzip", "compression_opts": COMPRESSION, "shuffle": True}
+            {}
+            if kind == "str" and width is None
+            else {"compression": "gzip", "compression_opts": COMPRESSION, "shuffle": True}
         )
         group.create_dataset(
-            column, shape=(0,), maxshape=(None,), dtype=_dtype(kind), chunks=(CHUNK,), **packed
+            column, shape=(0,), maxshape=(None,), dtype=_dtype(kind, width), chunks=(CHUNK,), **packed
         )
         if kind == "cat":
             group.create_dataset(
                 column + VALUES_SUFFIX, shape=(0,), maxshape=(None,), dtype=_dtype("str"), chunks=(1024,)
             )
+
+
+def _fixed_width(ds: Any, data: Sequence[Any]) -> np.ndarray:
+    """``data`` as the UTF-8 bytes of the fixed-width string dataset ``ds``.
+
+    Raises:
+        ValueError: a value is longer than the field (the width was computed for another space).
+    """
+    width = ds.dtype.itemsize
+    encoded = [str(v).encode("utf-8") for v in data]
+    longest = max((len(b) for b in encoded), default=0)
+    if longest > width:
+        raise ValueError(f"a value of {longest} bytes does not fit the {width}-byte column {ds.name}")
+    return np.asarray(encoded, dtype=f"S{width}").astype(ds.dtype)
 
 
 def is_coded(ds: Any) -> bool:
@@ -245,9 +270,13 @@ class EliminationStore:
         space: Mapping[str, Any],
         attrs: Mapping[str, Any],
         n_criteria: int,
+        text_width: int | None = None,
         overwrite: bool = False,
     ) -> None:
-        """Create the file: root attributes, inputs, the ``/elimination`` group and empty columns."""
+        """Create the file: root attributes, inputs, the ``/elimination`` group and empty columns.
+
+        ``text_width``: the design space's :meth:`celltool.robot.DesignSpace.text_width`; the
+        composition columns are then fixed-width and compressed (None: variable-length strings)."""
         with self._create_file(
             kind=GROUP,
             columns=COLUMNS,
@@ -259,9 +288,10 @@ class EliminationStore:
             scene=scene,
             space=space,
             attrs=attrs,
+            text_width=text_width,
             overwrite=overwrite,
         ) as g:
-            _columns_group(g, "survivors", SURVIVOR_COLUMNS)
+            _columns_group(g, "survivors", SURVIVOR_COLUMNS, _text_widths(text_width))
             _stage_errors_dataset(g, n_criteria - 1)
 
     @contextmanager
@@ -279,6 +309,7 @@ class EliminationStore:
         space: Mapping[str, Any],
         attrs: Mapping[str, Any],
         overwrite: bool,
+        text_width: int | None = None,
     ) -> Iterator[Any]:
         """Create a result file of root ``kind`` whose group (also named ``kind``) holds the ``attrs``,
         an interrupted status, the empty ``evaluated`` columns of ``columns``, the ``commits`` records
@@ -301,7 +332,7 @@ class EliminationStore:
                 g.attrs[k] = canonical_json(v) if isinstance(v, (dict, list)) else v
             g.attrs["status"] = "interrupted"
             g.attrs["complete"] = False
-            _columns_group(g, "evaluated", columns)
+            _columns_group(g, "evaluated", columns, _text_widths(text_width))
             g.create_dataset(
                 "commits",
                 shape=(0, commit_width),
@@ -340,6 +371,8 @@ class EliminationStore:
                 continue
             if spec[name] == "cat" and is_coded(ds):
                 ds[old:] = self._encode(group, name, data)
+            elif spec[name] == "str" and ds.dtype.kind == "S":
+                ds[old:] = _fixed_width(ds, data)
             elif spec[name] in ("str", "cat"):
                 ds[old:] = np.asarray(data, dtype=object)
             else:
@@ -580,6 +613,11 @@ class EliminationStore:
         writer, self._writer = self._writer, None
         if writer is not None:
             writer.close()
+
+
+def _text_widths(text_width: int | None) -> dict[str, int]:
+    """The fixed widths of a result file's string columns: the composition's, when known."""
+    return {} if text_width is None else {"composition": int(text_width)}
 
 
 def _stage_errors_dataset(g: Any, n_criteria: int, n_blocks: int = 0) -> None:

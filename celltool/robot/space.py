@@ -116,6 +116,17 @@ class DesignSpace:
             min(b.n_motors, self.min_motors),
         )
 
+    def text_width(self) -> int:
+        """The most UTF-8 bytes a composition string of the space can take (module ids joined by ``-``):
+        the longest base and tool ids, the longest interior id for each of the ``max_modules - 2`` other
+        places, and the separators. Result files store compositions in fields of this width."""
+
+        def longest(mods: list[Module]) -> int:
+            return max((len(m.id.encode("utf-8")) for m in mods), default=0)
+
+        interior = self.max_modules - 2
+        return longest(self._bases) + longest(self._tools) + interior * longest(self._interior) + interior + 1
+
     def count(self) -> int:
         """The exact number of compositions (no enumeration)."""
         return sum(self._base_count(b) for b in self._bases)
