@@ -12,6 +12,16 @@ its workers), ``plan_occupancy``, the plans decided and the speculative plans di
 
     python bench/bench_elimination.py --default-run 1 2
 
+``--blocks N`` screens N blocks of 500 consecutive ranks spread evenly over the space (>= 4 motors) with
+the elimination's own job function (``screen_block``, prefix states shared within a block as in a run),
+plus four blocks of the default arm's family (survivors), single process, and prints the CPU per stage.
+``--dump F`` writes the blocks' columns (CPU figures left out) to F; ``--compare A B`` says whether two
+dumps are identical (compare two trees by running ``--blocks`` with ``PYTHONPATH`` set to each, alternately):
+
+    PYTHONPATH=/tmp/before python bench/bench_elimination.py --blocks 30 --kind complex --dump before.pkl
+    PYTHONPATH=. python bench/bench_elimination.py --blocks 30 --kind complex --dump after.pkl
+    python bench/bench_elimination.py --compare before.pkl after.pkl
+
 ``--full OUT.h5`` eliminates the whole design space unattended instead (``celltool eliminate --range 0:N
 --out OUT.h5``, continued with ``--resume`` when OUT.h5 exists, so the script can simply be started again
 after any stop); the sample mode measures the rates that predict its cost.
@@ -98,6 +108,78 @@ def default_run(workers: int) -> None:
     )
 
 
+def screen_blocks(kind: str, scene_seed: int, boxes: int, seed: int, n_blocks: int, dump: str | None) -> None:
+    import pickle
+
+    from celltool.elimination.chain import ScreenJob, screen_block
+    from celltool.plugins import get_plugin_manager
+    from celltool.robot import DEFAULT_COMPOSITION, DesignSpace
+    from celltool.scenarios import resolve_scene
+
+    pm = get_plugin_manager()
+    space = DesignSpace(min_motors=4)
+    scene = resolve_scene(f"palletization:{kind}", seed=scene_seed, boxes=boxes, pm=pm).to_dict()
+    opts = pm.get_planner("spline").Options().model_dump(mode="python")
+    chain = (
+        ("motors", {"min_motors": 4}),
+        ("reach", {"tolerance": 0.001}),
+        ("wrist-centre", {"tolerance": 0.001}),
+        ("rank", {"min_rank": 5, "samples": 4, "tolerance": 1e-6}),
+        ("ik", {}),
+        ("payload", {}),
+    )
+    bounds = {"library": None, "max_modules": 10, "max_motors": 6, "min_motors": 4}
+    family = space.prefix_range(DEFAULT_COMPOSITION, 4)[0]
+    starts = [int(a) for a in np.linspace(0, space.count() - 500, n_blocks)]
+    starts += [family + 500 * i for i in range(4)]
+
+    def job(a: int, block: int) -> ScreenJob:
+        return ScreenJob(block, (a, a + 500), False, bounds, scene, chain, "spline", opts, seed, None)
+
+    screen_block(job(max(0, family - 500), 0))  # the process's state, numba kernels
+    t0 = time.process_time()
+    rows, stage_cpu, bound_cpu = [], np.zeros(len(chain)), 0.0
+    for i, a in enumerate(starts):
+        r = screen_block(job(a, i))
+        stage_cpu += r.stage_cpu
+        bound_cpu += r.bound_cpu
+        skip = ("cpu_s", "stage_cpu", "bound_cpu", "wall_s")
+        rows.append(
+            {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in vars(r).items() if k not in skip}
+        )
+    cpu = time.process_time() - t0
+    n = 500 * len(starts)
+    survivors = sum(int(np.sum(np.asarray(r["stage"]) == len(chain))) for r in rows)
+    print(
+        f"{kind}: {len(starts)} blocks, {n} compositions, {cpu:.2f} CPU-s ({cpu / n * 1e6:.0f} us each), "
+        f"{survivors} survivors; per stage "
+        + ", ".join(f"{name} {t:.2f}" for (name, _), t in zip(chain, stage_cpu, strict=True))
+        + f", bound {bound_cpu:.2f} s"
+    )
+    if dump:
+        with open(dump, "wb") as fh:
+            pickle.dump(rows, fh)
+
+
+def compare(a: str, b: str) -> None:
+    import math
+    import pickle
+
+    with open(a, "rb") as fa, open(b, "rb") as fb:
+        x, y = pickle.load(fa), pickle.load(fb)
+
+    def same(u: object, v: object) -> bool:
+        if isinstance(u, float) and isinstance(v, float) and math.isnan(u) and math.isnan(v):
+            return True
+        if isinstance(u, list) and isinstance(v, list):
+            return len(u) == len(v) and all(same(p, q) for p, q in zip(u, v, strict=True))
+        if isinstance(u, dict) and isinstance(v, dict):
+            return u.keys() == v.keys() and all(same(u[k], v[k]) for k in u)
+        return u == v
+
+    print("identical" if same(x, y) else "DIFFERENT")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=2000, help="uniform sample size (>= 4 motors)")
@@ -112,7 +194,16 @@ def main() -> None:
         "--default-run", type=int, nargs="+", default=None, metavar="W", help="time the default run"
     )
     ap.add_argument("--repeat", type=int, default=1, help="rounds of --default-run")
+    ap.add_argument("--blocks", type=int, default=None, help="screen this many blocks of 500 ranks")
+    ap.add_argument("--dump", default=None, help="write the --blocks columns to this file")
+    ap.add_argument("--compare", nargs=2, default=None, metavar=("A", "B"), help="compare two --dump files")
     args = ap.parse_args()
+    if args.compare:
+        compare(*args.compare)
+        return
+    if args.blocks:
+        screen_blocks(args.kind, args.scene_seed, args.boxes, args.seed, args.blocks, args.dump)
+        return
     if args.default_run:
         for _ in range(args.repeat):
             for w in args.default_run:

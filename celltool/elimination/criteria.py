@@ -222,7 +222,10 @@ class Reach(_Builtin):
     name: ClassVar[str] = "reach"
     version: ClassVar[str] = "1"
     Options: ClassVar[type[Options]] = GeometryOptions
-    cost: ClassVar[str] = "about 20 us per composition: module data only, no robot model"
+    cost: ClassVar[str] = (
+        "about 70 us per composition: it builds the module-data kinematics that wrist-centre and rank "
+        "reuse; no robot model"
+    )
     needs_model: ClassVar[bool] = False
 
     def __init__(self, options: Any, setup: Setup) -> None:

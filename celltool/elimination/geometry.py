@@ -48,6 +48,7 @@ class _Prefix:
     placements: tuple[np.ndarray, ...]
     T: np.ndarray  # the open body's frame in the current joint frame
     last: Module | None
+    stacked: np.ndarray  # the placements as one read-only (n, 4, 4) array
 
 
 class ChainGeometry:
@@ -60,8 +61,18 @@ class ChainGeometry:
     def __init__(self, library: ModuleLibrary) -> None:
         self.library = library
         self._memo: OrderedDict[tuple[str, ...], _Prefix] = OrderedDict()
+        #: per module id: the inverse of its input connector's pose, and the base's first frame
+        #: ``ROT_X_PI @ inv``, computed once (the same arrays, so the same numbers, as computed each time)
+        self._inp_inv: dict[str, np.ndarray] = {}
+        self._root: dict[str, np.ndarray] = {}
         self.prefix_hits = 0
         self.prefix_misses = 0
+
+    def _inverse_input(self, m: Module) -> np.ndarray:
+        inv = self._inp_inv.get(m.id)
+        if inv is None:
+            inv = self._inp_inv[m.id] = np.linalg.inv(m.inp.pose)
+        return inv
 
     def _prefix(self, ids: tuple[str, ...]) -> _Prefix:
         hit = self._memo.get(ids)
@@ -72,20 +83,30 @@ class ChainGeometry:
         self.prefix_misses += 1
         m = self.library[ids[-1]]
         if len(ids) == 1:
-            T = ROT_X_PI @ np.linalg.inv(m.inp.pose)
+            T = self._root.get(m.id)
+            if T is None:
+                T = self._root[m.id] = ROT_X_PI @ self._inverse_input(m)
             placements: list[np.ndarray] = []
         else:
             prev = self._prefix(ids[:-1])
             assert prev.last is not None
-            T = prev.T @ prev.last.out.pose @ ROT_X_PI @ np.linalg.inv(m.inp.pose)
+            # the same products in the same order as chain_from_modules (bit for bit)
+            T = prev.T @ prev.last.out.pose @ ROT_X_PI @ self._inverse_input(m)
             placements = list(prev.placements)
+        moved = False
         for j in m.joints:
             if j.type == "fixed":
                 T = T @ j.pose_parent @ j.pose_child
             else:
                 placements.append(T @ j.pose_parent)
                 T = np.array(j.pose_child, dtype=float)
-        state = _Prefix(tuple(placements), T, m)
+                moved = True
+        if moved or len(ids) == 1:
+            stacked = np.stack(placements) if placements else np.zeros((0, 4, 4))
+            stacked.flags.writeable = False
+        else:  # no new motor: the prefix's placements, shared
+            stacked = prev.stacked
+        state = _Prefix(tuple(placements), T, m, stacked)
         self._memo[ids] = state
         if len(self._memo) > PREFIX_MEMO:
             self._memo.popitem(last=False)
@@ -96,8 +117,7 @@ class ChainGeometry:
         state = self._prefix(tuple(ids))
         assert state.last is not None
         tcp = state.T @ state.last.out.pose
-        P = np.stack(state.placements) if state.placements else np.zeros((0, 4, 4))
-        return Kinematics(P, tcp)
+        return Kinematics(state.stacked, tcp)
 
 
 def forward(kin: Kinematics, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

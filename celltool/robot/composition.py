@@ -7,6 +7,7 @@ The text form is the module ids joined by ``-``, base first, tool last, e.g.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 from celltool.errors import CompositionError, ModuleLibraryError
 from celltool.robot.modules import Module, ModuleLibrary
@@ -27,7 +28,7 @@ class Composition:
     modules: tuple[Module, ...]
     library: ModuleLibrary
 
-    @property
+    @cached_property
     def ids(self) -> tuple[str, ...]:
         return tuple(m.id for m in self.modules)
 
