@@ -96,6 +96,37 @@ def test_time_and_iteration_budgets(blocked: BatchChecker) -> None:
     assert 40 <= capped.iterations <= 41 and capped.stopped_by == "max-iterations"
 
 
+class _SlowChecker:
+    """``blocked`` with every validity check waiting 2 ms without using CPU (as on a loaded machine)."""
+
+    def __init__(self, checker: BatchChecker) -> None:
+        self.checker = checker
+        self.nq = checker.nq
+        self._q_lower, self._q_upper = checker._q_lower, checker._q_upper
+        self.calls = 0
+
+    def is_valid(self, q) -> bool:
+        import time
+
+        self.calls += 1
+        time.sleep(0.002)
+        return self.checker.is_valid(q)
+
+
+def test_the_safety_limit_counts_the_search_cpu_not_the_wall_clock(blocked: BatchChecker) -> None:
+    slow = _SlowChecker(blocked)
+    options = AITOptions(iterations=300, simplify=False, in_process=True, safety_time_limit=1.0)
+    done = plan_path(Q_A, Q_B, slow, options, seed=3)
+    assert slow.calls > 500 and done.time_s > 1.0  # more than a second of wall time, little CPU
+    assert done.stopped_by == "iterations" and 300 <= done.iterations <= 301
+    # a limit below the CPU the iterations need stops the query, flagged
+    stopped = plan_path(
+        Q_A, Q_B, blocked, options.model_copy(update={"iterations": 10**6, "safety_time_limit": 0.2}), seed=3
+    )
+    assert stopped.stopped_by == "safety-time-limit" and stopped.iterations < 10**6
+    assert stopped.cpu_s >= 0.2
+
+
 def test_simplified_path_is_shorter_and_still_free(blocked: BatchChecker, first) -> None:
     options = FIRST.model_copy(update={"simplify": True})
     simple = plan_path(Q_A, Q_B, blocked, options, seed=3)

@@ -19,8 +19,11 @@ Set-up (see also the reference notes in the project's motion documentation):
   so the default budget is a number of AIT* iterations (its "iterations" progress property),
   ``iterations``, calibrated to what 10 s of AIT* search reach on an idle 2-core x86-64 VM: the same seed
   gives the same path on every machine. ``budget="time"`` uses the wall-clock ``time_limit`` instead
-  (the paper's literal setting; not reproducible). In iteration mode a generous wall-clock
-  ``safety_time_limit`` stops a pathological query; a query it stops is flagged (``stopped_by``).
+  (the paper's literal setting; not reproducible). In iteration mode a generous ``safety_time_limit``
+  stops a pathological query; a query it stops is flagged (``stopped_by``). It counts the CPU time of
+  the search's own process, not wall-clock time: on a machine shared with other runs a long query's wall
+  time can grow several-fold, and a wall-clock stop would then cut it at an iteration that depends on
+  the load. A query that finishes its iterations within the limit gives the same path at any load.
   ``stop_at_first_solution`` ends the search at the first exact solution (celltool's behaviour before
   version 2 of the ``ompl10`` planner), ``max_iterations`` caps the iterations in either mode.
 * **Simplification** (``simplify``, on by default): the exact solution is shortened by
@@ -78,8 +81,10 @@ class AITOptions(Options):
         iterations: the iteration budget of ``budget="iterations"`` (the default, 5,000, is about what 10 s
             of AIT* search reach on an idle 2-core VM).
         time_limit: the wall-clock budget of ``budget="time"`` [s] (the paper's OMPL-10 uses 10 s).
-        safety_time_limit: with ``budget="iterations"``, a wall-clock stop [s] against pathological
-            queries (a query it stops is no longer reproducible and says so in ``stopped_by``).
+        safety_time_limit: with ``budget="iterations"``, a stop after this much CPU time of the search's
+            process [s] against pathological queries (a query it stops is no longer reproducible and
+            says so in ``stopped_by``; CPU time, not wall-clock time, so that the load of the machine
+            does not decide which queries it stops).
         max_iterations: also stop after this many iterations, in either mode (None: no extra cap).
         stop_at_first_solution: stop at the first exact solution instead of using the whole budget to
             improve it.
@@ -238,11 +243,13 @@ def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, se
     def condition_fn(fn: Any) -> Any:
         return ob.PlannerTerminationCondition(ob.PlannerTerminationConditionFn(fn))
 
+    c0 = time.process_time()
     if options.budget == "iterations":
         budget = int(options.iterations)
+        cpu_limit = c0 + float(options.safety_time_limit)
         conditions = [
             condition_fn(lambda: int(iterations()) >= budget),
-            ob.timedPlannerTerminationCondition(float(options.safety_time_limit)),
+            condition_fn(lambda: time.process_time() >= cpu_limit),
         ]
     else:
         conditions = [ob.timedPlannerTerminationCondition(float(options.time_limit))]
@@ -256,7 +263,6 @@ def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, se
         condition = ob.plannerOrTerminationCondition(condition, extra)
 
     t0 = time.perf_counter()
-    c0 = time.process_time()
     planner.solve(condition)
     elapsed = time.perf_counter() - t0
     cpu = time.process_time() - c0
