@@ -76,36 +76,18 @@ def test_kinematics_from_module_data_match_the_model(space):
     assert geo2.prefix_misses < 0.4 * modules  # each module state is built once per prefix, not per chain
 
 
-def _plain_kinematics(library, ids):
-    """The placements and TCP of ``ids`` computed from scratch, each product in chain_from_modules'
-    order, every inverse computed again (what ChainGeometry's memos must reproduce exactly)."""
-    from celltool.robot.modules import ROT_X_PI
+def test_memoized_kinematics_are_the_robot_models_chain_bit_for_bit(space):
+    """The memos (inverted input poses, prefix states, stacked placements) reproduce the robot model's
+    own chain (chain_from_modules, every product computed afresh) exactly, not just to a tolerance."""
+    from celltool.robot.model import chain_from_modules
 
-    placements, T, last = [], None, None
-    for k, mid in enumerate(ids):
-        m = library[mid]
-        if k == 0:
-            T = ROT_X_PI @ np.linalg.inv(m.inp.pose)
-        else:
-            T = T @ last.out.pose @ ROT_X_PI @ np.linalg.inv(m.inp.pose)
-        for j in m.joints:
-            if j.type == "fixed":
-                T = T @ j.pose_parent @ j.pose_child
-            else:
-                placements.append(T @ j.pose_parent)
-                T = np.array(j.pose_child, dtype=float)
-        last = m
-    return np.stack(placements), T @ last.out.pose
-
-
-def test_memoized_kinematics_are_the_plain_products_bit_for_bit(space):
     geo = ChainGeometry(space.library)
     comps = [*space.iter_range(1_720_176, 1_720_476), *space.sample(100, np.random.default_rng(5))]
     for comp in comps:
         kin = geo.kinematics(comp.ids)
-        P, tcp = _plain_kinematics(space.library, comp.ids)
-        np.testing.assert_array_equal(kin.placements, P)
-        np.testing.assert_array_equal(kin.tcp, tcp)
+        spec = chain_from_modules(comp.modules, comp.text)
+        np.testing.assert_array_equal(kin.placements, np.stack([link.placement for link in spec.links[1:]]))
+        np.testing.assert_array_equal(kin.tcp, spec.tcp_pose)
         assert not kin.placements.flags.writeable  # shared between compositions of one prefix
     assert geo.prefix_hits > 0
 

@@ -241,6 +241,17 @@ def test_reasons_are_coded_and_rows_written_after_the_last_commit_are_dropped(re
     assert contents(out) == expected
 
 
+def _resume_from_half(old: Path, ref: Path, ref_json: dict, stub: dict[str, str]) -> None:
+    """Cut ``old`` (a copy of ``ref`` in another layout) back to half of ``ref``'s commits, resume it, and
+    check that the resumed run finds ``ref``'s top plans."""
+    with h5py.File(ref, "r") as f:
+        n_commits = f["elimination/commits"].shape[0]
+    _cut_commits(old, n_commits // 2)
+    code, stdout, err = run_in_process([*_args(old), "--resume"], stub["CELLTOOL_CACHE_DIR"])
+    assert code == 0, err[-2000:]
+    assert json.loads(stdout)["top"] == ref_json["top"]
+
+
 def test_a_file_with_string_reasons_is_read_and_resumed_in_its_layout(reference, stub, tmp_path):
     from celltool.elimination.store import read_elimination
 
@@ -259,12 +270,7 @@ def test_a_file_with_string_reasons_is_read_and_resumed_in_its_layout(reference,
     assert sorted(a.evaluated) == sorted(b.evaluated) and "error" in a.evaluated
     for name in a.evaluated:
         np.testing.assert_array_equal(a.evaluated[name], b.evaluated[name])
-    with h5py.File(ref, "r") as f:
-        n_commits = f["elimination/commits"].shape[0]
-    _cut_commits(old, n_commits // 2)
-    code, stdout, err = run_in_process([*_args(old), "--resume"], stub["CELLTOOL_CACHE_DIR"])
-    assert code == 0, err[-2000:]
-    assert json.loads(stdout)["top"] == ref_json["top"]
+    _resume_from_half(old, ref, ref_json, stub)
     with h5py.File(old, "r") as f:
         assert f["elimination/evaluated/reason"].dtype.kind == "O"
         assert "reason" + VALUES_SUFFIX not in f["elimination/evaluated"]
@@ -330,12 +336,7 @@ def test_a_file_with_variable_length_compositions_is_read_and_resumed_in_its_lay
     _to_variable_compositions(old)
     want = read_elimination(ref).evaluated
     assert read_elimination(old).evaluated["composition"].tolist() == want["composition"].tolist()
-    with h5py.File(ref, "r") as f:
-        n_commits = f["elimination/commits"].shape[0]
-    _cut_commits(old, n_commits // 2)
-    code, stdout, err = run_in_process([*_args(old), "--resume"], stub["CELLTOOL_CACHE_DIR"])
-    assert code == 0, err[-2000:]
-    assert json.loads(stdout)["top"] == ref_json["top"]
+    _resume_from_half(old, ref, ref_json, stub)
     with h5py.File(old, "r") as f:
         for group in ("evaluated", "survivors"):
             assert f["elimination"][group]["composition"].dtype.kind == "O", group
