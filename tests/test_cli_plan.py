@@ -174,3 +174,31 @@ def test_show_and_render_reject_bad_files(run_cli, tmp_path) -> None:
         f.attrs["format"] = "something-else"
     res = run_cli(["show", str(foreign)])
     assert res.code == ExitCode.RESULTS and "not a celltool result file" in res.err
+
+
+def test_show_summarizes_a_study_file_per_variant(run_cli, tmp_path) -> None:
+    from report_fixtures import write_study_file
+
+    path = tmp_path / "study.h5"
+    write_study_file(path)  # 3 samples; spline has one run without a motion
+    shown = run_cli(["show", str(path)])
+    assert shown.code == 0, shown.err
+    assert "samples     3 (3 generated environments); 3 of them with plans stored" in shown.out
+    cells = {}
+    for line in shown.out.splitlines():
+        parts = [p.strip() for p in line.split("│")]
+        if len(parts) == 7:  # a row of the per-variant table
+            cells[parts[1]] = parts[2:6]
+    assert cells["near-optimal"] == ["3", "3", "3.0000", "-"]  # the fixture records no CPU times
+    assert cells["spline"] == ["6", "5", "3.0000", "-"] and cells["ompl10"] == ["6", "6", "3.3000", "-"]
+    got = json.loads(run_cli(["show", str(path), "--json"]).out)["study"]
+    by = {r["variant"]: r for r in got["by_variant"]}
+    assert [r["variant"] for r in got["by_variant"]] == ["near-optimal", "spline", "ompl10"]
+    assert (by["near-optimal"]["plans"], by["near-optimal"]["motions"]) == (3, 3)
+    assert (by["spline"]["plans"], by["spline"]["motions"]) == (6, 5)
+    assert by["spline"]["median_cost"] == pytest.approx(3.0)  # of 2.2, 2.4, 3.3, 3.0, 4.4
+    assert by["ompl10"]["median_cost"] == pytest.approx(3.3)  # of 2.5, 2.0, 3.0, 3.6, 4.8, 4.0
+    assert got["samples_planned"] == 3 and got["repeats"] == 2
+    assert "plan 0000" not in shown.out and "--plans lists every plan" in shown.out
+    listed = run_cli(["show", str(path), "--plans"])
+    assert listed.code == 0 and "plan 0000" in listed.out and "plan 0014" in listed.out

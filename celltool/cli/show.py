@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import statistics
 import sys
 from pathlib import Path
 from typing import Any
@@ -55,7 +56,7 @@ def summarize(path: Path) -> dict[str, Any]:
                 "stats": rec.stats,
             }
         )
-    return {
+    out = {
         "path": str(path),
         "celltool_version": rf.attrs.get("celltool_version"),
         "schema_version": rf.schema_version,
@@ -70,6 +71,60 @@ def summarize(path: Path) -> dict[str, Any]:
         "robot": _robot_label(robot, rf.attrs.get("request") or {}),
         "plans": plans,
         "incomplete": list(rf.incomplete),
+    }
+    study = _study_summary(rf)
+    if study is not None:
+        out["study"] = study
+    return out
+
+
+def _study_summary(rf: Any) -> dict[str, Any] | None:
+    """For a study file (``celltool metrics --out``): its population and, per variant (the reference
+    first), the plans stored so far, those with a motion, and their median cost and CPU time; None for
+    other files. A study's plans are many (one per sample, variant and repeat), so this is what
+    ``celltool show`` prints for it instead of every plan."""
+    request = rf.attrs.get("request") or {}
+    if request.get("command") != "metrics":
+        return None
+    rows: dict[str, dict[str, Any]] = {}
+    samples: set[Any] = set()
+    for rec in rf.plans:
+        study = (rec.stats or {}).get("study") or {}
+        variant = str(study.get("variant") or rec.planner)
+        samples.add(study.get("sample_key", study.get("sample")))
+        row = rows.setdefault(
+            variant, {"variant": variant, "planner": rec.planner, "plans": 0, "costs": [], "cpu": []}
+        )
+        row["plans"] += 1
+        if math.isfinite(float(rec.cost)):
+            row["costs"].append(float(rec.cost))
+        if study.get("cpu_time_s") is not None:
+            row["cpu"].append(float(study["cpu_time_s"]))
+    wanted = [str(request.get("reference") or ""), *[str(v) for v in request.get("variants") or []]]
+    order = [v for v in wanted if v in rows] + [v for v in rows if v not in wanted]
+
+    def median(values: list[float]) -> float | None:
+        return float(statistics.median(values)) if values else None
+
+    return {
+        "samples": request.get("n_samples"),
+        "samples_planned": len(samples),
+        "population": request.get("population"),
+        "environments": request.get("environments"),
+        "reference": request.get("reference"),
+        "variants": request.get("variants"),
+        "repeats": request.get("repeats"),
+        "by_variant": [
+            {
+                "variant": v,
+                "planner": rows[v]["planner"],
+                "plans": rows[v]["plans"],
+                "motions": len(rows[v]["costs"]),
+                "median_cost": median(rows[v]["costs"]),
+                "median_cpu_s": median(rows[v]["cpu"]),
+            }
+            for v in order
+        ],
     }
 
 
@@ -89,7 +144,39 @@ def _robot_label(robot: dict[str, Any], request: dict[str, Any]) -> str:
     return "(not stored)"
 
 
-def _print(summary: dict[str, Any]) -> None:
+def _print_study(console: Any, study: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    where = (
+        f"population {study['population']}"
+        if study.get("population")
+        else f"{study.get('environments')} generated environments"
+    )
+    console.print(f"samples     {study['samples']} ({where}); {study['samples_planned']} of them with plans stored")
+    variants = ", ".join(str(v) for v in study.get("variants") or [])
+    console.print(
+        f"study       reference {study['reference']}, variants {variants}, repeats {study['repeats']}"
+    )
+    table = Table(title="plans stored, per variant")
+    table.add_column("variant", no_wrap=True)
+    for name in ("plans", "motions", "median cost [s]", "median CPU [s]"):
+        table.add_column(name, justify="right")
+
+    def fmt(x: float | None, digits: int) -> str:
+        return "-" if x is None else f"{x:.{digits}f}"
+
+    for row in study["by_variant"]:
+        table.add_row(
+            row["variant"],
+            str(row["plans"]),
+            str(row["motions"]),
+            fmt(row["median_cost"], 4),
+            fmt(row["median_cpu_s"], 1),
+        )
+    console.print(table)
+
+
+def _print(summary: dict[str, Any], every_plan: bool = False) -> None:
     from rich.console import Console
     from rich.table import Table
 
@@ -100,8 +187,18 @@ def _print(summary: dict[str, Any]) -> None:
     )
     console.print(f"created     {summary['created']}")
     console.print(f"command     {summary['command']}")
-    console.print(f"scene       {sc['boxes']} boxes, {sc['poses']} task poses, {sc['obstacles']} obstacles")
+    study = summary.get("study")
+    if study is None:
+        console.print(
+            f"scene       {sc['boxes']} boxes, {sc['poses']} task poses, {sc['obstacles']} obstacles"
+        )
     console.print(f"robot       {summary['robot']}")
+    if study is not None:
+        _print_study(console, study)
+        if not every_plan:
+            if summary["plans"]:
+                console.print("(--plans lists every plan)")
+            summary = {**summary, "plans": []}
     for plan in summary["plans"]:
         cost = "inf" if not math.isfinite(plan["cost"]) else f"{plan['cost']:.4f} s"
         table = Table(
@@ -126,6 +223,9 @@ def _print(summary: dict[str, Any]) -> None:
 def show_command(
     path: Path = typer.Argument(..., help="A result file written by 'celltool plan --out'."),
     json_output: bool = typer.Option(False, "--json", help="Print the summary as one JSON object."),
+    every_plan: bool = typer.Option(
+        False, "--plans", help="For a study file, list every plan (the default: a table per variant)."
+    ),
 ) -> None:
     """Summarize a result file: inputs, planner, status, cost, segment durations and planner figures."""
     from celltool.cli.eliminate import print_elimination
@@ -147,7 +247,7 @@ def show_command(
     if json_output:
         echo_json(summary)
     else:
-        _print(summary)
+        _print(summary, every_plan)
 
 
 def register(app: typer.Typer) -> None:
