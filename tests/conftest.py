@@ -14,6 +14,22 @@ from typing import Any
 
 import pytest
 
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Make SIGINT deliverable to the commands the tests start.
+
+    A test run started as a background job of a shell without job control (``cmd &`` in a script, a
+    detached CI runner) inherits an ignored SIGINT. Every process it starts keeps that ignored SIGINT,
+    and celltool leaves an ignored SIGINT ignored, as a background job should. Then the tests of Ctrl-C
+    (exit code 130, a stopped Dask client) could not send one. With a handler installed in the test
+    process, the processes it starts get the default disposition again, as they do under a terminal.
+    """
+    import signal
+
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 _ENV_CLEARED = (
     "CELLTOOL_LOAD_PLUGINS",
     "CELLTOOL_DISABLE_PLUGINS",
