@@ -45,10 +45,13 @@ class Kinematics:
 
 @dataclass(frozen=True)
 class _Prefix:
-    placements: tuple[np.ndarray, ...]
+    placements: np.ndarray  # (n, 4, 4), read-only: shared with the prefixes that add no motor
     T: np.ndarray  # the open body's frame in the current joint frame
     last: Module | None
-    stacked: np.ndarray  # the placements as one read-only (n, 4, 4) array
+
+
+_NO_PLACEMENTS = np.zeros((0, 4, 4))
+_NO_PLACEMENTS.flags.writeable = False
 
 
 class ChainGeometry:
@@ -61,10 +64,9 @@ class ChainGeometry:
     def __init__(self, library: ModuleLibrary) -> None:
         self.library = library
         self._memo: OrderedDict[tuple[str, ...], _Prefix] = OrderedDict()
-        #: per module id: the inverse of its input connector's pose, and the base's first frame
-        #: ``ROT_X_PI @ inv``, computed once (the same arrays, so the same numbers, as computed each time)
+        #: per module id: the inverse of its input connector's pose, computed once (the same array, so
+        #: the same numbers, as computed each time)
         self._inp_inv: dict[str, np.ndarray] = {}
-        self._root: dict[str, np.ndarray] = {}
         self.prefix_hits = 0
         self.prefix_misses = 0
 
@@ -83,30 +85,26 @@ class ChainGeometry:
         self.prefix_misses += 1
         m = self.library[ids[-1]]
         if len(ids) == 1:
-            T = self._root.get(m.id)
-            if T is None:
-                T = self._root[m.id] = ROT_X_PI @ self._inverse_input(m)
-            placements: list[np.ndarray] = []
+            T = ROT_X_PI @ self._inverse_input(m)
+            before = _NO_PLACEMENTS
         else:
             prev = self._prefix(ids[:-1])
             assert prev.last is not None
             # the same products in the same order as chain_from_modules (bit for bit)
             T = prev.T @ prev.last.out.pose @ ROT_X_PI @ self._inverse_input(m)
-            placements = list(prev.placements)
-        moved = False
+            before = prev.placements
+        added: list[np.ndarray] = []
         for j in m.joints:
             if j.type == "fixed":
                 T = T @ j.pose_parent @ j.pose_child
             else:
-                placements.append(T @ j.pose_parent)
+                added.append(T @ j.pose_parent)
                 T = np.array(j.pose_child, dtype=float)
-                moved = True
-        if moved or len(ids) == 1:
-            stacked = np.stack(placements) if placements else np.zeros((0, 4, 4))
-            stacked.flags.writeable = False
-        else:  # no new motor: the prefix's placements, shared
-            stacked = prev.stacked
-        state = _Prefix(tuple(placements), T, m, stacked)
+        placements = before
+        if added:  # a new motor: a new array (the values copied exactly), read-only like the others
+            placements = np.concatenate([before, np.stack(added)])
+            placements.flags.writeable = False
+        state = _Prefix(placements, T, m)
         self._memo[ids] = state
         if len(self._memo) > PREFIX_MEMO:
             self._memo.popitem(last=False)
@@ -117,7 +115,7 @@ class ChainGeometry:
         state = self._prefix(tuple(ids))
         assert state.last is not None
         tcp = state.T @ state.last.out.pose
-        return Kinematics(state.stacked, tcp)
+        return Kinematics(state.placements, tcp)
 
 
 def forward(kin: Kinematics, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
