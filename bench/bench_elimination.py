@@ -34,6 +34,9 @@ import time
 
 import numpy as np
 
+#: the default chain of criteria, at their default options
+CHAIN = ("motors", "reach", "wrist-centre", "rank", "ik", "payload")
+
 
 def run(space, scene, n, seed, label, planner="spline"):
     from celltool.api import parse_options
@@ -44,7 +47,7 @@ def run(space, scene, n, seed, label, planner="spline"):
     pm = get_plugin_manager()
     opts = parse_options(pm.get_planner(planner).Options, {})
     setup = Setup(scene, space.library, planner, opts, None, seed_function(seed, scene.key), pm)
-    names = ["motors", "reach", "wrist-centre", "rank", "ik", "payload"]
+    names = list(CHAIN)
     crit = [BUILTIN_CRITERIA[k](BUILTIN_CRITERIA[k].Options(), setup) for k in names]
     rng = np.random.default_rng(seed)
     t0 = time.perf_counter()
@@ -112,6 +115,7 @@ def screen_blocks(kind: str, scene_seed: int, boxes: int, seed: int, n_blocks: i
     import pickle
 
     from celltool.elimination.chain import ScreenJob, screen_block
+    from celltool.elimination.criteria import BUILTIN_CRITERIA
     from celltool.plugins import get_plugin_manager
     from celltool.robot import DEFAULT_COMPOSITION, DesignSpace
     from celltool.scenarios import resolve_scene
@@ -120,14 +124,7 @@ def screen_blocks(kind: str, scene_seed: int, boxes: int, seed: int, n_blocks: i
     space = DesignSpace(min_motors=4)
     scene = resolve_scene(f"palletization:{kind}", seed=scene_seed, boxes=boxes, pm=pm).to_dict()
     opts = pm.get_planner("spline").Options().model_dump(mode="python")
-    chain = (
-        ("motors", {"min_motors": 4}),
-        ("reach", {"tolerance": 0.001}),
-        ("wrist-centre", {"tolerance": 0.001}),
-        ("rank", {"min_rank": 5, "samples": 4, "tolerance": 1e-6}),
-        ("ik", {}),
-        ("payload", {}),
-    )
+    chain = tuple((k, BUILTIN_CRITERIA[k].Options().model_dump(mode="json")) for k in CHAIN)
     bounds = {"library": None, "max_modules": 10, "max_motors": 6, "min_motors": 4}
     family = space.prefix_range(DEFAULT_COMPOSITION, 4)[0]
     starts = [int(a) for a in np.linspace(0, space.count() - 500, n_blocks)]

@@ -152,7 +152,9 @@ def _print_study(console: Any, study: dict[str, Any]) -> None:
         if study.get("population")
         else f"{study.get('environments')} generated environments"
     )
-    console.print(f"samples     {study['samples']} ({where}); {study['samples_planned']} of them with plans stored")
+    console.print(
+        f"samples     {study['samples']} ({where}); {study['samples_planned']} of them with plans stored"
+    )
     variants = ", ".join(str(v) for v in study.get("variants") or [])
     console.print(
         f"study       reference {study['reference']}, variants {variants}, repeats {study['repeats']}"
@@ -193,13 +195,14 @@ def _print(summary: dict[str, Any], every_plan: bool = False) -> None:
             f"scene       {sc['boxes']} boxes, {sc['poses']} task poses, {sc['obstacles']} obstacles"
         )
     console.print(f"robot       {summary['robot']}")
+    plans = summary["plans"]
     if study is not None:
         _print_study(console, study)
-        if not every_plan:
-            if summary["plans"]:
+        if not every_plan:  # a study's plans are many: listed on request
+            if plans:
                 console.print("(--plans lists every plan)")
-            summary = {**summary, "plans": []}
-    for plan in summary["plans"]:
+            plans = []
+    for plan in plans:
         cost = "inf" if not math.isfinite(plan["cost"]) else f"{plan['cost']:.4f} s"
         table = Table(
             title=f"plan {plan['name']}: {plan['planner']} v{plan['planner_version']}, seed {plan['seed']}"
