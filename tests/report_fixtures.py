@@ -118,7 +118,11 @@ STUDY_REF_T = np.array([10.0, 20.0, 40.0])
 STUDY_VAR_T = {"spline": np.array([1.0, 2.0, 4.0]), "ompl10": np.array([5.0, 10.0, 20.0])}
 
 
-def write_study_file(path: Path, *, ref_costs: np.ndarray = STUDY_REF) -> None:
+def write_study_file(
+    path: Path, *, ref_costs: np.ndarray = STUDY_REF, leave_out: frozenset[tuple[int, str, int]] = frozenset()
+) -> None:
+    """The synthetic study of 3 samples; ``leave_out`` names (sample, variant, repeat) plans not stored
+    (a study still running)."""
     request = {
         "command": "metrics",
         "environments": 3,
@@ -156,6 +160,8 @@ def write_study_file(path: Path, *, ref_costs: np.ndarray = STUDY_REF) -> None:
             )
             for v, runs in STUDY_VAR.items():
                 for r in range(2):
+                    if (s, v, r) in leave_out:
+                        continue
                     w.add_plan(
                         PlanRecord(
                             planner=v,

@@ -202,3 +202,56 @@ def test_show_summarizes_a_study_file_per_variant(run_cli, tmp_path) -> None:
     assert "plan 0000" not in shown.out and "--plans lists every plan" in shown.out
     listed = run_cli(["show", str(path), "--plans"])
     assert listed.code == 0 and "plan 0000" in listed.out and "plan 0014" in listed.out
+
+
+def test_show_gives_a_studys_metrics_over_its_complete_samples(run_cli, tmp_path) -> None:
+    """A running study (one plan of sample 1 not stored yet): O, T, R and C over samples 0 and 2, with
+    the study's estimators; the finished study: over all three."""
+    from report_fixtures import STUDY_REF, STUDY_REF_T, STUDY_VAR, STUDY_VAR_T, write_study_file
+
+    from celltool.metrics import consistency, optimality, robustness, time_gain
+
+    partial = tmp_path / "running.h5"
+    write_study_file(partial, leave_out=frozenset({(1, "ompl10", 1)}))
+    shown = run_cli(["show", str(partial)])
+    assert shown.code == 0, shown.err
+    assert "over the 2 of 3 samples with every plan stored so far" in shown.out
+    got = json.loads(run_cli(["show", str(partial), "--json"]).out)["study"]["metrics"]
+    assert (got["samples"], got["complete_samples"], got["complete"]) == (3, 2, [0, 2])
+    by = {r["variant"]: r for r in got["variants"]}
+    assert list(by) == ["spline", "ompl10"]
+    used = [0, 2]
+    for name in ("spline", "ompl10"):
+        runs = STUDY_VAR[name][used]
+        want_o = optimality(STUDY_REF[used], runs[:, 0]).value
+        want_r = robustness(STUDY_REF[used], runs[:, 0]).value
+        want_t = time_gain(STUDY_REF_T[used], STUDY_VAR_T[name][used]).value
+        want_c = consistency(list(runs)).value
+        row = by[name]
+        assert row["optimality"]["value"] == pytest.approx(want_o, rel=1e-12)
+        assert row["robustness"]["value"] == pytest.approx(want_r, rel=1e-12)
+        assert row["time_gain"]["value"] == pytest.approx(want_t, rel=1e-12)
+        assert row["consistency"]["value"] == pytest.approx(want_c, rel=1e-12)
+        assert row["optimality"]["n_total"] == 2
+        ci = row["optimality"]["interval"]
+        assert ci["low"] <= row["optimality"]["value"] + 1e-12 and ci["high"] >= row["optimality"]["value"] - 1e-12
+    # spline has no motion on sample 2: O over one sample, R counts the miss
+    assert by["spline"]["optimality"]["n"] == 1 and by["spline"]["robustness"]["value"] == pytest.approx(0.5)
+    assert got["notes"] and "1 of 3 samples lack a stored plan" in got["notes"][0]
+    # the intervals are seeded by the study's seed: the same figures twice
+    again = json.loads(run_cli(["show", str(partial), "--json"]).out)["study"]["metrics"]
+    assert again == got
+
+    full = tmp_path / "done.h5"
+    write_study_file(full)
+    done = json.loads(run_cli(["show", str(full), "--json"]).out)["study"]["metrics"]
+    assert done["complete_samples"] == 3 and done["notes"] == []
+    spline = {r["variant"]: r for r in done["variants"]}["spline"]
+    assert spline["consistency"]["value"] == pytest.approx(consistency(list(STUDY_VAR["spline"])).value)
+    assert "over the 3 of 3 samples with every plan stored" in run_cli(["show", str(full)]).out
+
+    started = tmp_path / "started.h5"
+    write_study_file(started, leave_out=frozenset((s, "spline", 1) for s in range(3)))
+    none = run_cli(["show", str(started)])
+    assert none.code == 0 and "metrics     none yet: no sample has every plan of the study stored" in none.out
+    assert json.loads(run_cli(["show", str(started), "--json"]).out)["study"]["metrics"]["variants"] == []

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import typer
 
 from celltool.cli.common import echo_json
@@ -74,8 +75,55 @@ def summarize(path: Path) -> dict[str, Any]:
     }
     study = _study_summary(rf)
     if study is not None:
+        study["metrics"] = _study_metrics(rf)
         out["study"] = study
     return out
+
+
+def _study_metrics(rf: Any) -> dict[str, Any]:
+    """O, T, R, C (with their 95 % bootstrap intervals) and g/LB-1 of every variant over the samples
+    whose every plan is stored, as ``celltool report`` computes them (:func:`celltool.report.study.study_data`,
+    the study's own estimators and seeded intervals). For a finished study they are the figures
+    ``celltool metrics`` printed; for a running or interrupted one, the figures so far."""
+    from celltool.report.source import Source
+    from celltool.report.study import study_data
+
+    data = study_data(Source(Path(rf.path), rf, "metrics"))
+    complete = [int(i) for i in np.flatnonzero(data.used)]
+
+    def with_interval(metric: Any, intervals: dict[str, Any], key: str) -> dict[str, Any] | None:
+        if metric is None:
+            return None
+        ci = intervals.get(key)
+        return {**metric.as_dict(), "interval": None if ci is None else ci.as_dict()}
+
+    variants = []
+    for name in data.variants:
+        m = data.metrics.get(name)
+        if m is None:
+            continue
+        ci = m["intervals"]
+        variants.append(
+            {
+                "variant": name,
+                "optimality": with_interval(m["O"], ci, "O"),
+                "time_gain": with_interval(m["T"], ci, "T"),
+                "robustness": with_interval(m["R"], ci, "R"),
+                "consistency": with_interval(m["C"], ci, "C"),
+                "physical_gap": m["gap"].as_dict(),
+                "errors": int(m["errors"]),
+                "runs": int(m["runs"]),
+            }
+        )
+    gap = data.reference_gap
+    return {
+        "samples": int(data.n_samples),
+        "complete_samples": len(complete),
+        "complete": complete,
+        "reference_gap": None if gap is None else gap.as_dict(),
+        "variants": variants,
+        "notes": list(data.notes),
+    }
 
 
 def _study_summary(rf: Any) -> dict[str, Any] | None:
@@ -176,6 +224,57 @@ def _print_study(console: Any, study: dict[str, Any]) -> None:
             fmt(row["median_cpu_s"], 1),
         )
     console.print(table)
+    metrics = study.get("metrics") or {}
+    if metrics.get("variants"):
+        _print_study_metrics(console, study, metrics)
+    elif metrics:
+        console.print("metrics     none yet: no sample has every plan of the study stored")
+
+
+def _print_study_metrics(console: Any, study: dict[str, Any], metrics: dict[str, Any]) -> None:
+    from rich.table import Table
+
+    from celltool.cli.metrics import _cell, _fmt
+    from celltool.metrics import Interval
+
+    def cell(entry: dict[str, Any] | None, digits: int = 3) -> str:
+        if entry is None:
+            return "-"
+        ci = entry.get("interval")
+        interval = None if ci is None else Interval(ci["low"], ci["high"], ci["level"], ci["n_resamples"])
+        return _cell(entry["value"], interval, digits)
+
+    from rich.console import Console
+
+    # the metrics table is wide: like ``celltool metrics``, 200 columns when not printing to a terminal
+    tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
+    console = Console(file=sys.stdout, highlight=False, width=None if tty else 200)
+    k, n = metrics["complete_samples"], metrics["samples"]
+    so_far = "" if k == n else " so far"
+    table = Table(
+        title=f"metrics against {study['reference']} over the {k} of {n} samples with every plan stored{so_far}",
+        caption="below each metric: its 95 % bootstrap interval over those samples",
+    )
+    table.add_column("variant", no_wrap=True)
+    for col in ("O", "T", "R", "C=V/E [s]", "g/LB-1", "n(O)", "n(C)"):
+        table.add_column(col, justify="right", no_wrap=True)
+    for row in metrics["variants"]:
+        c = row["consistency"]
+        o = row["optimality"]
+        table.add_row(
+            row["variant"],
+            cell(o),
+            cell(row["time_gain"]),
+            cell(row["robustness"]),
+            cell(c, 5),
+            _fmt(row["physical_gap"]["value"]),
+            f"{o['n']}/{o['n_total']}",
+            "-" if c is None else f"{c['n_samples']}/{c['n_samples'] + c['n_skipped']}",
+        )
+    console.print(table)
+    gap = metrics.get("reference_gap")
+    if gap is not None:
+        console.print(f"reference   {study['reference']}: g/LB-1 {_fmt(gap['value'])} over {gap['n']} samples")
 
 
 def _print(summary: dict[str, Any], every_plan: bool = False) -> None:
