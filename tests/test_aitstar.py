@@ -159,12 +159,23 @@ def test_shortcutting_is_deterministic_and_keeps_the_path_free(blocked: BatchChe
     np.testing.assert_array_equal(free, [True, False])
 
 
-def test_free_space_gives_the_straight_line() -> None:
+def test_free_space_gives_the_straight_line_and_stops_there() -> None:
+    """The straight segment is the shortest path there is: the search ends as soon as it has it, with
+    the path the whole budget would keep, instead of growing its graph to the end of the budget."""
     checker = BatchChecker(UR5Robot(), [FLOOR])
-    result = plan_path(Q_A, Q_B, checker, AITOptions(in_process=True, iterations=200), seed=1)
-    assert result.exact
-    np.testing.assert_allclose(result.path, np.stack([Q_A, Q_B]), atol=1e-12)
-    assert result.cost == pytest.approx(np.linalg.norm(Q_B - Q_A))
+    for budget in (AITOptions(in_process=True, iterations=200), AITOptions(budget="time", time_limit=30.0)):
+        result = plan_path(Q_A, Q_B, checker, budget, seed=1)
+        assert result.exact and result.stopped_by == "straight-line"
+        np.testing.assert_array_equal(result.path, np.stack([Q_A, Q_B]))
+        assert result.cost == np.linalg.norm(Q_B - Q_A) and result.first_cost == result.cost
+        assert result.iterations < 20 and result.first_iteration <= result.iterations
+        assert result.connection == "ait-first" and not result.improved
+
+
+def test_a_detour_is_not_taken_for_the_straight_line(blocked: BatchChecker) -> None:
+    """Around an obstacle every solution has more than two states: the budget runs to its end."""
+    result = plan_path(Q_A, Q_B, blocked, AITOptions(iterations=150, simplify=False), seed=3)
+    assert result.exact and result.stopped_by == "iterations" and len(result.path) >= 3
 
 
 def test_invalid_ends_and_bad_input(blocked: BatchChecker) -> None:

@@ -26,6 +26,13 @@ Set-up (see also the reference notes in the project's motion documentation):
   the load. A query that finishes its iterations within the limit gives the same path at any load.
   ``stop_at_first_solution`` ends the search at the first exact solution (celltool's behaviour before
   version 2 of the ``ompl10`` planner), ``max_iterations`` caps the iterations in either mode.
+  In every mode the search ends as soon as its solution is the straight segment from start to goal
+  (``stopped_by="straight-line"``): under the path-length objective no path is shorter, so AIT* would
+  keep that solution to the end of its budget while its graph, and its CPU per iteration, grew. The
+  path is the one the whole budget would return, so stopping there changes no result, only the
+  iterations and the CPU spent. Such queries arise where the direct path failed the planner's finer
+  checks (its dense validation, or TOPP-RA's timing with the carried box) but is free at AIT*'s coarser
+  ``resolution``; before this stop they ran up to the safety limit.
 * **Simplification** (``simplify``, on by default): the exact solution is shortened by
   :func:`shortcut_path`, deterministic random shortcutting with batched collision checks of each
   shortcut at ``shortcut_resolution``, drawn from a numpy generator derived from the query's seed.
@@ -140,6 +147,7 @@ class PathResult:
         improved: AIT* returned a shorter path than its first exact solution.
         simplified: the simplification shortened the path.
         stopped_by: what ended the search: ``"iterations"``, ``"time"``, ``"first-solution"``,
+            ``"straight-line"`` (the solution is the straight segment, the shortest path there is),
             ``"max-iterations"``, ``"safety-time-limit"`` or ``"invalid-ends"``.
     """
 
@@ -243,6 +251,16 @@ def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, se
     def condition_fn(fn: Any) -> Any:
         return ob.PlannerTerminationCondition(ob.PlannerTerminationConditionFn(fn))
 
+    straight = {"found": False}
+
+    def at_minimum() -> bool:
+        # An exact solution of two states is the straight segment from start to goal: under the
+        # path-length objective nothing is shorter, so AIT* cannot replace it and every further
+        # iteration only grows its graph (the cost per iteration grows with it).
+        if not straight["found"] and pdef.hasExactSolution():
+            straight["found"] = pdef.getSolutionPath().getStateCount() == 2
+        return straight["found"]
+
     c0 = time.process_time()
     if options.budget == "iterations":
         budget = int(options.iterations)
@@ -258,6 +276,7 @@ def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, se
         conditions.append(condition_fn(lambda: int(iterations()) >= limit))
     if options.stop_at_first_solution:
         conditions.append(condition_fn(pdef.hasExactSolution))
+    conditions.append(condition_fn(at_minimum))
     condition = condition_fn(watch)
     for extra in conditions:
         condition = ob.plannerOrTerminationCondition(condition, extra)
@@ -275,7 +294,9 @@ def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, se
     if solved:
         path = solution()
         cost = path_length(path)
-    if options.stop_at_first_solution and exact and n_it <= max(first["iteration"], 0) + 1:
+    if exact and straight["found"]:
+        stopped_by = "straight-line"
+    elif options.stop_at_first_solution and exact and n_it <= max(first["iteration"], 0) + 1:
         stopped_by = "first-solution"
     elif options.budget == "iterations" and n_it >= options.iterations:
         stopped_by = "iterations"
