@@ -234,7 +234,10 @@ def test_show_gives_a_studys_metrics_over_its_complete_samples(run_cli, tmp_path
         assert row["consistency"]["value"] == pytest.approx(want_c, rel=1e-12)
         assert row["optimality"]["n_total"] == 2
         ci = row["optimality"]["interval"]
-        assert ci["low"] <= row["optimality"]["value"] + 1e-12 and ci["high"] >= row["optimality"]["value"] - 1e-12
+        assert (
+            ci["low"] <= row["optimality"]["value"] + 1e-12
+            and ci["high"] >= row["optimality"]["value"] - 1e-12
+        )
     # spline has no motion on sample 2: O over one sample, R counts the miss
     assert by["spline"]["optimality"]["n"] == 1 and by["spline"]["robustness"]["value"] == pytest.approx(0.5)
     assert got["notes"] and "1 of 3 samples lack a stored plan" in got["notes"][0]

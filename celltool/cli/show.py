@@ -274,7 +274,9 @@ def _print_study_metrics(console: Any, study: dict[str, Any], metrics: dict[str,
     console.print(table)
     gap = metrics.get("reference_gap")
     if gap is not None:
-        console.print(f"reference   {study['reference']}: g/LB-1 {_fmt(gap['value'])} over {gap['n']} samples")
+        console.print(
+            f"reference   {study['reference']}: g/LB-1 {_fmt(gap['value'])} over {gap['n']} samples"
+        )
 
 
 def _print(summary: dict[str, Any], every_plan: bool = False) -> None:
