@@ -158,6 +158,41 @@ def test_a_crash_after_every_commit_then_resume_gives_the_uninterrupted_file(ref
         assert contents(out) == expected, f"the file resumed after commit {k} differs"
 
 
+def test_show_of_a_stopped_run_says_where_it_stands(reference, stub, tmp_path):
+    """``celltool show`` of a run stopped in its planning phase: its plans so far, the best cost and the
+    current k-th best, and an upper bound on the plans left that the resumed run does not exceed."""
+    ref, ref_json = reference
+    done = json.loads(_sub(["show", str(ref), "--json"], stub).stdout)
+    assert done["complete"] and done["progress"] is None
+    out = tmp_path / "stopped.h5"
+    crashed = _sub(_args(out, sleep=0.0), stub, CELLTOOL_FAULT_EXIT_AFTER_COMMIT="6")  # 4 blocks, 2 plans
+    assert crashed.returncode == 86, crashed.stderr[-2000:]
+    shown = _sub(["show", str(out), "--json"], stub)
+    assert shown.returncode == 0, shown.stderr[-2000:]
+    progress = json.loads(shown.stdout)["progress"]
+    with h5py.File(out, "r") as f:
+        ev = read_columns(f["elimination/evaluated"], {k: COLUMNS[k] for k in ("rank", "cost", "stage")})
+        lb = f["elimination/survivors/lower_bound"][:]
+        n_surv = f["elimination/survivors/rank"].shape[0]
+        n_stages = len(json.loads(f["elimination"].attrs["chain"]))
+    planned = ev["stage"] == n_stages - 1
+    costs = np.sort(ev["cost"][planned])
+    assert progress["plans"] == 2 == int(planned.sum())
+    assert progress["best"]["cost"] == costs[0] and progress["kth_best"] == costs[1]  # --top 2
+    best_row = int(np.flatnonzero(planned)[np.argmin(ev["cost"][planned])])
+    assert progress["best"]["rank"] == int(ev["rank"][best_row])
+    with h5py.File(out, "r") as f:
+        assert progress["best"]["composition"] == f["elimination/evaluated/composition"].asstr()[best_row]
+    assert progress["survivors"] == n_surv and progress["undecided"] == n_surv - 2
+    assert progress["screened"] == progress["space"] == 2 * HALF  # every composition of the range
+    assert progress["to_plan_at_most"] == int(np.sum(lb - 1e-6 <= costs[1])) - 2
+    # the resumed run plans no more than that
+    assert ref_json["planned"] - 2 <= progress["to_plan_at_most"] < progress["undecided"]
+    text = _sub(["show", str(out)], stub).stdout
+    assert "so far      2 plans" in text and f"at most {progress['to_plan_at_most']} of them to plan" in text
+    assert "the 2nd best" in text
+
+
 def test_consistency_runs_are_committed_one_by_one_and_kept_by_resume(stub, tmp_path):
     """With ``--consistency-top 2 --repeats 2`` every re-plan is a commit (phase 3, a row of
     /elimination/repeats); a crash after any of them, then ``--resume``, plans only the rest and gives

@@ -276,6 +276,46 @@ def print_elimination(summary: dict[str, Any]) -> None:
             )
         console.print(t)
     print_top(console, summary["top"])
+    progress = summary.get("progress")
+    if progress:
+        print_progress(console, progress)
+
+
+def print_progress(console: Any, progress: dict[str, Any]) -> None:
+    """Where an unfinished elimination stands (:func:`celltool.elimination.summary._progress`)."""
+
+    def secs(x: float) -> str:
+        return "inf" if not math.isfinite(x) else f"{x:.4f} s"
+
+    k = progress["top_k"]
+    kth = f"{k}{'th' if 10 <= k % 100 <= 20 else {1: 'st', 2: 'nd', 3: 'rd'}.get(k % 10, 'th')} best"
+    median = progress["median_plan_cpu_s"]
+    per = (
+        ""
+        if median is None
+        else f" (median {median:.1f} CPU-s each, {progress['plan_cpu_s']:.0f} CPU-s in all)"
+    )
+    console.print(f"so far      {progress['plans']} plans{per}")
+    best = progress["best"]
+    if best is not None:
+        console.print(
+            f"best        {secs(best['cost'])}: {best['composition']} (rank {best['rank']}); "
+            f"the {kth}: {secs(progress['kth_best'])}"
+        )
+    screened = progress["screened"]
+    space = progress["space"]
+    more = (
+        ""
+        if space is None or screened >= space
+        else f"; screening at {screened} of {space} compositions, more may come"
+    )
+    console.print(
+        f"left        {progress['undecided']} of {progress['survivors']} stored survivors undecided, at most "
+        f"{progress['to_plan_at_most']} of them to plan (their LB_seq does not exceed the {kth} cost){more}"
+    )
+    console.print(
+        "            (then the consistency runs, if asked for; continue with the same command and --resume)"
+    )
 
 
 #: The options ``eliminate`` shares with ``optimize`` (celltool/cli/optimize.py), declared once.

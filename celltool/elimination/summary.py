@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +47,7 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
     from celltool.errors import ResultFileError
 
     # the numbers of every row; the reason strings only where a plan may have raised (below)
-    ef = read_elimination(path, columns=("rank", "stage", "cpu_s", "pruned", "passed"))
+    ef = read_elimination(path, columns=("rank", "stage", "cpu_s", "pruned", "passed", "cost"))
     ev = ef.evaluated
     el = ef.elimination
     chain = el.get("chain") or []
@@ -99,6 +100,61 @@ def summarize_elimination(path: str | Path) -> dict[str, Any]:
         "rows_per_stage": per_stage,
         "top": top,
         "consistency": ef.consistency,
+        "progress": None if el.get("complete", False) else _progress(path, ef, len(names) - 1),
+    }
+
+
+def _progress(path: str | Path, ef: Any, planner_stage: int) -> dict[str, Any]:
+    """Where an unfinished elimination stands: its plans so far (count, CPU), the best cost and the
+    current k-th best (the pruning threshold), and how many of the stored survivors are still undecided
+    and how many of them have a lower bound that does not prune them against that threshold: an upper
+    bound on the plans left, since the k-th best can only fall (more survivors can come while the
+    screening has not covered the space; the consistency runs come after)."""
+    from celltool.elimination.run import BOUND_SLACK
+    from celltool.elimination.store import _h5py
+
+    ev = ef.evaluated
+    el = ef.elimination
+    planned = ev["stage"] == planner_stage
+    costs = ev["cost"][planned]
+    cpu = ev["cpu_s"][planned]
+    k = int(el.get("top_k") or 0)
+    finite = np.sort(costs[np.isfinite(costs)])
+    kth = float(finite[k - 1]) if k and len(finite) >= k else math.inf
+    decided = ev["rank"][planned | ev["pruned"]]
+    best: dict[str, Any] | None = None
+    with _h5py().File(path, "r") as f:
+        g = f["elimination"]
+        surv_rank = g["survivors/rank"][:] if "survivors/rank" in g else np.zeros(0, dtype=np.int64)
+        surv_lb = g["survivors/lower_bound"][:] if "survivors/lower_bound" in g else np.zeros(0)
+        if len(finite):
+            rows = np.flatnonzero(planned)
+            i = int(rows[np.argmin(np.where(np.isfinite(costs), costs, np.inf))])
+            text = g["evaluated/composition"][i]
+            best = {
+                "rank": int(ev["rank"][i]),
+                "composition": text.decode("utf-8").rstrip("\x00") if isinstance(text, bytes) else str(text),
+                "cost": float(ev["cost"][i]),
+            }
+    undecided = ~np.isin(surv_rank, decided)
+    left = undecided & ~(surv_lb - BOUND_SLACK > kth)
+    space = ef.space or {}
+    rng = space.get("range")
+    # the compositions this run screens: its range of ranks, its sample, or the whole space
+    count = (rng[1] - rng[0]) if rng else space.get("sample") or space.get("count")
+    return {
+        "plans": int(planned.sum()),
+        "plan_cpu_s": float(cpu.sum()),
+        "median_plan_cpu_s": float(np.median(cpu)) if len(cpu) else None,
+        "best": best,
+        "top_k": k,
+        "kth_best": kth,
+        # the rows are the screened compositions but the undecided survivors, whose rows come when decided
+        "screened": int(len(ev["rank"]) + undecided.sum()),
+        "space": None if count is None else int(count),
+        "survivors": int(len(surv_rank)),
+        "undecided": int(undecided.sum()),
+        "to_plan_at_most": int(left.sum()),
     }
 
 
