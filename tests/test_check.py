@@ -57,6 +57,25 @@ def test_batched_counts_equal_reference(robot: UR5Robot, with_payload: bool, mar
     np.testing.assert_array_equal(checker.reference_collisions_parallel(Q), reference)
 
 
+@pytest.mark.parametrize("with_payload", [False, True])
+def test_reference_torques_are_pinocchios_rnea_bit_for_bit(robot: UR5Robot, with_payload: bool) -> None:
+    """The validator's batched torques (one ``rneaInParallel`` call) equal ``pin.rnea`` per configuration."""
+    checker = BatchChecker(robot, cluttered_scene(), carried_box() if with_payload else None)
+    rng = np.random.default_rng(4)
+    Q = _configurations(700, seed=4)
+    Qd = rng.normal(0.0, 1.5, Q.shape)
+    Qdd = rng.normal(0.0, 6.0, Q.shape)
+    model = checker.payload_model()
+    data = model.createData()
+    one_by_one = np.array([pin.rnea(model, data, Q[i], Qd[i], Qdd[i]) for i in range(len(Q))])
+    np.testing.assert_array_equal(checker.reference_torques(Q, Qd, Qdd), one_by_one)
+    np.testing.assert_array_equal(checker.reference_torques(Q[:1], Qd[:1], Qdd[:1]), one_by_one[:1])
+    assert checker.reference_torques(Q[:0], Qd[:0], Qdd[:0]).shape == (0, 6)
+    if with_payload:  # the box's inertia is in: the torques differ from the bare arm's
+        bare = BatchChecker(robot, cluttered_scene()).reference_torques(Q, Qd, Qdd)
+        assert np.abs(bare - one_by_one).max() > 0.1
+
+
 def test_payload_and_margin_add_collisions(robot: UR5Robot) -> None:
     Q = _configurations(2000, seed=5)
     bare = BatchChecker(robot, cluttered_scene()).collisions(Q)

@@ -363,6 +363,7 @@ class BatchChecker:
             self._o_reach_payload = (self._o_aabb + float(np.linalg.norm(self._pl_h_grown))).T[:, :, None]
         self._pool: Any = None
         self._tau_pool: Any = None
+        self._ref_tau_pool: Any = None
         self._geom: Any = None
         self._geom_data: Any = None
         self._pin_model: Any = None
@@ -688,6 +689,35 @@ class BatchChecker:
             Q, Qd, Qdd = self._batches(Q, Qd, Qdd)
             return self._run_kernel(1, Q, Qd, Qdd)
         return self.position_violations(Q) | self.collisions(Q) | self.torque_violations(Q, Qd, Qdd)
+
+    def reference_torques(self, Q: Any, Qd: Any, Qdd: Any) -> np.ndarray:
+        """Inverse-dynamics joint torques (B, nq) [N m] with the payload from pinocchio's RNEA alone
+        (``pin.rneaInParallel`` over :meth:`payload_model`, never the compiled kernel): the reference
+        the dense validator checks torques with. Bit for bit the torques of ``pin.rnea`` called per
+        configuration.
+
+        Args:
+            Q, Qd, Qdd: (B, nq) joint angles [rad], velocities [rad/s], accelerations [rad/s^2].
+        """
+        import pinocchio as pin
+
+        Q = _as_batch(Q, self.nq)
+        Qd = _as_batch(Qd, self.nq, "Qd")
+        Qdd = _as_batch(Qdd, self.nq, "Qdd")
+        if not (Q.shape == Qd.shape == Qdd.shape):
+            raise ValueError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
+        if not len(Q):
+            return np.empty(Q.shape)
+        if self._ref_tau_pool is None:
+            self._ref_tau_pool = pin.ModelPool(self.payload_model(), self.n_threads)
+        tau = pin.rneaInParallel(
+            self.n_threads,
+            self._ref_tau_pool,
+            np.ascontiguousarray(Q).T,
+            np.ascontiguousarray(Qd).T,
+            np.ascontiguousarray(Qdd).T,
+        )
+        return np.asarray(tau).reshape(self.nq, -1).T
 
     def payload_model(self) -> Any:
         """The pinocchio model with the payload's inertia at the TCP (the robot's model without one)."""

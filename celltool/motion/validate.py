@@ -4,12 +4,15 @@
 against the robot's limits and the environment:
 
 * joint velocities ``|qd_j| <= v_max_j`` and accelerations ``|qdd_j| <= a_max_j``;
-* joint torques from inverse dynamics (pinocchio ``rnea`` with the carried box's inertia at the TCP,
-  one call per sample) ``|tau_j| <= tau_max_j``;
+* joint torques from inverse dynamics (pinocchio's RNEA with the carried box's inertia at the TCP,
+  :meth:`celltool.motion.check.BatchChecker.reference_torques`: one ``rneaInParallel`` call for all
+  samples) ``|tau_j| <= tau_max_j``;
 * position limits of finite-limit joints;
-* collisions, with the pinocchio/coal reference path of the checker
-  (:meth:`celltool.motion.check.BatchChecker.reference_collisions`), not the batched numpy geometry:
-  the validator is meant to be an independent check of what the planners produced with the batched one.
+* collisions, with the pinocchio/coal reference geometry of the checker
+  (:meth:`celltool.motion.check.BatchChecker.reference_collisions_parallel`: one
+  ``computeCollisionsInParallel`` call for all samples, the same answers as ``computeCollisions`` per
+  sample), not the compiled checker's geometry: the validator is meant to be an independent check of
+  what the planners produced with the compiled one.
 
 A small relative tolerance ``tol`` absorbs rounding: a ratio up to ``1 + tol`` passes.
 """
@@ -101,8 +104,6 @@ def validate_trajectory(
     Returns:
         A :class:`ValidationReport`.
     """
-    import pinocchio as pin
-
     robot = checker.robot
     t = _sample_times(float(trajectory.duration), dt, n)
     q, qd, qdd = (np.asarray(x, dtype=float) for x in trajectory.sample(t))
@@ -114,17 +115,15 @@ def validate_trajectory(
     v_ratio = _ratio(qd, np.asarray(robot.v_max, dtype=float))
     a_ratio = _ratio(qdd, np.asarray(robot.a_max, dtype=float))
 
-    model = checker.payload_model()
-    data = model.createData()
-    tau = np.empty_like(q)
-    for i in range(len(t)):
-        tau[i] = pin.rnea(model, data, q[i], qd[i], qdd[i])
+    # pinocchio's own RNEA and coal's collision checks, each over the whole trajectory in one batched
+    # call (the same numbers and answers as one call per sample; never the compiled checker)
+    tau = checker.reference_torques(q, qd, qdd)
     tau_ratio = _ratio(tau, np.asarray(robot.tau_max, dtype=float))
 
     lower = np.asarray(robot.q_lower, dtype=float)
     upper = np.asarray(robot.q_upper, dtype=float)
     out_of_range = np.any((q < lower - tol) | (q > upper + tol), axis=1)
-    collides = checker.reference_collisions(q)
+    collides = checker.reference_collisions_parallel(q)
 
     limit = 1.0 + tol
     torque_bad = np.any(tau_ratio > limit, axis=1)
