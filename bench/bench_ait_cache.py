@@ -161,32 +161,9 @@ def _log(q: dict[str, Any], cpu_cap: float) -> None:
     """Query ``q`` in-process without the straight-line stop, AIT*'s counters every 2 CPU-s."""
     from celltool.motion import aitstar
 
-    ob, og, ou = aitstar._import_ompl()
-    ou.setLogLevel(ou.LogLevel.LOG_ERROR)
-    ou.RNG.setSeed(int(q["seed"]) % (2**31 - 1) + 1)
-    qs, qe, checker, options = q["qs"], q["qe"], q["checker"], q["options"]
-    nq = len(qs)
-    low, high = aitstar.state_bounds(qs, qe, checker._q_lower, checker._q_upper)
-    space, bounds = ob.RealVectorStateSpace(nq), ob.RealVectorBounds(nq)
-    for i in range(nq):
-        bounds.setLow(i, float(low[i]))
-        bounds.setHigh(i, float(high[i]))
-    space.setBounds(bounds)
-    si = ob.SpaceInformation(space)
-    si.setStateValidityChecker(
-        ob.StateValidityCheckerFn(lambda s: checker.is_valid([s[i] for i in range(nq)]))
-    )
-    si.setStateValidityCheckingResolution(min(1.0, options.resolution / space.getMaximumExtent()))
-    si.setup()
-    start, goal = ob.State(space), ob.State(space)
-    for i in range(nq):
-        start[i], goal[i] = float(qs[i]), float(qe[i])
-    pdef = ob.ProblemDefinition(si)
-    pdef.setStartAndGoalStates(start, goal)
-    planner = og.AITstar(si)
-    planner.setBatchSize(int(options.batch_size))
-    planner.setProblemDefinition(pdef)
-    planner.setup()
+    if not hasattr(aitstar, "setup_query"):
+        raise SystemExit("--log-cpu needs a tree whose celltool.motion.aitstar has setup_query (this one's)")
+    ob, pdef, planner, _keep = aitstar.setup_query(q["qs"], q["qe"], q["checker"], q["options"], q["seed"])
     progress = planner.getPlannerProgressProperties()
     c0 = time.process_time()
     last = [c0]

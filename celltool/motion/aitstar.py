@@ -201,8 +201,14 @@ def state_bounds(
     return low, high
 
 
-def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, seed: int | None) -> PathResult:
-    """Run one AIT* query in the current process (the worker's body)."""
+def setup_query(
+    qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, seed: int | None
+) -> tuple[Any, Any, Any, tuple[Any, ...]]:
+    """An AIT* query set up in the current process, not yet solved: ``(ob, pdef, planner, keep)``, the
+    OMPL base module, the problem definition, the planner (``planner.solve(condition)`` runs it) and the
+    Python objects OMPL calls back or points into (the validity function, the space, the states), which
+    the caller holds until the search is over. OMPL's generator is seeded with ``seed`` (once per
+    process: see the module docstring)."""
     ob, og, ou = _import_ompl()
     ou.setLogLevel(ou.LogLevel.LOG_ERROR)  # AIT* warns that it defaults to path length
     if seed is not None:
@@ -234,6 +240,13 @@ def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, se
     planner.setBatchSize(int(options.batch_size))
     planner.setProblemDefinition(pdef)
     planner.setup()
+    return ob, pdef, planner, (space, si, valid, start, goal)
+
+
+def _solve(qs: np.ndarray, qe: np.ndarray, checker: Any, options: AITOptions, seed: int | None) -> PathResult:
+    """Run one AIT* query in the current process (the worker's body)."""
+    nq = len(qs)
+    ob, pdef, planner, _keep = setup_query(qs, qe, checker, options, seed)
     progress = planner.getPlannerProgressProperties()
     iterations = progress["iterations INTEGER"]
     first = {"iteration": -1, "cost": math.inf}

@@ -363,7 +363,6 @@ class BatchChecker:
             self._o_reach_payload = (self._o_aabb + float(np.linalg.norm(self._pl_h_grown))).T[:, :, None]
         self._pool: Any = None
         self._tau_pool: Any = None
-        self._ref_tau_pool: Any = None
         self._geom: Any = None
         self._geom_data: Any = None
         self._pin_model: Any = None
@@ -629,13 +628,7 @@ class BatchChecker:
         Args:
             Q, Qd, Qdd: (B, nq) joint angles [rad], velocities [rad/s], accelerations [rad/s^2].
         """
-        import pinocchio as pin
-
-        Q = _as_batch(Q, self.nq)
-        Qd = _as_batch(Qd, self.nq, "Qd")
-        Qdd = _as_batch(Qdd, self.nq, "Qdd")
-        if not (Q.shape == Qd.shape == Qdd.shape):
-            raise ValueError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
+        Q, Qd, Qdd = self._torque_batches(Q, Qd, Qdd)
         if self._kernel_args is not None:
             chain, _, dyn = self._kernel_args
             tau = np.empty(Q.shape)
@@ -649,6 +642,22 @@ class BatchChecker:
                     dyn,
                 )
             return tau
+        return self._pinocchio_torques(Q, Qd, Qdd)
+
+    def _torque_batches(self, Q: Any, Qd: Any, Qdd: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        Q = _as_batch(Q, self.nq)
+        Qd = _as_batch(Qd, self.nq, "Qd")
+        Qdd = _as_batch(Qdd, self.nq, "Qdd")
+        if not (Q.shape == Qd.shape == Qdd.shape):
+            raise ValueError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
+        return Q, Qd, Qdd
+
+    def _pinocchio_torques(self, Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
+        """RNEA of checked (B, nq) batches over :meth:`payload_model` in one ``pin.rneaInParallel`` call."""
+        import pinocchio as pin
+
+        if not len(Q):
+            return np.empty(Q.shape)
         if self._tau_pool is None:
             self._tau_pool = pin.ModelPool(self.payload_model(), self.n_threads)
         # pinocchio wants (nq, B) column batches: the transpose of a C-ordered (B, nq) is F-ordered.
@@ -699,25 +708,7 @@ class BatchChecker:
         Args:
             Q, Qd, Qdd: (B, nq) joint angles [rad], velocities [rad/s], accelerations [rad/s^2].
         """
-        import pinocchio as pin
-
-        Q = _as_batch(Q, self.nq)
-        Qd = _as_batch(Qd, self.nq, "Qd")
-        Qdd = _as_batch(Qdd, self.nq, "Qdd")
-        if not (Q.shape == Qd.shape == Qdd.shape):
-            raise ValueError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
-        if not len(Q):
-            return np.empty(Q.shape)
-        if self._ref_tau_pool is None:
-            self._ref_tau_pool = pin.ModelPool(self.payload_model(), self.n_threads)
-        tau = pin.rneaInParallel(
-            self.n_threads,
-            self._ref_tau_pool,
-            np.ascontiguousarray(Q).T,
-            np.ascontiguousarray(Qd).T,
-            np.ascontiguousarray(Qdd).T,
-        )
-        return np.asarray(tau).reshape(self.nq, -1).T
+        return self._pinocchio_torques(*self._torque_batches(Q, Qd, Qdd))
 
     def payload_model(self) -> Any:
         """The pinocchio model with the payload's inertia at the TCP (the robot's model without one)."""
