@@ -628,7 +628,7 @@ class BatchChecker:
         Args:
             Q, Qd, Qdd: (B, nq) joint angles [rad], velocities [rad/s], accelerations [rad/s^2].
         """
-        Q, Qd, Qdd = self._torque_batches(Q, Qd, Qdd)
+        Q, Qd, Qdd = self._batches(Q, Qd, Qdd)
         if self._kernel_args is not None:
             chain, _, dyn = self._kernel_args
             tau = np.empty(Q.shape)
@@ -643,14 +643,6 @@ class BatchChecker:
                 )
             return tau
         return self._pinocchio_torques(Q, Qd, Qdd)
-
-    def _torque_batches(self, Q: Any, Qd: Any, Qdd: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        Q = _as_batch(Q, self.nq)
-        Qd = _as_batch(Qd, self.nq, "Qd")
-        Qdd = _as_batch(Qdd, self.nq, "Qdd")
-        if not (Q.shape == Qd.shape == Qdd.shape):
-            raise ValueError(f"Q, Qd, Qdd must have equal shapes, got {Q.shape}, {Qd.shape}, {Qdd.shape}")
-        return Q, Qd, Qdd
 
     def _pinocchio_torques(self, Q: np.ndarray, Qd: np.ndarray, Qdd: np.ndarray) -> np.ndarray:
         """RNEA of checked (B, nq) batches over :meth:`payload_model` in one ``pin.rneaInParallel`` call."""
@@ -708,7 +700,7 @@ class BatchChecker:
         Args:
             Q, Qd, Qdd: (B, nq) joint angles [rad], velocities [rad/s], accelerations [rad/s^2].
         """
-        return self._pinocchio_torques(*self._torque_batches(Q, Qd, Qdd))
+        return self._pinocchio_torques(*self._batches(Q, Qd, Qdd))
 
     def payload_model(self) -> Any:
         """The pinocchio model with the payload's inertia at the TCP (the robot's model without one)."""
