@@ -290,3 +290,50 @@ def test_blas_threads_are_limited_during_a_run_and_restored() -> None:
     opts = VPSTOOptions(max_iter=2, blas_threads=None)
     vpsto.optimize(np.zeros(2), np.ones(2), np.ones(2), np.ones(2), probe, opts, np.random.default_rng(0))
     assert set(seen) == {before}
+
+
+KERNEL_PROBE = """
+import json, os, sys
+import celltool
+import numpy
+from celltool.motion.blas import openblas_kernel
+print(json.dumps({"kernel": openblas_kernel(), "env": os.environ.get("OPENBLAS_CORETYPE")}))
+"""
+
+
+def _kernel_in_subprocess(**env: str) -> dict:
+    import json
+    import os
+    import platform
+    import subprocess
+    import sys
+
+    clean = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+    out = subprocess.run(
+        [sys.executable, "-c", KERNEL_PROBE],
+        env={**clean, **env},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    got = json.loads(out.stdout)
+    got["x86"] = platform.machine().lower() in ("x86_64", "amd64")
+    return got
+
+
+def test_celltool_pins_one_openblas_kernel_on_x86_64_and_a_users_choice_wins() -> None:
+    """VP-STO multiplies matrices, and OpenBLAS's kernels round them differently by CPU generation:
+    ``import celltool`` asks for one kernel set on every x86-64 machine unless the user chose one."""
+    import celltool
+
+    default = _kernel_in_subprocess()
+    if default["x86"]:
+        assert default["env"] == celltool.BLAS_KERNEL == "Haswell"
+        assert default["kernel"] in (None, "Haswell")  # None: numpy without its bundled OpenBLAS
+    else:
+        assert default["env"] is None  # other machines keep OpenBLAS's own choice
+    chosen = _kernel_in_subprocess(OPENBLAS_CORETYPE="Sandybridge")
+    assert chosen["env"] == "Sandybridge"
+    if chosen["x86"] and chosen["kernel"] is not None:
+        assert chosen["kernel"] == "Sandybridge"

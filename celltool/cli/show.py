@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import typer
 
 from celltool.cli.common import echo_json
@@ -85,6 +84,8 @@ def _study_metrics(rf: Any) -> dict[str, Any]:
     whose every plan is stored, as ``celltool report`` computes them (:func:`celltool.report.study.study_data`,
     the study's own estimators and seeded intervals). For a finished study they are the figures
     ``celltool metrics`` printed; for a running or interrupted one, the figures so far."""
+    import numpy as np
+
     from celltool.report.source import Source
     from celltool.report.study import study_data
 

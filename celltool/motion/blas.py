@@ -15,8 +15,8 @@ from typing import Any
 
 
 @lru_cache(maxsize=1)
-def _numpy_openblas() -> tuple[Any, Any] | None:
-    """The (get, set) thread-count functions of the OpenBLAS bundled with numpy, or None."""
+def _numpy_openblas_libs() -> tuple[Any, ...]:
+    """The OpenBLAS libraries bundled with numpy, loaded (none when numpy uses another BLAS)."""
     import ctypes
     import glob
     import os
@@ -26,11 +26,42 @@ def _numpy_openblas() -> tuple[Any, Any] | None:
     root = os.path.dirname(os.path.abspath(numpy.__file__))
     paths = sorted(glob.glob(os.path.join(root, os.pardir, "numpy.libs", "*openblas*")))
     paths += sorted(glob.glob(os.path.join(root, ".dylibs", "*openblas*")))
+    libs = []
     for path in paths:
         try:
-            lib = ctypes.CDLL(path)
+            libs.append(ctypes.CDLL(path))
         except OSError:
             continue
+    return tuple(libs)
+
+
+def openblas_kernel() -> str | None:
+    """The name of the kernel set numpy's bundled OpenBLAS runs (``"Haswell"``, ``"SkylakeX"``, ...), or
+    None when it cannot be found. The kernel decides the rounding of matrix products, so two machines
+    give the same VP-STO numbers only with the same kernel (see :data:`celltool.BLAS_KERNEL`)."""
+    import ctypes
+
+    for lib in _numpy_openblas_libs():
+        for name in (
+            "scipy_openblas_get_corename64_",
+            "scipy_openblas_get_corename",
+            "openblas_get_corename",
+        ):
+            fn = getattr(lib, name, None)
+            if fn is not None:
+                fn.restype = ctypes.c_char_p
+                fn.argtypes = []
+                raw = fn()
+                return None if raw is None else raw.decode("ascii", "replace").strip()
+    return None
+
+
+@lru_cache(maxsize=1)
+def _numpy_openblas() -> tuple[Any, Any] | None:
+    """The (get, set) thread-count functions of the OpenBLAS bundled with numpy, or None."""
+    import ctypes
+
+    for lib in _numpy_openblas_libs():
         for pattern in (
             "scipy_openblas_{}_num_threads64_",
             "scipy_openblas_{}_num_threads",
