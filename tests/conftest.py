@@ -14,6 +14,8 @@ from typing import Any
 
 import pytest
 
+import celltool  # noqa: F401  # first, before numpy: its OpenBLAS kernel default (celltool.BLAS_KERNEL)
+
 
 def pytest_configure(config: pytest.Config) -> None:
     """Make SIGINT deliverable to the commands the tests start.
