@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from typing import Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -35,6 +36,15 @@ from celltool.robot import resolve_robot  # noqa: E402
 from celltool.scenarios import resolve_scene  # noqa: E402
 
 
+def last_segment_checker() -> tuple[Any, Any, int, BatchChecker]:
+    """The default 6-axis composition in the complex palletization scene (seed 1, 4 boxes) and the
+    checker of its last segment (pick -> place, the carried box included): robot, scene, segment, checker."""
+    robot = resolve_robot()
+    scene = resolve_scene("palletization:complex", seed=1, boxes=4)
+    k = scene.n_segments - 1
+    return robot, scene, k, BatchChecker(robot, scene.segment_obstacles(k), scene.payload(k))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--queries", type=int, default=5)
@@ -45,10 +55,7 @@ def main() -> None:
         help="iterations reached in --time-limit s against the default budget",
     )
     args = ap.parse_args()
-    robot = resolve_robot()
-    scene = resolve_scene("palletization:complex", seed=1, boxes=4)
-    k = scene.n_segments - 1
-    checker = BatchChecker(robot, scene.segment_obstacles(k), scene.payload(k))
+    robot, scene, k, checker = last_segment_checker()
     rng = np.random.default_rng(0)
     Q = rng.uniform(-np.pi, np.pi, (20000, robot.nq))
     free = Q[~checker.collisions(Q)]

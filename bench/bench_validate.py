@@ -22,10 +22,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
-
-from celltool.motion.check import BatchChecker  # noqa: E402
-from celltool.robot import resolve_robot  # noqa: E402
-from celltool.scenarios import resolve_scene  # noqa: E402
+from bench_aitstar import last_segment_checker  # noqa: E402  # bench/ is the script's own directory
 
 
 def main() -> None:
@@ -33,10 +30,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=3000)
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    robot = resolve_robot()
-    scene = resolve_scene("palletization:complex", seed=1, boxes=4)
-    k = scene.n_segments - 1
-    checker = BatchChecker(robot, scene.segment_obstacles(k), scene.payload(k))
+    _, _, _, checker = last_segment_checker()
     rng = np.random.default_rng(0)
     qa, qb = rng.uniform(-2.0, 2.0, 6), rng.uniform(-2.0, 2.0, 6)
     Q = np.linspace(qa, qb, args.samples) + rng.normal(0.0, 0.01, (args.samples, 6))
