@@ -114,12 +114,18 @@ def _cell(value: float, interval: Any, digits: int = 3) -> str:
     return f"{text}\n[{_fmt(interval.low, digits)}, {_fmt(interval.high, digits)}]"
 
 
-def _table(result: Any) -> None:
+def wide_console() -> Any:
+    """A rich console on stdout for wide tables: the terminal's width, 200 columns when not a terminal."""
     from rich.console import Console
-    from rich.table import Table
 
     tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
-    console = Console(file=sys.stdout, highlight=False, width=None if tty else 200)
+    return Console(file=sys.stdout, highlight=False, width=None if tty else 200)
+
+
+def _table(result: Any) -> None:
+    from rich.table import Table
+
+    console = wide_console()
     n = len(result.samples)
     table = Table(
         title=f"planner variants against {result.reference} ({n} samples, seed {result.seed})",

@@ -91,31 +91,8 @@ def _study_metrics(rf: Any) -> dict[str, Any]:
 
     data = study_data(Source(Path(rf.path), rf, "metrics"))
     complete = [int(i) for i in np.flatnonzero(data.used)]
-
-    def with_interval(metric: Any, intervals: dict[str, Any], key: str) -> dict[str, Any] | None:
-        if metric is None:
-            return None
-        ci = intervals.get(key)
-        return {**metric.as_dict(), "interval": None if ci is None else ci.as_dict()}
-
-    variants = []
-    for name in data.variants:
-        m = data.metrics.get(name)
-        if m is None:
-            continue
-        ci = m["intervals"]
-        variants.append(
-            {
-                "variant": name,
-                "optimality": with_interval(m["O"], ci, "O"),
-                "time_gain": with_interval(m["T"], ci, "T"),
-                "robustness": with_interval(m["R"], ci, "R"),
-                "consistency": with_interval(m["C"], ci, "C"),
-                "physical_gap": m["gap"].as_dict(),
-                "errors": int(m["errors"]),
-                "runs": int(m["runs"]),
-            }
-        )
+    # each variant's report as `celltool metrics --json` gives it (metrics with their intervals)
+    variants = [data.reports[name].as_dict() for name in data.variants if name in data.reports]
     gap = data.reference_gap
     return {
         "samples": int(data.n_samples),
@@ -227,15 +204,15 @@ def _print_study(console: Any, study: dict[str, Any]) -> None:
     console.print(table)
     metrics = study.get("metrics") or {}
     if metrics.get("variants"):
-        _print_study_metrics(console, study, metrics)
+        _print_study_metrics(study, metrics)
     elif metrics:
         console.print("metrics     none yet: no sample has every plan of the study stored")
 
 
-def _print_study_metrics(console: Any, study: dict[str, Any], metrics: dict[str, Any]) -> None:
+def _print_study_metrics(study: dict[str, Any], metrics: dict[str, Any]) -> None:
     from rich.table import Table
 
-    from celltool.cli.metrics import _cell, _fmt
+    from celltool.cli.metrics import _cell, _fmt, wide_console
     from celltool.metrics import Interval
 
     def cell(entry: dict[str, Any] | None, digits: int = 3) -> str:
@@ -245,11 +222,7 @@ def _print_study_metrics(console: Any, study: dict[str, Any], metrics: dict[str,
         interval = None if ci is None else Interval(ci["low"], ci["high"], ci["level"], ci["n_resamples"])
         return _cell(entry["value"], interval, digits)
 
-    from rich.console import Console
-
-    # the metrics table is wide: like ``celltool metrics``, 200 columns when not printing to a terminal
-    tty = bool(getattr(sys.stdout, "isatty", lambda: False)())
-    console = Console(file=sys.stdout, highlight=False, width=None if tty else 200)
+    console = wide_console()  # the metrics table is wide, as in ``celltool metrics``
     k, n = metrics["complete_samples"], metrics["samples"]
     so_far = "" if k == n else " so far"
     table = Table(
@@ -268,7 +241,7 @@ def _print_study_metrics(console: Any, study: dict[str, Any], metrics: dict[str,
             cell(row["time_gain"]),
             cell(row["robustness"]),
             cell(c, 5),
-            _fmt(row["physical_gap"]["value"]),
+            _fmt(row["summary"]["physical_gap"]["value"]),
             f"{o['n']}/{o['n_total']}",
             "-" if c is None else f"{c['n_samples']}/{c['n_samples'] + c['n_skipped']}",
         )

@@ -70,6 +70,8 @@ class StudyData:
         notes: what is missing.
         planners: the planner of every variant name (the reference included).
         errors: (variant, repeat) -> (n_samples,) bool arrays: the plans that raised.
+        reports: variant -> its :class:`celltool.study.MetricsReport` over the used samples (the source
+            of ``metrics``; empty without metrics).
     """
 
     reference: str
@@ -86,6 +88,7 @@ class StudyData:
     notes: list[str] = field(default_factory=list)
     planners: dict[str, str] = field(default_factory=dict)
     errors: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
+    reports: dict[str, Any] = field(default_factory=dict)
 
     def runs(self, planner: str) -> np.ndarray:
         """(n_samples, max(1, repeats)) costs of a variant's runs (nan where not stored)."""
@@ -205,6 +208,7 @@ def study_data(source: Source) -> StudyData:
     if ref_summary.n_errors:
         notes.append(f"the reference raised on {ref_summary.n_errors} sample(s): left out of O, T and R")
     data.reference_gap = ref_summary.physical_gap
+    data.reports = dict(reports)
     for v in variants:
         r = reports[v]
         data.metrics[v] = {
